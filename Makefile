@@ -1,0 +1,46 @@
+# plenoci-ns: one-command set-up, tests and demo.
+#   make test   create .venv/ (first run only), install everything, run the CPU test suite
+#   make demo   same set-up, then run the main job end to end
+# A second run reuses .venv/ and installs nothing (the stamp .venv/.installed tracks pyproject.toml).
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PIP    := $(PY) -m pip
+STAMP  := $(VENV)/.installed
+GSPLAT_VERSION := 1.5.3
+PYTEST_ARGS ?=
+
+.PHONY: test demo install gpu-test clean-venv
+
+install: $(STAMP)
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+
+# Order matters (../shared/notes/dependencies.md): nerfstudio 1.1.5 pins gsplat==1.4.0, which has no 3DGUT;
+# gsplat 1.5.3 goes over it with --no-deps (pip check only warns). Mitsuba 3 (synthetic data) needs
+# Debian's libLLVM 19: older libLLVM crash its llvm variant.
+$(STAMP): pyproject.toml | $(VENV)/bin/python
+	@if command -v apt-get >/dev/null 2>&1 && ! ldconfig -p 2>/dev/null | grep -q 'libLLVM.so.19\|libLLVM-19'; then \
+	  echo "[make] installing libllvm19 for Mitsuba (apt-get)"; \
+	  (apt-get install -y -q libllvm19 >/dev/null 2>&1 || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q libllvm19 >/dev/null 2>&1)) \
+	    || echo "[make] WARNING: libllvm19 could not be installed; synthetic-data tests will be skipped"; \
+	fi
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q nerfstudio==1.1.5
+	$(PIP) install -q --no-deps gsplat==$(GSPLAT_VERSION)
+	$(PIP) install -q -e '.[test,synth]'
+	@touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+demo: $(STAMP)
+	$(PY) -m plenoci_ns.scripts.demo
+
+gpu-test:
+	bash tools/device_gpu_tests.sh
+
+clean-venv:
+	rm -rf $(VENV)

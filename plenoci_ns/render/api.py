@@ -1,0 +1,66 @@
+"""`render()`: one entry point over the torch reference and the CUDA kernel."""
+
+from __future__ import annotations
+
+from typing import Dict, Optional, Union
+
+import torch
+from torch import Tensor
+
+from .camera import Camera
+from .gaussians import Gaussians
+from .reference import render_torch
+
+BACKENDS = ("auto", "torch", "cuda")
+
+
+def render(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False,
+           features: Union[None, bool, Tensor] = None, backend: str = "auto", sh_degree: Optional[int] = None,
+           background: Optional[Tensor] = None, scale_eps: float = 0.0, near_plane: float = 0.01,
+           tangent: str = "camera") -> Dict[str, Tensor]:
+    """Render one view of ``gaussians`` with 3DGUT eval3d semantics (gsplat 1.5.3) and, optionally, plenoptic
+    derivatives (paper eq. 2).
+
+    Args:
+        gaussians: the scene, N Gaussians.
+        camera: pinhole camera (OpenGL c2w), image H x W.
+        derivatives: also return ``dL`` and ``tangent_basis``.
+        features: extra per-Gaussian channels to alpha-blend: a [N,F] tensor, or True for ``gaussians.features``.
+        backend: ``"torch"`` (reference, CPU/GPU, float32/float64, autograd), ``"cuda"`` (one-pass kernel,
+            float32, CUDA tensors) or ``"auto"`` (cuda when the Gaussians are on a CUDA device, float32, and the
+            kernel is available; torch otherwise).
+        sh_degree: SH degree to evaluate (default: all the coefficients carry).
+        background: [3] colour behind the scene (default black), blended with the final transmittance.
+        scale_eps: epsilon added to the scales, ``S^-1 = 1/(s + eps)`` (supplementary A; 1e-3 in the paper).
+        near_plane: Gaussians whose centre is nearer (camera z) are culled, as gsplat.
+        tangent: direction-derivative basis, ``"camera"`` (default, world-orientation independent) or
+            ``"angular"`` (the paper's azimuth/elevation about world z, J_ang); see `tangent_basis`.
+
+    Returns:
+        dict with ``rgb [H,W,3]``, ``alpha [H,W,1]``, ``depth [H,W,1]`` (expected distance along the ray to each
+        Gaussian's max-response point, ``sum w_i tau_i / sum w_i``), ``depth_z [H,W,1]`` (expected camera z of
+        the centres, gsplat's "ED"), ``dominant_id [H,W]`` int64 (argmax_i alpha_i T_i, -1 where none),
+        ``dominant_weight [H,W]`` (its alpha_i T_i); ``features [H,W,F]`` when requested; with derivatives
+        ``dL [H,W,3,5]`` (colour channel x [d/dx, d/dy, d/dz of the ray origin in world axes, d/du, d/dv of the
+        ray direction]) and ``tangent_basis [H,W,2,3]`` (u and v).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if features is True:
+        if gaussians.features is None:
+            raise ValueError("features=True but the Gaussians carry no features")
+        features = gaussians.features
+    elif features is False:
+        features = None
+    if backend == "auto":
+        from . import cuda as _cuda
+
+        use_cuda = gaussians.device.type == "cuda" and gaussians.dtype == torch.float32 and _cuda.available()
+        backend = "cuda" if use_cuda else "torch"
+    if backend == "cuda":
+        from .cuda import render_cuda
+
+        return render_cuda(gaussians, camera, derivatives=derivatives, features=features, sh_degree=sh_degree,
+                           background=background, scale_eps=scale_eps, near_plane=near_plane, tangent=tangent)
+    return render_torch(gaussians, camera, derivatives=derivatives, features=features, sh_degree=sh_degree,
+                        background=background, scale_eps=scale_eps, near_plane=near_plane, tangent=tangent)
