@@ -1,0 +1,510 @@
+"""Physically based synthetic scene pairs with ground truth, rendered with Mitsuba 3 on the CPU (``llvm_ad_rgb``).
+
+Mitsuba is an optional extra (``pip install -e .[synth]`` plus Debian's ``libllvm19``); it is imported lazily by
+:func:`require_mitsuba`, which fails with instructions when it is missing.
+
+Output per pair (``../shared/spec/scene-pair-format.md``)::
+
+    <pair>/before/{transforms.json, images/, depth/, instance/}
+    <pair>/after/{transforms.json, images/, depth/, instance/, change/}   change/ only for after's test views
+    <pair>/pair.json, <pair>/preview.png
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import glob
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from plenoci_ns.data import synth_scenes as S
+from plenoci_ns.data.scene_pair import (
+    APPEARANCE,
+    GEOMETRIC,
+    IGNORE,
+    UNCHANGED,
+    default_split,
+    make_transforms,
+    write_change_mask,
+    write_pair_json,
+    write_transforms,
+)
+
+VARIANT = "llvm_ad_rgb"
+_GL_TO_MI = np.diag([-1.0, 1.0, -1.0, 1.0])  # to_world = c2w_opengl @ diag(-1, 1, -1, 1)
+
+
+class MitsubaUnavailable(RuntimeError):
+    pass
+
+
+def _find_libllvm19() -> str | None:
+    for pat in ("/usr/lib/x86_64-linux-gnu/libLLVM.so.19*", "/lib/x86_64-linux-gnu/libLLVM.so.19*", "/usr/lib/x86_64-linux-gnu/libLLVM-19.so*",
+                "/usr/lib/llvm-19/lib/libLLVM*.so*", "/usr/lib/aarch64-linux-gnu/libLLVM.so.19*"):
+        hits = sorted(glob.glob(pat))
+        if hits:
+            return hits[0]
+    return None
+
+
+def require_mitsuba():
+    """Import Mitsuba with the ``llvm_ad_rgb`` variant, pointing Dr.Jit at libLLVM 19 (older ones crash it)."""
+    if "DRJIT_LIBLLVM_PATH" not in os.environ:
+        lib = _find_libllvm19()
+        if lib is None:
+            raise MitsubaUnavailable(
+                "Mitsuba's llvm_ad_rgb variant needs libLLVM 19 (Debian's 14/15 crash it): run "
+                "`apt-get install -y libllvm19` (the Makefile does this), or set DRJIT_LIBLLVM_PATH to a libLLVM 19 .so"
+            )
+        os.environ["DRJIT_LIBLLVM_PATH"] = lib
+    try:
+        import mitsuba as mi
+    except ImportError as e:
+        raise MitsubaUnavailable("Mitsuba 3 is not installed: `pip install -e .[synth]` (mitsuba==3.9.1)") from e
+    try:
+        mi.set_variant(VARIANT)
+    except Exception as e:  # noqa: BLE001 - report any variant failure with the fix
+        raise MitsubaUnavailable(f"Mitsuba variant {VARIANT} failed to load ({e}); install libllvm19 and set DRJIT_LIBLLVM_PATH") from e
+    return mi
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Settings
+# --------------------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class RenderSettings:
+    width: int = 320
+    height: int = 240
+    spp: int = 128
+    max_depth: int = 8
+    n_before: int = 48
+    n_after: int = 50
+    ignore_px: int | None = None  # half-width of the boundary ignore band; None: max(1, round(width / 160))
+    ignore_threshold: float = 0.05  # sRGB difference (0..1, 3x3 mean) above which an unchanged pixel is ignored
+
+    @staticmethod
+    def small() -> "RenderSettings":
+        return RenderSettings(width=96, height=72, spp=64, max_depth=6, n_before=32, n_after=30)
+
+    def validate(self) -> None:
+        if self.width < 16 or self.height < 16:
+            raise ValueError(f"resolution {self.width}x{self.height} is too small (>= 16x16)")
+        if self.spp < 1 or self.max_depth < 1:
+            raise ValueError("spp and max_depth must be >= 1")
+        if self.n_before < 2:
+            raise ValueError("n_before must be >= 2")
+        if self.n_after < 5:
+            raise ValueError("n_after must be >= 5 (every 5th after view is held out for evaluation)")
+
+    @property
+    def band(self) -> int:
+        return self.ignore_px if self.ignore_px is not None else max(1, round(self.width / 160))
+
+
+# --------------------------------------------------------------------------------------------------------------
+# One scene state as a Mitsuba scene
+# --------------------------------------------------------------------------------------------------------------
+
+
+def _srgb8(lin: np.ndarray) -> np.ndarray:
+    c = np.clip(lin, 0.0, 1.0)
+    s = np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
+    return np.round(s * 255.0).astype(np.uint8)
+
+
+class SceneRenderer:
+    """A :class:`~plenoci_ns.data.synth_scenes.SceneState` loaded into Mitsuba, rendered from OpenGL c2w poses."""
+
+    def __init__(self, state: S.SceneState, settings: RenderSettings, fov_x_deg: float = S.FOV_X_DEG):
+        mi = require_mitsuba()
+        self.mi, self.state, self.settings = mi, state, settings
+        self.K = S.intrinsics(settings.width, settings.height, fov_x_deg)
+        self._textures: dict[tuple[str, int], object] = {}
+        scene_dict = self._scene_dict(fov_x_deg)
+        self.scene = mi.load_dict(scene_dict)
+        self.params = mi.traverse(self.scene)
+        names = {"light": -1, "ground": S.GROUND_ID}
+        names.update({o.name: o.instance_id for o in state.objects})
+        self._shape_ids = []
+        for sh in self.scene.shapes():
+            key = sh.id().split("__")[0]
+            if key not in names:
+                raise RuntimeError(f"internal: shape {sh.id()} has no instance")
+            self._shape_ids.append((mi.ShapePtr(sh), names[key]))
+
+    # -- scene construction
+    def _tex(self, name: str, seed: int, size: int) -> object:
+        key = (name, seed)
+        if key not in self._textures:
+            self._textures[key] = self.mi.Bitmap(S.make_texture(name, seed, size))
+        return self._textures[key]
+
+    def _bsdf(self, m: S.Material) -> dict:
+        refl = (
+            {"type": "bitmap", "bitmap": self._tex(m.texture, m.texture_seed, 512), "filter_type": "bilinear"}
+            if m.texture
+            else {"type": "rgb", "value": list(m.color)}
+        )
+        if m.kind == "diffuse":
+            return {"type": "diffuse", "reflectance": refl}
+        if m.kind == "roughplastic":
+            return {"type": "roughplastic", "distribution": "ggx", "alpha": m.alpha, "diffuse_reflectance": refl}
+        if m.kind == "plastic":
+            return {"type": "plastic", "diffuse_reflectance": refl}
+        if m.kind == "roughconductor":
+            return {"type": "roughconductor", "material": m.metal, "distribution": "ggx", "alpha": m.alpha}
+        raise ValueError(m.kind)
+
+    def _object_shapes(self, o: S.SceneObject) -> dict:
+        T = self.mi.ScalarTransform4f
+        x, y = o.position
+        rot = T().rotate([0, 0, 1], o.yaw_deg)
+        bsdf = self._bsdf(o.material)
+        if o.shape == "box":
+            sx, sy, sz = o.size
+            return {o.name: {"type": "cube", "to_world": T().translate([x, y, sz / 2]) @ rot @ T().scale([sx / 2, sy / 2, sz / 2]), "bsdf": bsdf}}
+        if o.shape == "sphere":
+            r = o.size[0]
+            return {o.name: {"type": "sphere", "to_world": T().translate([x, y, r]) @ rot @ T().scale(r), "bsdf": bsdf}}
+        if o.shape == "cylinder":
+            r, _, h = o.size
+            return {
+                o.name: {"type": "cylinder", "to_world": T().translate([x, y, 0]) @ rot @ T().scale([r, r, h]), "bsdf": bsdf},
+                f"{o.name}__cap": {"type": "disk", "to_world": T().translate([x, y, h]) @ rot @ T().scale(r), "bsdf": bsdf},
+            }
+        if o.shape == "rod":
+            r, _, h = o.size
+            br, bh = S.ROD_BASE_RADIUS, 0.015
+            return {
+                o.name: {"type": "cylinder", "to_world": T().translate([x, y, bh]) @ T().scale([r, r, h]), "bsdf": bsdf},
+                f"{o.name}__cap": {"type": "disk", "to_world": T().translate([x, y, bh + h]) @ T().scale(r), "bsdf": bsdf},
+                f"{o.name}__base": {"type": "cylinder", "to_world": T().translate([x, y, 0]) @ T().scale([br, br, bh]), "bsdf": bsdf},
+                f"{o.name}__basecap": {"type": "disk", "to_world": T().translate([x, y, bh]) @ T().scale(br), "bsdf": bsdf},
+            }
+        raise ValueError(o.shape)
+
+    def _scene_dict(self, fov_x_deg: float) -> dict:
+        mi, st, L = self.mi, self.settings, self.state.lighting
+        T = mi.ScalarTransform4f
+        d: dict = {
+            "type": "scene",
+            "integrator": {"type": "path", "max_depth": st.max_depth},
+            "sensor": {
+                "type": "perspective",
+                "fov": fov_x_deg,
+                "fov_axis": "x",
+                "near_clip": 0.01,
+                "far_clip": 100.0,
+                "to_world": T().look_at(origin=[2, 0, 1], target=[0, 0, 0], up=[0, 0, 1]),
+                "film": {"type": "hdrfilm", "width": st.width, "height": st.height, "pixel_format": "rgb"},
+                "sampler": {"type": "independent", "sample_count": st.spp},
+            },
+            "env": {
+                "type": "envmap",
+                "bitmap": mi.Bitmap(S.make_envmap(L)),
+                "to_world": T().rotate([0, 0, 1], L.env_rotation_deg) @ T().rotate([1, 0, 0], 90),
+            },
+            "light": {
+                "type": "rectangle",
+                "to_world": T().translate(list(L.light_position)) @ T().scale(L.light_size / 2) @ T().rotate([1, 0, 0], 180),
+                "emitter": {"type": "area", "radiance": {"type": "rgb", "value": list(L.light_radiance)}},
+            },
+            "ground": {
+                "type": "rectangle",
+                "to_world": T().scale([S.GROUND_HALF_SIZE, S.GROUND_HALF_SIZE, 1]),
+                "bsdf": {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": self._tex("ground", self.state.ground_seed, 1024), "filter_type": "bilinear", "to_uv": T().scale([2, 2, 1])}},
+            },
+        }
+        for o in self.state.objects:
+            d.update(self._object_shapes(o))
+        return d
+
+    # -- rendering
+    def render(self, c2w: np.ndarray, seed: int) -> np.ndarray:
+        """Linear RGB float32 [H, W, 3] from an OpenGL camera-to-world pose."""
+        mi = self.mi
+        self.params["sensor.to_world"] = mi.ScalarTransform4f((np.asarray(c2w) @ _GL_TO_MI).tolist())
+        self.params.update()
+        img = mi.render(self.scene, self.params, seed=int(seed) % (2**31), spp=self.settings.spp)
+        return np.array(img, dtype=np.float32)[..., :3]
+
+    def rays(self, c2w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel-centre rays (origins, unit directions) [H*W, 3] in world space."""
+        K, w, h = self.K, self.settings.width, self.settings.height
+        u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+        dirs = np.stack([(u - K["cx"]) / K["fl_x"], -(v - K["cy"]) / K["fl_y"], -np.ones_like(u)], -1).reshape(-1, 3)
+        dirs = dirs @ np.asarray(c2w)[:3, :3].T
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        orig = np.broadcast_to(np.asarray(c2w)[:3, 3], dirs.shape)
+        return orig, dirs
+
+    def raycast(self, c2w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(z-depth in metres along the viewing axis, 0 where no surface; instance ids uint8) at pixel centres.
+
+        Depth comes from projecting the hit point (Mitsuba's ``si.t`` is measured from the near-clip plane).
+        Instance ids come from comparing ``si.shape`` with each shape (the shape_index AOV is not stable).
+        """
+        mi = self.mi
+        w, h = self.settings.width, self.settings.height
+        o, d = self.rays(c2w)
+        ray = mi.Ray3f(mi.Point3f(*[mi.Float(np.ascontiguousarray(o[:, i], dtype=np.float32)) for i in range(3)]),
+                       mi.Vector3f(*[mi.Float(np.ascontiguousarray(d[:, i], dtype=np.float32)) for i in range(3)]))
+        si = self.scene.ray_intersect(ray)
+        valid = np.array(si.is_valid(), dtype=bool)
+        p = np.stack([np.array(si.p.x), np.array(si.p.y), np.array(si.p.z)], -1)
+        fwd = -np.asarray(c2w)[:3, 2]
+        z = ((p - np.asarray(c2w)[:3, 3]) @ fwd).astype(np.float32)
+        z[~valid] = 0.0
+        inst = np.zeros(w * h, np.int16)
+        for ptr, iid in self._shape_ids:
+            inst[np.array(si.shape == ptr, dtype=bool)] = iid
+        inst[~valid] = 0
+        return z.reshape(h, w), inst.reshape(h, w)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Ground truth
+# --------------------------------------------------------------------------------------------------------------
+
+
+def change_mask(
+    inst_after: np.ndarray,
+    inst_before_at_after: np.ndarray,
+    changes: list[S.Change],
+    rgb_after: np.ndarray | None,
+    rgb_before_at_after: np.ndarray | None,
+    band: int,
+    threshold: float,
+) -> np.ndarray:
+    """The class mask of one after view.
+
+    1 where an object changed geometrically (union of its after silhouette and its before silhouette, both seen from
+    this view: a removed object's former place counts), 2 on appearance-changed object pixels, 255 on a ``band``-pixel
+    band at class boundaries and where the after render differs from the before scene rendered from this view (same
+    noise seed) by more than ``threshold`` outside the change (shadows, reflections, interreflections), 0 elsewhere.
+    """
+    import cv2
+
+    geo_ids = [c.instance_id for c in changes if c.kind == "geometric"]
+    app_ids = [c.instance_id for c in changes if c.kind == "appearance"]
+    geo = np.isin(inst_after, geo_ids) | np.isin(inst_before_at_after, geo_ids)
+    app = np.isin(inst_after, app_ids) & ~geo
+    mask = np.full(inst_after.shape, UNCHANGED, np.uint8)
+    mask[app] = APPEARANCE
+    mask[geo] = GEOMETRIC
+    ignore = np.zeros(mask.shape, bool)
+    k = np.ones((2 * band + 1, 2 * band + 1), np.uint8)
+    for c in (UNCHANGED, GEOMETRIC, APPEARANCE):
+        m = (mask == c).astype(np.uint8)
+        if m.any() and not m.all():
+            ignore |= (cv2.dilate(m, k) > 0) & (m == 0)
+    if rgb_after is not None and rgb_before_at_after is not None and changes:
+        diff = np.abs(_srgb8(rgb_after).astype(np.float32) - _srgb8(rgb_before_at_after).astype(np.float32)).max(-1) / 255.0
+        diff = cv2.blur(diff, (3, 3))
+        indirect = (diff > threshold) & (mask == UNCHANGED)
+        indirect = cv2.dilate(indirect.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        ignore |= indirect & (mask == UNCHANGED)
+    mask[ignore] = IGNORE
+    return mask
+
+
+def overlay(rgb8: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    out = rgb8.astype(np.float32).copy()
+    colors = {GEOMETRIC: (230, 40, 40), APPEARANCE: (40, 90, 240), IGNORE: (240, 220, 40)}
+    for v, c in colors.items():
+        m = mask == v
+        out[m] = 0.4 * out[m] + 0.6 * np.asarray(c, np.float32)
+    return out.astype(np.uint8)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# A whole pair
+# --------------------------------------------------------------------------------------------------------------
+
+
+def _view_seed(pair_seed: int, pair_name: str, capture: int, i: int) -> int:
+    return (pair_seed * 1_000_003 + S.PAIR_NAMES.index(pair_name) * 10_007 + capture * 100_003 + i * 7 + 1) % (2**31)
+
+
+def _write_rgb(path: Path, rgb8: np.ndarray) -> None:
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), rgb8[..., ::-1]):
+        raise OSError(f"cannot write {path}")
+
+
+def _write_u8(path: Path, a: np.ndarray) -> None:
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), a.astype(np.uint8)):
+        raise OSError(f"cannot write {path}")
+
+
+def _write_u16(path: Path, a: np.ndarray) -> None:
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), a.astype(np.uint16)):
+        raise OSError(f"cannot write {path}")
+
+
+def _depth_mm(z: np.ndarray) -> np.ndarray:
+    mm = np.round(z * 1000.0)
+    mm[(mm < 0) | (mm > 65535)] = 0
+    return mm.astype(np.uint16)
+
+
+def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progress: Callable[[int], None] | None = None) -> dict:
+    """Render ``spec`` into the (empty, temporary) folder ``out``; returns the pair.json dict.
+
+    ``progress(n)`` is called after each of the :func:`count_renders` renders.
+    """
+    import cv2
+
+    settings.validate()
+    tick = progress or (lambda n: None)
+    t0 = time.time()
+    rb = SceneRenderer(spec.before, settings)
+    ra = rb if spec.after == spec.before else SceneRenderer(spec.after, settings)
+    t_load = time.time() - t0
+    poses = {"before": S.BEFORE_ORBIT.poses(settings.n_before, seed=spec.seed * 31 + 1),
+             "after": S.AFTER_ORBIT.poses(settings.n_after, seed=spec.seed * 31 + 2)}
+    stems = {k: [f"frame_{i:04d}" for i in range(len(v))] for k, v in poses.items()}
+    _, test_paths = default_split([f"images/{s}.png" for s in stems["after"]])
+    test_stems = {Path(p).stem for p in test_paths}
+    frames: dict[str, list[dict]] = {"before": [], "after": []}
+    visible: dict[int, int] = {}
+    change_stats: dict[str, dict] = {}
+    preview = None
+    t_render = {"before": 0.0, "after": 0.0, "gt": 0.0}
+    for ci, (cap, renderer) in enumerate((("before", rb), ("after", ra))):
+        cdir = out / cap
+        for i, (stem, c2w) in enumerate(zip(stems[cap], poses[cap])):
+            seed = _view_seed(spec.seed, spec.name, ci, i)
+            t = time.time()
+            rgb = renderer.render(c2w, seed)
+            z, inst = renderer.raycast(c2w)
+            t_render[cap] += time.time() - t
+            if (inst == -1).any():
+                raise RuntimeError(f"{spec.name}/{cap}/{stem}: the area light is in view; camera path or light placement is wrong")
+            rgb8 = _srgb8(rgb)
+            _write_rgb(cdir / "images" / f"{stem}.png", rgb8)
+            _write_u16(cdir / "depth" / f"{stem}.png", _depth_mm(z))
+            _write_u8(cdir / "instance" / f"{stem}.png", inst.astype(np.uint8))
+            fr = {"file_path": f"images/{stem}.png", "transform_matrix": c2w, "depth_file_path": f"depth/{stem}.png", "instance_path": f"instance/{stem}.png"}
+            tick(1)
+            if cap == "after" and stem in test_stems:
+                t = time.time()
+                if spec.changes:
+                    rgb_b = rb.render(c2w, seed)
+                    _, inst_b = rb.raycast(c2w)
+                    mask = change_mask(inst, inst_b, spec.changes, rgb, rgb_b, settings.band, settings.ignore_threshold)
+                    tick(1)
+                else:
+                    rgb_b = None
+                    mask = np.zeros(inst.shape, np.uint8)
+                t_render["gt"] += time.time() - t
+                write_change_mask(cdir / "change" / f"{stem}.png", mask)
+                fr["change_mask_path"] = f"change/{stem}.png"
+                n_changed = int(np.isin(mask, (GEOMETRIC, APPEARANCE)).sum())
+                change_stats[stem] = {
+                    "geometric_px": int((mask == GEOMETRIC).sum()),
+                    "appearance_px": int((mask == APPEARANCE).sum()),
+                    "ignore_px": int((mask == IGNORE).sum()),
+                    "changed_fraction": round(n_changed / mask.size, 5),
+                }
+                for c in spec.changes:
+                    seen = (inst == c.instance_id) | (inst_b == c.instance_id)
+                    if np.isin(mask[seen], (GEOMETRIC, APPEARANCE)).any():
+                        visible[c.instance_id] = visible.get(c.instance_id, 0) + 1
+                if preview is None or n_changed > preview[0]:
+                    preview = (n_changed, stem, c2w, seed, rgb8, rgb_b, mask)
+            frames[cap].append(fr)
+    for c in spec.changes:
+        if not visible.get(c.instance_id):
+            raise RuntimeError(f"{spec.name}: changed object '{c.object}' is not visible in any test view of after/; use more after views")
+
+    K = dict(S.intrinsics(settings.width, settings.height), camera_model="OPENCV", k1=0.0, k2=0.0, p1=0.0, p2=0.0)
+    write_transforms(out / "before" / "transforms.json", make_transforms(K, frames["before"]))
+    train_after = [f["file_path"] for f in frames["after"] if Path(f["file_path"]).stem not in test_stems]
+    write_transforms(out / "after" / "transforms.json", make_transforms(K, frames["after"], train_after, sorted(test_paths)))
+
+    # preview: before scene from the chosen after test view | after | after with the mask overlaid
+    assert preview is not None
+    _, pstem, pc2w, pseed, prgb8, prgb_b, pmask = preview
+    before_view = _srgb8(prgb_b if prgb_b is not None else rb.render(pc2w, pseed))
+    panel = np.concatenate([before_view, prgb8, overlay(prgb8, pmask)], axis=1)
+    scale = max(1, int(math.ceil(360 / settings.width)))
+    panel = cv2.resize(panel, (panel.shape[1] * scale, panel.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
+    _write_rgb(out / "preview.png", panel)
+
+    all_pos = np.array([p[:3, 3] for v in poses.values() for p in v])
+    info = {
+        "name": spec.name,
+        "notes": spec.notes,
+        "kind": spec.kind,
+        "changes": [asdict(c) for c in spec.changes],
+        "objects": {
+            "before": [_obj_json(o) for o in spec.before.objects],
+            "after": [_obj_json(o) for o in spec.after.objects],
+        },
+        "lighting": {"before": asdict(spec.before.lighting), "after": asdict(spec.after.lighting)},
+        "instances": {str(k): v for k, v in sorted({**spec.before.instance_names(), **spec.after.instance_names()}.items())},
+        "classes": {"0": "unchanged", "1": "geometric change", "2": "appearance change", "255": "ignore"},
+        "world": {
+            "units": "metres",
+            "up": [0, 0, 1],
+            "table_centre": [0, 0, 0],
+            "scene_extent_m": round(float(2 * np.linalg.norm(all_pos[:, :2], axis=1).max()), 4),
+            "camera_convention": "transform_matrix is camera-to-world, OpenGL (camera looks along -Z, +Y up)",
+        },
+        "depth": {"unit": "millimetre (uint16 PNG)", "kind": "z-depth along the camera's viewing axis at pixel centres", "zero": "no surface (environment)"},
+        "instance": {"format": "uint8 PNG, ids of 'instances', sampled at pixel centres"},
+        "ground_truth": {
+            "views": "test_filenames of after/ (every 5th, sorted by name, starting with the 5th)",
+            "ignore_boundary_px": settings.band,
+            "ignore_radiance_threshold": settings.ignore_threshold,
+            "per_view": change_stats,
+            "preview_view": pstem,
+        },
+        "render": {
+            "renderer": f"mitsuba {_mitsuba_version()} {VARIANT}",
+            "integrator": "path",
+            **{k: v for k, v in asdict(settings).items() if k not in ("ignore_px", "ignore_threshold")},
+            "fov_x_deg": S.FOV_X_DEG,
+            "seed": spec.seed,
+            "seconds": {"scene_load": round(t_load, 2), **{k: round(v, 2) for k, v in t_render.items()}, "total": round(time.time() - t0, 2)},
+            "note": "Mitsuba llvm_ad_rgb is not bit-exact between runs (about 1/255 on a few pixels)",
+        },
+        "generator": "ns-plenoci-synth (plenoci_ns.data.synth)",
+    }
+    write_pair_json(out, info)
+    return info
+
+
+def _obj_json(o: S.SceneObject) -> dict:
+    d = asdict(o)
+    d["position"] = list(o.position)
+    return d
+
+
+def _mitsuba_version() -> str:
+    import mitsuba as mi
+
+    return mi.__version__
+
+
+def count_renders(spec: S.PairSpec, settings: RenderSettings) -> int:
+    n_test = len(default_split([f"{i:04d}" for i in range(settings.n_after)])[1])
+    return settings.n_before + settings.n_after + (n_test if spec.changes else 0)
