@@ -1,0 +1,378 @@
+"""Per-image instance masks for the contrastive instance loss: where they come from, and their cache.
+
+Sources (``InstanceMaskConfig.source``):
+
+- ``sam``: automatic mask generation with transformers' SAM (``SamModel`` + ``pipeline("mask-generation")``) from a
+  local model directory (``sam_model``) or the Hugging Face cache (``sam_model_id``, loaded with
+  ``local_files_only=True``: nothing is downloaded). Overlapping masks are painted largest first, so smaller
+  objects stay on top.
+- ``folder``: precomputed masks, one PNG of integer ids per image named ``<image stem>.png`` (any segmenter).
+  Without ``folder`` the frames' ``instance_path`` entries of the capture are used: those are synthetic ground
+  truth, i.e. an **oracle**, and every output of such a run says so (log, checkpoint metadata).
+- ``classical``: Felzenszwalb's graph-based segmentation of the image (with the depth map as a fourth channel where
+  the frame has ``depth_file_path``). Needs no weights.
+- ``auto``: ``sam`` when SAM weights are found, else ``classical``; the log and the checkpoint say which and why.
+
+Computed masks are cached once per dataset beside it, in ``<capture>/instance_masks/<source>-<hash>/<stem>.png``
+(uint16, value = id + 1, 0 = unlabelled) with a ``meta.json``; the hash covers the source's settings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Literal, Optional, Sequence, Tuple
+
+import numpy as np
+
+UNLABELLED = -1
+
+
+class MaskSourceError(RuntimeError):
+    """A mask source that cannot be used; the message names the file or model and the fix."""
+
+
+@dataclass
+class InstanceMaskConfig:
+    """Where the per-image instance masks for the instance-feature loss come from."""
+
+    source: Literal["auto", "sam", "folder", "classical"] = "auto"
+    """'sam' (transformers SAM, local weights), 'folder' (precomputed id PNGs), 'classical' (graph-based
+    segmentation, no weights) or 'auto' (sam if weights are found, else classical)."""
+    folder: Optional[Path] = None
+    """For source=folder: folder of <image stem>.png id maps (relative paths are relative to the capture). Unset:
+    the frames' instance_path entries (synthetic ground truth: an oracle)."""
+    folder_is_oracle: bool = False
+    """For source=folder: mark the given folder as ground truth (an oracle run). instance_path is always an oracle."""
+    folder_ignore_value: Optional[int] = None
+    """For source=folder: id value that means 'unlabelled' (e.g. 0 or 255); None: every value is an instance."""
+    sam_model: Optional[Path] = None
+    """For sam/auto: local directory of a transformers SAM checkpoint (config.json + weights)."""
+    sam_model_id: str = "facebook/sam-vit-base"
+    """For sam/auto without sam_model: model id looked up in the Hugging Face cache only (never downloaded)."""
+    sam_points_per_batch: int = 64
+    """SAM: prompt points per forward pass."""
+    sam_pred_iou_thresh: float = 0.88
+    """SAM: minimum predicted IoU of a kept mask."""
+    sam_stability_score_thresh: float = 0.92
+    """SAM: minimum stability score of a kept mask."""
+    sam_crops_n_layers: int = 0
+    """SAM: extra crop layers (0 = whole image only)."""
+    sam_device: Optional[str] = None
+    """SAM: torch device (default: cuda if available, else cpu)."""
+    classical_scale: float = 100.0
+    """classical: Felzenszwalb scale (larger = bigger segments), for the image resized to classical_max_side."""
+    classical_sigma: float = 0.8
+    """classical: Gaussian smoothing before segmentation."""
+    classical_min_size_fraction: float = 0.002
+    """classical: minimum segment size as a fraction of the image."""
+    classical_depth_weight: float = 1.0
+    """classical: weight of the normalised depth channel (when depth maps exist)."""
+    classical_max_side: int = 512
+    """classical: images are segmented at most this large (ids are resized back with nearest neighbour)."""
+    min_mask_fraction: float = 0.001
+    """Masks smaller than this fraction of the image are set to unlabelled (all sources)."""
+    cache_dir: Optional[Path] = None
+    """Where computed masks are cached; default <capture>/instance_masks."""
+    recompute: bool = False
+    """Ignore and overwrite cached masks."""
+
+
+@dataclass
+class MaskSet:
+    """Masks for a list of images plus what produced them (goes into the checkpoint's metadata)."""
+
+    masks: List[np.ndarray]
+    source: str
+    oracle: bool
+    reason: str
+    cache: Optional[str]
+    details: Dict[str, Any] = field(default_factory=dict)
+
+    def metadata(self) -> Dict[str, Any]:
+        return {"source": self.source, "oracle": self.oracle, "reason": self.reason, "cache": self.cache,
+                **self.details}
+
+
+# ------------------------------------------------------------------------------------------- helpers
+def _read_png_ids(path: Path) -> np.ndarray:
+    import cv2
+
+    if not path.is_file():
+        raise MaskSourceError(f"{path}: instance mask not found (one <image stem>.png per training image)")
+    m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if m is None:
+        raise MaskSourceError(f"{path}: cannot be read as an image; write masks as 8- or 16-bit PNGs of ids")
+    if m.ndim == 3:
+        if m.shape[2] >= 3 and not (np.array_equal(m[..., 0], m[..., 1]) and np.array_equal(m[..., 1], m[..., 2])):
+            b, g, r = (m[..., i].astype(np.int64) for i in range(3))
+            return (r << 16) | (g << 8) | b  # colour-coded ids: one id per colour
+        m = m[..., 0]
+    return m.astype(np.int64)
+
+
+def _write_png_ids(path: Path, ids: np.ndarray) -> None:
+    import cv2
+
+    v = ids.astype(np.int64) + 1
+    if v.max(initial=0) > 65535:
+        raise MaskSourceError(f"{path}: more than 65534 instances in one image")
+    tmp = path.with_name(path.stem + ".tmp.png")
+    if not cv2.imwrite(str(tmp), v.astype(np.uint16)):
+        raise MaskSourceError(f"{path}: cannot write (is the folder writable? set --pipeline.datamanager.masks."
+                              "cache-dir to a writable folder)")
+    os.replace(tmp, path)
+
+
+def _resize_nearest(ids: np.ndarray, hw: Tuple[int, int]) -> np.ndarray:
+    import cv2
+
+    if ids.shape[:2] == tuple(hw):
+        return ids
+    return cv2.resize(ids.astype(np.float32), (hw[1], hw[0]), interpolation=cv2.INTER_NEAREST).astype(np.int64)
+
+
+def relabel(ids: np.ndarray, min_fraction: float = 0.0, ignore_value: Optional[int] = None) -> np.ndarray:
+    """Consecutive ids 0..K-1 (by first appearance in raster order), tiny masks and ``ignore_value`` -> -1."""
+    ids = ids.astype(np.int64)
+    out = np.full(ids.shape, UNLABELLED, dtype=np.int64)
+    valid = ids >= 0
+    if ignore_value is not None:
+        valid &= ids != ignore_value
+    if not valid.any():
+        return out
+    vals, first, inv, counts = np.unique(ids[valid], return_index=True, return_inverse=True, return_counts=True)
+    keep = counts >= max(1, int(np.ceil(min_fraction * ids.size)))
+    order = np.argsort(first)  # deterministic numbering
+    rank = np.full(vals.size, -1, dtype=np.int64)
+    k = 0
+    for j in order:
+        if keep[j]:
+            rank[j] = k
+            k += 1
+    out[valid] = rank[inv]
+    return out
+
+
+def _hash(d: Dict[str, Any]) -> str:
+    return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:10]
+
+
+# ------------------------------------------------------------------------------------------- segmenters
+def segment_classical(image: np.ndarray, depth: Optional[np.ndarray], cfg: InstanceMaskConfig) -> np.ndarray:
+    """Felzenszwalb graph-based segmentation of an RGB image [H,W,3] (uint8 or float in [0,1]), optional depth."""
+    import cv2
+    from skimage.segmentation import felzenszwalb
+
+    img = image.astype(np.float64)
+    if img.max() > 1.0:
+        img = img / 255.0
+    H, W = img.shape[:2]
+    s = min(1.0, cfg.classical_max_side / max(H, W))
+    hw = (max(1, round(H * s)), max(1, round(W * s)))
+    if s < 1.0:
+        img = cv2.resize(img, (hw[1], hw[0]), interpolation=cv2.INTER_AREA)
+    chans = [img[..., :3]]
+    if depth is not None:
+        d = depth.astype(np.float64)
+        d = cv2.resize(d, (hw[1], hw[0]), interpolation=cv2.INTER_NEAREST) if d.shape != hw else d
+        ok = d > 0
+        if ok.any():
+            lo, hi = np.percentile(d[ok], 1), np.percentile(d[ok], 99)
+            dn = np.clip((d - lo) / max(hi - lo, 1e-9), 0, 1) * cfg.classical_depth_weight
+            chans.append(np.where(ok, dn, 0.0)[..., None])
+    x = np.concatenate(chans, axis=-1)
+    min_size = max(1, int(cfg.classical_min_size_fraction * hw[0] * hw[1]))
+    seg = felzenszwalb(x, scale=cfg.classical_scale, sigma=cfg.classical_sigma, min_size=min_size, channel_axis=-1)
+    return _resize_nearest(seg, (H, W))
+
+
+def find_sam_weights(cfg: InstanceMaskConfig) -> Tuple[Optional[str], str]:
+    """(model path or id to load, explanation). None when no weights are available locally."""
+    if cfg.sam_model is not None:
+        p = Path(cfg.sam_model).expanduser()
+        if (p / "config.json").is_file() and (any(p.glob("*.safetensors")) or any(p.glob("*.bin"))):
+            return str(p), f"local SAM weights at {p}"
+        return None, f"{p}: no SAM checkpoint there (needs config.json and *.safetensors or *.bin)"
+    try:
+        from huggingface_hub import try_to_load_from_cache
+
+        hit = try_to_load_from_cache(cfg.sam_model_id, "config.json")
+        if isinstance(hit, str):
+            snap = Path(hit).parent
+            if any(snap.glob("*.safetensors")) or any(snap.glob("*.bin")):
+                return str(snap), f"SAM weights '{cfg.sam_model_id}' in the Hugging Face cache ({snap})"
+        return None, f"'{cfg.sam_model_id}' is not in the Hugging Face cache (nothing is downloaded)"
+    except ImportError:
+        return None, "huggingface_hub is not installed"
+
+
+class SamSegmenter:
+    """transformers' automatic mask generation; build from weights (``from_pretrained``) or from a model object."""
+
+    def __init__(self, cfg: InstanceMaskConfig, model_path: Optional[str] = None, model=None, processor=None):
+        try:
+            import torch
+            from transformers import SamModel, SamProcessor, pipeline
+        except ImportError as e:
+            raise MaskSourceError("source=sam needs the 'transformers' package: pip install transformers") from e
+        self.cfg = cfg
+        device = cfg.sam_device or ("cuda" if torch.cuda.is_available() else "cpu")
+        if model is None:
+            if model_path is None:
+                raise MaskSourceError("source=sam: no SAM weights (set --pipeline.datamanager.masks.sam-model "
+                                      "to a local transformers SAM directory, or use source=classical)")
+            model = SamModel.from_pretrained(model_path, local_files_only=True)
+            processor = SamProcessor.from_pretrained(model_path, local_files_only=True)
+        if processor is None:
+            from transformers import SamImageProcessor
+
+            processor = SamProcessor(image_processor=SamImageProcessor())
+        model = model.to(device).eval()
+        self.pipe = pipeline("mask-generation", model=model, image_processor=processor.image_processor,
+                             device=torch.device(device))
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        from PIL import Image
+
+        img = image if image.dtype == np.uint8 else (np.clip(image, 0, 1) * 255).astype(np.uint8)
+        out = self.pipe(Image.fromarray(img[..., :3]), points_per_batch=self.cfg.sam_points_per_batch,
+                        pred_iou_thresh=self.cfg.sam_pred_iou_thresh,
+                        stability_score_thresh=self.cfg.sam_stability_score_thresh,
+                        crops_n_layers=self.cfg.sam_crops_n_layers)
+        return masks_to_ids([np.asarray(m, dtype=bool) for m in out["masks"]], img.shape[:2])
+
+
+def masks_to_ids(masks: Sequence[np.ndarray], hw: Tuple[int, int]) -> np.ndarray:
+    """Paint binary masks into one id map, largest first (smaller masks end on top); uncovered = -1."""
+    ids = np.full(hw, UNLABELLED, dtype=np.int64)
+    order = sorted(range(len(masks)), key=lambda i: (-int(masks[i].sum()), i))
+    for k, i in enumerate(order):
+        m = masks[i]
+        if m.shape != tuple(hw):
+            m = _resize_nearest(m.astype(np.int64), hw).astype(bool)
+        ids[m] = k
+    return ids
+
+
+# ------------------------------------------------------------------------------------------- entry point
+def compute_masks(
+    cfg: InstanceMaskConfig,
+    capture_dir: Path,
+    image_paths: Sequence[Path],
+    images: Callable[[int], np.ndarray],
+    *,
+    instance_paths: Optional[Sequence[Optional[Path]]] = None,
+    depth_paths: Optional[Sequence[Optional[Path]]] = None,
+    log: Callable[[str], None] = print,
+    sam_model=None,
+    sam_processor=None,
+) -> MaskSet:
+    """Masks for ``image_paths`` (the training images), computed or read once and cached.
+
+    ``images(i)`` returns image i as the model sees it ([H,W,3], undistorted). ``instance_paths`` are the frames'
+    ``instance_path`` (ground truth) entries, ``depth_paths`` their ``depth_file_path`` entries.
+    ``sam_model``/``sam_processor`` inject a model object (tests build a randomly initialised small SAM).
+    """
+    source = cfg.source
+    reason = f"source={source} requested"
+    sam_path = None
+    if source in ("auto", "sam") and sam_model is None:
+        sam_path, why = find_sam_weights(cfg)
+        if source == "sam" and sam_path is None:
+            raise MaskSourceError(f"source=sam: {why}. Put a transformers SAM checkpoint in a local folder and pass "
+                                  "--pipeline.datamanager.masks.sam-model <folder>, or use source=classical")
+        if source == "auto":
+            source = "sam" if sam_path is not None else "classical"
+            reason = f"auto -> {source}: {why}"
+    elif source == "auto":
+        source, reason = "sam", "auto -> sam: SAM model object given"
+    log(f"plenoci-splat masks: {reason}")
+
+    n = len(image_paths)
+    stems = [Path(p).stem for p in image_paths]
+    if len(set(stems)) != n:
+        raise MaskSourceError(f"{capture_dir}: two training images share a file stem; masks are keyed by stem")
+
+    if source == "folder":
+        ignore = cfg.folder_ignore_value
+        if cfg.folder is None:
+            if instance_paths is None or any(p is None for p in instance_paths):
+                missing = [str(image_paths[i]) for i, p in enumerate(instance_paths or [None] * n) if p is None]
+                raise MaskSourceError(f"{capture_dir}/transforms.json: source=folder without a folder needs an "
+                                      f"'instance_path' for every training frame; missing for {missing[:3]}. Pass "
+                                      "--pipeline.datamanager.masks.folder <dir of <stem>.png id maps>")
+            paths = [Path(p) for p in instance_paths]  # type: ignore[arg-type]
+            oracle = True
+            where = "frames' instance_path (synthetic ground truth)"
+        else:
+            folder = cfg.folder if Path(cfg.folder).is_absolute() else Path(capture_dir) / cfg.folder
+            if not Path(folder).is_dir():
+                raise MaskSourceError(f"{folder}: mask folder not found (source=folder)")
+            paths = [Path(folder) / f"{s}.png" for s in stems]
+            gt_dirs = {Path(p).parent.resolve() for p in (instance_paths or []) if p is not None}
+            oracle = cfg.folder_is_oracle or Path(folder).resolve() in gt_dirs
+            where = str(folder)
+        masks = []
+        for i, p in enumerate(paths):
+            hw = images(i).shape[:2]
+            m = _read_png_ids(p)
+            if m.shape[:2] != tuple(hw):
+                m = _resize_nearest(m, hw)
+            masks.append(relabel(m, cfg.min_mask_fraction, ignore))
+        if oracle:
+            log("plenoci-splat masks: ORACLE instance masks (ground truth) -- results of this run are an oracle study")
+        return MaskSet(masks, "folder", oracle, reason, None, {"folder": where})
+
+    settings = {k: v for k, v in asdict(cfg).items()
+                if k.startswith(source + "_") or k in ("min_mask_fraction",)}
+    if source == "sam":
+        settings["model"] = sam_path or (type(sam_model).__name__ + "(injected)")
+    tag = f"{source}-{_hash(settings)}"
+    cache_root = Path(cfg.cache_dir) if cfg.cache_dir is not None else Path(capture_dir) / "instance_masks"
+    cache = cache_root / tag
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise MaskSourceError(f"{cache}: cannot create the mask cache ({e}); set "
+                              "--pipeline.datamanager.masks.cache-dir to a writable folder") from e
+    meta_path = cache / "meta.json"
+    if not meta_path.exists() or cfg.recompute:
+        meta_path.write_text(json.dumps({"source": source, "settings": settings, "reason": reason}, indent=2,
+                                        default=str))
+    segmenter = None
+    masks = []
+    n_computed = 0
+    for i in range(n):
+        out = cache / f"{stems[i]}.png"
+        img = None
+        if out.exists() and not cfg.recompute:
+            hw = images(i).shape[:2]
+            m = _read_png_ids(out) - 1
+            if m.shape == tuple(hw):
+                masks.append(relabel(m, cfg.min_mask_fraction))
+                continue
+        img = images(i)
+        if source == "classical":
+            depth = None
+            if depth_paths is not None and depth_paths[i] is not None and Path(depth_paths[i]).is_file():
+                import cv2
+
+                depth = cv2.imread(str(depth_paths[i]), cv2.IMREAD_UNCHANGED)
+                if depth is not None and depth.shape[:2] != img.shape[:2]:
+                    depth = cv2.resize(depth.astype(np.float32), (img.shape[1], img.shape[0]),
+                                       interpolation=cv2.INTER_NEAREST)
+            m = segment_classical(img, depth, cfg)
+        else:
+            if segmenter is None:
+                segmenter = SamSegmenter(cfg, sam_path, model=sam_model, processor=sam_processor)
+            m = segmenter(img)
+        m = relabel(m, cfg.min_mask_fraction)
+        _write_png_ids(out, m)
+        masks.append(m)
+        n_computed += 1
+    log(f"plenoci-splat masks: {source}, {n - n_computed} cached + {n_computed} computed, cache {cache}")
+    return MaskSet(masks, source, False, reason, str(cache), {"settings": settings})

@@ -1,0 +1,101 @@
+"""Trainer for plenoci-splat: instance clustering and metadata at every checkpoint, resume that works on torch >= 2.6.
+
+Differences from nerfstudio 1.1.5's `Trainer`:
+- ``save_checkpoint`` clusters the Gaussians into instance ids first (``_model.instance_ids``) and stores
+  ``ckpt["plenoci"]`` (mask source, oracle flag, world-frame record, renderer, MCMC backend); the world-frame record
+  is also written to ``plenoci_world_frame.json`` beside ``config.yml``.
+- ``_load_checkpoint`` (``--load-dir`` / ``--load-checkpoint``) loads with ``weights_only=False`` (nerfstudio 1.1.5
+  pickles numpy objects; torch >= 2.6 refuses them by default, nerfstudio issue 3683), rebuilds the optimisers for
+  the loaded number of Gaussians before loading their state (the stock trainer keeps optimisers bound to the
+  pre-load parameters) and restores the model's step.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Type
+
+import torch
+
+from nerfstudio.engine.trainer import Trainer, TrainerConfig
+from nerfstudio.utils.rich_utils import CONSOLE
+
+
+@dataclass
+class PlenociTrainerConfig(TrainerConfig):
+    """nerfstudio's TrainerConfig with the plenoci trainer (clustering + metadata at each checkpoint)."""
+
+    _target: Type = field(default_factory=lambda: PlenociTrainer)
+
+
+class PlenociTrainer(Trainer):
+    def _model(self):
+        return self.pipeline.module.model if hasattr(self.pipeline, "module") else self.pipeline.model
+
+    def train(self) -> None:
+        model = self._model()
+        rec = getattr(model, "_plenoci_dataset_meta", {}).get("world_frame")
+        if rec is not None:
+            self.base_dir.mkdir(parents=True, exist_ok=True)
+            (self.base_dir / "plenoci_world_frame.json").write_text(json.dumps(rec, indent=2))
+        super().train()
+
+    def save_checkpoint(self, step: int) -> None:
+        model = self._model()
+        if hasattr(model, "cluster_instances") and model.instance_features is not None:
+            ids = model.cluster_instances()
+            if ids is not None:
+                CONSOLE.log(f"plenoci-splat: {int(ids.max()) + 1 if ids.numel() else 0} instances from "
+                            f"{ids.numel()} Gaussians at step {step}")
+        if not self.checkpoint_dir.exists():
+            self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        ckpt_path: Path = self.checkpoint_dir / f"step-{step:09d}.ckpt"
+        state = {
+            "step": step,
+            "pipeline": self.pipeline.module.state_dict() if hasattr(self.pipeline, "module")
+            else self.pipeline.state_dict(),
+            "optimizers": {k: v.state_dict() for (k, v) in self.optimizers.optimizers.items()},
+            "schedulers": {k: v.state_dict() for (k, v) in self.optimizers.schedulers.items()},
+            "scalers": self.grad_scaler.state_dict(),
+        }
+        if hasattr(model, "plenoci_metadata"):
+            state["plenoci"] = model.plenoci_metadata()
+        tmp = ckpt_path.with_suffix(".ckpt.tmp")
+        torch.save(state, tmp)
+        tmp.replace(ckpt_path)
+        if self.config.save_only_latest_checkpoint:
+            for f in self.checkpoint_dir.glob("*.ckpt"):
+                if f != ckpt_path:
+                    f.unlink()
+
+    def _load_checkpoint(self) -> None:
+        load_dir, load_checkpoint = self.config.load_dir, self.config.load_checkpoint
+        if load_dir is None and load_checkpoint is None:
+            CONSOLE.print("No Nerfstudio checkpoint to load, so training from scratch.")
+            return
+        if load_dir is not None:
+            step = self.config.load_step
+            if step is None:
+                ckpts = sorted(int(p.stem.split("-")[-1]) for p in Path(load_dir).glob("step-*.ckpt"))
+                if not ckpts:
+                    raise FileNotFoundError(f"{load_dir}: no step-*.ckpt to resume from")
+                step = ckpts[-1]
+            load_path = Path(load_dir) / f"step-{step:09d}.ckpt"
+        else:
+            load_path = Path(load_checkpoint)
+        if not load_path.exists():
+            raise FileNotFoundError(f"{load_path}: checkpoint does not exist")
+        loaded = torch.load(load_path, map_location="cpu", weights_only=False)
+        self._start_step = loaded["step"] + 1
+        self.pipeline.load_pipeline(loaded["pipeline"], loaded["step"])
+        model = self._model()
+        model.step = loaded["step"]
+        # the stock trainer built the optimisers for the parameters before loading (other shapes, other objects)
+        self.optimizers = self.setup_optimizers()
+        self.optimizers.load_optimizers(loaded["optimizers"])
+        if "schedulers" in loaded and self.config.load_scheduler:
+            self.optimizers.load_schedulers(loaded["schedulers"])
+        self.grad_scaler.load_state_dict(loaded["scalers"])
+        CONSOLE.print(f"Done loading Nerfstudio checkpoint from {load_path} (step {loaded['step']})")
