@@ -145,6 +145,20 @@ def _blend_tile(prep: PreparedView, rows: Tensor, dirs: Tensor, origins: Optiona
     return out
 
 
+def finish_outputs(prep: PreparedView, *, rgb: Tensor, alpha: Tensor, depth_acc: Tensor, depthz_acc: Tensor,
+                   dom_row: Tensor, dom_w: Tensor) -> Dict[str, Tensor]:
+    """Turn accumulated sums into the public outputs (both backends): expected depths, original Gaussian ids."""
+    dom_row = dom_row.long()
+    if prep.ids.numel():
+        dom_id = torch.where(dom_row >= 0, prep.ids[dom_row.clamp_min(0)], torch.full_like(dom_row, -1))
+    else:
+        dom_id = torch.full_like(dom_row, -1)
+    covered = (alpha > 0).to(alpha.dtype)
+    acc_a = alpha.clamp_min(1e-10)
+    return {"rgb": rgb, "alpha": alpha, "depth": depth_acc / acc_a * covered, "depth_z": depthz_acc / acc_a * covered,
+            "dominant_id": dom_id, "dominant_weight": dom_w}
+
+
 def render_torch(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
                  sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: float = 0.0,
                  near_plane: float = 0.01, tangent: str = "camera",
@@ -195,18 +209,9 @@ def render_torch(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fa
         out = out.index_copy(0, pix, vals)
         return out.reshape(shape)
 
-    rows = assemble("dominant_row", (H, W))
-    dom_id = torch.where(rows >= 0, prep.ids[rows.clamp_min(0)] if prep.ids.numel() else rows, torch.full_like(rows, -1))
-    alpha = assemble("alpha", (H, W, 1))
-    acc_a = alpha.clamp_min(1e-10)
-    out = {
-        "rgb": assemble("rgb", (H, W, 3)),
-        "alpha": alpha,
-        "depth": assemble("depth", (H, W, 1)) / acc_a * (alpha > 0),
-        "depth_z": assemble("depth_z", (H, W, 1)) / acc_a * (alpha > 0),
-        "dominant_id": dom_id,
-        "dominant_weight": assemble("dominant_weight", (H, W)),
-    }
+    out = finish_outputs(prep, rgb=assemble("rgb", (H, W, 3)), alpha=assemble("alpha", (H, W, 1)),
+                         depth_acc=assemble("depth", (H, W, 1)), depthz_acc=assemble("depth_z", (H, W, 1)),
+                         dom_row=assemble("dominant_row", (H, W)), dom_w=assemble("dominant_weight", (H, W)))
     if F:
         out["features"] = assemble("features", (H, W, F))
     if derivatives:
