@@ -48,7 +48,7 @@ class PreparedView:
 
     Attributes:
         ids: [n] int64 original indices of the kept Gaussians, front to back.
-        means: [n,3]; M: [n,3,3] ``S^-1 R^T`` (eq. S: world -> canonical); opacity: [n];
+        means: [n,3]; M: [n,3,3] ``S^-1 R^T`` (eq. S: world -> canonical), RS: [n,3,3] its inverse; opacity: [n];
         colors: [n,3] splatfacto colours from the camera centre; dc_do: [n,3,3] their origin derivative or None;
         gro: [n,3] camera centre in each Gaussian's canonical frame, ``M (o - mu)``; z: [n] camera depth;
         features: [n,F] or None; shs: [n,K,3] SH coefficients (for per-ray origins).
@@ -57,6 +57,7 @@ class PreparedView:
     ids: Tensor
     means: Tensor
     M: Tensor
+    RS: Tensor
     opacity: Tensor
     colors: Tensor
     dc_do: Optional[Tensor]
@@ -88,7 +89,7 @@ def prepare_view(gaussians: Gaussians, camera: Camera, *, sh_degree: Optional[in
     M = R.transpose(-1, -2) / s[:, :, None]  # S^-1 R^T: row i of R^T divided by s_i
     gro = torch.einsum("nij,nj->ni", M, o[None, :] - g.means)
     colors, dc_do = sh_colors(g.shs(), g.means - o[None, :], deg, with_grad=with_color_grad)
-    return PreparedView(ids=ids, means=g.means, M=M, opacity=g.opacity(), colors=colors, dc_do=dc_do, gro=gro,
+    return PreparedView(ids=ids, means=g.means, M=M, RS=R * s[:, None, :], opacity=g.opacity(), colors=colors, dc_do=dc_do, gro=gro,
                         z=z_all[ids], features=feats, shs=g.shs(), sh_degree=deg)
 
 
@@ -113,12 +114,10 @@ def ellipsoid_pixel_bounds(prep: PreparedView, camera: Camera, margin_px: float 
     those are listed for every tile.
     """
     with torch.no_grad():
-        dt = prep.means.dtype
         o = camera.origin.to(prep.means)
         Rcv = camera.rotation_cv().to(prep.means)
         mc = (prep.means - o) @ Rcv  # camera coords (OpenCV)
-        Minv = torch.linalg.inv(prep.M.to(torch.float64)).to(dt)  # R S
-        A = Rcv.T[None] @ Minv  # camera-frame R S
+        A = Rcv.T[None] @ prep.RS  # camera-frame R S
         Sig = A @ A.transpose(-1, -2)  # Sigma in camera coords
         k2 = 2.0 * torch.log(prep.opacity.clamp_min(ALPHA_THRESHOLD) / ALPHA_THRESHOLD) * (1.0 + 1e-3) + 1e-6
         X, Y, Z = mc.unbind(-1)

@@ -1,0 +1,100 @@
+"""GPU tests (skipped without CUDA): the CUDA kernel against the reference, the reference against gsplat 3DGUT.
+
+Run on the GPU machine with ``bash tools/device_gpu_tests.sh`` (see README).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+import scenes as S
+from plenoci_ns.plenoptic import default_config, plenoci
+from plenoci_ns.render import render
+from plenoci_ns.render.reference import render_torch
+
+pytestmark = pytest.mark.gpu
+DEV = "cuda"
+
+
+def _scene(seed, n=3000, deg=3, feats=0):
+    return S.random_scene(n, sh_degree=deg, seed=seed, dtype=torch.float32, scale_range=(-4.0, -2.0),
+                          opacity_range=(-2.0, 5.0), with_features=feats).to(DEV)
+
+
+def _cam(seed, w=160, h=120):
+    return S.orbit_camera(0.7 * seed, width=w, height_px=h, dtype=torch.float32).to(DEV)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cuda_matches_reference(seed):
+    g = _scene(seed)
+    cam = _cam(seed)
+    bg = torch.tensor([0.1, 0.2, 0.3], device=DEV)
+    cu = render(g, cam, derivatives=True, backend="cuda", background=bg)
+    ref = render_torch(g.to(dtype=torch.float64), cam.to(dtype=torch.float64), derivatives=True, background=bg)
+    for k in ("rgb", "alpha", "depth"):
+        err = float((cu[k].double() - ref[k]).abs().max())
+        print(f"seed {seed} {k} max abs err {err:.2e}")
+        assert err <= 1e-4, (k, err)
+    rel = float((cu["dL"].double() - ref["dL"]).norm() / ref["dL"].norm())
+    print(f"seed {seed} dL relative err {rel:.2e}")
+    assert rel <= 1e-3
+    same = float((cu["dominant_id"] == ref["dominant_id"]).double().mean())
+    print(f"seed {seed} dominant ids identical on {100 * same:.3f}% of pixels")
+    assert same >= 0.999
+    assert torch.allclose(cu["tangent_basis"].double(), ref["tangent_basis"], atol=1e-6)
+
+
+def test_cuda_features_match_reference():
+    g = _scene(5, n=2000, feats=21)  # 21 channels: one 16-wide launch plus one 8-wide
+    cam = _cam(5, 96, 72)
+    cu = render(g, cam, features=True, backend="cuda")
+    ref = render_torch(g, cam, features=g.features)
+    err = float((cu["features"] - ref["features"]).abs().max())
+    print(f"features max abs err {err:.2e}")
+    assert cu["features"].shape == (72, 96, 21)
+    assert err <= 1e-4
+
+
+def test_auto_backend_uses_cuda_and_agrees():
+    g = _scene(6, n=1000)
+    cam = _cam(6, 64, 48)
+    a = render(g, cam, backend="auto")
+    b = render(g, cam, backend="cuda")
+    assert torch.equal(a["rgb"], b["rgb"])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_reference_matches_gsplat_3dgut(seed):
+    from plenoci_ns.compat import require_gsplat
+
+    gsplat = require_gsplat()
+    g = _scene(seed + 20)
+    cam = _cam(seed + 20)
+    bg = torch.tensor([0.3, 0.1, 0.2], device=DEV)
+    ref = render_torch(g, cam, background=bg)
+    q = g.quats / g.quats.norm(dim=-1, keepdim=True)
+    colors, alphas, _ = gsplat.rasterization(
+        g.means, q, torch.exp(g.scales), torch.sigmoid(g.opacities.reshape(-1)), g.shs(),
+        cam.viewmat()[None], cam.K()[None], cam.width, cam.height, sh_degree=g.sh_degree, near_plane=0.01,
+        backgrounds=bg[None], packed=False, with_ut=True, with_eval3d=True)
+    err = float((colors[0] - ref["rgb"]).abs().max())
+    aerr = float((alphas[0] - ref["alpha"]).abs().max())
+    print(f"seed {seed} gsplat 3DGUT vs reference: rgb max abs {err:.2e}, alpha max abs {aerr:.2e}")
+    assert err <= 1e-3
+    assert aerr <= 1e-3
+
+
+def test_plenoci_cuda_matches_torch():
+    cam = S.plenoci_camera(dtype=torch.float32).to(DEV)
+    g = S.occlusion_scene(torch.float32).to(DEV)
+    a = plenoci(g, cam, dataclasses.replace(default_config(), backend="cuda"))
+    b = plenoci(g, cam, dataclasses.replace(default_config(), backend="torch"))
+    scale = float(b["eigenvalues"].abs().max())
+    err = float((a["eigenvalues"] - b["eigenvalues"]).abs().max()) / scale
+    print(f"plenoci eigenvalues cuda vs torch: max abs err / max = {err:.2e}")
+    assert err <= 1e-3
+    assert float((a["mask"] == b["mask"]).float().mean()) >= 0.999
