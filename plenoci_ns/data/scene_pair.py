@@ -182,13 +182,16 @@ def make_transforms(
     test_filenames: Sequence[str] | None = None,
     **extra: Any,
 ) -> dict:
-    """Assemble a transforms.json dict. ``intrinsics`` holds fl_x, fl_y, cx, cy, w, h (+ camera_model, k1, ...).
+    """Assemble a transforms.json dict. ``intrinsics`` holds the shared fl_x, fl_y, cx, cy, w, h (+ camera_model,
+    k1, ...); intrinsics that differ between frames go in the frames instead (nerfstudio ignores per-frame values of
+    keys that are also given at the top level).
 
     Frame ``transform_matrix`` values may be numpy arrays; they are converted to nested lists.
     """
-    missing = [k for k in _INTRINSICS if k not in intrinsics]
+    frames = list(frames)
+    missing = [k for k in _INTRINSICS if k not in intrinsics and not all(k in f for f in frames)]
     if missing:
-        raise ValueError(f"make_transforms: intrinsics missing {missing}")
+        raise ValueError(f"make_transforms: intrinsics {missing} neither shared nor given in every frame")
     out: dict[str, Any] = {"camera_model": "OPENCV", **dict(intrinsics)}
     out.update(extra)
     fr_out = []

@@ -84,7 +84,7 @@ def require_mitsuba():
 class RenderSettings:
     width: int = 320
     height: int = 240
-    spp: int = 128
+    spp: int = 144  # a square number: the multi-jittered sampler stratifies on a sqrt(spp) x sqrt(spp) grid
     max_depth: int = 8
     n_before: int = 48
     n_after: int = 50
@@ -100,6 +100,9 @@ class RenderSettings:
             raise ValueError(f"resolution {self.width}x{self.height} is too small (>= 16x16)")
         if self.spp < 1 or self.max_depth < 1:
             raise ValueError("spp and max_depth must be >= 1")
+        if math.isqrt(self.spp) ** 2 != self.spp:
+            r = math.isqrt(self.spp)
+            raise ValueError(f"spp={self.spp} is not a square number (the multi-jittered sampler needs one); use {r * r} or {(r + 1) ** 2}")
         if self.n_before < 2:
             raise ValueError("n_before must be >= 2")
         if self.n_after < 5:
@@ -206,7 +209,7 @@ class SceneRenderer:
                 "far_clip": 100.0,
                 "to_world": T().look_at(origin=[2, 0, 1], target=[0, 0, 0], up=[0, 0, 1]),
                 "film": {"type": "hdrfilm", "width": st.width, "height": st.height, "pixel_format": "rgb"},
-                "sampler": {"type": "independent", "sample_count": st.spp},
+                "sampler": {"type": "multijitter", "sample_count": st.spp},
             },
             "env": {
                 "type": "envmap",
@@ -221,7 +224,7 @@ class SceneRenderer:
             "ground": {
                 "type": "rectangle",
                 "to_world": T().scale([S.GROUND_HALF_SIZE, S.GROUND_HALF_SIZE, 1]),
-                "bsdf": {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": self._tex("ground", self.state.ground_seed, 1024), "filter_type": "bilinear", "to_uv": T().scale([2, 2, 1])}},
+                "bsdf": {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": self._tex("ground", self.state.ground_seed, S.GROUND_TEXTURE_SIZE), "filter_type": "bilinear"}},
             },
         }
         for o in self.state.objects:
@@ -481,6 +484,7 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
         "render": {
             "renderer": f"mitsuba {_mitsuba_version()} {VARIANT}",
             "integrator": "path",
+            "sampler": "multijitter",
             **{k: v for k, v in asdict(settings).items() if k not in ("ignore_px", "ignore_threshold")},
             "fov_x_deg": S.FOV_X_DEG,
             "seed": spec.seed,

@@ -74,7 +74,8 @@ class Lighting:
 
 GROUND_ID = 1
 ROD_BASE_RADIUS = 0.06  # a rod stands on a small disk base
-GROUND_HALF_SIZE = 4.0  # the ground is an 8 m x 8 m square, its texture tiled 2 x 2
+GROUND_HALF_SIZE = 3.0  # the ground is a 6 m x 6 m square with one (untiled) texture: repeats confuse SfM
+GROUND_TEXTURE_SIZE = 1536  # ~4 mm per texel
 
 
 @dataclass
