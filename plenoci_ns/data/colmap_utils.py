@@ -9,9 +9,12 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from plenoci_ns.data.scene_pair import ScenePairError, default_split, make_transforms, write_change_mask, write_transforms
 
 PINHOLE_MODELS = ("SIMPLE_PINHOLE", "PINHOLE")
 _CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -152,3 +155,90 @@ def pose_errors(est_c2w: np.ndarray, gt_c2w: np.ndarray) -> dict:
     rel = np.einsum("nji,njk->nik", gt_c2w[:, :3, :3], rot)
     ang = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
     return {"scale": s, "rotation_deg": ang, "translation": np.linalg.norm(centres - gt_c2w[:, :3, 3], axis=1)}
+
+
+@dataclass
+class CaptureView:
+    """One registered image to export: the pycolmap Image, its source file, the output stem and (optionally) a
+    binary ground-truth change mask file (0 / >127) to write as change/<stem>.png."""
+
+    image: object
+    source: Path
+    stem: str
+    gt_mask: Path | None = None
+
+
+def binary_change_mask(path: Path, size: tuple[int, int]) -> tuple[np.ndarray, bool]:
+    """Read a binary mask (any 8/16-bit grey or colour image; changed where > 127 as in the PASLCD protocol) as
+    uint8 0/1 of ``size`` = (w, h). Returns (mask, resized); a different aspect ratio is an error."""
+    import cv2
+
+    m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if m is None:
+        raise ScenePairError(f"{path}: ground-truth mask cannot be read as an image")
+    if m.ndim == 3:
+        m = m[..., :3].max(-1)
+    if m.dtype == np.uint16:
+        m = (m >> 8).astype(np.uint8)
+    m = (m > 127).astype(np.uint8)
+    w, h = size
+    resized = False
+    if m.shape != (h, w):
+        if abs(m.shape[1] / m.shape[0] - w / h) > 0.01:
+            raise ScenePairError(f"{path}: mask is {m.shape[1]}x{m.shape[0]} but its image is {w}x{h} (different aspect ratio)")
+        m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST)
+        resized = True
+    return m, resized
+
+
+def write_colmap_capture(rec, views: list[CaptureView], cdir: Path, split: bool) -> dict:
+    """Undistort and write one capture: images/<stem>.png, transforms.json (camera-to-world, OpenGL axes, the
+    model's world frame), sparse_pc.ply (points seen by this capture, as ``ply_file_path``) and change/<stem>.png
+    for views with a ground-truth mask. ``split``: write the every-5th train/test split (after/).
+    Returns {"masks_resized": [...]}."""
+    import cv2
+
+    stems = [v.stem for v in views]
+    dup = sorted({s for s in stems if stems.count(s) > 1})
+    if dup:
+        raise ScenePairError(f"{cdir.name}: several images map to the stem(s) {dup[:5]}; file stems must be unique per capture")
+    und: dict[int, Undistorter] = {}
+    frames, resized = [], []
+    for v in sorted(views, key=lambda v: v.stem):
+        im = v.image
+        cam = rec.cameras[im.camera_id]
+        if im.camera_id not in und:
+            und[im.camera_id] = Undistorter(cam)
+        img = cv2.imread(str(v.source), cv2.IMREAD_COLOR)
+        if img is None:
+            raise ScenePairError(f"{v.source}: image of COLMAP image '{im.name}' cannot be read")
+        out = und[im.camera_id].image(img, what=str(v.source))
+        (cdir / "images").mkdir(parents=True, exist_ok=True)
+        if not cv2.imwrite(str(cdir / "images" / f"{v.stem}.png"), out):
+            raise OSError(f"cannot write {cdir / 'images' / f'{v.stem}.png'}")
+        fr = {"file_path": f"images/{v.stem}.png", "transform_matrix": c2w_opengl(im), "colmap_im_id": int(im.image_id)}
+        fr.update(pinhole_intrinsics(cam))
+        if v.gt_mask is not None:
+            m, rs = binary_change_mask(v.gt_mask, (int(cam.width), int(cam.height)))
+            if rs:
+                resized.append(v.stem)
+            write_change_mask(cdir / "change" / f"{v.stem}.png", und[im.camera_id].mask(m, fill=255, what=str(v.gt_mask)))
+            fr["change_mask_path"] = f"change/{v.stem}.png"
+        frames.append(fr)
+    keys = ("fl_x", "fl_y", "cx", "cy", "w", "h")
+    shared = len({tuple(f[k] for k in keys) for f in frames}) == 1
+    K = {k: frames[0][k] for k in keys} if shared else {}
+    if shared:
+        for f in frames:
+            for k in keys:
+                f.pop(k)
+    K.update(camera_model="OPENCV", k1=0.0, k2=0.0, p1=0.0, p2=0.0)
+    xyz, rgb = points_seen_by(rec, {v.image.image_id for v in views})
+    write_ply(cdir / "sparse_pc.ply", xyz, rgb)
+    extra = {"ply_file_path": "sparse_pc.ply"}
+    if split:
+        train, test = default_split([f["file_path"] for f in frames])
+        write_transforms(cdir / "transforms.json", make_transforms(K, frames, train, test, **extra))
+    else:
+        write_transforms(cdir / "transforms.json", make_transforms(K, frames, **extra))
+    return {"masks_resized": resized}

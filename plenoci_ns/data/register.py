@@ -9,9 +9,7 @@ World frame: the COLMAP model's (arbitrary similarity); transform matrices are c
 
 from __future__ import annotations
 
-import json
 import os
-import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -20,8 +18,8 @@ from typing import Callable, Literal
 
 import numpy as np
 
-from plenoci_ns.data.colmap_utils import Undistorter, c2w_opengl, model_name, pinhole_intrinsics, points_seen_by, write_ply
-from plenoci_ns.data.scene_pair import AtomicOutputDir, ScenePairError, check_output_dir, default_split, make_transforms, write_pair_json, write_transforms
+from plenoci_ns.data.colmap_utils import CaptureView, write_colmap_capture
+from plenoci_ns.data.scene_pair import AtomicOutputDir, ScenePairError, check_output_dir, write_pair_json
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
 CAPTURES = ("before", "after")
@@ -239,7 +237,9 @@ def register_pair(
         by_name = {rec.images[i].name: rec.images[i] for i in rec.reg_image_ids()}
         with AtomicOutputDir(output_dir, overwrite) as out:
             for cap, fs in files.items():
-                _write_capture(rec, [by_name[f"{cap}/{n}"] for n in report.registered[cap]], {p.name: p for p in fs}, out / cap, split=(cap == "after"))
+                src = {p.name: p for p in fs}
+                views = [CaptureView(by_name[f"{cap}/{n}"], src[n], Path(n).stem) for n in report.registered[cap]]
+                write_colmap_capture(rec, views, out / cap, split=(cap == "after"))
             rec.write(_mkdir(out / "colmap" / "sparse" / "0"))
             report.seconds["write"] = time.time() - t
             report.seconds["total"] = time.time() - t_all
@@ -257,45 +257,3 @@ def register_pair(
 def _mkdir(p: Path) -> Path:
     p.mkdir(parents=True, exist_ok=True)
     return p
-
-
-def _write_capture(rec, images: list, sources: dict[str, Path], cdir: Path, split: bool) -> None:
-    """Undistort and write one capture (images/<stem>.png, transforms.json, sparse_pc.ply)."""
-    import cv2
-
-    und: dict[int, Undistorter] = {}
-    frames = []
-    for im in sorted(images, key=lambda i: i.name):
-        fname = im.name.split("/", 1)[1]
-        src = sources[fname]
-        cam = rec.cameras[im.camera_id]
-        if im.camera_id not in und:
-            und[im.camera_id] = Undistorter(cam)
-        img = cv2.imread(str(src), cv2.IMREAD_COLOR)
-        if img is None:
-            raise ScenePairError(f"{src}: cannot be read")
-        out = und[im.camera_id].image(img, what=str(src))
-        stem = Path(fname).stem
-        (cdir / "images").mkdir(parents=True, exist_ok=True)
-        if not cv2.imwrite(str(cdir / "images" / f"{stem}.png"), out):
-            raise OSError(f"cannot write {cdir / 'images' / f'{stem}.png'}")
-        fr = {"file_path": f"images/{stem}.png", "transform_matrix": c2w_opengl(im), "colmap_im_id": int(im.image_id)}
-        fr.update({k: v for k, v in pinhole_intrinsics(cam).items()})
-        frames.append(fr)
-    # shared intrinsics at the top level when every frame has the same camera
-    keys = ("fl_x", "fl_y", "cx", "cy", "w", "h")
-    shared = len({tuple(f[k] for k in keys) for f in frames}) == 1
-    K = {k: frames[0][k] for k in keys} if shared else {}
-    if shared:
-        for f in frames:
-            for k in keys:
-                f.pop(k)
-    xyz, rgb = points_seen_by(rec, {im.image_id for im in images})
-    write_ply(cdir / "sparse_pc.ply", xyz, rgb)
-    extra = {"ply_file_path": "sparse_pc.ply"}
-    K = dict(K, camera_model="OPENCV", k1=0.0, k2=0.0, p1=0.0, p2=0.0)
-    if split:
-        train, test = default_split([f["file_path"] for f in frames])
-        write_transforms(cdir / "transforms.json", make_transforms(K, frames, train, test, **extra))
-    else:
-        write_transforms(cdir / "transforms.json", make_transforms(K, frames, **extra))
