@@ -145,8 +145,9 @@ def make_texture(name: str, seed: int, size: int = 512) -> np.ndarray:
         img = (base[..., :1] * pal[0] + base[..., 1:2] * pal[1] + base[..., 2:3] * pal[2]) / 1.5
         # medium-scale tiles and blobs
         for _ in range(int(size * size / 1600)):
-            c = rng.random(3).astype(np.float32) * 0.7 + 0.1
-            c = 0.45 * c + 0.55 * c.mean()  # muted, so that objects stand out from the ground
+            # strong luminance contrast (SIFT works on grey levels), muted colour (objects stand out)
+            lum = float(rng.uniform(0.08, 0.92))
+            c = lum + 0.35 * (rng.random(3).astype(np.float32) - 0.5)
             x, y = rng.integers(0, size, 2)
             r = int(rng.integers(size // 160 + 2, size // 45 + 3))
             if rng.random() < 0.5:
@@ -378,7 +379,7 @@ class Orbit:
 
 
 BEFORE_ORBIT = Orbit(phase_deg=0.0, radius=1.35, height=0.90, radius_wobble=0.10, height_wobble=0.30, radius_cycles=3, height_cycles=2)
-AFTER_ORBIT = Orbit(phase_deg=23.0, radius=1.15, height=0.72, radius_wobble=0.12, height_wobble=0.25, radius_cycles=2, height_cycles=3)
+AFTER_ORBIT = Orbit(phase_deg=23.0, radius=1.15, height=0.80, radius_wobble=0.12, height_wobble=0.22, radius_cycles=2, height_cycles=3)
 FOV_X_DEG = 55.0
 
 
