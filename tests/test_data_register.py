@@ -93,3 +93,13 @@ def test_register_validates_before_work(tmp_path):
     (tmp_path / "o").mkdir()
     with pytest.raises(FileExistsError, match="--overwrite"):
         register_pair(tmp_path / "a", tmp_path / "a", tmp_path / "o")
+
+
+def test_camera_mode_from_image_sizes_and_exif():
+    from plenoci_ns.data.register import decide_camera_mode
+
+    a, b = (640, 480, ("Canon", "EOS", "35")), (640, 480, ("Sony", "A7", "24"))
+    assert decide_camera_mode({"before": [a, a], "after": [a]}, "auto") == "single"
+    assert decide_camera_mode({"before": [a, a], "after": [b, b]}, "auto") == "per-capture"
+    assert decide_camera_mode({"before": [a, b], "after": [b]}, "auto") == "per-image"
+    assert decide_camera_mode({"before": [a, b], "after": [b]}, "single") == "single"

@@ -82,12 +82,12 @@ def require_mitsuba():
 
 @dataclass
 class RenderSettings:
-    width: int = 320
-    height: int = 240
-    spp: int = 144  # a square number: the multi-jittered sampler stratifies on a sqrt(spp) x sqrt(spp) grid
-    max_depth: int = 8
-    n_before: int = 48
-    n_after: int = 50
+    width: int = 256
+    height: int = 192
+    spp: int = 64  # a square number: the multi-jittered sampler stratifies on a sqrt(spp) x sqrt(spp) grid
+    max_depth: int = 6
+    n_before: int = 40
+    n_after: int = 40
     ignore_px: int | None = None  # half-width of the boundary ignore band; None: max(1, round(width / 160))
     ignore_threshold: float = 0.05  # sRGB difference (0..1, 3x3 mean) above which an unchanged pixel is ignored
 

@@ -99,6 +99,9 @@ def main(cfg: RegisterConfig):
 
 
 def entrypoint() -> None:
+    import signal
+
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # so that a killed run removes its temporary folders
     main(tyro.cli(RegisterConfig))
 
 
