@@ -205,7 +205,11 @@ def register_pair(
             if image_progress:
                 image_progress(count[0], len(names))
 
-        recs = pycolmap.incremental_mapping(db, img_root, sparse, options=mapper, initial_image_pair_callback=_next, next_image_callback=_next)
+        def _initial() -> None:  # the initial pair registers two images
+            count[0] += 1
+            _next()
+
+        recs = pycolmap.incremental_mapping(db, img_root, sparse, options=mapper, initial_image_pair_callback=_initial, next_image_callback=_next)
         report.seconds["mapping"] = time.time() - t
         report.num_models = len(recs)
         if not recs:
