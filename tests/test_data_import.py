@@ -40,16 +40,17 @@ def _distort(cam, img):
     """The image a distorted camera sees of the pinhole image ``img`` (same fx, fy, cx, cy)."""
     u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
     xy = np.asarray(cam.cam_from_img(np.stack([u.ravel(), v.ravel()], -1)))
-    mx = (xy[:, 0] * PARAMS[0] + PARAMS[2] - 0.5).reshape(H, W).astype(np.float32)
-    my = (xy[:, 1] * PARAMS[1] + PARAMS[3] - 0.5).reshape(H, W).astype(np.float32)
+    p = list(cam.params)
+    mx = (xy[:, 0] * p[0] + p[2] - 0.5).reshape(H, W).astype(np.float32)
+    my = (xy[:, 1] * p[1] + p[3] - 0.5).reshape(H, W).astype(np.float32)
     return cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
 
 
-def build_colmap_scene(images_dir: Path, sparse_dir: Path, names: list[str], text: bool = False):
+def build_colmap_scene(images_dir: Path, sparse_dir: Path, names: list[str], text: bool = False, params=PARAMS):
     """Write images (distorted renderings of known pinhole images) and a COLMAP model over them."""
     rec = pycolmap.Reconstruction()
-    cam = pycolmap.Camera.create_from_model_name(1, "OPENCV", PARAMS[0], W, H)
-    cam.params = PARAMS
+    cam = pycolmap.Camera.create_from_model_name(1, "OPENCV", params[0], W, H)
+    cam.params = params
     rec.add_camera_with_trivial_rig(cam)
     pts = np.random.default_rng(0).uniform(-0.3, 0.3, (12, 3))
     truth = {}
@@ -133,6 +134,29 @@ def test_paslcd_import(paslcd, tmp_path):
     # sparse points per capture: points seen by at least one image of that capture
     assert 0 < len(read_ply_xyz(out / "before" / "sparse_pc.ply")) <= len(pts)
     assert b["ply_file_path"] == "sparse_pc.ply"
+    assert "mask_path" not in b["frames"][0]  # barrel distortion: the pinhole image is fully covered
+
+
+def test_pincushion_undistortion_writes_training_masks(tmp_path):
+    """Where the undistorted pinhole image sees outside the source image, nerfstudio masks (mask_path) say so and
+    ground-truth masks are 255 (ignore) there."""
+    inst = tmp_path / "Pots" / "Instance_1"
+    names = [f"p_{i}.png" for i in range(3)] + [f"p_test_{i}.png" for i in range(5)]
+    build_colmap_scene(inst / "images", inst / "sparse" / "0", names, params=[52.0, 50.0, 31.0, 25.0, 0.25, 0.05, 0.0, 0.0])
+    (inst / "gt_mask").mkdir()
+    for n in names[3:]:
+        cv2.imwrite(str(inst / "gt_mask" / (Path(n).stem + ".png")), np.zeros((H, W), np.uint8))
+    out = import_paslcd(inst, tmp_path / "pair")
+    a = load_transforms(out / "after")
+    for fr in a["frames"]:
+        valid = cv2.imread(str(out / "after" / fr["mask_path"]), cv2.IMREAD_UNCHANGED)
+        assert valid[H // 2, W // 2] == 255 and valid[0, 0] == 0 and 0.02 < (valid == 0).mean() < 0.5
+        img = cv2.imread(str(out / "after" / fr["file_path"]))
+        far = cv2.erode((valid == 0).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0  # bilinear blends 1 px
+        assert far.any() and (img[far] == 0).all() and img[valid == 255].mean() > 30
+        if "change_mask_path" in fr:
+            gt = read_change_mask(out / "after" / fr["change_mask_path"])
+            assert (gt[valid == 0] == 255).all() and (gt[valid == 255] == 0).all()
 
 
 def test_paslcd_errors(paslcd, tmp_path):

@@ -56,6 +56,7 @@ class Undistorter:
             raise ValueError(f"camera model {self.model} is not a perspective model; only perspective cameras can be undistorted to a pinhole")
         if self.identity:
             self.map_x = self.map_y = None
+            self.valid = None
             return
         w, h = self.K["w"], self.K["h"]
         u, v = np.meshgrid(np.arange(w, dtype=np.float64) + 0.5, np.arange(h, dtype=np.float64) + 0.5)
@@ -67,6 +68,9 @@ class Undistorter:
         uv[bad] = -1e6
         self.map_x = (uv[:, 0] - 0.5).reshape(h, w).astype(np.float32)
         self.map_y = (uv[:, 1] - 0.5).reshape(h, w).astype(np.float32)
+        inside = (self.map_x >= 0) & (self.map_x <= w - 1) & (self.map_y >= 0) & (self.map_y <= h - 1)
+        #: pixels of the pinhole image that see the source image (None: all of them)
+        self.valid = None if inside.all() else inside
 
     def _check(self, a: np.ndarray, what: str) -> None:
         if a.shape[0] != self.K["h"] or a.shape[1] != self.K["w"]:
@@ -86,7 +90,10 @@ class Undistorter:
         self._check(m, what)
         if self.identity:
             return m
-        return cv2.remap(m, self.map_x, self.map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=fill)
+        out = cv2.remap(m, self.map_x, self.map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=fill)
+        if self.valid is not None:
+            out[~self.valid] = fill  # the same footprint as the training masks
+        return out
 
 
 def write_ply(path: str | Path, xyz: np.ndarray, rgb: np.ndarray) -> None:
@@ -193,8 +200,9 @@ def binary_change_mask(path: Path, size: tuple[int, int]) -> tuple[np.ndarray, b
 
 def write_colmap_capture(rec, views: list[CaptureView], cdir: Path, split: bool) -> dict:
     """Undistort and write one capture: images/<stem>.png, transforms.json (camera-to-world, OpenGL axes, the
-    model's world frame), sparse_pc.ply (points seen by this capture, as ``ply_file_path``) and change/<stem>.png
-    for views with a ground-truth mask. ``split``: write the every-5th train/test split (after/).
+    model's world frame), sparse_pc.ply (points seen by this capture, as ``ply_file_path``), change/<stem>.png
+    for views with a ground-truth mask, and masks/<stem>.png (nerfstudio ``mask_path``: 255 observed, 0 outside
+    the source image) when undistortion leaves pixels that the source image does not cover. ``split``: write the every-5th train/test split (after/).
     Returns {"masks_resized": [...]}."""
     import cv2
 
@@ -218,6 +226,7 @@ def write_colmap_capture(rec, views: list[CaptureView], cdir: Path, split: bool)
             raise OSError(f"cannot write {cdir / 'images' / f'{v.stem}.png'}")
         fr = {"file_path": f"images/{v.stem}.png", "transform_matrix": c2w_opengl(im), "colmap_im_id": int(im.image_id)}
         fr.update(pinhole_intrinsics(cam))
+        fr["_valid"] = und[im.camera_id].valid
         if v.gt_mask is not None:
             m, rs = binary_change_mask(v.gt_mask, (int(cam.width), int(cam.height)))
             if rs:
@@ -225,6 +234,18 @@ def write_colmap_capture(rec, views: list[CaptureView], cdir: Path, split: bool)
             write_change_mask(cdir / "change" / f"{v.stem}.png", und[im.camera_id].mask(m, fill=255, what=str(v.gt_mask)))
             fr["change_mask_path"] = f"change/{v.stem}.png"
         frames.append(fr)
+    # pixels that leave the source image after undistortion: nerfstudio training masks (0 = not observed); nerfstudio
+    # wants mask_path on every frame or on none
+    if any(f["_valid"] is not None for f in frames):
+        for f in frames:
+            valid = f["_valid"] if f["_valid"] is not None else np.ones((f["h"], f["w"]), bool)
+            stem = Path(f["file_path"]).stem
+            (cdir / "masks").mkdir(parents=True, exist_ok=True)
+            if not cv2.imwrite(str(cdir / "masks" / f"{stem}.png"), valid.astype(np.uint8) * 255):
+                raise OSError(f"cannot write {cdir / 'masks' / f'{stem}.png'}")
+            f["mask_path"] = f"masks/{stem}.png"
+    for f in frames:
+        f.pop("_valid")
     keys = ("fl_x", "fl_y", "cx", "cy", "w", "h")
     shared = len({tuple(f[k] for k in keys) for f in frames}) == 1
     K = {k: frames[0][k] for k in keys} if shared else {}
