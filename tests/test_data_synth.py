@@ -166,13 +166,19 @@ def test_cli_end_to_end_and_refuses_to_overwrite(tmp_path, capsys):
     from plenoci_ns.scripts.synth import SynthConfig, main
 
     args = ["--output-dir", str(tmp_path), "--pairs", "nochange", "--small", "--width", "32", "--height", "24",
-            "--spp", "4", "--n-before", "3", "--n-after", "5"]
+            "--spp", "4", "--n-before", "3", "--n-after", "5", "--points", "500"]
     cfg = tyro.cli(SynthConfig, args=args)
     assert cfg.settings().max_depth == 6 and cfg.settings().spp == 4
     main(cfg)
     pair = ScenePair(tmp_path / "nochange")
     pair.validate()
     assert not read_change_mask(pair.change_mask_path("frame_0004")).any()  # no change: all-zero ground truth
+    from plenoci_ns.data.colmap_utils import read_ply_xyz
+
+    for cap in ("before", "after"):  # points back-projected from depth lie on the scene (the ground is z = 0)
+        xyz = read_ply_xyz(tmp_path / "nochange" / cap / load_transforms(tmp_path / "nochange" / cap)["ply_file_path"])
+        assert len(xyz) == 500 and np.abs(xyz[:, :2]).max() <= S.GROUND_HALF_SIZE + 1e-3
+        assert (xyz[:, 2] > -1e-3).all() and (np.abs(xyz[:, 2]) < 2e-3).mean() > 0.5
     before = (tmp_path / "nochange" / "pair.json").read_text()
     with pytest.raises(SystemExit, match="--overwrite"):
         main(tyro.cli(SynthConfig, args=args))

@@ -90,6 +90,7 @@ class RenderSettings:
     n_after: int = 40
     ignore_px: int | None = None  # half-width of the boundary ignore band; None: max(1, round(width / 160))
     ignore_threshold: float = 0.05  # sRGB difference (0..1, 3x3 mean) above which an unchanged pixel is ignored
+    points: int = 0  # >0: write sparse_pc.ply (ply_file_path) per capture, back-projected from train-view depth
 
     @staticmethod
     def small() -> "RenderSettings":
@@ -334,6 +335,16 @@ def overlay(rgb8: np.ndarray, mask: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------------------
 
 
+def _backproject(renderer: "SceneRenderer", c2w: np.ndarray, z: np.ndarray, rgb8: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World points and colours of the pixels with a surface (pixel centres, z-depth)."""
+    o, d = renderer.rays(c2w)
+    fwd = -np.asarray(c2w)[:3, 2]
+    zz = z.reshape(-1)
+    hit = zz > 0
+    t = zz[hit] / (d[hit] @ fwd)
+    return (o[hit] + t[:, None] * d[hit]).astype(np.float32), rgb8.reshape(-1, 3)[hit]
+
+
 def _view_seed(pair_seed: int, pair_name: str, capture: int, i: int) -> int:
     return (pair_seed * 1_000_003 + S.PAIR_NAMES.index(pair_name) * 10_007 + capture * 100_003 + i * 7 + 1) % (2**31)
 
@@ -391,6 +402,7 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
     change_stats: dict[str, dict] = {}
     preview = None
     t_render = {"before": 0.0, "after": 0.0, "gt": 0.0}
+    cloud: dict[str, list] = {"before": [], "after": []}
     for ci, (cap, renderer) in enumerate((("before", rb), ("after", ra))):
         cdir = out / cap
         for i, (stem, c2w) in enumerate(zip(stems[cap], poses[cap])):
@@ -405,6 +417,8 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
             _write_rgb(cdir / "images" / f"{stem}.png", rgb8)
             _write_u16(cdir / "depth" / f"{stem}.png", _depth_mm(z))
             _write_u8(cdir / "instance" / f"{stem}.png", inst.astype(np.uint8))
+            if settings.points > 0 and not (cap == "after" and stem in test_stems):
+                cloud[cap].append(_backproject(renderer, c2w, z, rgb8))
             fr = {"file_path": f"images/{stem}.png", "transform_matrix": c2w, "depth_file_path": f"depth/{stem}.png", "instance_path": f"instance/{stem}.png"}
             tick(1)
             if cap == "after" and stem in test_stems:
@@ -439,9 +453,20 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
             raise RuntimeError(f"{spec.name}: changed object '{c.object}' is not visible in any test view of after/; use more after views")
 
     K = dict(S.intrinsics(settings.width, settings.height), camera_model="OPENCV", k1=0.0, k2=0.0, p1=0.0, p2=0.0)
-    write_transforms(out / "before" / "transforms.json", make_transforms(K, frames["before"]))
+    extra: dict = {}
+    if settings.points > 0:
+        from plenoci_ns.data.colmap_utils import write_ply
+
+        rng = np.random.default_rng(spec.seed * 31 + 3)
+        for cap in ("before", "after"):
+            xyz = np.concatenate([c[0] for c in cloud[cap]])
+            rgb = np.concatenate([c[1] for c in cloud[cap]])
+            keep = rng.choice(len(xyz), size=min(settings.points, len(xyz)), replace=False)
+            write_ply(out / cap / "sparse_pc.ply", xyz[keep], rgb[keep])
+        extra = {"ply_file_path": "sparse_pc.ply"}
+    write_transforms(out / "before" / "transforms.json", make_transforms(K, frames["before"], **extra))
     train_after = [f["file_path"] for f in frames["after"] if Path(f["file_path"]).stem not in test_stems]
-    write_transforms(out / "after" / "transforms.json", make_transforms(K, frames["after"], train_after, sorted(test_paths)))
+    write_transforms(out / "after" / "transforms.json", make_transforms(K, frames["after"], train_after, sorted(test_paths), **extra))
 
     # preview: before scene from the chosen after test view | after | after with the mask overlaid
     assert preview is not None
@@ -472,6 +497,8 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
             "scene_extent_m": round(float(2 * np.linalg.norm(all_pos[:, :2], axis=1).max()), 4),
             "camera_convention": "transform_matrix is camera-to-world, OpenGL (camera looks along -Z, +Y up)",
         },
+        "points": (f"sparse_pc.ply per capture: {settings.points} points back-projected from the depth of train views "
+                   "(ground-truth geometry, a stand-in for SfM points)") if settings.points else "none",
         "depth": {"unit": "millimetre (uint16 PNG)", "kind": "z-depth along the camera's viewing axis at pixel centres", "zero": "no surface (environment)"},
         "instance": {"format": "uint8 PNG, ids of 'instances', sampled at pixel centres"},
         "ground_truth": {

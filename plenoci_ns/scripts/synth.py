@@ -49,6 +49,10 @@ class SynthConfig:
     ignore_threshold: float = 0.05
     """sRGB difference (0-1, 3x3 mean, max over channels) between the after render and the before scene rendered
     from the same view above which unchanged pixels are ignored (shadows and reflections of changed objects)."""
+    points: int = 0
+    """If > 0, write before/ and after/sparse_pc.ply (nerfstudio's ply_file_path) with this many coloured points
+    back-projected from the depth of the train views: ground-truth geometry standing in for SfM points, e.g. to
+    initialise Gaussians. Off by default (stock nerfstudio loads PLY files through Open3D, see docs/data.md)."""
     seed: int = 0
     """Seed of layouts, textures, trajectories and render noise (same seed, same output up to Mitsuba's ~1/255
     non-determinism)."""
@@ -59,6 +63,7 @@ class SynthConfig:
         from plenoci_ns.data.synth import RenderSettings
 
         st = RenderSettings.small() if self.small else RenderSettings()
+        st.points = self.points
         for k in ("width", "height", "spp", "max_depth", "n_before", "n_after", "ignore_px"):
             v = getattr(self, k)
             if v is not None:
