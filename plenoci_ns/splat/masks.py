@@ -53,6 +53,8 @@ class InstanceMaskConfig:
     """For sam/auto: local directory of a transformers SAM checkpoint (config.json + weights)."""
     sam_model_id: str = "facebook/sam-vit-base"
     """For sam/auto without sam_model: model id looked up in the Hugging Face cache only (never downloaded)."""
+    sam_points_per_side: int = 32
+    """SAM: prompt grid of points_per_side x points_per_side points over the image."""
     sam_points_per_batch: int = 64
     """SAM: prompt points per forward pass."""
     sam_pred_iou_thresh: float = 0.88
@@ -240,6 +242,7 @@ class SamSegmenter:
 
         img = image if image.dtype == np.uint8 else (np.clip(image, 0, 1) * 255).astype(np.uint8)
         out = self.pipe(Image.fromarray(img[..., :3]), points_per_batch=self.cfg.sam_points_per_batch,
+                        points_per_crop=self.cfg.sam_points_per_side,
                         pred_iou_thresh=self.cfg.sam_pred_iou_thresh,
                         stability_score_thresh=self.cfg.sam_stability_score_thresh,
                         crops_n_layers=self.cfg.sam_crops_n_layers)

@@ -137,6 +137,29 @@ def _write_ply(path: Path, xyz: np.ndarray, rgb: np.ndarray) -> None:
 
 
 @torch.no_grad()
+def _render_gsplat(scene: BoxScene, cam, device: str):
+    """GT view with gsplat 3DGUT (CUDA): rgb uint8 and instance map (id + 1; 0 = uncovered) by one-hot argmax."""
+    from gsplat.rendering import rasterization
+
+    p = {k: v.to(device) for k, v in scene.params.items()}
+    cam = cam.to(device=device)
+    common = dict(means=p["means"], quats=p["quats"], scales=torch.exp(p["scales"]),
+                  opacities=torch.sigmoid(p["opacities"]).squeeze(-1), viewmats=cam.viewmat()[None].float(),
+                  Ks=cam.K()[None].float(), width=cam.width, height=cam.height, packed=False, with_ut=True,
+                  with_eval3d=True)
+    sh = torch.cat([p["features_dc"][:, None], p["features_rest"]], 1)
+    deg = int(math.isqrt(sh.shape[1])) - 1
+    img, alpha, _ = rasterization(colors=sh, sh_degree=deg, **common)
+    k = int(scene.instance.max()) + 1
+    onehot = torch.nn.functional.one_hot(scene.instance.to(device), k + (-k) % 3).float()
+    occ, _, _ = rasterization(colors=onehot, sh_degree=None, channel_chunk=3, **common)
+    inst = torch.where(alpha[0, ..., 0] > 0.5, occ[0, ..., :k].argmax(-1) + 1, torch.zeros_like(alpha[0, ..., 0],
+                                                                                             dtype=torch.long))
+    rgb = (img[0].clamp(0, 1).cpu().numpy() * 255 + 0.5).astype(np.uint8)
+    return rgb, inst.cpu().numpy()
+
+
+@torch.no_grad()
 def write_box_capture(out: Path, *, n_views: int = 20, width: int = 64, height: int = 48, seed: int = 0,
                       point_fraction: float = 0.8, point_noise: float = 0.02, plane_cells: int = 18,
                       box_cells: int = 5, device: str = "cpu") -> Dict[str, object]:
@@ -153,10 +176,13 @@ def write_box_capture(out: Path, *, n_views: int = 20, width: int = 64, height: 
     cams = ring_cameras(n_views, width, height, jitter_seed=seed)
     frames = []
     for i, cam in enumerate(cams):
-        r = render(g, cam.to(device=device), backend="torch" if device == "cpu" else "auto")
-        rgb = (r["rgb"].clamp(0, 1).cpu().numpy() * 255 + 0.5).astype(np.uint8)
-        dom = r["dominant_id"].cpu()
-        inst = torch.where(dom >= 0, scene.instance[dom.clamp(min=0)] + 1, torch.zeros_like(dom)).numpy()
+        if str(device).startswith("cuda"):
+            rgb, inst = _render_gsplat(scene, cam, device)
+        else:
+            r = render(g, cam.to(device=device), backend="torch")
+            rgb = (r["rgb"].clamp(0, 1).cpu().numpy() * 255 + 0.5).astype(np.uint8)
+            dom = r["dominant_id"].cpu()
+            inst = torch.where(dom >= 0, scene.instance[dom.clamp(min=0)] + 1, torch.zeros_like(dom)).numpy()
         name = f"{i:04d}.png"
         cv2.imwrite(str(out / "images" / name), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
         cv2.imwrite(str(out / "instances" / name), inst.astype(np.uint8))

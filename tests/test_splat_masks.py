@@ -1,0 +1,163 @@
+"""Instance mask sources: classical, folder (oracle flag), SAM plumbing (random tiny SAM), auto, cache."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from plenoci_ns.splat.masks import (
+    InstanceMaskConfig,
+    MaskSourceError,
+    compute_masks,
+    masks_to_ids,
+    relabel,
+    segment_classical,
+)
+
+
+def _image(h=60, w=80):
+    img = np.full((h, w, 3), 200, np.uint8)
+    img[10:30, 10:35] = (220, 30, 30)
+    img[35:55, 45:75] = (30, 60, 220)
+    return img
+
+
+def _write_images(d: Path, n=3):
+    (d / "images").mkdir(parents=True)
+    paths = []
+    for i in range(n):
+        p = d / "images" / f"{i:04d}.png"
+        cv2.imwrite(str(p), cv2.cvtColor(np.roll(_image(), 3 * i, axis=1), cv2.COLOR_RGB2BGR))
+        paths.append(p)
+    return paths
+
+
+def _loader(paths):
+    return lambda i: cv2.cvtColor(cv2.imread(str(paths[i])), cv2.COLOR_BGR2RGB)
+
+
+def test_classical_separates_objects_and_is_deterministic():
+    img = _image()
+    cfg = InstanceMaskConfig(source="classical")
+    a = relabel(segment_classical(img, None, cfg))
+    b = relabel(segment_classical(img, None, cfg))
+    assert np.array_equal(a, b)
+    red, blue, bg = a[20, 20], a[45, 60], a[5, 70]
+    assert len({red, blue, bg}) == 3
+    assert (a[12:28, 12:33] == red).mean() > 0.95 and (a[37:53, 47:73] == blue).mean() > 0.95
+
+
+def test_classical_uses_depth_when_present():
+    img = np.full((40, 40, 3), 128, np.uint8)  # no colour edge at all
+    depth = np.full((40, 40), 1000, np.uint16)
+    depth[:, 20:] = 3000  # a depth step
+    cfg = InstanceMaskConfig(source="classical", classical_depth_weight=1.0)
+    no_d = relabel(segment_classical(img, None, cfg))
+    with_d = relabel(segment_classical(img, depth, cfg))
+    assert np.unique(no_d).size == 1 and with_d[20, 5] != with_d[20, 35]
+
+
+def test_relabel_and_paint_order():
+    ids = np.array([[5, 5, 9], [9, 9, 7]])
+    assert relabel(ids, ignore_value=7).tolist() == [[0, 0, 1], [1, 1, -1]]
+    big = np.zeros((4, 4), bool); big[:, :] = True
+    small = np.zeros((4, 4), bool); small[1, 1] = True
+    out = masks_to_ids([small, big], (4, 4))
+    assert out[1, 1] != out[0, 0] and (out >= 0).all()  # the small mask stays on top of the large one
+
+
+def test_cache_is_reused_and_keyed_by_settings(tmp_path):
+    paths = _write_images(tmp_path)
+    logs = []
+    cfg = InstanceMaskConfig(source="classical")
+    a = compute_masks(cfg, tmp_path, paths, _loader(paths), log=logs.append)
+    assert a.source == "classical" and not a.oracle and Path(a.cache).is_dir()
+    assert any("0 cached + 3 computed" in s for s in logs)
+    logs.clear()
+    b = compute_masks(cfg, tmp_path, paths, _loader(paths), log=logs.append)
+    assert any("3 cached + 0 computed" in s for s in logs)
+    assert all(np.array_equal(x, y) for x, y in zip(a.masks, b.masks))
+    c = compute_masks(InstanceMaskConfig(source="classical", classical_scale=500.0), tmp_path, paths,
+                      _loader(paths), log=logs.append)
+    assert c.cache != a.cache
+
+
+def test_folder_masks_and_oracle_flag(tmp_path):
+    paths = _write_images(tmp_path)
+    (tmp_path / "instances").mkdir()
+    inst = []
+    for p in paths:
+        m = np.zeros((60, 80), np.uint8); m[10:30, 10:35] = 1; m[35:55, 45:75] = 2
+        q = tmp_path / "instances" / p.name
+        cv2.imwrite(str(q), m)
+        inst.append(q)
+    logs = []
+    gt = compute_masks(InstanceMaskConfig(source="folder", folder_ignore_value=0), tmp_path, paths,
+                       _loader(paths), instance_paths=inst, log=logs.append)
+    assert gt.oracle and any("ORACLE" in s for s in logs) and gt.metadata()["oracle"] is True
+    assert set(np.unique(gt.masks[0])) == {-1, 0, 1}
+    own = tmp_path / "mymasks"
+    own.mkdir()
+    for p in paths:
+        cv2.imwrite(str(own / p.name), np.full((60, 80), 3, np.uint8))
+    mine = compute_masks(InstanceMaskConfig(source="folder", folder=Path("mymasks")), tmp_path, paths,
+                         _loader(paths), instance_paths=inst, log=logs.append)
+    assert not mine.oracle and set(np.unique(mine.masks[0])) == {0}
+    with pytest.raises(MaskSourceError, match="instance_path"):
+        compute_masks(InstanceMaskConfig(source="folder"), tmp_path, paths, _loader(paths),
+                      instance_paths=[None] * 3, log=logs.append)
+    (own / paths[1].name).unlink()
+    with pytest.raises(MaskSourceError, match="0001.png"):
+        compute_masks(InstanceMaskConfig(source="folder", folder=own), tmp_path, paths, _loader(paths), log=print)
+
+
+def test_auto_without_weights_says_classical(tmp_path, monkeypatch):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    paths = _write_images(tmp_path)
+    logs = []
+    ms = compute_masks(InstanceMaskConfig(source="auto", sam_model_id="nobody/no-such-sam"), tmp_path, paths,
+                       _loader(paths), log=logs.append)
+    assert ms.source == "classical" and ms.reason.startswith("auto -> classical")
+    assert any("auto -> classical" in s for s in logs)
+    with pytest.raises(MaskSourceError, match="sam-model"):
+        compute_masks(InstanceMaskConfig(source="sam", sam_model=tmp_path / "empty"), tmp_path, paths,
+                      _loader(paths), log=logs.append)
+
+
+def _tiny_sam():
+    transformers = pytest.importorskip("transformers")
+    import torch
+
+    from transformers import SamConfig, SamModel
+
+    vision = dict(hidden_size=32, num_hidden_layers=2, num_attention_heads=2, mlp_dim=64, output_channels=32,
+                  image_size=256, patch_size=16, window_size=4, global_attn_indexes=[1], num_pos_feats=16)
+    cfg = SamConfig(vision_config=vision,
+                    prompt_encoder_config=dict(hidden_size=32, image_size=256, patch_size=16, mask_input_channels=8),
+                    mask_decoder_config=dict(hidden_size=32, mlp_dim=64, num_hidden_layers=2, num_attention_heads=2,
+                                             iou_head_hidden_dim=32))
+    torch.manual_seed(0)
+    return SamModel(cfg).eval()
+
+
+def test_sam_plumbing_with_random_tiny_model(tmp_path):
+    """The real automatic-mask-generation code path on a randomly initialised small SAM (no weights exist here):
+    it runs, yields an id map of the image's size, is cached and recorded as source=sam."""
+    from transformers import SamImageProcessor, SamProcessor
+
+    model = _tiny_sam()
+    proc = SamProcessor(image_processor=SamImageProcessor(size={"longest_edge": 256}, pad_size={"height": 256,
+                                                                                                "width": 256}))
+    paths = _write_images(tmp_path, n=1)
+    cfg = InstanceMaskConfig(source="sam", sam_points_per_side=4, sam_points_per_batch=16, sam_pred_iou_thresh=0.0,
+                             sam_stability_score_thresh=0.0, sam_device="cpu", min_mask_fraction=0.0)
+    logs = []
+    ms = compute_masks(cfg, tmp_path, paths, _loader(paths), log=logs.append, sam_model=model, sam_processor=proc)
+    assert ms.source == "sam" and not ms.oracle
+    m = ms.masks[0]
+    assert m.shape == (60, 80) and m.dtype == np.int64 and m.min() >= -1
+    assert (Path(ms.cache) / "0000.png").is_file()
