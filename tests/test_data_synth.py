@@ -117,7 +117,7 @@ def test_ground_truth_semantics(mixed_pair):
     root, info = mixed_pair
     pair = ScenePair(root)
     ids = {c["object"]: c["instance_id"] for c in info["changes"]}
-    saw_geo = saw_app = saw_former_place = False
+    saw_geo = saw_app = saw_former_place = saw_indirect = False
     for stem in pair.eval_stems():
         m = read_change_mask(pair.change_mask_path(stem))
         inst = cv2.imread(str(root / "after" / "instance" / f"{stem}.png"), cv2.IMREAD_UNCHANGED)
@@ -133,7 +133,9 @@ def test_ground_truth_semantics(mixed_pair):
             grown = cv2.dilate((m == c).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
             assert not (grown & (m == 0)).any()
         assert (m == IGNORE).any()
-    assert saw_geo and saw_app and saw_former_place
+        near = cv2.dilate(np.isin(m, (GEOMETRIC, APPEARANCE)).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        saw_indirect |= bool(((m == IGNORE) & ~near).sum() > 5)  # shadows / reflections of changed objects
+    assert saw_geo and saw_app and saw_former_place and saw_indirect
 
 
 def test_unchanged_pairs_have_no_labelled_change():
@@ -186,3 +188,25 @@ def test_cli_end_to_end_and_refuses_to_overwrite(tmp_path, capsys):
     with pytest.raises(SystemExit, match="square"):
         main(tyro.cli(SynthConfig, args=args + ["--spp", "5", "--overwrite"]))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["nochange"]  # no temp folders left behind
+
+
+def test_change_mask_rules_on_hand_made_maps():
+    """Exact semantics of the class mask on hand-made instance maps and renders."""
+    h, w = 20, 30
+    after, before = np.ones((h, w), np.int16), np.ones((h, w), np.int16)  # ground everywhere
+    after[2:8, 2:8] = 5  # object 5 moved from (12:18, 2:8) to (2:8, 2:8)
+    before[12:18, 2:8] = 5
+    after[2:8, 20:26] = before[2:8, 20:26] = 6  # object 6 recoloured in place
+    after[12:16, 20:26] = before[12:16, 20:26] = 7  # object 7 unchanged
+    changes = [S.Change("a", 5, "geometric", "move"), S.Change("b", 6, "appearance", "recolor")]
+    rgb_a, rgb_b = np.full((h, w, 3), 0.3, np.float32), np.full((h, w, 3), 0.3, np.float32)
+    rgb_a[17:20, 14:18] = 0.05  # a shadow of the moved object on the unchanged ground, far from the change
+    m = synth.change_mask(after, before, changes, rgb_a, rgb_b, band=1, threshold=0.05)
+    assert (m[3:7, 3:7] == GEOMETRIC).all() and (m[13:17, 3:7] == GEOMETRIC).all()  # new place and former place
+    assert (m[3:7, 21:25] == APPEARANCE).all()
+    assert (m[12:16, 21:25] == 0).all() and m[10, 14] == 0
+    assert (m[1, 2:8] == IGNORE).all() and (m[2, 2:8] == IGNORE).all() and m[0, 4] == 0  # 1 px each side
+    assert (m[18:20, 15:17] == IGNORE).all()  # the shadow
+    assert set(np.unique(m)) == {0, GEOMETRIC, APPEARANCE, IGNORE}
+    m0 = synth.change_mask(after, after, [], rgb_a, rgb_a, band=1, threshold=0.05)
+    assert not m0.any()
