@@ -12,12 +12,7 @@ from plenoci_ns.data.colmap_utils import pose_errors
 from plenoci_ns.data.scene_pair import AtomicOutputDir, ScenePair, load_transforms, split_of
 
 pycolmap = pytest.importorskip("pycolmap")
-synth = pytest.importorskip("plenoci_ns.data.synth")
-try:
-    synth.require_mitsuba()
-except synth.MitsubaUnavailable as e:
-    pytest.skip(f"Mitsuba unavailable: {e}", allow_module_level=True)
-
+from plenoci_ns.data import synth  # noqa: E402
 from plenoci_ns.data.register import RegisterOptions, RegistrationError, register_pair  # noqa: E402
 
 # 96x72 is too small for SIFT: a 256x192 variant of a textured pair, 20 + 20 views
@@ -26,6 +21,10 @@ SETTINGS = dict(width=256, height=192, spp=36, max_depth=4, n_before=20, n_after
 
 @pytest.fixture(scope="module")
 def gt_pair(tmp_path_factory):
+    try:
+        synth.require_mitsuba()
+    except synth.MitsubaUnavailable as e:  # optional extra: pip install -e .[synth] and apt-get install libllvm19
+        pytest.skip(f"Mitsuba unavailable: {e}")
     root = tmp_path_factory.mktemp("reg")
     with AtomicOutputDir(root / "gt") as tmp:
         synth.generate_pair(S.make_pair("geometric_move", 0), synth.RenderSettings(**SETTINGS), tmp)
