@@ -166,8 +166,8 @@ def plenoci(gaussians: Gaussians, camera: Camera, config: Optional[PlenoCIConfig
     """PlenoCI of one view.
 
     Returns ``eigenvalues [H,W,5]`` (descending), ``lambda2 [H,W]``, ``edges [H,W]`` bool (Canny on the render),
-    ``mask [H,W]`` bool (lambda2 >= tau2 AND edges), ``e [H,W]`` (soft score), ``rgb [H,W,3]`` and ``depth
-    [H,W,1]`` of the centre view, ``median_depth`` (0-dim); with ``return_renders`` also ``dL [K,H,W,3,5]``.
+    ``mask [H,W]`` bool (lambda2 >= tau2 AND edges), ``e [H,W]`` (soft score), ``rgb [H,W,3]``, ``depth
+    [H,W,1]``, ``alpha [H,W,1]`` and ``dominant_id [H,W]`` of the centre view, ``median_depth`` (0-dim); with ``return_renders`` also ``dL [K,H,W,3,5]``.
     """
     cfg = config or default_config()
     if cfg.array_size < 1 or cfg.array_size % 2 == 0:
@@ -201,6 +201,7 @@ def plenoci(gaussians: Gaussians, camera: Camera, config: Optional[PlenoCIConfig
         "e": torch.sigmoid((lam2 - cfg.tau2) / cfg.temperature),
         "rgb": centre["rgb"],
         "depth": centre["depth"],
+        "alpha": centre["alpha"],
         "dominant_id": centre["dominant_id"],
         "median_depth": torch.tensor(D),
     }

@@ -1,0 +1,106 @@
+"""Change detection and classification between two instance-aware 3DGS models (paper sec. 4).
+
+``diff_models`` is the algorithm on in-memory models and cameras (sample views for evidence, evaluation views
+for masks); ``plenoci_ns.change.run`` wraps it for checkpoints and writes the outputs of ``ns-plenoci-diff``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import torch
+from torch import Tensor
+
+from ..plenoptic import PlenoCIConfig, default_config
+from ..render import Camera, Gaussians
+from .evidence import Evidence, EvidenceConfig, gather_evidence
+from .gating import InstanceDecision, Thresholds, gate_model, indicators
+from .masks import render_change_masks
+
+DEFAULT_THRESHOLDS_PATH = Path(__file__).resolve().parents[2] / "configs" / "change.yaml"
+
+
+def load_threshold_preset(path: Path = DEFAULT_THRESHOLDS_PATH) -> Thresholds:
+    """The global threshold preset (one for every scene)."""
+    import yaml
+
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: threshold preset not found")
+    data = (yaml.safe_load(path.read_text()) or {}).get("thresholds", {})
+    known = set(Thresholds.__dataclass_fields__)
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"{path}: unknown threshold keys {unknown}; valid: {sorted(known)}")
+    return Thresholds(**data)
+
+
+def farthest_point_sampling(points: Tensor, k: int, start: int = 0) -> List[int]:
+    """Indices of ``k`` points chosen greedily farthest from those already chosen (first: ``start``)."""
+    n = points.shape[0]
+    if k >= n:
+        return list(range(n))
+    chosen = [start]
+    d = (points - points[start]).norm(dim=-1)
+    for _ in range(k - 1):
+        i = int(torch.argmax(d))
+        chosen.append(i)
+        d = torch.minimum(d, (points - points[i]).norm(dim=-1))
+    return sorted(chosen)
+
+
+@dataclass
+class DiffResult:
+    evidence: Evidence
+    thresholds: Thresholds
+    changed: Tuple[Tensor, Tensor]  # per model [N_t] bool
+    geometric: Tuple[Tensor, Tensor]
+    decisions: List[InstanceDecision]
+    masks: Dict[str, Dict[str, Tensor]] = field(default_factory=dict)  # eval view name -> masks
+    seconds: Dict[str, float] = field(default_factory=dict)
+
+
+def gate(g0: Gaussians, g1: Gaussians, evidence: Evidence, th: Thresholds):
+    """Instance gating of both models (cheap: reuse ``evidence`` for threshold searches)."""
+    out_c, out_g, dec = [], [], []
+    for t, (g, ev) in enumerate(zip((g0, g1), evidence.models)):
+        if g.instance_ids is None:
+            raise ValueError(f"model {'before' if t == 0 else 'after'} has no instance ids: train it with "
+                             "`ns-train plenoci-splat` (instance features are clustered into ids after training)")
+        c, geo, d = gate_model(ev, g.instance_ids, g.opacity(), th, t)
+        out_c.append(c)
+        out_g.append(geo)
+        dec.extend(d)
+    return (out_c[0], out_c[1]), (out_g[0], out_g[1]), dec
+
+
+def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eval_cams: Dict[str, Camera],
+                extractor, thresholds: Optional[Thresholds] = None, evidence_cfg: Optional[EvidenceConfig] = None,
+                plenoci_cfg: Optional[PlenoCIConfig] = None, backend: str = "auto",
+                progress: Optional[Callable[[str, int, int], None]] = None) -> DiffResult:
+    """Detect and classify changes between ``g0`` (before) and ``g1`` (after), both in one world frame.
+
+    ``sample_cams`` are the views where evidence is gathered (the paper: 20 after-capture training views by
+    farthest point sampling), ``eval_cams`` the views where masks are rendered (name -> camera).
+    """
+    th = thresholds or load_threshold_preset()
+    pcfg = plenoci_cfg or default_config()
+    t0 = time.time()
+    ev = gather_evidence(g0, g1, sample_cams, extractor, evidence_cfg, pcfg,
+                         progress=None if progress is None else (lambda i, n: progress("evidence", i, n)))
+    t1 = time.time()
+    changed, geometric, decisions = gate(g0, g1, ev, th)
+    t2 = time.time()
+    ind = [indicators(c, g) for c, g in zip(changed, geometric)]
+    masks = {}
+    for i, (name, cam) in enumerate(eval_cams.items()):
+        masks[name] = render_change_masks(g0, ind[0].to(g0.device), g1, ind[1].to(g1.device), cam, th.tau_mask,
+                                          backend=backend)
+        if progress is not None:
+            progress("masks", i + 1, len(eval_cams))
+    t3 = time.time()
+    seconds = dict(ev.seconds)
+    seconds.update({"evidence_total": t1 - t0, "gating": t2 - t1, "masks": t3 - t2})
+    return DiffResult(ev, th, changed, geometric, decisions, masks, seconds)

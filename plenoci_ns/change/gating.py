@@ -1,0 +1,132 @@
+"""From per-primitive evidence to changed instances (paper sec. 4.1) and geometric instances (sec. 4.2).
+
+The paper leaves the anchor and occupancy definitions open; here they are, exactly:
+
+- Anchors ``A_t`` (the sparse set ``Delta G'_t``): the primitives of model t into which at least one edge ray was
+  pooled. Each anchor carries its mean ray change ``dbar_i = delta_sum_i / count_i``.
+- Instance score ``s_m = mean_{i in A_t^m} dbar_i`` (mean over the instance's anchors, each anchor weighing the
+  same, as "mean delta over Delta G'^m_t"), compared with ``tau_inst``.
+- Occupancy ``psi_m = |A_t^m| / |G_t^m|``: the fraction of the instance's primitives that are anchors, compared
+  with ``tau_anc``. Edge rays only reach primitives along image edges, so psi measures how much of the instance
+  the evidence actually covers: a few stray anchors on a large instance (a wall, the floor) have a small psi and
+  cannot flip the whole instance, while a changed object seen along its outline in many views keeps a high one.
+  |G_t^m| counts the primitives with opacity >= ``min_opacity`` (near-transparent ones never receive rays).
+- Changed primitives ``Delta G^all_t``: every primitive of a changed instance.
+- Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
+  primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
+  geometric anchors >= ``tau_inst_geo``, their occupancy >= ``tau_anc`` and its mass ``sum w_geo >= tau_geo``
+  (= 1). ``Delta G^app_t = Delta G^all_t \\ Delta G^geo_t``.
+- Added here (set ``tau_wgeo = 0`` for the paper's rule): the mean of w_geo over the PlenoCI rays pooled into the
+  instance must reach ``tau_wgeo``. The weighted mean dgeo cancels the weights' scale, and the mass is an absolute
+  ray count that grows with resolution and the number of views, so neither separates a recoloured object (its
+  occlusion edges stay where they were: both models' e agree, w_geo is small on most of its PlenoCI rays, but the
+  colour change makes every delta large) from a moved one (w_geo near 1 along its old and new outlines). The mean
+  w_geo is that fraction directly and does not depend on resolution or view count.
+Primitives without an instance (id < 0) are never marked.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Dict, List, Optional
+
+import torch
+from torch import Tensor
+
+from .evidence import ModelEvidence
+
+
+@dataclass
+class Thresholds:
+    """Instance gating thresholds (sec. 4.1-4.2); the global preset lives in ``configs/change.yaml``."""
+
+    tau_inst: float = 0.2
+    """Mean per-anchor change an instance needs to be marked changed."""
+    tau_inst_geo: float = 0.2
+    """Mean PlenoCI-weighted change an instance needs to be marked geometric."""
+    tau_anc: float = 0.02
+    """Occupancy gate psi: minimum fraction of an instance's primitives that are anchors."""
+    tau_geo: float = 1.0
+    """Minimum geometric mass sum w_geo over the instance (the paper's tau_geo = 1)."""
+    tau_wgeo: float = 0.3
+    """Mean w_geo over the instance's PlenoCI rays needed for geometric (our addition; 0 = the paper's rule)."""
+    tau_mask: float = 0.5
+    """Rendered change masks are thresholded at this value (the paper's 0.5)."""
+    min_opacity: float = 0.05
+    """Primitives below this opacity do not count in |G^m| for psi."""
+
+    def to_dict(self) -> Dict[str, float]:
+        return asdict(self)
+
+
+@dataclass
+class InstanceDecision:
+    model: int
+    instance: int
+    n_primitives: int
+    n_anchors: int
+    score: float
+    psi: float
+    changed: bool
+    geo_score: float
+    geo_psi: float
+    geo_mass: float
+    mean_wgeo: float
+    n_plenoci_rays: int
+    geometric: bool
+
+    @property
+    def cls(self) -> str:
+        return "geometric" if self.geometric else "appearance"
+
+
+def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds, model: int):
+    """Decide changed / geometric per instance of one model. Returns (changed[N] bool, geometric[N] bool,
+    decisions for every instance that has at least one anchor)."""
+    ids = instance_ids.cpu().long()
+    N = ids.shape[0]
+    valid = ids >= 0
+    if not bool(valid.any()):
+        return torch.zeros(N, dtype=torch.bool), torch.zeros(N, dtype=torch.bool), []
+    n_inst = int(ids.max()) + 1
+    idv = ids.clamp_min(0)
+    counted = valid & (opacity.detach().cpu().reshape(-1) >= th.min_opacity)
+    size = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[counted], torch.ones(int(counted.sum()),
+                                                                                             dtype=torch.float64))
+    anchor = valid & (ev.count > 0)
+    dbar = torch.where(ev.count > 0, ev.delta_sum / ev.count.clamp_min(1), torch.zeros_like(ev.delta_sum))
+    n_anc = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[anchor], torch.ones(int(anchor.sum()),
+                                                                                            dtype=torch.float64))
+    s_sum = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[anchor], dbar[anchor])
+    score = s_sum / n_anc.clamp_min(1)
+    psi = n_anc / size.clamp_min(1)
+    changed_inst = (n_anc > 0) & (score >= th.tau_inst) & (psi >= th.tau_anc)
+    geo_anchor = valid & (ev.wgeo_sum > 0)
+    dgeo = torch.where(ev.wgeo_sum > 0, ev.wgeo_delta_sum / ev.wgeo_sum.clamp_min(1e-12), torch.zeros_like(ev.wgeo_sum))
+    n_ganc = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[geo_anchor],
+                                                                 torch.ones(int(geo_anchor.sum()), dtype=torch.float64))
+    g_sum = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[geo_anchor], dgeo[geo_anchor])
+    geo_score = g_sum / n_ganc.clamp_min(1)
+    geo_psi = n_ganc / size.clamp_min(1)
+    mass = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[valid], ev.wgeo_sum[valid])
+    n_pl = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[valid], ev.plenoci_count[valid])
+    mean_wgeo = mass / n_pl.clamp_min(1)
+    geo_inst = changed_inst & (n_ganc > 0) & (geo_score >= th.tau_inst_geo) & (geo_psi >= th.tau_anc) & \
+        (mass >= th.tau_geo) & (mean_wgeo >= th.tau_wgeo)
+    changed = valid & changed_inst[idv]
+    geometric = valid & geo_inst[idv]
+    decisions: List[InstanceDecision] = []
+    for m in torch.nonzero(n_anc > 0).reshape(-1).tolist():
+        decisions.append(InstanceDecision(
+            model=model, instance=m, n_primitives=int((ids == m).sum()), n_anchors=int(n_anc[m]),
+            score=float(score[m]), psi=float(psi[m]), changed=bool(changed_inst[m]), geo_score=float(geo_score[m]),
+            geo_psi=float(geo_psi[m]), geo_mass=float(mass[m]), mean_wgeo=float(mean_wgeo[m]),
+            n_plenoci_rays=int(n_pl[m]), geometric=bool(geo_inst[m])))
+    return changed, geometric, decisions
+
+
+def indicators(changed: Tensor, geometric: Tensor) -> Tensor:
+    """[N,3] per-Gaussian change channels rendered into masks: (changed, geometric, appearance)."""
+    c = changed.float()
+    g = (changed & geometric).float()
+    return torch.stack([c, g, c - g], -1)
