@@ -20,9 +20,23 @@ import sys
 ENV = "TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD"
 
 
+def register_plenoci_methods() -> None:
+    """Make ``plenoci-splat`` known to nerfstudio even where the package's entry point is not installed
+    (a source checkout on PYTHONPATH, the GPU machine): nerfstudio's eval_setup looks the method up by name."""
+    from nerfstudio.configs import method_configs
+
+    if "plenoci-splat" not in method_configs.all_methods:
+        from plenoci_ns.splat.config import plenoci_splat
+
+        method_configs.all_methods["plenoci-splat"] = plenoci_splat.config
+        method_configs.all_descriptions["plenoci-splat"] = plenoci_splat.description
+
+
 @contextlib.contextmanager
 def allow_nerfstudio_checkpoints():
-    """Within the block, torch.load calls that do not pass ``weights_only`` unpickle fully (nerfstudio's)."""
+    """Within the block, torch.load calls that do not pass ``weights_only`` unpickle fully (nerfstudio's), and
+    plenoci-splat is registered with nerfstudio."""
+    register_plenoci_methods()
     old = os.environ.get(ENV)
     os.environ[ENV] = "1"
     try:
@@ -37,6 +51,7 @@ def allow_nerfstudio_checkpoints():
 def entrypoint() -> None:
     """Run nerfstudio's viewer (``ns-viewer``) with checkpoint loading fixed for torch >= 2.6."""
     os.environ[ENV] = "1"
+    register_plenoci_methods()
     from nerfstudio.scripts.viewer.run_viewer import entrypoint as ns_viewer
 
     sys.argv[0] = "ns-plenoci-viewer"
