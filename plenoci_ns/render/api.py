@@ -16,7 +16,7 @@ BACKENDS = ("auto", "torch", "cuda")
 
 def render(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False,
            features: Union[None, bool, Tensor] = None, backend: str = "auto", sh_degree: Optional[int] = None,
-           background: Optional[Tensor] = None, scale_eps: float = 0.0, near_plane: float = 0.01,
+           background: Optional[Tensor] = None, scale_eps: Optional[float] = None, near_plane: float = 0.01,
            tangent: str = "camera") -> Dict[str, Tensor]:
     """Render one view of ``gaussians`` with 3DGUT eval3d semantics (gsplat 1.5.3) and, optionally, plenoptic
     derivatives (paper eq. 2).
@@ -31,7 +31,8 @@ def render(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False,
             kernel is available; torch otherwise).
         sh_degree: SH degree to evaluate (default: all the coefficients carry).
         background: [3] colour behind the scene (default black), blended with the final transmittance.
-        scale_eps: epsilon added to the scales, ``S^-1 = 1/(s + eps)`` (supplementary A; 1e-3 in the paper).
+        scale_eps: epsilon added to the scales, ``S^-1 = 1/(s + eps)`` (supplementary A; 1e-3 in the paper);
+            None uses ``gaussians.scale_eps`` (what the checkpoint was trained with).
         near_plane: Gaussians whose centre is nearer (camera z) are culled, as gsplat.
         tangent: direction-derivative basis, ``"camera"`` (default, world-orientation independent) or
             ``"angular"`` (the paper's azimuth/elevation about world z, J_ang); see `tangent_basis`.

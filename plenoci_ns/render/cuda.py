@@ -52,7 +52,7 @@ def available() -> bool:
 
 
 def render_cuda(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
-                sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: float = 0.0,
+                sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: Optional[float] = None,
                 near_plane: float = 0.01, tangent: str = "camera") -> Dict[str, Tensor]:
     """CUDA twin of ``reference.render_torch`` (float32, no autograd). Same arguments and outputs."""
     if gaussians.device.type != "cuda":

@@ -40,6 +40,8 @@ class Gaussians:
         features_rest: [N, K, 3] higher SH coefficients, K in {0, 3, 8, 15} (degree 0..3).
         features: optional [N, F] extra per-Gaussian channels (e.g. instance features) rendered on request.
         instance_ids: optional [N] int64 instance id per Gaussian (-1 = none).
+        scale_eps: the supplementary's epsilon the scene was trained with (``S_ii = s_i + eps``); renderers use it
+            unless told otherwise. 0 for stock splatfacto.
     """
 
     means: Tensor
@@ -50,6 +52,7 @@ class Gaussians:
     features_rest: Tensor
     features: Optional[Tensor] = None
     instance_ids: Optional[Tensor] = None
+    scale_eps: float = 0.0
 
     def __post_init__(self) -> None:
         n = self.means.shape[0]
@@ -94,7 +97,7 @@ class Gaussians:
         out = {}
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None:
+            if v is None or not isinstance(v, Tensor):
                 out[f.name] = None
             elif v.is_floating_point():
                 out[f.name] = v.to(device=device, dtype=dtype)
@@ -102,14 +105,16 @@ class Gaussians:
                 out[f.name] = v.to(device=device)
         return Gaussians(**out)
 
+    def _map(self, fn) -> "Gaussians":
+        return Gaussians(**{f.name: (fn(v) if isinstance(v, Tensor) else v)
+                            for f in fields(self) for v in [getattr(self, f.name)]})
+
     def detach(self) -> "Gaussians":
-        return Gaussians(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name).detach())
-                            for f in fields(self)})
+        return self._map(lambda v: v.detach())
 
     def index(self, idx: Tensor) -> "Gaussians":
         """A subset (boolean mask or index tensor)."""
-        return Gaussians(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name)[idx])
-                            for f in fields(self)})
+        return self._map(lambda v: v[idx])
 
     def with_features(self, features: Optional[Tensor]) -> "Gaussians":
         return replace(self, features=features)
@@ -166,8 +171,9 @@ class Gaussians:
                 raise CheckpointError(f"{ckpt_path}: {_PREFIX + k} holds NaN/inf values: corrupted checkpoint.")
         feats = state.get(INSTANCE_FEATURES_KEY)
         ids = state.get(INSTANCE_IDS_KEY)
+        meta = ckpt.get("plenoci") or {}
         return cls(**p, features=None if feats is None else feats.float(),
-                   instance_ids=None if ids is None else ids.long())
+                   instance_ids=None if ids is None else ids.long(), scale_eps=float(meta.get("scale_eps", 0.0)))
 
 
 def resolve_checkpoint(path: str | Path) -> Path:

@@ -68,8 +68,8 @@ class PreparedView:
     sh_degree: int
 
 
-def prepare_view(gaussians: Gaussians, camera: Camera, *, sh_degree: Optional[int] = None, scale_eps: float = 0.0,
-                 near_plane: float = 0.01, with_color_grad: bool = False, features: Optional[Tensor] = None
+def prepare_view(gaussians: Gaussians, camera: Camera, *, sh_degree: Optional[int] = None,
+                 scale_eps: Optional[float] = None, near_plane: float = 0.01, with_color_grad: bool = False, features: Optional[Tensor] = None
                  ) -> PreparedView:
     """Activate, cull (centre depth < near_plane, opacity < 1/255) and depth-sort the Gaussians for ``camera``."""
     deg = gaussians.sh_degree if sh_degree is None else int(sh_degree)
@@ -85,7 +85,7 @@ def prepare_view(gaussians: Gaussians, camera: Camera, *, sh_degree: Optional[in
     g = gaussians.index(ids)
     feats = None if features is None else features[ids]
     R = quat_to_rotmat(g.quats)
-    s = g.scale(scale_eps)
+    s = g.scale(gaussians.scale_eps if scale_eps is None else scale_eps)
     M = R.transpose(-1, -2) / s[:, :, None]  # S^-1 R^T: row i of R^T divided by s_i
     gro = torch.einsum("nij,nj->ni", M, o[None, :] - g.means)
     colors, dc_do = sh_colors(g.shs(), g.means - o[None, :], deg, with_grad=with_color_grad)

@@ -217,7 +217,7 @@ def finish_outputs(prep: PreparedView, *, rgb: Tensor, alpha: Tensor, depth_acc:
 
 
 def render_torch(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
-                 sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: float = 0.0,
+                 sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: Optional[float] = None,
                  near_plane: float = 0.01, tangent: str = "camera",
                  dirs_override: Optional[Tensor] = None, origins_override: Optional[Tensor] = None,
                  signature: bool = False) -> Dict[str, Tensor]:
