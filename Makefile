@@ -19,13 +19,17 @@ $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
 
 # Order matters (../shared/notes/dependencies.md): nerfstudio 1.1.5 pins gsplat==1.4.0, which has no 3DGUT;
-# gsplat 1.5.3 goes over it with --no-deps (pip check only warns). Mitsuba 3 (synthetic data) needs
-# Debian's libLLVM 19: older libLLVM crash its llvm variant.
+# gsplat 1.5.3 goes over it with --no-deps (pip check only warns). System packages: Mitsuba 3 (synthetic data)
+# needs Debian's libLLVM 19 (older libLLVM crash its llvm variant); nerfstudio loads point clouds through Open3D,
+# which needs libusb-1.0.
 $(STAMP): pyproject.toml | $(VENV)/bin/python
-	@if command -v apt-get >/dev/null 2>&1 && ! ldconfig -p 2>/dev/null | grep -q 'libLLVM.so.19\|libLLVM-19'; then \
-	  echo "[make] installing libllvm19 for Mitsuba (apt-get)"; \
-	  (apt-get install -y -q libllvm19 >/dev/null 2>&1 || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q libllvm19 >/dev/null 2>&1)) \
-	    || echo "[make] WARNING: libllvm19 could not be installed; synthetic-data tests will be skipped"; \
+	@missing=""; \
+	ldconfig -p 2>/dev/null | grep -q 'libLLVM.so.19\|libLLVM-19' || missing="$$missing libllvm19"; \
+	ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || missing="$$missing libusb-1.0-0"; \
+	if [ -n "$$missing" ] && command -v apt-get >/dev/null 2>&1; then \
+	  echo "[make] installing$$missing (apt-get)"; \
+	  (apt-get install -y -q $$missing >/dev/null 2>&1 || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q $$missing >/dev/null 2>&1)) \
+	    || { echo "[make] ERROR: could not install$$missing with apt-get (Mitsuba needs libllvm19, Open3D libusb)"; exit 1; }; \
 	fi
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q nerfstudio==1.1.5
