@@ -47,7 +47,7 @@ def test_classical_separates_objects_and_is_deterministic():
     assert np.array_equal(a, b)
     red, blue, bg = a[20, 20], a[45, 60], a[5, 70]
     assert len({red, blue, bg}) == 3
-    assert (a[12:28, 12:33] == red).mean() > 0.95 and (a[37:53, 47:73] == blue).mean() > 0.95
+    assert (a[13:27, 13:32] == red).mean() > 0.95 and (a[38:52, 48:72] == blue).mean() > 0.95
 
 
 def test_classical_uses_depth_when_present():
@@ -161,3 +161,13 @@ def test_sam_plumbing_with_random_tiny_model(tmp_path):
     m = ms.masks[0]
     assert m.shape == (60, 80) and m.dtype == np.int64 and m.min() >= -1
     assert (Path(ms.cache) / "0000.png").is_file()
+
+
+def test_erode_boundaries_drops_thin_segments():
+    from plenoci_ns.splat.masks import erode_boundaries
+
+    ids = np.zeros((10, 10), np.int64)
+    ids[:, 5:] = 1
+    ids[:, 4] = 2  # a one-pixel band, as blurred edges produce
+    out = erode_boundaries(ids, 1)
+    assert 2 not in out and (out[:, :3] == 0).all() and (out[:, 6:] == 1).all() and (out[:, 3:6] == -1).all()

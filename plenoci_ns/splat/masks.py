@@ -75,6 +75,9 @@ class InstanceMaskConfig:
     """classical: weight of the normalised depth channel (when depth maps exist)."""
     classical_max_side: int = 512
     """classical: images are segmented at most this large (ids are resized back with nearest neighbour)."""
+    classical_boundary_px: int = 1
+    """classical: pixels within this distance of a segment boundary are left unlabelled (blurred edges form thin
+    spurious segments; those vanish entirely)."""
     min_mask_fraction: float = 0.001
     """Masks smaller than this fraction of the image are set to unlabelled (all sources)."""
     cache_dir: Optional[Path] = None
@@ -189,7 +192,21 @@ def segment_classical(image: np.ndarray, depth: Optional[np.ndarray], cfg: Insta
     x = np.concatenate(chans, axis=-1)
     min_size = max(1, int(cfg.classical_min_size_fraction * hw[0] * hw[1]))
     seg = felzenszwalb(x, scale=cfg.classical_scale, sigma=cfg.classical_sigma, min_size=min_size, channel_axis=-1)
-    return _resize_nearest(seg, (H, W))
+    seg = _resize_nearest(seg, (H, W))
+    return erode_boundaries(seg, cfg.classical_boundary_px)
+
+
+def erode_boundaries(ids: np.ndarray, px: int) -> np.ndarray:
+    """Set pixels within ``px`` pixels of a label change to unlabelled (-1)."""
+    if px <= 0:
+        return ids
+    import cv2
+
+    ids = ids.astype(np.int64)
+    k = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
+    f = ids.astype(np.float32)
+    same = cv2.erode(f, k, borderType=cv2.BORDER_REPLICATE) == cv2.dilate(f, k, borderType=cv2.BORDER_REPLICATE)
+    return np.where(same, ids, UNLABELLED)
 
 
 def find_sam_weights(cfg: InstanceMaskConfig) -> Tuple[Optional[str], str]:
