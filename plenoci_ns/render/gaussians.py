@@ -97,8 +97,8 @@ class Gaussians:
         out = {}
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None or not isinstance(v, Tensor):
-                out[f.name] = None
+            if not isinstance(v, Tensor):
+                out[f.name] = v
             elif v.is_floating_point():
                 out[f.name] = v.to(device=device, dtype=dtype)
             else:
