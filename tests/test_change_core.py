@@ -1,0 +1,94 @@
+"""The change-detection core (paper sec. 4) on in-memory synthetic models with known instances.
+
+The two models are independent samplings of the scene (different Gaussian counts and jitter), as two 3DGS
+optimisations would be: box A moves (geometric), box B changes colour (appearance), the plane stays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+import scenes as S
+from plenoci_ns.change.diff import diff_models, farthest_point_sampling, load_threshold_preset
+from plenoci_ns.change.features import FeatureConfig, FeatureExtractor
+from plenoci_ns.plenoptic import default_config
+from plenoci_ns.render import render
+
+
+def _models(change: bool):
+    g0 = S.change_scene(n_plane=60, jitter=0.0, seed=0)
+    if change:
+        g1 = S.change_scene(box_a=(-0.3, -0.6, 0.2), color_b=(0.15, 0.25, 0.85), n_plane=64, jitter=0.15, seed=1)
+    else:
+        g1 = S.change_scene(n_plane=64, jitter=0.15, seed=1)
+    return g0, g1
+
+
+def _gt(g0, g1, cam):
+    """Ground truth at a view: union of both models' silhouettes of A (geometric) and B (appearance)."""
+    lab = []
+    for g in (g0, g1):
+        ids = g.instance_ids
+        ch = torch.stack([(ids == 1).float(), (ids == 2).float()], -1)
+        lab.append(render(g, cam, features=ch, backend="torch")["features"])
+    soft = torch.maximum(lab[0], lab[1])
+    geo, app = soft[..., 0] >= 0.5, soft[..., 1] >= 0.5
+    return geo | app, geo, app
+
+
+@pytest.fixture(scope="module")
+def extractor():
+    return FeatureExtractor(FeatureConfig(backend="fallback"))
+
+
+def _cfgs():
+    return dataclasses.replace(default_config(), backend="torch")
+
+
+def test_fps_spreads_views():
+    pts = torch.tensor([[0.0, 0, 0], [0.1, 0, 0], [5, 0, 0], [5.1, 0, 0], [0, 5, 0]])
+    assert farthest_point_sampling(pts, 3) == [0, 3, 4]
+
+
+def test_moved_box_is_geometric_recoloured_box_is_appearance(extractor):
+    torch.set_num_threads(1)
+    g0, g1 = _models(change=True)
+    sample = S.ring_cameras(8, radius=2.2, height=1.6, phase=0.2)
+    evalc = {f"v{k}": c for k, c in enumerate(S.ring_cameras(4, radius=2.4, height=1.5, phase=0.9))}
+    res = diff_models(g0, g1, sample, evalc, extractor, plenoci_cfg=_cfgs(), backend="torch")
+    dec = {(d.model, d.instance): d for d in res.decisions}
+    for t in (0, 1):
+        assert dec[(t, 1)].changed and dec[(t, 1)].geometric, dec[(t, 1)]
+        assert dec[(t, 2)].changed and not dec[(t, 2)].geometric, dec[(t, 2)]
+        assert not dec[(t, 0)].changed, dec[(t, 0)]
+    ious = []
+    for name, cam in evalc.items():
+        gt, gt_geo, gt_app = _gt(g0, g1, cam)
+        m = res.masks[name]
+        inter = (m["binary"] & gt).sum()
+        union = (m["binary"] | gt).sum()
+        ious.append(float(inter) / max(1, int(union)))
+        if gt_geo.sum() > 20:
+            assert float((m["classes"][gt_geo & m["binary"]] == 1).float().mean()) > 0.8
+        if gt_app.sum() > 20:
+            assert float((m["classes"][gt_app & m["binary"]] == 2).float().mean()) > 0.8
+    assert sum(ious) / len(ious) >= 0.6, ious
+
+
+def test_independent_models_of_unchanged_scene_report_nothing(extractor):
+    torch.set_num_threads(1)
+    g0, g1 = _models(change=False)
+    sample = S.ring_cameras(8, radius=2.2, height=1.6, phase=0.2)
+    evalc = {f"v{k}": c for k, c in enumerate(S.ring_cameras(3, radius=2.4, height=1.5, phase=0.9))}
+    res = diff_models(g0, g1, sample, evalc, extractor, plenoci_cfg=_cfgs(), backend="torch")
+    assert not any(d.changed for d in res.decisions), [d for d in res.decisions if d.changed]
+    fp = sum(int(m["binary"].sum()) for m in res.masks.values())
+    assert fp == 0
+
+
+def test_preset_loads():
+    th = load_threshold_preset()
+    assert th.tau_geo == 1.0 and th.tau_mask == 0.5
