@@ -306,6 +306,40 @@ def test_clear_errors(tmp_path):
         collect_pairs(EvalConfig(pairs=["a:b:c"]))
 
 
+def test_headline_and_pooled_match_torchmetrics_zero_division_0(tmp_path):
+    """The MV3DCD/OSCD code scores with torchmetrics (zero_division=0); ours must agree image by image."""
+    tm = pytest.importorskip("torchmetrics.classification")
+    import torch
+
+    rng = np.random.default_rng(0)
+    gts, preds = {}, {}
+    for i in range(6):
+        g = (rng.random((12, 16)) < 0.3).astype(np.uint8) * rng.integers(1, 3, (12, 16)).astype(np.uint8)
+        g[rng.random((12, 16)) < 0.1] = I
+        p = rng.random((6, 8)) < 0.3                     # half resolution
+        if i == 4:
+            g[g != I] = 0
+            p[:] = False                                 # empty vs empty
+        if i == 5:
+            p[:] = False                                 # missed change
+        gts[f"v{i}"], preds[f"v{i}"] = g, p
+    r = evaluate_scene(make_pred(tmp_path / "out", preds), make_pair(tmp_path / "pair", gts, hw=(12, 16)))
+    pooled = {k: cls(ignore_index=255, zero_division=0) for k, cls in
+              (("iou", tm.BinaryJaccardIndex), ("f1", tm.BinaryF1Score), ("precision", tm.BinaryPrecision),
+               ("recall", tm.BinaryRecall))}
+    for row in r["images"]:
+        g = gts[row["stem"]].astype(np.int64)
+        tgt = torch.from_numpy(np.where(g == I, 255, g > 0).astype(np.int64))
+        prd = torch.from_numpy(resize_nearest(preds[row["stem"]], g.shape).astype(np.float32))
+        for k, m in pooled.items():
+            one = type(m)(ignore_index=255, zero_division=0)
+            assert row[k] == pytest.approx(float(one(prd, tgt)), abs=1e-6), (row["stem"], k)
+            m.update(prd, tgt)
+    for k, m in pooled.items():
+        assert r["binary"]["pooled"][k] == pytest.approx(float(m.compute()), abs=1e-6)
+    assert r["empty_vs_empty"] == ["v4"]
+
+
 # ---------------------------------------------------------------------------------------------------------- CLI
 
 

@@ -513,8 +513,10 @@ def evaluate_scene(pred: str | os.PathLike, gt: str | os.PathLike, threshold: in
             "gt_changed_px": c.tp + c.fn, "pred_changed_px": c.tp + c.fp, "tp": c.tp, "fp": c.fp, "fn": c.fn,
             "both_empty": c.both_empty,
         }
-        m = image_metrics(c, HEADLINE_CONVENTION)
-        row.update(m if m is not None else {})
+        if c.scored:
+            row.update(image_metrics(c, HEADLINE_CONVENTION))  # type: ignore[arg-type]
+        else:  # all-ignore GT: left out of every mean
+            row.update({k: None for k in _METRICS})
         if pc is not None:
             conf += classification_confusion(gtm, pc)
             disagree += int(np.count_nonzero(((pc > 0) != pb) & scored))
