@@ -160,12 +160,11 @@ def fallback_descriptor(x: Tensor, cell: int = 14, contrast_eps: float = 0.01, b
     gx = 0.5 * (g1[..., 1:-1, 2:] - g1[..., 1:-1, :-2])
     gy = 0.5 * (g1[..., 2:, 1:-1] - g1[..., :-2, 1:-1])
     mag = torch.sqrt(gx * gx + gy * gy)[:, 0]  # [B,H,W]
-    pos = (torch.atan2(gy, gx)[:, 0] / (2 * math.pi) * bins) % bins  # [0, bins)
-    k0 = pos.floor().long().clamp_(0, bins - 1)
-    frac = pos - k0.to(pos.dtype)
-    k1 = (k0 + 1) % bins
-    hist = (F.one_hot(k0, bins).to(mag.dtype) * ((1 - frac) * mag)[..., None]
-            + F.one_hot(k1, bins).to(mag.dtype) * (frac * mag)[..., None]).permute(0, 3, 1, 2)  # [B,bins,H,W]
+    pos = (torch.atan2(gy, gx) / (2 * math.pi) * bins) % bins  # [B,1,H,W] in [0, bins)
+    centres = torch.arange(bins, device=x.device, dtype=x.dtype).view(1, bins, 1, 1)
+    dist = (pos - centres).abs()
+    dist = torch.minimum(dist, bins - dist)  # circular distance to each bin centre
+    hist = (1.0 - dist).clamp_min(0.0) * mag[:, None]  # [B,bins,H,W]: linear soft binning into the two nearest bins
     hp = F.pad(hist, (pad, cell - pad, pad, cell - pad), mode="replicate")
     S = F.avg_pool2d(hp, kernel_size=cell, stride=cell)  # [B,bins,h+1,w+1]: cells of the grid shifted by cell/2
     hh = torch.cat([S[:, :, :-1, :-1], S[:, :, :-1, 1:], S[:, :, 1:, :-1], S[:, :, 1:, 1:]], 1)  # [B,4*bins,h,w]
