@@ -26,6 +26,7 @@ from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_ch
 from .diff import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, load_threshold_preset
 from .evidence import EvidenceConfig
 from .features import FeatureConfig, FeatureExtractor
+from .baselines import BaselineConfig, pairwise_2d, primitive_space
 from .gating import Thresholds
 
 CLASS_COLORS = {1: (230, 40, 40), 2: (40, 110, 240)}  # RGB: geometric red, appearance blue
@@ -161,6 +162,11 @@ class DiffCommandConfig:
     """'auto' (cuda when available), 'cuda' or 'cpu'."""
     seed: int = 0
     """Seed for everything random (determinism: same inputs and seed, same masks)."""
+    method: str = "plenoci"
+    """'plenoci' (the paper's pipeline), or a baseline in the same harness: 'pairwise2d' (per-pixel eq. 8 on the two
+    renders of each evaluation view) or 'primitive' (nearest-primitive matching by position and colour)."""
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    """Baseline thresholds (used by --method pairwise2d / primitive only)."""
     features: FeatureConfig = field(default_factory=FeatureConfig)
     """Per-ray feature backend (DINOv2 or the named fallback)."""
     evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
@@ -266,6 +272,8 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
     out_dir = Path(cfg.output)
     if out_dir.exists() and not cfg.overwrite:
         raise DiffInputError(f"{out_dir} exists: pass --overwrite to replace it (nothing was written).")
+    if cfg.method not in ("plenoci", "pairwise2d", "primitive"):
+        raise DiffInputError(f"--method must be plenoci, pairwise2d or primitive, got {cfg.method!r}")
     th = load_threshold_preset(Path(cfg.thresholds))
     th_source = "global preset" if Path(cfg.thresholds).resolve() == DEFAULT_THRESHOLDS_PATH.resolve() else \
         f"user file {cfg.thresholds}"
@@ -284,17 +292,27 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
     pcfg = default_config()
     from rich.progress import Progress
 
-    with Progress() as prog:
-        tasks = {}
+    ecams = {k: c.to(device=dev) for k, c in eval_cams.items()}
+    if cfg.method == "plenoci":
+        with Progress() as prog:
+            tasks = {}
 
-        def progress(stage, i, n):
-            if stage not in tasks:
-                tasks[stage] = prog.add_task(stage, total=n)
-            prog.update(tasks[stage], completed=i)
+            def progress(stage, i, n):
+                if stage not in tasks:
+                    tasks[stage] = prog.add_task(stage, total=n)
+                prog.update(tasks[stage], completed=i)
 
-        res = diff_models(g0, g1, [c.to(device=dev) for c in sample_cams],
-                          {k: c.to(device=dev) for k, c in eval_cams.items()}, extractor, th, cfg.evidence, pcfg,
-                          progress=progress)
+            res = diff_models(g0, g1, [c.to(device=dev) for c in sample_cams], ecams, extractor, th, cfg.evidence,
+                              pcfg, progress=progress)
+    else:
+        t0 = time.time()
+        masks = pairwise_2d(g0, g1, ecams, extractor, cfg.baseline) if cfg.method == "pairwise2d" else \
+            primitive_space(g0, g1, ecams, cfg.baseline)
+        n0, n1 = len(g0), len(g1)
+        z = torch.zeros
+        res = DiffResult(evidence=None, thresholds=th, changed=(z(n0, dtype=torch.bool), z(n1, dtype=torch.bool)),
+                         geometric=(z(n0, dtype=torch.bool), z(n1, dtype=torch.bool)), decisions=[], masks=masks,
+                         seconds={"masks": time.time() - t0})
     t_write = time.time()
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
@@ -317,7 +335,9 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
         report = {
             "before": str(m0.config_path), "after": str(m1.config_path),
             "checkpoints": [str(m0.ckpt_path), str(m1.ckpt_path)],
-            "thresholds": th.to_dict(), "thresholds_source": th_source,
+            "method": cfg.method,
+            "thresholds": th.to_dict() if cfg.method == "plenoci" else dataclasses.asdict(cfg.baseline),
+            "thresholds_source": th_source if cfg.method == "plenoci" else "baseline defaults (BaselineConfig)",
             "plenoci": pcfg.to_dict(), "evidence": dataclasses.asdict(cfg.evidence),
             "feature_backend": extractor.describe(),
             "mask_source": {"before": m0.meta.get("masks"), "after": m1.meta.get("masks")},
@@ -325,7 +345,8 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
             "world_frame": frame, "sample_views": sample_names, "evaluation_views": list(eval_cams),
             "resolution": [next(iter(eval_cams.values())).width, next(iter(eval_cams.values())).height],
             "n_gaussians": [len(g0), len(g1)], "n_changes": len(changes),
-            "n_edge_rays": res.evidence.n_edge_rays, "n_plenoci_rays": res.evidence.n_plenoci_rays,
+            "n_edge_rays": res.evidence.n_edge_rays if res.evidence else None,
+            "n_plenoci_rays": res.evidence.n_plenoci_rays if res.evidence else None,
             "seconds": seconds, "device": str(dev),
             "gpu": torch.cuda.get_device_name(dev) if dev.type == "cuda" else None,
             "host": platform.node(), "torch": torch.__version__, "seed": cfg.seed,
@@ -371,7 +392,7 @@ def _write_outputs(tmp: Path, res: DiffResult, g0: Gaussians, g1: Gaussians, eva
 
 
 def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
-    lines = [f"# ns-plenoci-diff report ({r['date']})", "",
+    lines = [f"# ns-plenoci-diff report ({r['date']}, method {r['method']})", "",
              f"- before: `{r['before']}`", f"- after: `{r['after']}`",
              f"- thresholds ({r['thresholds_source']}): " + ", ".join(f"{k}={v}" for k, v in r["thresholds"].items()),
              f"- feature backend: {r['feature_backend']['name']}"
