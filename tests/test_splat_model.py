@@ -117,7 +117,7 @@ def test_short_gpu_training_through_trainer(tmp_path):
     from plenoci_ns.splat.synthetic import write_box_capture
 
     cap = tmp_path / "pair" / "before"
-    write_box_capture(cap, n_views=20, width=128, height=96)
+    write_box_capture(cap, n_views=20, width=128, height=96, device="cuda")  # GT rendered by gsplat
     cfg = plenoci_trainer_config(max_steps=600)
     cfg.machine.device_type = "cuda"
     cfg.vis = "tensorboard"

@@ -1,6 +1,6 @@
 """End-to-end CPU training of plenoci-splat on a tiny generated scene (reference renderer, MCMC torch ops).
 
-One training run (module fixture, ~1-2 min on 2 cores) serves all tests here: held-out PSNR, instance ids against
+One training run (module fixture, ~1 min on 2 cores, classical masks) serves all tests here: held-out PSNR, instance ids against
 ground truth (ARI on rendered instance maps), checkpoint contents and loading through our API, the viewer's load
 path (nerfstudio eval_setup) and resuming.
 """
@@ -43,9 +43,9 @@ def _trainer_config(cap: Path, out: Path, steps: int):
     m.cap_max = 3000
     m.instance_warmup = steps // 3
     m.clustering.num_seeds = 32
-    masks = cfg.pipeline.datamanager.masks
-    masks.source = "folder"  # the capture's instance_path maps: ground truth, i.e. an oracle
-    masks.folder_ignore_value = 0
+    # classical graph-based segmentation of the training images: no weights, no ground truth (not an oracle);
+    # the capture's instance_path maps are only used below to score the result
+    cfg.pipeline.datamanager.masks.source = "classical"
     return cfg
 
 
@@ -101,7 +101,8 @@ def test_checkpoint_contents_and_metadata(trained):
     ids = state["_model.instance_ids"]
     assert ids.shape == (n,) and ids.dtype == torch.int64 and int(ids.min()) >= 0
     meta = ck["plenoci"]
-    assert meta["masks"]["source"] == "folder" and meta["masks"]["oracle"] is True and meta["oracle"] is True
+    assert meta["masks"]["source"] == "classical" and meta["masks"]["oracle"] is False and "oracle" not in meta
+    assert Path(meta["masks"]["cache"]).is_dir()
     assert meta["renderer"] == "reference-torch" and meta["mcmc_backend"] == "torch"
     assert meta["scale_eps"] == pytest.approx(1e-3)
     wf = meta["world_frame"]

@@ -77,3 +77,4 @@ if [ "${SKIP_BENCH:-0}" != "1" ]; then
     2>&1 | grep -v -E "Warning|warnings.warn|^\s*$|it/s\]|Train Iter|^---" | tail -60
 fi
 say "done after $(( $(date +%s) - t0 )) s; outputs in $OUT"
+sleep 1  # let tee flush
