@@ -162,6 +162,11 @@ class DiffCommandConfig:
     """'auto' (cuda when available), 'cuda' or 'cpu'."""
     seed: int = 0
     """Seed for everything random (determinism: same inputs and seed, same masks)."""
+    grid_search: bool = False
+    """Select tau_inst, tau_anc, tau_inst_geo on THIS scene against --gt (the paper's per-scene grid search); the
+    report then says the thresholds were tuned on the scene. Default: the global preset."""
+    gt: Optional[Path] = None
+    """Ground-truth change masks for --grid-search: <pair>/after/change."""
     method: str = "plenoci"
     """'plenoci' (the paper's pipeline), or a baseline in the same harness: 'pairwise2d' (per-pixel eq. 8 on the two
     renders of each evaluation view) or 'primitive' (nearest-primitive matching by position and colour)."""
@@ -269,9 +274,13 @@ def change_list(res: DiffResult, g0: Gaussians, g1: Gaussians, merge_iou: float 
 def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
     """Validate, diff, write. Nothing existing is touched unless everything succeeded (and --overwrite)."""
     t_start = time.time()
+    grid_rows = None
     out_dir = Path(cfg.output)
     if out_dir.exists() and not cfg.overwrite:
         raise DiffInputError(f"{out_dir} exists: pass --overwrite to replace it (nothing was written).")
+    if cfg.grid_search and (cfg.gt is None or not Path(cfg.gt).is_dir()):
+        raise DiffInputError(f"--grid-search needs --gt <pair>/after/change (got {cfg.gt}): the folder of ground-truth "
+                             "masks to tune against.")
     if cfg.method not in ("plenoci", "pairwise2d", "primitive"):
         raise DiffInputError(f"--method must be plenoci, pairwise2d or primitive, got {cfg.method!r}")
     th = load_threshold_preset(Path(cfg.thresholds))
@@ -304,6 +313,21 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
 
             res = diff_models(g0, g1, [c.to(device=dev) for c in sample_cams], ecams, extractor, th, cfg.evidence,
                               pcfg, progress=progress)
+        if cfg.grid_search:
+            from .diff import gate
+            from .gating import indicators
+            from .grid import grid_search
+            from .masks import render_change_masks
+
+            t0 = time.time()
+            th, grid_rows = grid_search(g0, g1, res.evidence, ecams, Path(cfg.gt), th)
+            th_source = f"tuned on this scene (grid search against {cfg.gt})"
+            changed, geometric, decisions = gate(g0, g1, res.evidence, th)
+            ind = [indicators(c, g).to(dev) for c, g in zip(changed, geometric)]
+            res = dataclasses.replace(res, thresholds=th, changed=changed, geometric=geometric, decisions=decisions,
+                                      masks={k: render_change_masks(g0, ind[0], g1, ind[1], c, th.tau_mask)
+                                             for k, c in ecams.items()})
+            res.seconds["grid_search"] = time.time() - t0
     else:
         t0 = time.time()
         masks = pairwise_2d(g0, g1, ecams, extractor, cfg.baseline) if cfg.method == "pairwise2d" else \
@@ -335,7 +359,7 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
         report = {
             "before": str(m0.config_path), "after": str(m1.config_path),
             "checkpoints": [str(m0.ckpt_path), str(m1.ckpt_path)],
-            "method": cfg.method,
+            "method": cfg.method, "grid_search": grid_rows,
             "thresholds": th.to_dict() if cfg.method == "plenoci" else dataclasses.asdict(cfg.baseline),
             "thresholds_source": th_source if cfg.method == "plenoci" else "baseline defaults (BaselineConfig)",
             "plenoci": pcfg.to_dict(), "evidence": dataclasses.asdict(cfg.evidence),
