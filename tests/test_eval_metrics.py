@@ -201,6 +201,24 @@ def test_test_filenames_define_the_evaluation_views(tmp_path):
         evaluate_scene(make_pred(tmp_path / "out2", {"t1": g > 0}), gt2)
 
 
+def test_gt_may_be_given_as_pair_or_after_and_change_mask_path_is_honoured(tmp_path):
+    g = np.zeros((4, 4), np.uint8)
+    g[0] = 1
+    root = tmp_path / "pair"
+    make_pair(root, {"a": g})
+    pred = make_pred(tmp_path / "out", {"a": g > 0})
+    for form in (root, root / "after", root / "after" / "change"):
+        assert evaluate_scene(pred, form)["binary"]["headline"]["mIoU"] == 1.0
+    # a frame's change_mask_path (scene-pair spec) points elsewhere: ScenePair.change_mask_path is used
+    tf = json.loads((root / "after" / "transforms.json").read_text())
+    tf["frames"][0]["change_mask_path"] = "labels/a_gt.png"
+    (root / "after" / "transforms.json").write_text(json.dumps(tf))
+    g2 = np.zeros((4, 4), np.uint8)
+    g2[:2] = 1                                    # 8 px; prediction covers 4 of them
+    write_change_mask(root / "after" / "labels" / "a_gt.png", g2)
+    assert evaluate_scene(pred, root)["binary"]["headline"]["mIoU"] == pytest.approx(0.5)
+
+
 def test_classification_in_a_scene_and_fallback_from_geo_app_masks(tmp_path):
     g = np.zeros((2, 4), np.uint8)
     g[0] = [1, 1, 2, 2]

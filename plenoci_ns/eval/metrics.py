@@ -366,7 +366,7 @@ def _resolve_gt(gt: Path) -> _GtSource:
         stems, source = gt_files, f"ground-truth files in {change_dir}"
     elif meta is not None:
         stems = pair.eval_stems() if pair is not None else [Path(t).stem for t in split_of(meta, after_dir)[1]]
-        source = f"default split of {tf} (every 5th view, starting with the 5th): no ground-truth files, no-change pair"
+        source = f"default split of {tf} (every 5th view, starting with the 5th; no <stem>.png in {change_dir})"
     else:
         raise EvalError(f"{change_dir}: no <stem>.png ground-truth masks in it; pass the pair's after/change folder")
     if not stems:
@@ -591,7 +591,9 @@ def evaluate_scene(pred: str | os.PathLike, gt: str | os.PathLike, threshold: in
         "mask_files_wh": file_res,
         "ground_truth_wh": [list(r) for r in sorted(set(gt_sizes))],
     }
-    keep = ("thresholds", "thresholds_source", "feature_backend", "mask_source", "resolution")
+    keep = ("method", "thresholds", "thresholds_source", "feature_backend", "mask_source", "oracle", "resolution")
+    if report.get("oracle"):
+        warnings.append("report.json says ORACLE instance masks were used (an oracle study, not a method result)")
     return {
         "name": name or src.name,
         "pred": str(pred),

@@ -85,6 +85,18 @@ def _f(v: Any, pct: bool = False) -> str:
     return f"{v:.4f}%" if pct else f"{v:.3f}"
 
 
+def _short(v: Any, n: int = 100) -> str:
+    """A report.json value for one line: a dict's 'name' (or before/after 'source'), else compact JSON."""
+    if isinstance(v, dict):
+        if "name" in v:
+            return str(v["name"])
+        if set(v) >= {"before", "after"} and all(isinstance(v[k], dict) or v[k] is None for k in ("before", "after")):
+            return "before " + str((v["before"] or {}).get("source")) + ", after " + str((v["after"] or {}).get("source"))
+        v = json.dumps(v, default=str)
+    v = str(v)
+    return v if len(v) <= n else v[: n - 3] + "..."
+
+
 def _res(r: Any) -> str:
     if isinstance(r, (list, tuple)) and len(r) == 2 and all(isinstance(x, int) for x in r):
         return f"{r[0]}x{r[1]}"
@@ -179,10 +191,10 @@ def main(cfg: EvalConfig) -> dict:
     for t in format_tables(result, cfg.per_image):
         con.print(t)
     for s in result["scenes"]:
-        meta = {k: s.get(k) for k in ("thresholds_source", "feature_backend", "mask_source")}
+        meta = {k: s.get(k) for k in ("method", "thresholds_source", "feature_backend", "mask_source")}
         parts = [f"{s['kind']} pair, {s['num_images']} views ({s['stems_source']})",
                  f"masks at {_res(s['resolution']['masks_produced_at'])} ({s['resolution']['source']})"]
-        parts += [f"{k}={v}" for k, v in meta.items() if v is not None]
+        parts += [f"{k}={_short(v)}" for k, v in meta.items() if v is not None]
         con.print(f"[bold]{s['name']}[/bold]: " + "; ".join(parts), highlight=False)
         for w in s["warnings"]:
             con.print(f"  [yellow]warning:[/yellow] {w}", highlight=False)
