@@ -2,7 +2,8 @@
 
 Outputs in ``<output>/``:
   masks/binary|geometric|appearance/<stem>.png (0/255, PASLCD convention), masks/classes/<stem>.png (0/1/2),
-  overlays/<stem>.jpg, changes.json, changed_gaussians.ply, report.json, report.md
+  overlays/<stem>.jpg, changes.json, changed_gaussians.ply, change_channels.pt (per-Gaussian channels of both models,
+  for ns-plenoci-view), report.json, report.md
 """
 
 from __future__ import annotations
@@ -344,6 +345,11 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
         _write_outputs(tmp, res, g0, g1, eval_cams, dev)
         changes = change_list(res, g0, g1)
         (tmp / "changes.json").write_text(json.dumps(changes, indent=2))
+        from .gating import indicators
+
+        torch.save({"before": indicators(res.changed[0], res.geometric[0]).cpu(),
+                    "after": indicators(res.changed[1], res.geometric[1]).cpu(),
+                    "channels": ["changed", "geometric", "appearance"]}, tmp / "change_channels.pt")
         cls0 = np.where(res.changed[0].cpu().numpy(), np.where(res.geometric[0].cpu().numpy(), 1, 2), 0)
         cls1 = np.where(res.changed[1].cpu().numpy(), np.where(res.geometric[1].cpu().numpy(), 1, 2), 0)
         sel0, sel1 = cls0 > 0, cls1 > 0
