@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 import tyro
+from PIL import Image
 
 from plenoci_ns.data.scene_pair import make_transforms, write_change_mask, write_transforms
 from plenoci_ns.eval.metrics import (
@@ -71,6 +72,13 @@ def test_resize_nearest_is_pixel_centre_aligned():
     c = np.arange(3, dtype=np.uint8)[None]
     assert resize_nearest(c, (1, 2)).tolist() == [[0, 2]]  # floor(0.75)=0, floor(2.25)=2
     assert resize_nearest(b, (4, 4)) is not b and np.array_equal(resize_nearest(b, (4, 4)), b)
+    # the OpenCV convention, for comparison with code that uses cv2.INTER_NEAREST
+    assert resize_nearest(b, (2, 2), "floor").tolist() == [[0, 2], [8, 10]]
+    assert np.array_equal(resize_nearest(a, (4, 4), "floor"), up)
+    r = np.random.default_rng(0).integers(0, 255, (7, 9)).astype(np.uint8)
+    for hw in ((3, 4), (11, 13), (14, 18)):
+        assert np.array_equal(resize_nearest(r, hw, "floor"), cv2.resize(r, hw[::-1], interpolation=cv2.INTER_NEAREST))
+        assert np.array_equal(resize_nearest(r, hw), np.asarray(Image.fromarray(r).resize(hw[::-1], Image.NEAREST)))
 
 
 def test_binary_counts_skip_ignore_and_image_metrics():

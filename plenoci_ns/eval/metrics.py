@@ -62,6 +62,8 @@ THRESHOLD = 127
 CONVENTIONS = ("zero", "one", "excluded")
 #: The convention of the headline numbers (comparable with field.md's table).
 HEADLINE_CONVENTION = "zero"
+#: Nearest-neighbour sampling conventions of :func:`resize_nearest`.
+RESIZE_MODES = ("centre", "floor")
 _METRICS = ("iou", "f1", "precision", "recall")
 
 PROTOCOL = {
@@ -94,13 +96,17 @@ class EvalError(ValueError):
 # --------------------------------------------------------------------------------------------------------------
 
 
-def resize_nearest(mask: np.ndarray, hw: Sequence[int]) -> np.ndarray:
-    """Nearest-neighbour resize of ``mask [H, W]`` (any dtype) to ``hw = (H', W')``, pixel-centre aligned.
+def resize_nearest(mask: np.ndarray, hw: Sequence[int], mode: str = "centre") -> np.ndarray:
+    """Nearest-neighbour resize of ``mask [H, W]`` (any dtype) to ``hw = (H', W')``.
 
-    Target pixel ``i`` takes source pixel ``floor((i + 0.5) * H / H')`` (same for columns), i.e. the source pixel
-    whose area contains the target pixel's centre (PIL ``NEAREST``, torch ``nearest-exact``). Integer upscaling
-    repeats each pixel; downscaling by 2 takes the odd rows/columns. Returns a new ``[H', W']`` array.
+    ``mode="centre"`` (default): target pixel ``i`` takes source pixel ``floor((i + 0.5) * H / H')`` (same for
+    columns), the source pixel whose area contains the target pixel's centre (PIL ``NEAREST``, torch
+    ``nearest-exact``). ``mode="floor"``: source ``floor(i * H / H')`` (OpenCV ``INTER_NEAREST``, torch ``nearest``),
+    shifted by up to one source pixel towards the top-left. Both agree for integer upscaling (each pixel repeated);
+    downscaling by 2 takes the odd (centre) or even (floor) rows/columns. Returns a new ``[H', W']`` array.
     """
+    if mode not in RESIZE_MODES:
+        raise ValueError(f"resize mode must be one of {RESIZE_MODES}, got {mode!r}")
     mask = np.asarray(mask)
     if mask.ndim != 2:
         raise ValueError(f"resize_nearest: mask must be 2-D [H, W], got shape {mask.shape}")
@@ -108,8 +114,9 @@ def resize_nearest(mask: np.ndarray, hw: Sequence[int]) -> np.ndarray:
     h, w = int(hw[0]), int(hw[1])
     if (h, w) == (H, W):
         return mask.copy()
-    rows = np.minimum(((np.arange(h) + 0.5) * H / h).astype(np.int64), H - 1)
-    cols = np.minimum(((np.arange(w) + 0.5) * W / w).astype(np.int64), W - 1)
+    off = 0.5 if mode == "centre" else 0.0
+    rows = np.minimum(np.floor((np.arange(h) + off) * H / h).astype(np.int64), H - 1)
+    cols = np.minimum(np.floor((np.arange(w) + off) * W / w).astype(np.int64), W - 1)
     return mask[rows[:, None], cols[None, :]]
 
 
@@ -434,7 +441,7 @@ def _pct(a: int, b: int) -> float | None:
 
 
 def evaluate_scene(pred: str | os.PathLike, gt: str | os.PathLike, threshold: int = THRESHOLD,
-                   name: str | None = None) -> dict[str, Any]:
+                   name: str | None = None, resize: str = "centre") -> dict[str, Any]:
     """Score one prediction folder against one ground-truth folder; returns a JSON-ready dict.
 
     ``pred``: the ``ns-plenoci-diff --output`` folder. ``gt``: ``<pair>/after/change`` (``<pair>`` or
@@ -480,7 +487,7 @@ def evaluate_scene(pred: str | os.PathLike, gt: str | os.PathLike, threshold: in
         if bp.is_file():
             pb_raw = read_binary_prediction(bp, threshold)
             pred_sizes.append((pb_raw.shape[1], pb_raw.shape[0]))
-            pb = resize_nearest(pb_raw, hw)
+            pb = resize_nearest(pb_raw, hw, resize)
         else:
             missing.append(stem)
             pb = np.zeros(hw, dtype=bool)
@@ -489,12 +496,12 @@ def evaluate_scene(pred: str | os.PathLike, gt: str | os.PathLike, threshold: in
         if class_source == "masks/classes":
             cp = cdir / f"{stem}.png"
             if cp.is_file():
-                pc = resize_nearest(read_class_prediction(cp), hw)
+                pc = resize_nearest(read_class_prediction(cp), hw, resize)
         elif class_source is not None:
             gp, ap = gdir / f"{stem}.png", adir / f"{stem}.png"
             if gp.is_file() and ap.is_file():
-                g = resize_nearest(read_binary_prediction(gp, threshold), hw)
-                a = resize_nearest(read_binary_prediction(ap, threshold), hw)
+                g = resize_nearest(read_binary_prediction(gp, threshold), hw, resize)
+                a = resize_nearest(read_binary_prediction(ap, threshold), hw, resize)
                 both_geo_app += int(np.count_nonzero(g & a))
                 pc = np.where(g, GEOMETRIC, np.where(a, APPEARANCE, 0)).astype(np.uint8)
         if class_source is not None and pc is None and stem not in missing:
@@ -665,19 +672,26 @@ def aggregate_scenes(scenes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def evaluate(pairs: Sequence[tuple[str | os.PathLike, str | os.PathLike]], threshold: int = THRESHOLD) -> dict[str, Any]:
+def evaluate(pairs: Sequence[tuple[str | os.PathLike, str | os.PathLike]], threshold: int = THRESHOLD,
+             resize: str = "centre") -> dict[str, Any]:
     """Score several (pred, gt) scenes: ``{"protocol", "scenes", "aggregate"}`` (aggregate only for 2+ scenes).
     Scene names are made unique by appending ``#2``, ``#3``..."""
     if not pairs:
         raise EvalError("nothing to evaluate: give --pred <diff output> --gt <pair>/after/change, or --pairs PRED:GT ...")
-    scenes = [evaluate_scene(p, g, threshold) for p, g in pairs]
+    if resize not in RESIZE_MODES:
+        raise EvalError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
+    scenes = [evaluate_scene(p, g, threshold, resize=resize) for p, g in pairs]
     seen: dict[str, int] = {}
     for s in scenes:
         n = seen.get(s["name"], 0) + 1
         seen[s["name"]] = n
         if n > 1:
             s["name"] = f"{s['name']}#{n}"
-    out: dict[str, Any] = {"protocol": dict(PROTOCOL, threshold=threshold), "scenes": scenes}
+    protocol = dict(PROTOCOL, threshold=threshold, resize_mode=resize)
+    if resize != "centre":
+        protocol["resize"] = "prediction resized to the ground-truth size by nearest neighbour, source index = " \
+                             "floor(i * source_size / target_size) (OpenCV INTER_NEAREST)"
+    out: dict[str, Any] = {"protocol": protocol, "scenes": scenes}
     if len(scenes) > 1:
         out["aggregate"] = aggregate_scenes(scenes)
     return out

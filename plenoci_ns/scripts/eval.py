@@ -6,7 +6,7 @@ import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, List, Mapping, Optional, Sequence
+from typing import Any, List, Literal, Mapping, Optional, Sequence
 
 import tyro
 
@@ -40,6 +40,9 @@ class EvalConfig:
     """JSON report to write. Default: <pred>/eval.json for one scene; for several, nothing unless given."""
     threshold: int = THRESHOLD
     """Prediction masks are binarised as value > threshold (field.md protocol: 127)."""
+    resize: Literal["centre", "floor"] = "centre"
+    """Nearest-neighbour convention for resizing predictions to the GT size: centre (source pixel containing the
+    target pixel's centre; PIL NEAREST) or floor (OpenCV INTER_NEAREST). Identical for integer upscaling."""
     per_image: bool = False
     """Also print the per-image table."""
 
@@ -184,7 +187,7 @@ def main(cfg: EvalConfig) -> dict:
     err = Console(stderr=True)
     try:
         pairs = collect_pairs(cfg)
-        result = evaluate(pairs, threshold=cfg.threshold)
+        result = evaluate(pairs, threshold=cfg.threshold, resize=cfg.resize)
     except (EvalError, FileExistsError) as e:
         err.print(f"[red]error:[/red] {e}", markup=True, highlight=False, soft_wrap=True)
         raise SystemExit(1) from e
