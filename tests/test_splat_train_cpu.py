@@ -184,3 +184,32 @@ def test_resume_continues_training(trained):
     ck2 = torch.load(_ckpt(cfg.get_base_dir()), map_location="cpu", weights_only=False)
     assert ck2["step"] == ck["step"] + 10
     assert torch.isfinite(ck2["pipeline"]["_model.gauss_params.means"]).all()
+
+
+def test_training_is_deterministic(tmp_path):
+    """Same capture, config and seed: identical checkpoints (MCMC relocation/add/noise and the instance loss
+    included). Single-threaded: with several threads the reference renderer's backward accumulates in a
+    varying order (differences of ~1e-4 after 30 steps)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    from plenoci_ns.splat.synthetic import write_box_capture
+
+    cap = tmp_path / "pair" / "before"
+    write_box_capture(cap, n_views=10, width=32, height=24)
+    states = []
+    for run in range(2):
+        cfg = _trainer_config(cap, tmp_path / f"out{run}", 30)
+        m = cfg.pipeline.model
+        m.refine_every, m.refine_start_iter, m.refine_stop_iter, m.instance_warmup = 10, 5, 25, 10
+        cfg.set_timestamp()
+        trainer = cfg.setup(local_rank=0, world_size=1)
+        trainer.setup()
+        trainer.train()
+        states.append(torch.load(_ckpt(cfg.get_base_dir()), map_location="cpu", weights_only=False)["pipeline"])
+    torch.set_num_threads(threads)
+    a, b = states
+    assert a.keys() == b.keys()
+    assert "_model.instance_ids" in a and a["_model.gauss_params.means"].shape[0] > 0
+    for k in a:
+        if isinstance(a[k], torch.Tensor):
+            assert torch.equal(a[k], b[k]), k
