@@ -15,7 +15,10 @@ DINOv2 patch features (following MV3DCD / OSCD). This module provides them, plus
   and unit-norm (normalised cross-correlation: exactly invariant to a global gain and offset of brightness) and
   (b) a 2x2 x 8 signed gradient-orientation histogram (HOG/SIFT-like: gradients ignore offsets, L2 normalisation
   with 0.2 clipping ignores gains). Both parts are scaled by a contrast confidence ``s = sigma / (sigma + eps)`` and a
-  constant ``1 - s`` is appended, so flat (textureless) cells compare as equal instead of as amplified noise.
+  constant ``1 - s`` is appended, so flat (textureless) cells compare as equal instead of as amplified noise;
+  ``s`` is the one part that moves with a gain (measured on smooth random textures at 448x336: brightness
+  ``0.6 x + 0.15`` changes the descriptor by a mean cosine dissimilarity of 0.002-0.007, a texture change by
+  0.6-0.75, grey noise of 2/255 on a flat image by 0.04; ``tests/test_change_features.py``).
   It sees structure (texture, edges, shading pattern), not colour: a recolouring that keeps the grey pattern leaves
   it unchanged, which is left to ``delta_rgb``.
 * ``"auto"``: DINOv2 when its weights are found locally, else the fallback, with a WARNING saying which and why.
