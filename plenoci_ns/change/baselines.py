@@ -1,6 +1,6 @@
 """Baselines scored in the same harness as PlenoCI (same models, same evaluation views, same eval).
 
-- ``pairwise_2d``: render both models at each evaluation view, per-pixel eq. 8 change
+- ``pairwise_2d``: render both models at each evaluation view, per-pixel eq. 10 change
   ``delta = w_rgb |rgb_0 - rgb_1|_1 + w_feat (1 - cos f_0 f_1)`` with the same feature backend, thresholded at
   ``tau_pixel``. No instances, no 3D aggregation (what a 2D pairwise method does on aligned renders).
 - ``primitive_space``: a GS-Diff-like comparison without its drift model: each primitive (opacity >= 0.5) of one

@@ -1,7 +1,7 @@
 """Change evidence between two instance-aware 3DGS models (paper sec. 4.1-4.2), accumulated per primitive.
 
 For every sample view k both models are rendered with PlenoCI (which renders the view itself with derivatives and a
-3x3 camera array around it). Two ray sets are scored with eq. 8, ``delta = w_rgb delta_rgb + w_feat delta_feat``:
+3x3 camera array around it). Two ray sets are scored with eq. 10 (eqn:generalising_ray_change; "eq. 8" in the issues), ``delta = w_rgb delta_rgb + w_feat delta_feat``:
 
 - edge rays R^e (detection): Canny edges of each model's render, each edge pixel displaced ``displacement_px``
   pixels towards the foreground, i.e. against the rendered depth gradient (``p' = p - s * grad D / |grad D|``,
@@ -40,9 +40,9 @@ class EvidenceConfig:
     """How change evidence is gathered (sec. 4.1-4.2). Defaults follow the paper where it states a value."""
 
     w_rgb: float = 0.5
-    """Weight of the RGB L1 term in eq. 8."""
+    """Weight of the RGB L1 term in eq. 10."""
     w_feat: float = 0.5
-    """Weight of the feature cosine-dissimilarity term in eq. 8."""
+    """Weight of the feature cosine-dissimilarity term in eq. 10."""
     displacement_px: float = 2.0
     """Edge pixels move this many pixels towards the foreground (against the rendered depth gradient)."""
     min_depth_grad: float = 0.01

@@ -1,4 +1,4 @@
-"""PlenoCI (paper sec. 3.1.2-3.2, eq. 6-7): the 5x5 plenoptic structure tensor over a local light field.
+"""PlenoCI (paper sec. 3.1.2-3.2, eq. 7-8 = eqn:struct_tensor_2d, eqn:struct_tensor_3d): the 5x5 plenoptic structure tensor over a local light field.
 
 For a view k:
 
@@ -9,7 +9,7 @@ For a view k:
 3. Smooth: ``grad L* = omega_s (x) omega_d (x) grad L`` -- a Gaussian over the array positions (std
    ``sigma_s`` array steps, truncated to the array and renormalised) and over pixels (std ``sigma_d`` px).
 4. Di Zenzo: sum the outer products over the colour channels, and aggregate with windows ``w_s`` over the array
-   (std ``window_s`` steps) and ``w_d`` over pixels (std ``window_d`` px) into M at the centre view (eq. 7).
+   (std ``window_s`` steps) and ``w_d`` over pixels (std ``window_d`` px) into M at the centre view (eq. 8).
 5. Eigenvalues lambda0 >= ... >= lambda4 of M per pixel. PlenoCI = (lambda2 >= tau2) AND Canny(rendered rgb);
    soft score ``e = sigmoid((lambda2 - tau2) / T)`` (sec. 4.2).
 
@@ -149,7 +149,7 @@ def median_depth(out: Dict[str, Tensor], min_alpha: float) -> float:
 
 
 def structure_tensor(dLs: Tensor, pos: Tensor, config: PlenoCIConfig) -> Tensor:
-    """M [H,W,5,5] at the centre view from derivatives dLs [K,H,W,3,5] of the K array cameras (eq. 7)."""
+    """M [H,W,5,5] at the centre view from derivatives dLs [K,H,W,3,5] of the K array cameras (eq. 8)."""
     K, H, W = dLs.shape[:3]
     # omega_s over the array, omega_d over pixels: grad L*
     Ws = _array_weights(pos, config.sigma_s).to(dLs)

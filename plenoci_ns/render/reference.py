@@ -4,7 +4,7 @@ Semantics (identical to gsplat 1.5.3 ``rasterization(..., with_ut=True, with_eva
 dependencies.md and ``RasterizeToPixelsFromWorld3DGSFwd.cu``), per pixel ray (o, d), Gaussians front to back:
 
     M = S^-1 R^T,  gro = M (o - mu),  grd = normalize(M d)
-    beta = -0.5 |grd x gro|^2                       (eq. 3/5: max response along the ray)
+    beta = -0.5 |grd x gro|^2                       (eq. 3 and 9: max response along the ray)
     alpha = min(0.999, opacity * exp(beta)); skip if alpha < 1/255; stop before T (1 - alpha) <= 1e-4
     L = sum_i c_i alpha_i T_i + T_final * background
 
