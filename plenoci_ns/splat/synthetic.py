@@ -113,14 +113,15 @@ def box_scene(seed: int = 0, plane_cells: int = 18, box_cells: int = 5, sh_degre
 
 
 def ring_cameras(n: int, width: int, height: int, radius: float = 3.0, elevation_deg: float = 35.0,
-                 fov_deg: float = 50.0, jitter_seed: int = 0):
-    """``n`` cameras on a ring around the origin (looking at (0,0,0.15)), slightly varying elevation."""
+                 fov_deg: float = 50.0, jitter_seed: int = 0, phase: float = 0.0):
+    """``n`` cameras on a ring around the origin (looking at (0,0,0.15)), slightly varying elevation; ``phase``
+    (radians) rotates the ring (a second capture on a different trajectory)."""
     from plenoci_ns.render import Camera
 
     rng = np.random.default_rng(jitter_seed)
     cams = []
     for i in range(n):
-        a = 2 * math.pi * i / n
+        a = 2 * math.pi * i / n + phase
         el = math.radians(elevation_deg + 8 * math.sin(3 * a) + rng.normal(0, 1.0))
         eye = (radius * math.cos(el) * math.cos(a), radius * math.cos(el) * math.sin(a), radius * math.sin(el))
         cams.append(Camera.look_at(eye, (0.0, 0.0, 0.15), (0.0, 0.0, 1.0), width=width, height=height,
@@ -162,8 +163,12 @@ def _render_gsplat(scene: BoxScene, cam, device: str):
 @torch.no_grad()
 def write_box_capture(out: Path, *, n_views: int = 20, width: int = 64, height: int = 48, seed: int = 0,
                       point_fraction: float = 0.8, point_noise: float = 0.02, plane_cells: int = 18,
-                      box_cells: int = 5, device: str = "cpu") -> Dict[str, object]:
-    """Render the box scene into ``out`` (a capture folder). Returns {"scene", "cameras", "train", "test"}."""
+                      box_cells: int = 5, device: str = "cpu", boxes=None, phase: float = 0.0,
+                      radius: float = 3.0, elevation_deg: float = 35.0) -> Dict[str, object]:
+    """Render the box scene into ``out`` (a capture folder). Returns {"scene", "cameras", "train", "test"}.
+
+    ``boxes`` (see `box_scene`) changes the objects, ``phase``/``radius``/``elevation_deg`` the trajectory: two
+    calls make the two captures of a scene pair."""
     import cv2
 
     from plenoci_ns.render import Gaussians, render
@@ -171,9 +176,10 @@ def write_box_capture(out: Path, *, n_views: int = 20, width: int = 64, height: 
     out = Path(out)
     (out / "images").mkdir(parents=True, exist_ok=True)
     (out / "instances").mkdir(parents=True, exist_ok=True)
-    scene = box_scene(seed=seed, plane_cells=plane_cells, box_cells=box_cells)
+    scene = box_scene(seed=seed, plane_cells=plane_cells, box_cells=box_cells, boxes=boxes)
     g = Gaussians(**{k: v.to(device) for k, v in scene.params.items()})
-    cams = ring_cameras(n_views, width, height, jitter_seed=seed)
+    cams = ring_cameras(n_views, width, height, radius=radius, elevation_deg=elevation_deg, jitter_seed=seed,
+                        phase=phase)
     frames = []
     for i, cam in enumerate(cams):
         if str(device).startswith("cuda"):
