@@ -119,7 +119,10 @@ def check_one_frame(m0: LoadedModel, m1: LoadedModel) -> Dict[str, Any]:
 def eval_and_sample_cameras(after: LoadedModel, n_sample: int) -> Tuple[Dict[str, Camera], List[Camera], List[str]]:
     """Evaluation views (the after capture's test split) and FPS-chosen sample views (its train split), in the
     model frame, from the after model's own dataparser (so the same normalisation is applied)."""
-    dp_cfg = after.trainer_config.pipeline.datamanager.dataparser
+    dm_cfg = after.trainer_config.pipeline.datamanager
+    dp_cfg = dm_cfg.dataparser
+    if getattr(dm_cfg, "data", None) is not None:  # nerfstudio's datamanager hands its data to the dataparser
+        dp_cfg.data = dm_cfg.data
     data = getattr(dp_cfg, "data", None)
     if data is not None and not Path(data).exists():
         raise DiffInputError(f"{after.config_path}: its capture {data} does not exist from here. Run from the folder "

@@ -1,9 +1,9 @@
-"""`make demo`: the smallest end-to-end run that exists today.
+"""`make demo` / `ns-plenoci-demo`: the main job end to end on a generated scene pair.
 
-Builds a synthetic Gaussian scene in code (a uniform plane floating over a textured plane, plus a glossy SH
-patch), renders one view with plenoptic derivatives, computes PlenoCI and writes what a user can open:
-``rgb.png``, ``lambda0.png`` .. ``lambda2.png`` (eigenvalue heat maps), ``plenoci_mask.png``, ``overlay.png``
-and ``summary.json`` into ``--output`` (default ``outputs/demo``). Runs on CPU in well under a minute.
+Writes into ``--output`` (default ``outputs/demo``): ``pair/`` (the two captures in the scene-pair layout, with
+ground truth), ``runs/`` (the two plenoci-splat trainings), ``diff/`` (what ns-plenoci-diff writes, plus
+``eval.json``), ``plenoci_maps/`` (PlenoCI of a synthetic view: rgb, lambda0-2 heat maps, mask, overlay) and
+``summary.json``. On 2 CPU cores it takes a few minutes.
 """
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,18 +63,33 @@ def demo_scene() -> Gaussians:
 
 @dataclass
 class DemoConfig:
-    """Render a synthetic scene with plenoptic derivatives and write its PlenoCI maps."""
+    """The whole pipeline on a generated scene pair: captures -> plenoci-splat x2 -> ns-plenoci-diff -> eval.
+
+    A plane with three boxes; in the after capture box 1 moved (geometric) and box 2 was repainted
+    (appearance), captured on a different trajectory. Trains on CUDA when available (gsplat), else on CPU (the
+    reference renderer; ~1 min per model at the default size). Also writes the PlenoCI maps of a synthetic view.
+    """
 
     output: Path = Path("outputs/demo")
     """Folder to write (refused if it exists, unless --overwrite)."""
     overwrite: bool = False
     """Replace an existing output folder."""
-    width: int = 160
-    """Image width in pixels."""
-    height: int = 120
-    """Image height in pixels."""
+    steps: int = 400
+    """Training steps per capture."""
+    width: int = 64
+    """Capture image width (height = 3/4 of it)."""
+    views: int = 20
+    """Views per capture (every 5th after view held out for evaluation)."""
     backend: str = "auto"
-    """Renderer: auto (CUDA kernel when available), torch or cuda."""
+    """Renderer for PlenoCI maps: auto (CUDA kernel when available), torch or cuda."""
+
+
+BOXES_BEFORE = [((-0.45, -0.3), (0.45, 0.45, 0.5), (0.85, 0.15, 0.1)),
+                ((0.45, -0.2), (0.4, 0.55, 0.35), (0.1, 0.7, 0.2)),
+                ((0.0, 0.5), (0.5, 0.35, 0.6), (0.15, 0.25, 0.9))]
+BOXES_AFTER = [((-0.6, 0.25), (0.45, 0.45, 0.5), (0.85, 0.15, 0.1)),
+               ((0.45, -0.2), (0.4, 0.55, 0.35), (0.9, 0.8, 0.1)),
+               ((0.0, 0.5), (0.5, 0.35, 0.6), (0.15, 0.25, 0.9))]
 
 
 def _heat(x: np.ndarray) -> np.ndarray:
@@ -86,41 +100,117 @@ def _heat(x: np.ndarray) -> np.ndarray:
     return cv2.applyColorMap(v, cv2.COLORMAP_INFERNO)
 
 
-def main(cfg: DemoConfig) -> Path:
+def write_plenoci_maps(out: Path, backend: str, width: int = 160, height: int = 120) -> dict:
+    """PlenoCI of one synthetic view: rgb, lambda0-2 heat maps, mask, overlay."""
     import cv2
+
+    device = "cuda" if (backend != "torch" and torch.cuda.is_available()) else "cpu"
+    g = demo_scene().to(device)
+    cam = Camera.look_at((0.4, -1.6, 2.4), (0.0, 0.0, 0.0), width=width, height=height, fov_deg=45.0, device=device)
+    pcfg = dataclasses.replace(default_config(), backend=backend)
+    res = plenoci(g, cam, pcfg)
+    out.mkdir(parents=True, exist_ok=True)
+    rgb = (res["rgb"].clamp(0, 1).cpu().numpy() * 255).round().astype(np.uint8)[..., ::-1]
+    cv2.imwrite(str(out / "rgb.png"), rgb)
+    ev = res["eigenvalues"].cpu().numpy()
+    for i in range(3):
+        cv2.imwrite(str(out / f"lambda{i}.png"), _heat(ev[..., i]))
+    mask = res["mask"].cpu().numpy()
+    cv2.imwrite(str(out / "plenoci_mask.png"), (mask * 255).astype(np.uint8))
+    ov = rgb.copy()
+    ov[mask] = (0, 255, 255)
+    cv2.imwrite(str(out / "overlay.png"), ov)
+    return {"plenoci_pixels": int(mask.sum()), "edge_pixels": int(res["edges"].sum())}
+
+
+def _train(cap: Path, out: Path, steps: int, device: str) -> Path:
+    from ..splat.config import plenoci_trainer_config
+
+    cfg = plenoci_trainer_config(max_steps=steps)
+    cfg.machine.device_type = device
+    cfg.vis = "tensorboard"
+    cfg.output_dir = out
+    cfg.data = cap
+    cfg.pipeline.datamanager.data = cap
+    cfg.steps_per_eval_image = cfg.steps_per_eval_all_images = 0
+    cfg.steps_per_save = 10**9
+    m = cfg.pipeline.model
+    m.num_downscales = 0
+    m.background_color = "black"
+    m.sh_degree = 1
+    m.refine_every, m.refine_start_iter, m.refine_stop_iter = 25, 50, int(steps * 0.8)
+    m.cap_max = 3000
+    m.instance_warmup = steps // 3
+    m.clustering.num_seeds = 32
+    cfg.pipeline.datamanager.masks.source = "classical"
+    cfg.set_timestamp()
+    cfg.save_config()
+    trainer = cfg.setup(local_rank=0, world_size=1)
+    trainer.setup()
+    trainer.train()
+    return cfg.get_base_dir() / "config.yml"
+
+
+def main(cfg: DemoConfig) -> Path:
+    from ..change.features import FeatureConfig
+    from ..change.run import DiffCommandConfig, run_diff
+    from ..eval.metrics import evaluate_scene
+    from ..splat.synthetic import write_box_capture
 
     if cfg.output.exists() and not cfg.overwrite:
         raise SystemExit(f"{cfg.output} exists; pass --overwrite to replace it (nothing was written).")
-    t0 = time.time()
-    device = "cuda" if (cfg.backend != "torch" and torch.cuda.is_available()) else "cpu"
-    g = demo_scene().to(device)
-    cam = Camera.look_at((0.4, -1.6, 2.4), (0.0, 0.0, 0.0), width=cfg.width, height=cfg.height, fov_deg=45.0,
-                         device=device)
-    pcfg = dataclasses.replace(default_config(), backend=cfg.backend)
-    out = plenoci(g, cam, pcfg)
-    tmp = Path(tempfile.mkdtemp(prefix=".demo-", dir=cfg.output.parent if cfg.output.parent.exists() else None))
-    rgb = (out["rgb"].clamp(0, 1).cpu().numpy() * 255).round().astype(np.uint8)[..., ::-1]
-    cv2.imwrite(str(tmp / "rgb.png"), rgb)
-    ev = out["eigenvalues"].cpu().numpy()
-    for i in range(3):
-        cv2.imwrite(str(tmp / f"lambda{i}.png"), _heat(ev[..., i]))
-    mask = out["mask"].cpu().numpy()
-    cv2.imwrite(str(tmp / "plenoci_mask.png"), (mask * 255).astype(np.uint8))
-    ov = rgb.copy()
-    ov[mask] = (0, 255, 255)
-    cv2.imwrite(str(tmp / "overlay.png"), ov)
-    summary = {"gaussians": len(g), "image": [cfg.width, cfg.height], "device": device,
-               "backend": pcfg.backend, "plenoci_pixels": int(mask.sum()), "edge_pixels": int(out["edges"].sum()),
-               "median_depth": float(out["median_depth"]), "config": pcfg.to_dict(), "seconds": time.time() - t0}
-    (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
-    cfg.output.parent.mkdir(parents=True, exist_ok=True)
     if cfg.output.exists():
         shutil.rmtree(cfg.output)
-    tmp.rename(cfg.output)
-    print(f"wrote {cfg.output}/ (rgb.png, lambda0-2.png, plenoci_mask.png, overlay.png, summary.json): "
-          f"{summary['plenoci_pixels']} PlenoCI pixels of {summary['edge_pixels']} edge pixels, "
-          f"{summary['seconds']:.1f} s on {device}")
-    return cfg.output
+    t0 = time.time()
+    out = cfg.output
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    w, h = cfg.width, cfg.width * 3 // 4
+    print(f"[demo 1/5] captures: {cfg.views} + {cfg.views} views at {w}x{h} -> {out / 'pair'}")
+    before = write_box_capture(out / "pair" / "before", boxes=BOXES_BEFORE, seed=0, n_views=cfg.views, width=w, height=h)
+    after = write_box_capture(out / "pair" / "after", boxes=BOXES_AFTER, seed=1, phase=0.13, radius=2.8,
+                              elevation_deg=38.0, n_views=cfg.views, width=w, height=h)
+    write_ground_truth(out / "pair" / "after", before, after)
+    print(f"[demo 2/5] ns-train plenoci-splat on before/ ({cfg.steps} steps, {device})")
+    cb = _train(out / "pair" / "before", out / "runs", cfg.steps, device)
+    print(f"[demo 3/5] ns-train plenoci-splat on after/ ({cfg.steps} steps, {device})")
+    ca = _train(out / "pair" / "after", out / "runs", cfg.steps, device)
+    print("[demo 4/5] ns-plenoci-diff")
+    diff = run_diff(DiffCommandConfig(before=cb, after=ca, output=out / "diff", features=FeatureConfig()))
+    print("[demo 5/5] ns-plenoci-eval")
+    ev = evaluate_scene(diff, out / "pair" / "after" / "change")
+    (diff / "eval.json").write_text(json.dumps(ev, indent=2, default=str))
+    maps = write_plenoci_maps(out / "plenoci_maps", cfg.backend)
+    head = ev["binary"]["headline"]
+    summary = {"binary_mIoU": head["mIoU"], "binary_F1": head["F1"],
+               "balanced_accuracy": ev["classification"].get("balanced_accuracy"),
+               "changes": json.loads((diff / "changes.json").read_text()), "plenoci_maps": maps,
+               "seconds": time.time() - t0, "device": device}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    print(f"demo done in {summary['seconds']:.0f} s: mIoU {head['mIoU']:.3f}, F1 {head['F1']:.3f}, balanced accuracy "
+          f"{summary['balanced_accuracy']}; open {diff}/overlays/, {diff}/report.md, or `ns-plenoci-view {diff}`")
+    return out
+
+
+def write_ground_truth(after_dir: Path, info_before, info_after) -> None:
+    """after/change/<stem>.png from the ground-truth Gaussians: 1 moved box (both places), 2 repainted box."""
+    import cv2
+
+    from ..render import render
+
+    labs = []
+    for info in (info_before, info_after):
+        sc = info["scene"]
+        labs.append((Gaussians(**sc.params), torch.stack([(sc.instance == 1).float(), (sc.instance == 2).float()], -1)))
+    (after_dir / "change").mkdir(exist_ok=True)
+    for i, cam in enumerate(info_after["cameras"]):
+        name = f"images/{i:04d}.png"
+        if name not in info_after["test"]:
+            continue
+        soft = torch.maximum(*[render(g, cam, features=ch, backend="torch")["features"] for g, ch in labs])
+        m = np.zeros((cam.height, cam.width), np.uint8)
+        m[soft[..., 1].numpy() >= 0.5] = 2
+        m[soft[..., 0].numpy() >= 0.5] = 1
+        cv2.imwrite(str(after_dir / "change" / f"{i:04d}.png"), m)
 
 
 def entrypoint() -> None:
