@@ -9,7 +9,7 @@
 // and at the end L += T bg, L_* -= bg T S_*. The pure-PyTorch twin is plenoci_ns/render/reference.py.
 //
 // Outputs per pixel: rgb[3], alpha, depth_acc (sum w tau), depthz_acc (sum w z), dominant row and weight,
-// features[FDIM], dL[15] (channel-major: c*5 + {x,y,z,u,v}).
+// features[FDIM], dL[15] (channel-major: c*5 + {x,y,z,u,v}), and the number of contributing Gaussians.
 
 #include <cuda_runtime.h>
 #include <torch/extension.h>
@@ -46,7 +46,8 @@ __global__ void __launch_bounds__(BLOCK) render_fwd_kernel(
     int32_t *__restrict__ out_dom_row,         // [H, W]
     float *__restrict__ out_dom_w,             // [H, W]
     float *__restrict__ out_feat,              // [H, W, FDIM]
-    float *__restrict__ out_dL                 // [H, W, 15]
+    float *__restrict__ out_dL,                // [H, W, 15]
+    int32_t *__restrict__ out_count            // [H, W] contributing Gaussians
 ) {
     const int tx = blockIdx.x, ty = blockIdx.y;
     const int tile = ty * n_tiles_x + tx;
@@ -79,6 +80,7 @@ __global__ void __launch_bounds__(BLOCK) render_fwd_kernel(
     float rgb[3] = {0.f, 0.f, 0.f};
     float depth = 0.f, depthz = 0.f, dom_w = 0.f;
     int32_t dom_row = -1;
+    int32_t count = 0;
     float facc[FDIM > 0 ? FDIM : 1];
 #pragma unroll
     for (int k = 0; k < (FDIM > 0 ? FDIM : 1); ++k) facc[k] = 0.f;
@@ -132,6 +134,7 @@ __global__ void __launch_bounds__(BLOCK) render_fwd_kernel(
             const float next_T = T * (1.f - alpha);
             if (next_T <= T_MIN) { done = true; break; }
             const float w = alpha * T;
+            ++count;
             const float col0 = s_col[t][0], col1 = s_col[t][1], col2 = s_col[t][2];
             rgb[0] += w * col0; rgb[1] += w * col1; rgb[2] += w * col2;
             const float dotog = o0 * g0 + o1 * g1 + o2 * g2;
@@ -182,6 +185,7 @@ __global__ void __launch_bounds__(BLOCK) render_fwd_kernel(
     out_depthz[pix] = depthz;
     out_dom_row[pix] = dom_row;
     out_dom_w[pix] = dom_w;
+    out_count[pix] = count;
     if (FDIM > 0) {
 #pragma unroll
         for (int k = 0; k < FDIM; ++k) out_feat[(int64_t)pix * FDIM + k] = facc[k];
@@ -217,6 +221,7 @@ std::vector<torch::Tensor> render_fwd(
     auto dom_w = torch::empty({H, W}, fopt);
     auto feat_out = torch::empty({H, W, fdim > 0 ? fdim : 1}, fopt);
     auto dL = torch::empty({derivatives ? H : 1, derivatives ? W : 1, 15}, fopt);
+    auto count = torch::empty({H, W}, M.options().dtype(at::kInt));
     dim3 grid((unsigned)n_tiles_x, (unsigned)n_tiles_y, 1);
     dim3 block(TILE, TILE, 1);
     auto stream = c10::cuda::getCurrentCUDAStream();
@@ -227,7 +232,8 @@ std::vector<torch::Tensor> render_fwd(
         DV ? dc_do.data_ptr<float>() : nullptr, zc.data_ptr<float>(), FD ? feats.data_ptr<float>() : nullptr,    \
         dirs.data_ptr<float>(), DV ? basis.data_ptr<float>() : nullptr, bg.data_ptr<float>(),                    \
         rgb.data_ptr<float>(), alpha.data_ptr<float>(), depth.data_ptr<float>(), depthz.data_ptr<float>(),      \
-        dom_row.data_ptr<int32_t>(), dom_w.data_ptr<float>(), feat_out.data_ptr<float>(), dL.data_ptr<float>())
+        dom_row.data_ptr<int32_t>(), dom_w.data_ptr<float>(), feat_out.data_ptr<float>(), dL.data_ptr<float>(),   \
+        count.data_ptr<int32_t>())
     if (derivatives) {
         if (fdim == 0) LAUNCH(true, 0); else if (fdim == 8) LAUNCH(true, 8); else LAUNCH(true, 16);
     } else {
@@ -235,7 +241,7 @@ std::vector<torch::Tensor> render_fwd(
     }
 #undef LAUNCH
     C10_CUDA_KERNEL_LAUNCH_CHECK();
-    return {rgb, alpha, depth, depthz, dom_row, dom_w, feat_out, dL};
+    return {rgb, alpha, depth, depthz, dom_row, dom_w, feat_out, dL, count};
 }
 
 }  // namespace plenoci

@@ -161,6 +161,16 @@ def structure_tensor(dLs: Tensor, pos: Tensor, config: PlenoCIConfig) -> Tensor:
     return blur_pixels(outer.reshape(H, W, 25), config.window_d).reshape(H, W, 5, 5)
 
 
+def eigenvalues_desc(M: Tensor, chunk: int = 1 << 16) -> Tensor:
+    """[...,5] eigenvalues (descending, clamped at 0) of symmetric [...,5,5], in float64, in chunks (the batched
+    CUDA solver's workspace grows with the batch: one 1280x720 view at once asked for 477 GB on an H100)."""
+    flat = M.reshape(-1, 5, 5)
+    out = torch.empty(flat.shape[0], 5, dtype=M.dtype, device=M.device)
+    for s in range(0, flat.shape[0], chunk):
+        out[s:s + chunk] = torch.linalg.eigvalsh(flat[s:s + chunk].to(torch.float64)).flip(-1).clamp_min(0).to(M.dtype)
+    return out.reshape(M.shape[:-1])
+
+
 def plenoci(gaussians: Gaussians, camera: Camera, config: Optional[PlenoCIConfig] = None, *,
             return_renders: bool = False) -> Dict[str, Tensor]:
     """PlenoCI of one view.
@@ -190,7 +200,7 @@ def plenoci(gaussians: Gaussians, camera: Camera, config: Optional[PlenoCIConfig
         dLs.append(dL)
     dLs_t = torch.stack(dLs)
     M = structure_tensor(dLs_t, pos, cfg)
-    ev = torch.linalg.eigvalsh(M.to(torch.float64)).flip(-1).clamp_min(0).to(M.dtype)
+    ev = eigenvalues_desc(M)
     lam2 = ev[..., 2]
     edges = canny_edges(centre["rgb"], cfg.canny_low, cfg.canny_high)
     out = {

@@ -17,7 +17,7 @@ BACKENDS = ("auto", "torch", "cuda")
 def render(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False,
            features: Union[None, bool, Tensor] = None, backend: str = "auto", sh_degree: Optional[int] = None,
            background: Optional[Tensor] = None, scale_eps: Optional[float] = None, near_plane: float = 0.01,
-           tangent: str = "camera") -> Dict[str, Tensor]:
+           tangent: str = "camera", culling: str = "exact") -> Dict[str, Tensor]:
     """Render one view of ``gaussians`` with 3DGUT eval3d semantics (gsplat 1.5.3) and, optionally, plenoptic
     derivatives (paper eq. 2).
 
@@ -36,12 +36,15 @@ def render(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False,
         near_plane: Gaussians whose centre is nearer (camera z) are culled, as gsplat.
         tangent: direction-derivative basis, ``"camera"`` (default, world-orientation independent) or
             ``"angular"`` (the paper's azimuth/elevation about world z, J_ang); see `tangent_basis`.
+        culling: ``"exact"`` (default: every pair that can reach alpha >= 1/255) or ``"gsplat"`` (gsplat 1.5.3's 3DGUT
+            culling and tile boxes, to reproduce gsplat's renders pair for pair; see ``intersect.gsplat_ut_tiles``).
 
     Returns:
         dict with ``rgb [H,W,3]``, ``alpha [H,W,1]``, ``depth [H,W,1]`` (expected distance along the ray to each
         Gaussian's max-response point, ``sum w_i tau_i / sum w_i``), ``depth_z [H,W,1]`` (expected camera z of
         the centres, gsplat's "ED"), ``dominant_id [H,W]`` int64 (argmax_i alpha_i T_i, -1 where none),
-        ``dominant_weight [H,W]`` (its alpha_i T_i); ``features [H,W,F]`` when requested; with derivatives
+        ``dominant_weight [H,W]`` (its alpha_i T_i), ``n_contrib [H,W]`` (number of contributing Gaussians);
+        ``features [H,W,F]`` when requested; with derivatives
         ``dL [H,W,3,5]`` (colour channel x [d/dx, d/dy, d/dz of the ray origin in world axes, d/du, d/dv of the
         ray direction]) and ``tangent_basis [H,W,2,3]`` (u and v).
     """
@@ -62,6 +65,8 @@ def render(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False,
         from .cuda import render_cuda
 
         return render_cuda(gaussians, camera, derivatives=derivatives, features=features, sh_degree=sh_degree,
-                           background=background, scale_eps=scale_eps, near_plane=near_plane, tangent=tangent)
+                           background=background, scale_eps=scale_eps, near_plane=near_plane, tangent=tangent,
+                           culling=culling)
     return render_torch(gaussians, camera, derivatives=derivatives, features=features, sh_degree=sh_degree,
-                        background=background, scale_eps=scale_eps, near_plane=near_plane, tangent=tangent)
+                        background=background, scale_eps=scale_eps, near_plane=near_plane, tangent=tangent,
+                        culling=culling)

@@ -53,7 +53,7 @@ def available() -> bool:
 
 def render_cuda(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
                 sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: Optional[float] = None,
-                near_plane: float = 0.01, tangent: str = "camera") -> Dict[str, Tensor]:
+                near_plane: float = 0.01, tangent: str = "camera", culling: str = "exact") -> Dict[str, Tensor]:
     """CUDA twin of ``reference.render_torch`` (float32, no autograd). Same arguments and outputs."""
     if gaussians.device.type != "cuda":
         raise ValueError("backend='cuda' needs the Gaussians on a CUDA device (gaussians.to('cuda'))")
@@ -67,7 +67,7 @@ def render_cuda(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fal
         prep = prepare_view(gaussians.detach(), cam, sh_degree=sh_degree, scale_eps=scale_eps, near_plane=near_plane,
                             with_color_grad=derivatives,
                             features=None if features is None else features.detach().to(dev, torch.float32))
-        lists = tile_lists(prep, cam)
+        lists = tile_lists(prep, cam, culling=culling)
         dirs = cam.ray_directions().contiguous()
         basis = tangent_basis(dirs, cam, tangent).contiguous() if derivatives else None
         H, W = cam.height, cam.width
@@ -92,9 +92,10 @@ def render_cuda(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fal
                                   fb.contiguous(), args["dirs"], args["basis"], args["bg"], deriv, fd)
 
         first = None if F == 0 else prep.features[:, :MAX_FDIM]
-        rgb, alpha, depth, depthz, dom_row, dom_w, feat, dL = launch(first, derivatives)
+        rgb, alpha, depth, depthz, dom_row, dom_w, feat, dL, count = launch(first, derivatives)
         out = finish_outputs(prep, rgb=rgb, alpha=alpha[..., None], depth_acc=depth[..., None],
                              depthz_acc=depthz[..., None], dom_row=dom_row, dom_w=dom_w)
+        out["n_contrib"] = count.long()
         if F:
             blocks = [feat[..., :min(F, MAX_FDIM)]]
             for s in range(MAX_FDIM, F, MAX_FDIM):

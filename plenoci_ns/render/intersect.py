@@ -140,15 +140,91 @@ def ellipsoid_pixel_bounds(prep: PreparedView, camera: Camera, margin_px: float 
     return x0, x1, y0, y1, full
 
 
-def tile_lists(prep: PreparedView, camera: Camera, tile_size: int = TILE_SIZE) -> TileLists:
-    """Build per-tile lists of prepared rows (depth order is kept by a stable sort on tile id)."""
+# gsplat 1.5.3 UnscentedTransformParameters defaults as rasterization() passes them (gsplat/cuda/_wrapper.py)
+UT_ALPHA, UT_BETA, UT_KAPPA, UT_MARGIN = 0.1, 2.0, 0.0, 0.1
+EPS2D = 0.3
+
+
+def gsplat_ut_tiles(prep: PreparedView, camera: Camera, tile_size: int = TILE_SIZE):
+    """gsplat 1.5.3's culling and tile ranges for 3DGUT (``ProjectionUT3DGSFused.cu`` + ``IntersectTile.cu``).
+
+    7 sigma points (mean, mean +- sqrt(3 + lambda) s_i R_i with lambda = alpha^2 (3 + kappa) - 3); a Gaussian is
+    dropped unless every sigma point projects in front of the camera and within the image widened by 10 % per side
+    (``require_all_sigma_points_valid=True``); the UT mean / covariance of the projected points, + 0.3 px^2 blur,
+    give the box ``mean2d +- ceil(min(k sqrt(C_xx), k sqrt(v_max)))`` with ``k = min(3.33, sqrt(2 ln(255 o c)))``
+    (c the blur compensation), and tiles ``[floor((m - r)/16), ceil((m + r)/16))``. Returns per-row inclusive tile
+    ranges (tx0, tx1, ty0, ty1) and a keep mask.
+    """
+    with torch.no_grad():
+        dt = torch.float64
+        o = camera.origin.to(prep.means).to(dt)
+        Rcv = camera.rotation_cv().to(prep.means).to(dt)
+        RS = prep.RS.to(dt)  # columns s_i R_i
+        lam = UT_ALPHA ** 2 * (3 + UT_KAPPA) - 3
+        c = math.sqrt(3 + lam)
+        mu = prep.means.to(dt)
+        pts = [mu] + [mu + c * RS[:, :, i] for i in range(3)] + [mu - c * RS[:, :, i] for i in range(3)]
+        P = torch.stack(pts, 1)  # [n,7,3]
+        pc = (P - o) @ Rcv  # camera coords
+        z = pc[..., 2]
+        W, H = camera.width, camera.height
+        zs = torch.where(z > 0, z, torch.ones_like(z))
+        u = camera.fx * pc[..., 0] / zs + camera.cx
+        v = camera.fy * pc[..., 1] / zs + camera.cy
+        ok = (z > 0) & (u >= -UT_MARGIN * W) & (u < W * (1 + UT_MARGIN)) & (v >= -UT_MARGIN * H) & \
+            (v < H * (1 + UT_MARGIN))
+        valid = ok.all(1)
+        wm = torch.full((7,), 1 / (2 * (3 + lam)), dtype=dt, device=mu.device)
+        wm[0] = lam / (3 + lam)
+        wc = wm.clone()
+        wc[0] = lam / (3 + lam) + (1 - UT_ALPHA ** 2 + UT_BETA)
+        uv = torch.stack([u, v], -1)  # [n,7,2]
+        m2 = (wm[None, :, None] * uv).sum(1)
+        d = uv - m2[:, None, :]
+        cov = torch.einsum("k,nki,nkj->nij", wc, d, d)
+        det0 = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
+        cov = cov + EPS2D * torch.eye(2, dtype=dt, device=mu.device)
+        det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
+        comp = torch.sqrt((det0 / det).clamp_min(0))
+        op = prep.opacity.to(dt) * comp
+        valid &= (det > 0) & (op >= ALPHA_THRESHOLD)
+        ext = torch.sqrt(2 * torch.log((op * 255).clamp_min(1.0))).clamp_max(3.33)
+        b = 0.5 * (cov[:, 0, 0] + cov[:, 1, 1])
+        v1 = b + torch.sqrt((b * b - det).clamp_min(0.01))
+        r1 = ext * v1.sqrt()
+        rx = torch.ceil(torch.minimum(ext * cov[:, 0, 0].clamp_min(0).sqrt(), r1))
+        ry = torch.ceil(torch.minimum(ext * cov[:, 1, 1].clamp_min(0).sqrt(), r1))
+        valid &= (rx > 0) | (ry > 0)
+        valid &= ~((m2[:, 0] + rx <= 0) | (m2[:, 0] - rx >= W) | (m2[:, 1] + ry <= 0) | (m2[:, 1] - ry >= H))
+        valid &= (rx > 0) & (ry > 0)  # IntersectTile skips either radius <= 0
+        tw, th = math.ceil(W / tile_size), math.ceil(H / tile_size)
+        tx0 = torch.floor((m2[:, 0] - rx) / tile_size).clamp(0, tw).long()
+        tx1 = torch.ceil((m2[:, 0] + rx) / tile_size).clamp(0, tw).long() - 1  # inclusive
+        ty0 = torch.floor((m2[:, 1] - ry) / tile_size).clamp(0, th).long()
+        ty1 = torch.ceil((m2[:, 1] + ry) / tile_size).clamp(0, th).long() - 1
+        valid &= (tx1 >= tx0) & (ty1 >= ty0)
+    return tx0, tx1, ty0, ty1, valid
+
+
+def tile_lists(prep: PreparedView, camera: Camera, tile_size: int = TILE_SIZE, culling: str = "exact") -> TileLists:
+    """Build per-tile lists of prepared rows (depth order is kept by a stable sort on tile id).
+
+    ``culling="exact"`` (default): every tile whose pixels can reach alpha >= 1/255 (module docstring).
+    ``culling="gsplat"``: gsplat 1.5.3's 3DGUT culling and tile boxes (``gsplat_ut_tiles``), to reproduce what
+    gsplat renders (and trains with) pair for pair; it drops Gaussians partly off-screen and a few low-alpha pairs.
+    """
     W, H = camera.width, camera.height
     tx_n, ty_n = math.ceil(W / tile_size), math.ceil(H / tile_size)
     dev = prep.means.device
     n = prep.ids.shape[0]
+    if culling not in ("exact", "gsplat"):
+        raise ValueError(f"culling must be 'exact' or 'gsplat', got {culling!r}")
     if n == 0:
         return TileLists(torch.zeros(tx_n * ty_n + 1, dtype=torch.long, device=dev),
                          torch.zeros(0, dtype=torch.long, device=dev), tx_n, ty_n)
+    if culling == "gsplat":
+        tx0, tx1, ty0, ty1, onscreen = gsplat_ut_tiles(prep, camera, tile_size)
+        return _expand_tiles(tx0, tx1, ty0, ty1, onscreen, tx_n, ty_n, dev)
     x0, x1, y0, y1, full = ellipsoid_pixel_bounds(prep, camera)
     big = float(max(W, H) * 4 + 10)
     x0 = torch.where(full, torch.full_like(x0, -big), x0).clamp(-big, big)
@@ -163,6 +239,12 @@ def tile_lists(prep: PreparedView, camera: Camera, tile_size: int = TILE_SIZE) -
     onscreen = (j1 >= j0) & (i1 >= i0) & (x1 >= 0.5) & (x0 <= W - 0.5) & (y1 >= 0.5) & (y0 <= H - 0.5)
     tx0, tx1 = j0 // tile_size, j1.clamp_min(0) // tile_size
     ty0, ty1 = i0 // tile_size, i1.clamp_min(0) // tile_size
+    return _expand_tiles(tx0, tx1, ty0, ty1, onscreen, tx_n, ty_n, dev)
+
+
+def _expand_tiles(tx0, tx1, ty0, ty1, onscreen, tx_n: int, ty_n: int, dev) -> TileLists:
+    """Lists from per-row inclusive tile ranges (rows in depth order)."""
+    n = tx0.shape[0]
     wx = torch.where(onscreen, tx1 - tx0 + 1, torch.zeros_like(tx0))
     wy = torch.where(onscreen, ty1 - ty0 + 1, torch.zeros_like(ty0))
     counts = wx * wy

@@ -162,7 +162,8 @@ def _blend_tile(prep: PreparedView, scr: _Screen, rows: Tensor, dirs: Tensor, or
     T = torch.exp(zeros(P).to(torch.float64).index_add(0, pi, log1m.to(torch.float64))).to(dt)
     tau = -(gro * g).sum(-1) / (gn[:, 0] ** 2)  # distance to the max-response point (eq. 4, |d| = 1)
     out = {"rgb": rgb + T[:, None] * background[None], "alpha": 1 - T,
-           "depth": zeros(P).index_add(0, pi, w * tau), "depth_z": zeros(P).index_add(0, pi, w * prep.z[rr])}
+           "depth": zeros(P).index_add(0, pi, w * tau), "depth_z": zeros(P).index_add(0, pi, w * prep.z[rr]),
+           "n_contrib": torch.bincount(pi, minlength=P)}
     F = prep.features.shape[1] if (want_features and prep.features is not None) else 0
     out["features"] = zeros(P, F).index_add(0, pi, w[:, None] * prep.features[rr]) if F else zeros(P, 0)
     with torch.no_grad():
@@ -218,7 +219,7 @@ def finish_outputs(prep: PreparedView, *, rgb: Tensor, alpha: Tensor, depth_acc:
 
 def render_torch(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
                  sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: Optional[float] = None,
-                 near_plane: float = 0.01, tangent: str = "camera",
+                 near_plane: float = 0.01, tangent: str = "camera", culling: str = "exact",
                  dirs_override: Optional[Tensor] = None, origins_override: Optional[Tensor] = None,
                  signature: bool = False) -> Dict[str, Tensor]:
     """Reference render of one view. See ``plenoci_ns.render.render`` for the outputs.
@@ -236,12 +237,12 @@ def render_torch(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fa
     prep = prepare_view(gaussians, cam, sh_degree=sh_degree, scale_eps=scale_eps, near_plane=near_plane,
                         with_color_grad=derivatives, features=features)
     scr = _Screen(prep)
-    lists = tile_lists(prep, cam)
+    lists = tile_lists(prep, cam, culling=culling)
     dirs = cam.ray_directions() if dirs_override is None else dirs_override
     basis = tangent_basis(dirs.detach(), cam, tangent) if derivatives else None
     F = 0 if features is None else features.shape[1]
     acc = {k: [] for k in ("rgb", "alpha", "depth", "depth_z", "dominant_row", "dominant_weight", "features", "dL",
-                           "signature")}
+                           "signature", "n_contrib")}
     pix_all = []
     ar = torch.arange(TILE_SIZE, device=dev)
     for ty in range(lists.tiles_y):
@@ -270,6 +271,7 @@ def render_torch(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fa
     out = finish_outputs(prep, rgb=assemble("rgb", (H, W, 3)), alpha=assemble("alpha", (H, W, 1)),
                          depth_acc=assemble("depth", (H, W, 1)), depthz_acc=assemble("depth_z", (H, W, 1)),
                          dom_row=assemble("dominant_row", (H, W)), dom_w=assemble("dominant_weight", (H, W)))
+    out["n_contrib"] = assemble("n_contrib", (H, W))
     if F:
         out["features"] = assemble("features", (H, W, F))
     if derivatives:

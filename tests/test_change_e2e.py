@@ -1,0 +1,178 @@
+"""ns-plenoci-diff end to end on CPU: generate a scene pair, train plenoci-splat on both captures, diff, evaluate.
+
+The pair (``plenoci_ns.splat.synthetic``, ground-truth Gaussians rendered by the reference renderer): a plane and
+three boxes; in the after capture box 1 has moved (geometric) and box 2 is repainted (appearance); before and after
+are captured on different trajectories. A third capture of the unchanged scene gives the no-change pair
+(false-positive protocol). Models are trained with classical masks (no ground truth: not an oracle).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from plenoci_ns.scripts.demo import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
+from test_splat_train_cpu import _trainer_config
+
+pytestmark = pytest.mark.slow
+
+STEPS = 400
+
+
+def _train(cap: Path, out: Path) -> Path:
+    cfg = _trainer_config(cap, out, STEPS)
+    cfg.set_timestamp()
+    cfg.save_config()
+    trainer = cfg.setup(local_rank=0, world_size=1)
+    trainer.setup()
+    trainer.train()
+    return cfg.get_base_dir() / "config.yml"
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    from plenoci_ns.splat.synthetic import write_box_capture
+
+    torch.set_num_threads(2)
+    root = tmp_path_factory.mktemp("e2e")
+    t0 = time.time()
+    kw = dict(n_views=20, width=64, height=48)
+    before = write_box_capture(root / "pair" / "before", boxes=BOXES_BEFORE, seed=0, **kw)
+    after = write_box_capture(root / "pair" / "after", boxes=BOXES_AFTER, seed=1, phase=0.13, radius=2.8,
+                              elevation_deg=38.0, **kw)
+    write_box_capture(root / "same" / "before", boxes=BOXES_BEFORE, seed=0, **kw)
+    same_after = write_box_capture(root / "same" / "after", boxes=BOXES_BEFORE, seed=2, phase=0.13, radius=2.8,
+                                   elevation_deg=38.0, **kw)
+    write_ground_truth(root / "pair" / "after", before, after)
+    # the no-change pair has an all-zero change/ folder (scored by false-positive rate)
+    (root / "same" / "after" / "change").mkdir()
+    for name in same_after["test"]:
+        cv2.imwrite(str(root / "same" / "after" / "change" / Path(name).name), np.zeros((48, 64), np.uint8))
+    runs = {
+        "before": _train(root / "pair" / "before", root / "outputs"),
+        "after": _train(root / "pair" / "after", root / "outputs"),
+        "same_after": _train(root / "same" / "after", root / "outputs"),
+    }
+    print(f"\ne2e: 4 captures + 3 trainings in {time.time() - t0:.0f} s")
+    return root, runs
+
+
+def _diff(before, after, out, **kw):
+    from plenoci_ns.change.features import FeatureConfig
+    from plenoci_ns.change.run import DiffCommandConfig, run_diff
+
+    cfg = DiffCommandConfig(before=before, after=after, output=out, device="cpu",
+                            features=FeatureConfig(backend="fallback", device="cpu"), **kw)
+    return run_diff(cfg)
+
+
+def test_diff_detects_and_classifies(pair):
+    from plenoci_ns.eval.metrics import evaluate_scene
+
+    root, runs = pair
+    t0 = time.time()
+    out = _diff(runs["before"], runs["after"], root / "diff")
+    seconds = time.time() - t0
+    for sub in ("binary", "geometric", "appearance", "classes"):
+        assert len(list((out / "masks" / sub).glob("*.png"))) == 4
+    assert len(list((out / "overlays").glob("*.jpg"))) == 4
+    report = json.loads((out / "report.json").read_text())
+    assert report["thresholds_source"] == "global preset"
+    assert report["feature_backend"]["name"].startswith("fallback:")
+    assert report["oracle"] is False
+    ev = evaluate_scene(out, root / "pair" / "after" / "change")
+    miou = ev["binary"]["headline"]["mIoU"]
+    cls = ev["classification"]
+    print(f"\ne2e diff: {seconds:.1f} s; binary mIoU {miou:.3f} F1 {ev['binary']['headline']['F1']:.3f}; "
+          f"balanced accuracy {cls.get('balanced_accuracy')}, geo P/R {cls.get('geo_precision')}/{cls.get('geo_recall')}, "
+          f"app P/R {cls.get('app_precision')}/{cls.get('app_recall')}")
+    assert miou >= 0.5
+    changes = json.loads((out / "changes.json").read_text())
+    # the moved box: geometric; the repainted box: appearance (matched by 3D box centre)
+    def near(c, xy):
+        lo, hi = np.asarray(c["bbox"][0]), np.asarray(c["bbox"][1])
+        return (lo[:2] - 0.2 <= xy).all() and (xy <= hi[:2] + 0.2).all()
+
+    rec = json.loads((runs["before"].parent / "plenoci_world_frame.json").read_text())
+    T = np.asarray(rec["transform"])
+    s = rec["scale"]
+
+    def to_model(xy, z=0.2):
+        p = T[:, :3] @ np.array([xy[0], xy[1], z]) + T[:, 3]
+        return (p * s)[:2]
+
+    moved = [c for c in changes if near(c, to_model((-0.45, -0.3))) or near(c, to_model((-0.6, 0.25)))]
+    painted = [c for c in changes if near(c, to_model((0.45, -0.2)))]
+    assert moved and all(c["class"] == "geometric" for c in moved), changes
+    assert painted and all(c["class"] == "appearance" for c in painted), changes
+    ply = (out / "changed_gaussians.ply").read_bytes()
+    assert ply.startswith(b"ply\nformat binary_little_endian 1.0\n") and b"property uchar change_class" in ply
+
+
+def test_no_change_pair_has_low_false_positive_rate(pair):
+    from plenoci_ns.eval.metrics import evaluate_scene
+
+    root, runs = pair
+    # same/before is the same capture as pair/before (same seed and scene), so its model serves both pairs
+    out = _diff(runs["before"], runs["same_after"], root / "diff_same")
+    ev = evaluate_scene(out, root / "same" / "after" / "change")
+    fpr = ev["false_positive_rate"]["binary_pct"]
+    print(f"\nno-change pair: FPR {fpr:.4f} % of pixels")
+    assert fpr <= 0.1
+
+
+def test_same_inputs_same_masks(pair):
+    root, runs = pair
+    a = _diff(runs["before"], runs["after"], root / "det_a")
+    b = _diff(runs["before"], runs["after"], root / "det_b")
+    for f in sorted((a / "masks" / "classes").glob("*.png")):
+        assert np.array_equal(cv2.imread(str(f), cv2.IMREAD_UNCHANGED),
+                              cv2.imread(str(b / "masks" / "classes" / f.name), cv2.IMREAD_UNCHANGED))
+
+
+def test_bad_inputs_fail_before_work_and_touch_nothing(pair, tmp_path):
+    from plenoci_ns.change.run import DiffInputError
+
+    root, runs = pair
+    # existing output without --overwrite
+    existing = tmp_path / "existing"
+    existing.mkdir()
+    (existing / "keep.txt").write_text("mine")
+    with pytest.raises(DiffInputError, match="--overwrite"):
+        _diff(runs["before"], runs["after"], existing)
+    assert (existing / "keep.txt").read_text() == "mine" and len(list(existing.iterdir())) == 1
+    # missing checkpoint
+    with pytest.raises(DiffInputError, match="no such file"):
+        _diff(tmp_path / "nope" / "config.yml", runs["after"], tmp_path / "o1")
+    # a checkpoint of another method
+    other = tmp_path / "other"
+    shutil.copytree(runs["before"].parent, other)
+    txt = (other / "config.yml").read_text().replace("method_name: plenoci-splat", "method_name: splatfacto")
+    (other / "config.yml").write_text(txt)
+    with pytest.raises(DiffInputError, match="not plenoci-splat"):
+        _diff(other / "config.yml", runs["after"], tmp_path / "o2")
+    # a corrupted checkpoint
+    bad = tmp_path / "bad"
+    shutil.copytree(runs["before"].parent, bad)
+    ck = sorted((bad / "nerfstudio_models").glob("*.ckpt"))[-1]
+    ck.write_bytes(ck.read_bytes()[:1000])
+    with pytest.raises(DiffInputError, match="corrupted"):
+        _diff(bad / "config.yml", runs["after"], tmp_path / "o3")
+    # models in different frames (the world-frame record says so)
+    moved = tmp_path / "frame"
+    shutil.copytree(runs["before"].parent, moved)
+    ck = sorted((moved / "nerfstudio_models").glob("*.ckpt"))[-1]
+    state = torch.load(ck, map_location="cpu", weights_only=False)
+    state["plenoci"]["world_frame"]["scale"] = state["plenoci"]["world_frame"]["scale"] * 1.5
+    torch.save(state, ck)
+    with pytest.raises(DiffInputError, match="not in one frame"):
+        _diff(moved / "config.yml", runs["after"], tmp_path / "o4")
+    for o in ("o1", "o2", "o3", "o4"):
+        assert not (tmp_path / o).exists()
