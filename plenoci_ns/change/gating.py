@@ -40,7 +40,7 @@ from .evidence import ModelEvidence
 class Thresholds:
     """Instance gating thresholds (sec. 4.1-4.2); the global preset lives in ``configs/change.yaml``."""
 
-    tau_inst: float = 0.2
+    tau_inst: float = 0.25
     """Mean per-anchor change an instance needs to be marked changed."""
     tau_inst_geo: float = 0.2
     """Mean PlenoCI-weighted change an instance needs to be marked geometric."""
@@ -48,7 +48,7 @@ class Thresholds:
     """Occupancy gate psi: minimum fraction of an instance's primitives that are anchors."""
     tau_geo: float = 1.0
     """Minimum geometric mass sum w_geo over the instance (the paper's tau_geo = 1)."""
-    tau_wgeo: float = 0.3
+    tau_wgeo: float = 0.5
     """Mean w_geo over the instance's PlenoCI rays needed for geometric (our addition; 0 = the paper's rule)."""
     tau_mask: float = 0.5
     """Rendered change masks are thresholded at this value (the paper's 0.5)."""

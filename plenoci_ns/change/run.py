@@ -203,7 +203,7 @@ def write_ply(path: Path, g: Gaussians, classes: np.ndarray, model: np.ndarray) 
     ``change_class`` (1 geometric, 2 appearance) and ``model`` (0 before, 1 after) attributes."""
     n = len(g)
     rest = g.features_rest.detach().cpu().numpy()  # [N,K,3] -> channel-major [N, 3*K] as INRIA
-    rest = rest.transpose(0, 2, 1).reshape(n, -1)
+    rest = rest.transpose(0, 2, 1).reshape(n, 3 * rest.shape[1])
     cols = [("x", g.means[:, 0]), ("y", g.means[:, 1]), ("z", g.means[:, 2])]
     arrs: List[Tuple[str, np.ndarray]] = [(k, v.detach().cpu().numpy()) for k, v in cols]
     arrs += [("nx", np.zeros(n)), ("ny", np.zeros(n)), ("nz", np.zeros(n))]
