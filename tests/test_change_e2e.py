@@ -19,7 +19,6 @@ import pytest
 import torch
 
 from plenoci_ns.scripts.demo import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
-from test_splat_train_cpu import _trainer_config
 
 pytestmark = pytest.mark.slow
 
@@ -27,13 +26,9 @@ STEPS = 400
 
 
 def _train(cap: Path, out: Path) -> Path:
-    cfg = _trainer_config(cap, out, STEPS)
-    cfg.set_timestamp()
-    cfg.save_config()
-    trainer = cfg.setup(local_rank=0, world_size=1)
-    trainer.setup()
-    trainer.train()
-    return cfg.get_base_dir() / "config.yml"
+    from plenoci_ns.splat.config import tiny_trainer_config, train
+
+    return train(tiny_trainer_config(cap, out, STEPS))
 
 
 @pytest.fixture(scope="module")
@@ -94,24 +89,12 @@ def test_diff_detects_and_classifies(pair):
           f"balanced accuracy {cls.get('balanced_accuracy')}, geo P/R {cls.get('geo_precision')}/{cls.get('geo_recall')}, "
           f"app P/R {cls.get('app_precision')}/{cls.get('app_recall')}")
     assert miou >= 0.5
+    # the moved box (GT class 1) comes out geometric, the repainted box (GT class 2) appearance: per-class recall
+    # over the pixels changed in both ground truth and prediction
+    assert cls["geo_recall"] >= 0.8 and cls["app_recall"] >= 0.8, cls
+    assert cls["balanced_accuracy"] >= 0.8
     changes = json.loads((out / "changes.json").read_text())
-    # the moved box: geometric; the repainted box: appearance (matched by 3D box centre)
-    def near(c, xy):
-        lo, hi = np.asarray(c["bbox"][0]), np.asarray(c["bbox"][1])
-        return (lo[:2] - 0.2 <= xy).all() and (xy <= hi[:2] + 0.2).all()
-
-    rec = json.loads((runs["before"].parent / "plenoci_world_frame.json").read_text())
-    T = np.asarray(rec["transform"])
-    s = rec["scale"]
-
-    def to_model(xy, z=0.2):
-        p = T[:, :3] @ np.array([xy[0], xy[1], z]) + T[:, 3]
-        return (p * s)[:2]
-
-    moved = [c for c in changes if near(c, to_model((-0.45, -0.3))) or near(c, to_model((-0.6, 0.25)))]
-    painted = [c for c in changes if near(c, to_model((0.45, -0.2)))]
-    assert moved and all(c["class"] == "geometric" for c in moved), changes
-    assert painted and all(c["class"] == "appearance" for c in painted), changes
+    assert {c["class"] for c in changes} == {"geometric", "appearance"}, changes
     ply = (out / "changed_gaussians.ply").read_bytes()
     assert ply.startswith(b"ply\nformat binary_little_endian 1.0\n") and b"property uchar change_class" in ply
 

@@ -21,32 +21,11 @@ STEPS = 400
 
 
 def _trainer_config(cap: Path, out: Path, steps: int):
-    from plenoci_ns.splat.config import plenoci_trainer_config
+    from plenoci_ns.splat.config import tiny_trainer_config
 
-    cfg = plenoci_trainer_config(max_steps=steps)
-    cfg.machine.device_type = "cpu"
-    cfg.vis = "tensorboard"
-    cfg.output_dir = out
-    cfg.data = cap
-    cfg.pipeline.datamanager.data = cap
-    cfg.steps_per_eval_image = 0
-    cfg.steps_per_eval_all_images = 0
-    cfg.steps_per_save = 10**9
-    m = cfg.pipeline.model
-    m.renderer = "reference"
-    m.num_downscales = 0
-    m.background_color = "black"
-    m.sh_degree = 1
-    m.refine_every = 25
-    m.refine_start_iter = 50
-    m.refine_stop_iter = int(steps * 0.8)
-    m.cap_max = 3000
-    m.instance_warmup = steps // 3
-    m.clustering.num_seeds = 32
     # classical graph-based segmentation of the training images: no weights, no ground truth (not an oracle);
     # the capture's instance_path maps are only used below to score the result
-    cfg.pipeline.datamanager.masks.source = "classical"
-    return cfg
+    return tiny_trainer_config(cap, out, steps, device="cpu", renderer="reference")
 
 
 @pytest.fixture(scope="module")

@@ -124,31 +124,9 @@ def write_plenoci_maps(out: Path, backend: str, width: int = 160, height: int = 
 
 
 def _train(cap: Path, out: Path, steps: int, device: str) -> Path:
-    from ..splat.config import plenoci_trainer_config
+    from ..splat.config import tiny_trainer_config, train
 
-    cfg = plenoci_trainer_config(max_steps=steps)
-    cfg.machine.device_type = device
-    cfg.vis = "tensorboard"
-    cfg.output_dir = out
-    cfg.data = cap
-    cfg.pipeline.datamanager.data = cap
-    cfg.steps_per_eval_image = cfg.steps_per_eval_all_images = 0
-    cfg.steps_per_save = 10**9
-    m = cfg.pipeline.model
-    m.num_downscales = 0
-    m.background_color = "black"
-    m.sh_degree = 1
-    m.refine_every, m.refine_start_iter, m.refine_stop_iter = 25, 50, int(steps * 0.8)
-    m.cap_max = 3000
-    m.instance_warmup = steps // 3
-    m.clustering.num_seeds = 32
-    cfg.pipeline.datamanager.masks.source = "classical"
-    cfg.set_timestamp()
-    cfg.save_config()
-    trainer = cfg.setup(local_rank=0, world_size=1)
-    trainer.setup()
-    trainer.train()
-    return cfg.get_base_dir() / "config.yml"
+    return train(tiny_trainer_config(cap, out, steps, device=device, renderer="auto"))
 
 
 def main(cfg: DemoConfig) -> Path:

@@ -59,6 +59,44 @@ def plenoci_trainer_config(max_steps: int = 30000) -> PlenociTrainerConfig:
     )
 
 
+def tiny_trainer_config(capture, output_dir, steps: int = 400, device: str = "cpu",
+                        renderer: str = "reference") -> PlenociTrainerConfig:
+    """Preset for tiny generated captures (tests, ``make demo``): CPU by default, no viewer or periodic evals,
+    classical masks (no weights, no ground truth: not an oracle), MCMC capped at 3000 Gaussians."""
+    cfg = plenoci_trainer_config(max_steps=steps)
+    cfg.machine.device_type = device
+    cfg.vis = "tensorboard"
+    cfg.output_dir = output_dir
+    cfg.data = capture
+    cfg.pipeline.datamanager.data = capture
+    cfg.steps_per_eval_image = 0
+    cfg.steps_per_eval_all_images = 0
+    cfg.steps_per_save = 10**9
+    m = cfg.pipeline.model
+    m.renderer = renderer
+    m.num_downscales = 0
+    m.background_color = "black"
+    m.sh_degree = 1
+    m.refine_every = 25
+    m.refine_start_iter = 50
+    m.refine_stop_iter = int(steps * 0.8)
+    m.cap_max = 3000
+    m.instance_warmup = steps // 3
+    m.clustering.num_seeds = 32
+    cfg.pipeline.datamanager.masks.source = "classical"
+    return cfg
+
+
+def train(cfg: PlenociTrainerConfig):
+    """Run a trainer config to the end (as ns-train does); returns the run's config.yml."""
+    cfg.set_timestamp()
+    cfg.save_config()
+    trainer = cfg.setup(local_rank=0, world_size=1)
+    trainer.setup()
+    trainer.train()
+    return cfg.get_base_dir() / "config.yml"
+
+
 plenoci_splat = MethodSpecification(
     config=plenoci_trainer_config(),
     description="PlenoCI instance-aware 3DGUT splatfacto: gsplat eval3d (CUDA) or reference renderer (CPU), "
