@@ -126,7 +126,7 @@ def main():
                    peak_mem_mib=dict(gsplat=m_gs, ours_derivatives=m_ours, plenoci=m_pl), coverage_alpha_gt_half=cov)
         rows.append(row)
         print(json.dumps(row), flush=True)
-        del g
+        g = None  # free the scene before the next size
         torch.cuda.empty_cache()
     info = dict(gpu=torch.cuda.get_device_name(), torch=torch.__version__, gsplat=gsplat.__version__,
                 date=time.strftime("%Y-%m-%d"), resolution="1280x720", reps=args.reps, rows=rows)

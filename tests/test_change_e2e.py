@@ -159,3 +159,38 @@ def test_bad_inputs_fail_before_work_and_touch_nothing(pair, tmp_path):
         _diff(moved / "config.yml", runs["after"], tmp_path / "o4")
     for o in ("o1", "o2", "o3", "o4"):
         assert not (tmp_path / o).exists()
+
+
+def test_grid_search_is_reported_as_tuned_and_not_worse(pair):
+    from plenoci_ns.eval.metrics import evaluate_scene
+
+    root, runs = pair
+    gt = root / "pair" / "after" / "change"
+    preset = evaluate_scene(_diff(runs["before"], runs["after"], root / "grid_preset"), gt)
+    out = _diff(runs["before"], runs["after"], root / "grid", grid_search=True, gt=gt)
+    report = json.loads((out / "report.json").read_text())
+    assert report["thresholds_source"].startswith("tuned on this scene")
+    assert report["grid_search"] and len(report["grid_search"]) > 10
+    tuned = evaluate_scene(out, gt)
+    a, b = preset["binary"]["headline"]["mIoU"], tuned["binary"]["headline"]["mIoU"]
+    print(f"\ngrid search: preset mIoU {a:.3f}, tuned mIoU {b:.3f}, thresholds {report['thresholds']}")
+    assert b >= a - 1e-6  # the preset's values are on the grid
+
+
+def test_baselines_run_in_the_same_harness(pair):
+    from plenoci_ns.eval.metrics import evaluate_scene
+
+    root, runs = pair
+    rows = {}
+    for method in ("pairwise2d", "primitive"):
+        out = _diff(runs["before"], runs["after"], root / f"base_{method}", method=method)
+        report = json.loads((out / "report.json").read_text())
+        assert report["method"] == method
+        ev = evaluate_scene(out, root / "pair" / "after" / "change")
+        same = evaluate_scene(_diff(runs["before"], runs["same_after"], root / f"base_same_{method}", method=method),
+                              root / "same" / "after" / "change")
+        rows[method] = (ev["binary"]["headline"]["mIoU"], same["false_positive_rate"]["binary_pct"])
+        assert len(list((out / "masks" / "binary").glob("*.png"))) == 4
+    print("\nbaselines (mIoU, no-change FPR %):", rows)
+    for miou, fpr in rows.values():
+        assert 0.0 <= miou <= 1.0 and 0.0 <= fpr <= 100.0

@@ -9,7 +9,7 @@ import pytest
 
 from plenoci_ns.data import synth_scenes as S
 from plenoci_ns.data.colmap_utils import pose_errors
-from plenoci_ns.data.scene_pair import AtomicOutputDir, ScenePair, load_transforms, split_of
+from plenoci_ns.data.scene_pair import AtomicOutputDir, ScenePair, load_transforms
 
 pycolmap = pytest.importorskip("pycolmap")
 from plenoci_ns.data import synth  # noqa: E402

@@ -3,8 +3,6 @@ scale epsilon; a short GPU training run through nerfstudio's trainer."""
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +10,6 @@ import torch
 
 
 def _model(device: str, renderer: str, scene=None, **cfg):
-    from nerfstudio.cameras.cameras import Cameras
     from nerfstudio.data.scene_box import SceneBox
 
     from plenoci_ns.splat.model import PlenociSplatModelConfig

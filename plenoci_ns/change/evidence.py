@@ -22,7 +22,6 @@ instances is separate (``gating.py``), so thresholds can be searched without ren
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple

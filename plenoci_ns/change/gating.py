@@ -28,7 +28,7 @@ Primitives without an instance (id < 0) are never marked.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Dict, List, Optional
+from typing import Dict, List
 
 import torch
 from torch import Tensor

@@ -21,14 +21,13 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 import torch
 
-from ..plenoptic import PlenoCIConfig, default_config
+from ..plenoptic import default_config
 from ..render import Camera, Gaussians, render
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
 from .diff import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, load_threshold_preset
 from .evidence import EvidenceConfig
 from .features import FeatureConfig, FeatureExtractor
 from .baselines import BaselineConfig, pairwise_2d, primitive_space
-from .gating import Thresholds
 
 CLASS_COLORS = {1: (230, 40, 40), 2: (40, 110, 240)}  # RGB: geometric red, appearance blue
 

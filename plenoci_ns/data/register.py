@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Literal
 
-import numpy as np
 
 from plenoci_ns.data.colmap_utils import CaptureView, write_colmap_capture
 from plenoci_ns.data.scene_pair import AtomicOutputDir, ScenePairError, check_output_dir, write_pair_json

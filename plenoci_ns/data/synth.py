@@ -12,9 +12,7 @@ Output per pair (``../shared/spec/scene-pair-format.md``)::
 
 from __future__ import annotations
 
-import ctypes.util
 import glob
-import json
 import math
 import os
 import time

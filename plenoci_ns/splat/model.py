@@ -13,7 +13,6 @@ is applied to the scales handed to either renderer (``scale_eps``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Literal, Optional, Tuple, Type, Union
 
