@@ -21,44 +21,19 @@ import tyro
 
 from ..plenoptic import default_config, plenoci
 from ..render import Camera, Gaussians
+from ..render.shapes import checker, concat, plane_gaussians, uniform
 
-C0 = 0.2820947917738781
-
-
-def _plane(size, n, rgb_fn, z, center=(0.0, 0.0), rest=None):
-    h = size / n
-    t = (torch.arange(n) + 0.5) * h - size / 2
-    X, Y = torch.meshgrid(t + center[0], t + center[1], indexing="ij")
-    X, Y = X.reshape(-1), Y.reshape(-1)
-    N = X.numel()
-    means = torch.stack([X, Y, torch.full_like(X, z)], -1)
-    rgb = rgb_fn(X, Y)
-    K = 0 if rest is None else rest.shape[0]
-    return Gaussians(means, torch.tensor([1.0, 0, 0, 0]).expand(N, 4).clone(),
-                     torch.log(torch.tensor([0.7 * h, 0.7 * h, 1e-3])).expand(N, 3).clone(),
-                     torch.full((N, 1), 6.0), (rgb - 0.5) / C0,
-                     torch.zeros(N, 0, 3) if rest is None else rest.expand(N, K, 3).clone())
 
 
 def demo_scene() -> Gaussians:
-    def checker(x, y):
-        k = ((torch.floor(x * 3) + torch.floor(y * 3)) % 2)[:, None]
-        return torch.tensor([0.15, 0.2, 0.25]) * (1 - k) + torch.tensor([0.9, 0.85, 0.7]) * k
-
+    """A uniform plane floating over a checker plane, plus a patch with strong view-dependent SH colour."""
     g = torch.Generator().manual_seed(3)
     rest = torch.randn(15, 3, generator=g) * 1.2
-    parts = [
-        _plane(3.0, 90, checker, 0.0),
-        _plane(0.9, 30, lambda x, y: torch.tensor([0.8, 0.3, 0.2]).expand(x.shape[0], 3), 0.7),
-        _plane(0.6, 20, lambda x, y: torch.tensor([0.4, 0.4, 0.45]).expand(x.shape[0], 3), 0.02, (-0.9, 0.8), rest),
-    ]
-    K = 15
-
-    def pad(r):
-        return torch.cat([r, r.new_zeros(r.shape[0], K - r.shape[1], 3)], 1)
-
-    return Gaussians(*(torch.cat(v) for v in zip(*[(p.means, p.quats, p.scales, p.opacities, p.features_dc,
-                                                       pad(p.features_rest)) for p in parts])))
+    f32 = torch.float32
+    return concat(plane_gaussians(3.0, 90, checker(3.0), dtype=f32),
+                  plane_gaussians(0.9, 30, uniform((0.8, 0.3, 0.2)), z=0.7, dtype=f32),
+                  plane_gaussians(0.6, 20, uniform((0.4, 0.4, 0.45)), z=0.02, center=(-0.9, 0.8), sh_rest=rest,
+                                  dtype=f32))
 
 
 @dataclass
