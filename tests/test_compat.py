@@ -24,3 +24,14 @@ def test_new_gsplat_is_accepted(monkeypatch):
 def test_installed_gsplat_is_new_enough():
     gs = compat.require_gsplat()
     assert compat._parse(gs.__version__) >= (1, 5, 2)
+
+
+def test_method_refuses_old_gsplat_at_import(monkeypatch):
+    import importlib
+
+    fake = types.ModuleType("gsplat")
+    fake.__version__ = "1.4.0"
+    monkeypatch.setitem(sys.modules, "gsplat", fake)
+    monkeypatch.delitem(sys.modules, "plenoci_ns.splat.strategy", raising=False)
+    with pytest.raises(RuntimeError, match="pip install --no-deps gsplat==1.5.3"):
+        importlib.import_module("plenoci_ns.splat.strategy")

@@ -21,8 +21,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from gsplat.strategy import MCMCStrategy
-from gsplat.strategy.ops import _multinomial_sample, _update_param_with_optimizer
+from plenoci_ns.compat import require_gsplat
+
+require_gsplat()  # refuse gsplat < 1.5.2 (nerfstudio 1.1.5's pin, no 3DGUT) before anything is built on it
+
+from gsplat.strategy import MCMCStrategy  # noqa: E402
+from gsplat.strategy.ops import _multinomial_sample, _update_param_with_optimizer  # noqa: E402
 
 ParamDict = Union[Dict[str, torch.nn.Parameter], torch.nn.ParameterDict]
 
