@@ -67,6 +67,7 @@ def main(cfg: ViewConfig) -> None:
 
     with allow_nerfstudio_checkpoints():
         config, pipeline, _, step = eval_setup(Path(rep["after"]), test_mode="test")
+    config.vis = "viewer"  # as ns-viewer does: the run may have trained with another --vis
     config.viewer.websocket_port = cfg.websocket_port
     dev = pipeline.device
     g0 = Gaussians.from_nerfstudio_checkpoint(Path(rep["checkpoints"][0])).to(dev)
