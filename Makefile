@@ -19,7 +19,7 @@ $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
 
 # Order matters (../shared/notes/dependencies.md): nerfstudio 1.1.5 pins gsplat==1.4.0, which has no 3DGUT;
-# gsplat 1.5.3 goes over it with --no-deps (pip check only warns). System packages: Mitsuba 3 (synthetic data)
+# gsplat 1.5.3 goes over it with --no-deps at the very end (pip check only warns), and the install is checked. System packages: Mitsuba 3 (synthetic data)
 # needs Debian's libLLVM 19 (older libLLVM crash its llvm variant); nerfstudio loads point clouds through Open3D,
 # which needs libusb-1.0.
 $(STAMP): pyproject.toml | $(VENV)/bin/python
@@ -33,8 +33,10 @@ $(STAMP): pyproject.toml | $(VENV)/bin/python
 	fi
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q nerfstudio==1.1.5
-	$(PIP) install -q --no-deps gsplat==$(GSPLAT_VERSION)
 	$(PIP) install -q -e '.[test,synth]'
+	@# last, and forced: any install that resolves nerfstudio's requirements puts its gsplat==1.4.0 back
+	$(PIP) install -q --no-deps --force-reinstall gsplat==$(GSPLAT_VERSION)
+	$(PY) -c "from plenoci_ns.compat import require_gsplat; print('[make] gsplat', require_gsplat().__version__)"
 	@touch $(STAMP)
 
 test: $(STAMP)
