@@ -91,10 +91,14 @@ def test_reference_matches_gsplat_3dgut(seed):
         g.means, q, torch.exp(g.scales), torch.sigmoid(g.opacities.reshape(-1)), g.shs(),
         cam.viewmat()[None], cam.K()[None], cam.width, cam.height, sh_degree=g.sh_degree, near_plane=0.01,
         backgrounds=bg[None], packed=False, with_ut=True, with_eval3d=True)
-    err = float((colors[0] - ref["rgb"]).abs().max())
+    d = (colors[0] - ref["rgb"]).abs().amax(-1)
+    err = float(d.max())
     aerr = float((alphas[0] - ref["alpha"]).abs().max())
-    print(f"seed {seed} gsplat 3DGUT vs reference (culling=gsplat): rgb max abs {err:.2e}, alpha max abs {aerr:.2e}; "
-          f"vs exact culling: rgb max abs {float((colors[0] - exact['rgb']).abs().max()):.2e}")
+    bad = (d > 1e-3).nonzero()
+    print(f"seed {seed} gsplat 3DGUT vs reference (culling=gsplat): rgb max abs {err:.2e} (mean {float(d.mean()):.2e}, "
+          f"{bad.shape[0]} of {d.numel()} pixels > 1e-3, first at {bad[:5].tolist()}), alpha max abs {aerr:.2e}; "
+          f"vs exact culling: rgb max abs {float((colors[0] - exact['rgb']).abs().max()):.2e}, "
+          f"contributors (gsplat culling) mean {float(ref['n_contrib'].float().mean()):.1f}")
     assert err <= 1e-3
     assert aerr <= 1e-3
 

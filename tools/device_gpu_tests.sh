@@ -27,7 +27,12 @@ LOG="$OUT/render_gpu_tests.log"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$LOG"
 python3 -c "import torch, gsplat; print('torch', torch.__version__, 'gsplat', gsplat.__version__)" | tee -a "$LOG"
 t0=$(date +%s)
+# gsplat's JIT build and ours run side by side (different extension names); everything else waits for both
+python3 -c "from gsplat.cuda._backend import _C; assert _C is not None; print('gsplat built')" > /tmp/gsplat_build.log 2>&1 &
+GS_PID=$!
 python3 -c "from plenoci_ns.render import cuda; cuda._extension(); print('plenoci kernel built')" 2>&1 | tail -3
-echo "kernel build: $(( $(date +%s) - t0 )) s" | tee -a "$LOG"
+echo "plenoci kernel build: $(( $(date +%s) - t0 )) s" | tee -a "$LOG"
+wait $GS_PID; tail -2 /tmp/gsplat_build.log | tee -a "$LOG"
+echo "gsplat + plenoci kernel builds (in parallel): $(( $(date +%s) - t0 )) s" | tee -a "$LOG"
 python3 -m pytest -q -rA -s -p no:cacheprovider tests/test_cuda.py 2>&1 | tee -a "$LOG" | grep -E "err|passed|failed|Error|assert" | tail -40
 python3 benchmarks/bench_render.py --out "$OUT/bench_render.json" 2>&1 | tee -a "$LOG" | tail -12

@@ -289,11 +289,15 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
     th = load_threshold_preset(Path(cfg.thresholds))
     th_source = "global preset" if Path(cfg.thresholds).resolve() == DEFAULT_THRESHOLDS_PATH.resolve() else \
         f"user file {cfg.thresholds}"
+    dev = _device(cfg.device)
+    if dev.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(dev)
+    t_load = time.time()
     m0 = load_model(cfg.before, "before")
     m1 = load_model(cfg.after, "after")
     frame = check_one_frame(m0, m1)
     eval_cams, sample_cams, sample_names = eval_and_sample_cameras(m1, cfg.n_sample_views)
-    dev = _device(cfg.device)
+    t_load = time.time() - t_load
     torch.manual_seed(cfg.seed)
     g0, g1 = m0.gaussians.to(dev), m1.gaussians.to(dev)
     extractor = FeatureExtractor(dataclasses.replace(cfg.features, device=str(dev)))
@@ -361,7 +365,7 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
                                         (g0.features_dc, g1.features_dc), _pad_rest(g0, g1)]))
         write_ply(tmp / "changed_gaussians.ply", gcat, np.concatenate([cls0[sel0], cls1[sel1]]),
                   np.concatenate([np.zeros(int(sel0.sum())), np.ones(int(sel1.sum()))]))
-        seconds = dict(res.seconds)
+        seconds = {"load_and_validate": t_load, **res.seconds}
         seconds["write"] = time.time() - t_write
         seconds["total"] = time.time() - t_start
         report = {
@@ -381,6 +385,7 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
             "n_plenoci_rays": res.evidence.n_plenoci_rays if res.evidence else None,
             "seconds": seconds, "device": str(dev),
             "gpu": torch.cuda.get_device_name(dev) if dev.type == "cuda" else None,
+            "peak_gpu_memory_gib": (torch.cuda.max_memory_allocated(dev) / 2**30) if dev.type == "cuda" else None,
             "host": platform.node(), "torch": torch.__version__, "seed": cfg.seed,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         }
@@ -435,6 +440,8 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
              f"{len(r['evaluation_views'])} evaluation views, device {r['device']}" + (f" ({r['gpu']})" if r["gpu"] else ""),
              "", "## Timings (s)", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in r["seconds"].items()]
+    if r.get("peak_gpu_memory_gib") is not None:
+        lines += ["", f"Peak GPU memory (torch allocator): {r['peak_gpu_memory_gib']:.2f} GiB"]
     lines += ["", f"## Changes ({len(changes)})", "", "| id | class | model | score | anchor fraction | primitives |",
               "|---|---|---|---|---|---|"]
     lines += [f"| {c['id']} | {c['class']} | {c['model']} | {c['score']:.3f} | {c['anchor_fraction']:.3f} | "

@@ -144,8 +144,9 @@ def main(cfg: DemoConfig) -> Path:
     return out
 
 
-def write_ground_truth(after_dir: Path, info_before, info_after) -> None:
-    """after/change/<stem>.png from the ground-truth Gaussians: 1 moved box (both places), 2 repainted box."""
+def write_ground_truth(after_dir: Path, info_before, info_after, device: str = "cpu") -> None:
+    """after/change/<stem>.png from the ground-truth Gaussians: 1 moved box (both places), 2 repainted box.
+    Rendered by the reference renderer on ``device``."""
     import cv2
 
     from ..render import render
@@ -153,13 +154,15 @@ def write_ground_truth(after_dir: Path, info_before, info_after) -> None:
     labs = []
     for info in (info_before, info_after):
         sc = info["scene"]
-        labs.append((Gaussians(**sc.params), torch.stack([(sc.instance == 1).float(), (sc.instance == 2).float()], -1)))
+        labs.append((Gaussians(**sc.params).to(device),
+                     torch.stack([(sc.instance == 1).float(), (sc.instance == 2).float()], -1).to(device)))
     (after_dir / "change").mkdir(exist_ok=True)
     for i, cam in enumerate(info_after["cameras"]):
         name = f"images/{i:04d}.png"
         if name not in info_after["test"]:
             continue
-        soft = torch.maximum(*[render(g, cam, features=ch, backend="torch")["features"] for g, ch in labs])
+        soft = torch.maximum(*[render(g, cam.to(device=device), features=ch, backend="torch")["features"]
+                               for g, ch in labs]).cpu()
         m = np.zeros((cam.height, cam.width), np.uint8)
         m[soft[..., 1].numpy() >= 0.5] = 2
         m[soft[..., 0].numpy() >= 0.5] = 1

@@ -74,6 +74,10 @@ class PlenociSplatModelConfig(SplatfactoModelConfig):
     renderer: Literal["auto", "gsplat", "reference"] = "auto"
     """Rasteriser: 'gsplat' (CUDA, 3DGUT eval3d), 'reference' (plenoci_ns.render torch backend, any device) or
     'auto' (gsplat on CUDA, reference elsewhere; the choice is logged and stored in the checkpoint's metadata)."""
+    reference_culling: Literal["gsplat", "exact"] = "gsplat"
+    """Culling of the reference renderer: 'gsplat' reproduces gsplat 1.5.3's 3DGUT culling and tile boxes, so that
+    CPU and GPU training see the same Gaussian/pixel pairs; 'exact' keeps every pair that can reach alpha >= 1/255
+    (see plenoci_ns.render.intersect)."""
     scale_eps: float = 1e-3
     """Scale epsilon of the paper's supplementary (S_ii = s_i + eps) in every forward and backward pass."""
     init_opacity: float = 0.5
@@ -428,7 +432,8 @@ class PlenociSplatModel(SplatfactoModel):
         cam = self._reference_camera(c2w, K, W, H)
         g = self._reference_gaussians(p)
         kw = dict(backend="torch", sh_degree=sh_degree or 0,
-                  scale_eps=self.config.scale_eps, near_plane=0.01)
+                  scale_eps=self.config.scale_eps, near_plane=0.01,
+                  culling=self.config.reference_culling)
         if want_feats and not self.config.instance_detach_geometry:
             out = render(g, cam, features=p["instance_features"], **kw)
             return out["rgb"], out["alpha"], (out["depth_z"] if want_depth else None), out["features"]
@@ -456,7 +461,7 @@ class PlenociSplatModel(SplatfactoModel):
         from plenoci_ns.render import render
 
         out = render(self._reference_gaussians(p), self._reference_camera(c2w, K, W, H), backend="torch",
-                     scale_eps=self.config.scale_eps, sh_degree=0)
+                     scale_eps=self.config.scale_eps, sh_degree=0, culling=self.config.reference_culling)
         dom = out["dominant_id"]
         pix_ids = torch.where(dom >= 0, ids.to(dom.device)[dom.clamp(min=0)], torch.full_like(dom, -1))
         return colorize_ids(pix_ids, n_ids)

@@ -1,0 +1,163 @@
+"""Time ``ns-plenoci-diff`` end to end on a generated scene pair at about 1280x720 (issue: 20-view diff <= 30 s).
+
+    python benchmarks/bench_diff.py --out /tmp/bench_diff --report $OUT [--width 1280 --height 720 --steps 3000]
+
+1. Writes the procedural box pair (``plenoci_ns.scripts.demo``: box 1 moved, box 2 repainted, a different
+   trajectory after) at ``--width x --height`` with ``--views`` views per capture, and its ground-truth change
+   masks (every 5th after view is a test view).
+2. Trains plenoci-splat on both captures (gsplat on CUDA, MCMC capped at ``--cap-max``; classical masks).
+3. Runs ``run_diff`` (what ``ns-plenoci-diff`` runs) ``--repeats`` times per feature backend, in this one process
+   (the first run of the process also pays CUDA/cuDNN start-up and our kernel's load), and scores each with
+   ``evaluate_scene`` (the field's protocol). Backends: ``fallback`` (the weight-free descriptor) and
+   ``dinov2-random``: transformers' Dinov2Model with dinov2-small's architecture (384 wide, 12 layers, 6 heads) and
+   RANDOM weights saved to a local folder. No weights can be downloaded here; the random model costs exactly what
+   the real one costs, so its timings stand for the real model, its accuracy means nothing and is not reported.
+
+Writes ``bench_diff.json`` and ``bench_diff.md`` (per-stage seconds: median over repeats; wall time of every run;
+peak GPU memory) into ``--report``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+
+def make_pair(root: Path, views: int, width: int, height: int, device: str) -> None:
+    from plenoci_ns.scripts.demo import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
+    from plenoci_ns.splat.synthetic import write_box_capture
+
+    kw = dict(n_views=views, width=width, height=height, plane_cells=60, box_cells=14, device=device)
+    before = write_box_capture(root / "before", boxes=BOXES_BEFORE, seed=0, **kw)
+    after = write_box_capture(root / "after", boxes=BOXES_AFTER, seed=1, phase=0.13, radius=2.8, elevation_deg=38.0,
+                              **kw)
+    write_ground_truth(root / "after", before, after, device=device)
+
+
+def train(capture: Path, out: Path, steps: int, cap_max: int, device: str) -> Path:
+    from plenoci_ns.splat.config import tiny_trainer_config, train as run
+
+    cfg = tiny_trainer_config(capture, out, steps, device=device, renderer="auto")
+    cfg.pipeline.model.cap_max = cap_max
+    cfg.pipeline.model.refine_every = 100
+    cfg.pipeline.model.refine_start_iter = 500
+    cfg.pipeline.model.clustering.num_seeds = 128
+    return run(cfg)
+
+
+def random_dinov2_small(folder: Path) -> Path:
+    import torch
+    import transformers
+
+    torch.manual_seed(0)
+    cfg = transformers.Dinov2Config(hidden_size=384, num_hidden_layers=12, num_attention_heads=6,
+                                    intermediate_size=1536, patch_size=14, image_size=518)
+    transformers.Dinov2Model(cfg).save_pretrained(folder)
+    return folder
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("outputs/bench_diff"))
+    ap.add_argument("--report", type=Path, default=None)
+    ap.add_argument("--width", type=int, default=1280)
+    ap.add_argument("--height", type=int, default=720)
+    ap.add_argument("--views", type=int, default=30, help="views per capture (>= 25 gives 20 after training views)")
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--cap-max", type=int, default=300_000)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--backends", nargs="+", default=["fallback", "dinov2-random"])
+    args = ap.parse_args(argv)
+    import os
+
+    os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+    import torch
+
+    from plenoci_ns.change.features import FeatureConfig
+    from plenoci_ns.change.run import DiffCommandConfig, run_diff
+    from plenoci_ns.eval.metrics import evaluate_scene
+
+    dev = "cuda" if torch.cuda.is_available() else "cpu"
+    args.out.mkdir(parents=True, exist_ok=True)
+    pair = args.out / "pair"
+    t = time.time()
+    make_pair(pair, args.views, args.width, args.height, dev)
+    t_pair = time.time() - t
+    print(f"[bench_diff] pair {args.width}x{args.height}, {args.views}+{args.views} views in {t_pair:.1f} s", flush=True)
+    runs = {}
+    t_train = {}
+    for side in ("before", "after"):
+        t = time.time()
+        runs[side] = train(pair / side, args.out / "runs", args.steps, args.cap_max, dev)
+        t_train[side] = time.time() - t
+        print(f"[bench_diff] trained {side} ({args.steps} steps) in {t_train[side]:.1f} s -> {runs[side]}", flush=True)
+    rows = []
+    for backend in args.backends:
+        if backend == "fallback":
+            fcfg = FeatureConfig(backend="fallback")
+        elif backend == "dinov2-random":
+            fcfg = FeatureConfig(backend="dinov2",
+                                 dinov2_model=str(random_dinov2_small(args.out / "dinov2-small-RANDOM-INIT-timing-only")))
+        else:
+            raise SystemExit(f"unknown backend {backend}")
+        for r in range(args.repeats):
+            out = args.out / f"diff_{backend}_{r}"
+            if dev == "cuda":
+                torch.cuda.synchronize()
+            t = time.time()
+            run_diff(DiffCommandConfig(before=runs["before"], after=runs["after"], output=out, overwrite=True,
+                                       device=dev, features=fcfg))
+            if dev == "cuda":
+                torch.cuda.synchronize()
+            wall = time.time() - t
+            rep = json.loads((out / "report.json").read_text())
+            ev = evaluate_scene(out, pair / "after" / "change")
+            row = {"backend": backend, "feature_name": rep["feature_backend"]["name"], "repeat": r, "wall_s": wall,
+                   "seconds": rep["seconds"], "peak_gpu_memory_gib": rep.get("peak_gpu_memory_gib"),
+                   "n_gaussians": rep["n_gaussians"], "sample_views": len(rep["sample_views"]),
+                   "evaluation_views": len(rep["evaluation_views"]), "resolution": rep["resolution"],
+                   "n_edge_rays": rep["n_edge_rays"], "n_plenoci_rays": rep["n_plenoci_rays"],
+                   "binary_mIoU": ev["binary"]["headline"]["mIoU"],
+                   "balanced_accuracy": ev["classification"].get("balanced_accuracy")}
+            rows.append(row)
+            print(f"[bench_diff] {backend} run {r}: {wall:.2f} s wall, peak {row['peak_gpu_memory_gib']} GiB, "
+                  f"mIoU {row['binary_mIoU']:.3f}" + ("" if backend == "fallback" else " (random weights: ignore)"),
+                  flush=True)
+    gpu = torch.cuda.get_device_name(0) if dev == "cuda" else platform.processor() or "cpu"
+    date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    cmd = "python " + " ".join([sys.argv[0]] + (argv if argv is not None else sys.argv[1:]))
+    lines = [f"GPU: {gpu}; date: {date}; command: `{cmd}`",
+             f"pair {args.width}x{args.height}, {args.views} views per capture; models: {rows[0]['n_gaussians']} "
+             f"Gaussians; {rows[0]['sample_views']} sample views, {rows[0]['evaluation_views']} evaluation views; "
+             f"pair generation {t_pair:.0f} s, training {t_train['before']:.0f} s + {t_train['after']:.0f} s", ""]
+    for backend in args.backends:
+        rs = [r for r in rows if r["backend"] == backend]
+        stages = list(rs[0]["seconds"])
+        lines += [f"### features: {rs[0]['feature_name']}", "",
+                  "| stage | median s | runs (s) |", "|---|---|---|"]
+        for s in stages:
+            v = [r["seconds"][s] for r in rs]
+            lines.append(f"| {s} | {statistics.median(v):.2f} | {', '.join(f'{x:.2f}' for x in v)} |")
+        w = [r["wall_s"] for r in rs]
+        lines += [f"| **wall (whole run_diff)** | **{statistics.median(w):.2f}** | {', '.join(f'{x:.2f}' for x in w)} |",
+                  "", f"peak GPU memory {max(r['peak_gpu_memory_gib'] or 0 for r in rs):.2f} GiB; "
+                  + (f"binary mIoU {rs[0]['binary_mIoU']:.3f}, balanced accuracy {rs[0]['balanced_accuracy']}"
+                     if backend == "fallback" else "random weights: accuracy not meaningful"), ""]
+    table = "\n".join(lines)
+    print(table, flush=True)
+    if args.report is not None:
+        args.report.mkdir(parents=True, exist_ok=True)
+        (args.report / "bench_diff.md").write_text(table + "\n")
+        (args.report / "bench_diff.json").write_text(json.dumps({"rows": rows, "gpu": gpu, "date": date, "command": cmd,
+                                                                 "t_pair": t_pair, "t_train": t_train}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
