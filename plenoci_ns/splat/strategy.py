@@ -15,7 +15,7 @@ gsplat's code line by line (same random draws in the same order, same clamps, sa
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Dict, Union
+from typing import Any, Dict, Optional, Union
 
 import torch
 import torch.nn.functional as F
@@ -80,6 +80,25 @@ def compute_relocation_torch(opacities: Tensor, scales: Tensor, ratios: Tensor, 
 
 
 # ------------------------------------------------------------------------------------------- operations
+def _sample_and_split(params: ParamDict, binoms: Tensor, n: int, min_opacity: float, among: Optional[Tensor] = None):
+    """Shared by relocate and sample_add (as in gsplat's ops): draw ``n`` Gaussians with probability ~ opacity
+    (from ``among`` when given), and compute the opacity and scales of the split copies (MCMC paper eq. 9).
+    Returns (sampled_idxs [n], new_opacities [n] clamped to [min_opacity, 1 - eps], new_scales [n,3] linear)."""
+    opacities = torch.sigmoid(params["opacities"])
+    probs = (opacities if among is None else opacities[among]).flatten()
+    sampled_idxs = _multinomial_sample(probs, n, replacement=True)
+    if among is not None:
+        sampled_idxs = among[sampled_idxs]
+    new_opacities, new_scales = compute_relocation_torch(
+        opacities=opacities[sampled_idxs].flatten(),
+        scales=torch.exp(params["scales"])[sampled_idxs],
+        ratios=torch.bincount(sampled_idxs)[sampled_idxs] + 1,
+        binoms=binoms,
+    )
+    eps = torch.finfo(torch.float32).eps
+    return sampled_idxs, torch.clamp(new_opacities, max=1.0 - eps, min=min_opacity), new_scales
+
+
 @torch.no_grad()
 def relocate_torch(params: ParamDict, optimizers: Dict[str, torch.optim.Optimizer], state: Dict[str, Tensor],
                    mask: Tensor, binoms: Tensor, min_opacity: float = 0.005) -> None:
@@ -88,21 +107,10 @@ def relocate_torch(params: ParamDict, optimizers: Dict[str, torch.optim.Optimize
     Every parameter in ``params`` follows (instance features included); optimiser moments of the sampled
     Gaussians are zeroed, as in gsplat.
     """
-    opacities = torch.sigmoid(params["opacities"])
     dead_indices = mask.nonzero(as_tuple=True)[0]
     alive_indices = (~mask).nonzero(as_tuple=True)[0]
-    n = len(dead_indices)
-    eps = torch.finfo(torch.float32).eps
-    probs = opacities[alive_indices].flatten()
-    sampled_idxs = _multinomial_sample(probs, n, replacement=True)
-    sampled_idxs = alive_indices[sampled_idxs]
-    new_opacities, new_scales = compute_relocation_torch(
-        opacities=opacities[sampled_idxs].flatten(),
-        scales=torch.exp(params["scales"])[sampled_idxs],
-        ratios=torch.bincount(sampled_idxs)[sampled_idxs] + 1,
-        binoms=binoms,
-    )
-    new_opacities = torch.clamp(new_opacities, max=1.0 - eps, min=min_opacity)
+    sampled_idxs, new_opacities, new_scales = _sample_and_split(params, binoms, len(dead_indices), min_opacity,
+                                                                among=alive_indices)
 
     def param_fn(name: str, p: Tensor) -> Tensor:
         if name == "opacities":
@@ -126,17 +134,7 @@ def relocate_torch(params: ParamDict, optimizers: Dict[str, torch.optim.Optimize
 def sample_add_torch(params: ParamDict, optimizers: Dict[str, torch.optim.Optimizer], state: Dict[str, Tensor],
                      n: int, binoms: Tensor, min_opacity: float = 0.005) -> None:
     """gsplat `ops.sample_add` without CUDA: ``n`` new Gaussians copied from ones sampled by opacity."""
-    opacities = torch.sigmoid(params["opacities"])
-    eps = torch.finfo(torch.float32).eps
-    probs = opacities.flatten()
-    sampled_idxs = _multinomial_sample(probs, n, replacement=True)
-    new_opacities, new_scales = compute_relocation_torch(
-        opacities=opacities[sampled_idxs].flatten(),
-        scales=torch.exp(params["scales"])[sampled_idxs],
-        ratios=torch.bincount(sampled_idxs)[sampled_idxs] + 1,
-        binoms=binoms,
-    )
-    new_opacities = torch.clamp(new_opacities, max=1.0 - eps, min=min_opacity)
+    sampled_idxs, new_opacities, new_scales = _sample_and_split(params, binoms, n, min_opacity)
 
     def param_fn(name: str, p: Tensor) -> Tensor:
         if name == "opacities":
