@@ -10,7 +10,7 @@ sys.path.insert(0, os.path.dirname(__file__))  # tests/scenes.py
 def pytest_collection_modifyitems(config, items):
     if torch.cuda.is_available():
         return
-    skip = pytest.mark.skip(reason="needs CUDA: run tools/device_gpu_tests.sh on the GPU machine")
+    skip = pytest.mark.skip(reason="needs CUDA: on the GPU machine run tools/device_gpu_tests.sh (render) and tools/device_train_bench.sh (splat)")
     for item in items:
         if "gpu" in item.keywords:
             item.add_marker(skip)
