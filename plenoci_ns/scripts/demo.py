@@ -146,7 +146,7 @@ def main(cfg: DemoConfig) -> Path:
 
 def write_ground_truth(after_dir: Path, info_before, info_after, device: str = "cpu") -> None:
     """after/change/<stem>.png from the ground-truth Gaussians: 1 moved box (both places), 2 repainted box.
-    Rendered by the reference renderer on ``device``."""
+    Rendered on ``device`` (the reference renderer on CPU; the CUDA kernel, checked against it, on a GPU)."""
     import cv2
 
     from ..render import render
@@ -161,7 +161,7 @@ def write_ground_truth(after_dir: Path, info_before, info_after, device: str = "
         name = f"images/{i:04d}.png"
         if name not in info_after["test"]:
             continue
-        soft = torch.maximum(*[render(g, cam.to(device=device), features=ch, backend="torch")["features"]
+        soft = torch.maximum(*[render(g, cam.to(device=device), features=ch, backend="auto")["features"]
                                for g, ch in labs]).cpu()
         m = np.zeros((cam.height, cam.width), np.uint8)
         m[soft[..., 1].numpy() >= 0.5] = 2
