@@ -13,6 +13,11 @@
    RANDOM weights saved to a local folder. No weights can be downloaded here; the random model costs exactly what
    the real one costs, so its timings stand for the real model, its accuracy means nothing and is not reported.
 
+4. ``--synthetic-sizes N ...``: the core (``plenoci_ns.change.diff_models``: evidence, gating, masks; no file
+   writing) on two random N-Gaussian scenes (the render benchmark's scene; 10 % of the after scene's Gaussians
+   moved, instance ids from a 4x4x4 grid) with 20 sample and 6 evaluation views at ``--width x --height`` around it:
+   the cost at the Gaussian counts of real captures, which short trainings of the box pair do not reach.
+
 Writes ``bench_diff.json`` and ``bench_diff.md`` (per-stage seconds: median over repeats; wall time of every run;
 peak GPU memory) into ``--report``.
 """
@@ -62,6 +67,53 @@ def random_dinov2_small(folder: Path) -> Path:
     return folder
 
 
+def time_synthetic(n: int, width: int, height: int, extractor, repeats: int, device: str) -> dict:
+    import math
+    import statistics
+
+    import torch
+
+    from plenoci_ns.change import diff_models
+    from plenoci_ns.render import Camera
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_render import random_scene
+
+    g0 = random_scene(n, seed=0, device=device)
+    g1 = random_scene(n, seed=0, device=device)
+    gen = torch.Generator().manual_seed(1)
+    moved = torch.rand(n, generator=gen) < 0.1
+    g1.means[moved.to(device)] += torch.tensor([0.3, 0.0, 0.0], device=device)
+    lo, hi = g0.means.min(0).values, g0.means.max(0).values
+    cell = ((g0.means - lo) / (hi - lo + 1e-9) * 4).long().clamp(0, 3)
+    ids = cell[:, 0] * 16 + cell[:, 1] * 4 + cell[:, 2]
+    g0.instance_ids, g1.instance_ids = ids.clone(), ids.clone()
+
+    def cam(a, h):
+        return Camera.look_at((5.5 * math.sin(a), -5.5 * math.cos(a), h), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0),
+                              width=width, height=height, fov_deg=60.0, device=device)
+
+    sample = [cam(-0.6 + 1.2 * i / 19, 1.0 + 0.3 * (i % 3)) for i in range(20)]
+    evals = {f"e{i}": cam(-0.5 + 0.2 * i, 1.4) for i in range(6)}
+    walls, secs, peak = [], [], 0.0
+    for _ in range(repeats):
+        if device == "cuda":
+            torch.cuda.synchronize()
+            torch.cuda.reset_peak_memory_stats()
+        t = time.time()
+        res = diff_models(g0, g1, sample, evals, extractor)
+        for m in res.masks.values():
+            m["classes"].cpu()
+        if device == "cuda":
+            torch.cuda.synchronize()
+            peak = max(peak, torch.cuda.max_memory_allocated() / 2**30)
+        walls.append(time.time() - t)
+        secs.append(res.seconds)
+    return {"n": n, "wall_s": walls, "median_wall_s": statistics.median(walls),
+            "seconds_median": {k: statistics.median(s[k] for s in secs) for k in secs[0]}, "peak_gpu_memory_gib": peak,
+            "changed": [int(c.sum()) for c in res.changed]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("outputs/bench_diff"))
@@ -73,6 +125,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cap-max", type=int, default=300_000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--backends", nargs="+", default=["fallback", "dinov2-random"])
+    ap.add_argument("--synthetic-sizes", type=int, nargs="*", default=[],
+                    help="also time diff_models on two random scenes of these sizes (see module docstring)")
+    ap.add_argument("--skip-pair", action="store_true", help="only the --synthetic-sizes part")
     args = ap.parse_args(argv)
     import os
 
@@ -85,6 +140,28 @@ def main(argv=None) -> int:
 
     dev = "cuda" if torch.cuda.is_available() else "cpu"
     args.out.mkdir(parents=True, exist_ok=True)
+    synthetic = []
+    dino_dir = None
+    for n in args.synthetic_sizes:
+        from plenoci_ns.change.features import FeatureExtractor
+
+        for backend in args.backends:
+            if backend == "fallback":
+                fcfg = FeatureConfig(backend="fallback", device=dev)
+            else:
+                dino_dir = dino_dir or random_dinov2_small(args.out / "dinov2-small-RANDOM-INIT-timing-only")
+                fcfg = FeatureConfig(backend="dinov2", dinov2_model=str(dino_dir), device=dev)
+            r = time_synthetic(n, args.width, args.height, FeatureExtractor(fcfg), args.repeats, dev)
+            r["backend"] = backend
+            synthetic.append(r)
+            print(f"[bench_diff] synthetic {n} Gaussians, {backend}: median {r['median_wall_s']:.2f} s "
+                  f"(runs {', '.join(f'{x:.2f}' for x in r['wall_s'])}), peak {r['peak_gpu_memory_gib']:.2f} GiB, "
+                  f"stages {', '.join(f'{k} {v:.2f}' for k, v in r['seconds_median'].items())}", flush=True)
+    if args.skip_pair:
+        if args.report is not None:
+            args.report.mkdir(parents=True, exist_ok=True)
+            (args.report / "bench_diff_synthetic.json").write_text(json.dumps(synthetic, indent=2))
+        return 0
     pair = args.out / "pair"
     t = time.time()
     make_pair(pair, args.views, args.width, args.height, dev)
@@ -102,8 +179,8 @@ def main(argv=None) -> int:
         if backend == "fallback":
             fcfg = FeatureConfig(backend="fallback")
         elif backend == "dinov2-random":
-            fcfg = FeatureConfig(backend="dinov2",
-                                 dinov2_model=str(random_dinov2_small(args.out / "dinov2-small-RANDOM-INIT-timing-only")))
+            dino_dir = dino_dir or random_dinov2_small(args.out / "dinov2-small-RANDOM-INIT-timing-only")
+            fcfg = FeatureConfig(backend="dinov2", dinov2_model=str(dino_dir))
         else:
             raise SystemExit(f"unknown backend {backend}")
         for r in range(args.repeats):
@@ -149,13 +226,22 @@ def main(argv=None) -> int:
                   "", f"peak GPU memory {max(r['peak_gpu_memory_gib'] or 0 for r in rs):.2f} GiB; "
                   + (f"binary mIoU {rs[0]['binary_mIoU']:.3f}, balanced accuracy {rs[0]['balanced_accuracy']}"
                      if backend == "fallback" else "random weights: accuracy not meaningful"), ""]
+    if synthetic:
+        lines += ["### diff_models on random scenes (core only: evidence, gating, masks)", "",
+                  "| Gaussians per model | features | median s | runs (s) | peak GiB | stages (median s) |",
+                  "|---|---|---|---|---|---|"]
+        for r in synthetic:
+            lines.append(f"| {r['n']} | {r['backend']} | {r['median_wall_s']:.2f} | "
+                         f"{', '.join(f'{x:.2f}' for x in r['wall_s'])} | {r['peak_gpu_memory_gib']:.2f} | "
+                         f"{', '.join(f'{k} {v:.2f}' for k, v in r['seconds_median'].items())} |")
     table = "\n".join(lines)
     print(table, flush=True)
     if args.report is not None:
         args.report.mkdir(parents=True, exist_ok=True)
         (args.report / "bench_diff.md").write_text(table + "\n")
         (args.report / "bench_diff.json").write_text(json.dumps({"rows": rows, "gpu": gpu, "date": date, "command": cmd,
-                                                                 "t_pair": t_pair, "t_train": t_train}, indent=2))
+                                                                 "t_pair": t_pair, "t_train": t_train,
+                                                                 "synthetic": synthetic}, indent=2))
     return 0
 
 

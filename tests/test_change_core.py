@@ -12,7 +12,7 @@ import pytest
 import torch
 
 import scenes as S
-from plenoci_ns.change.diff import diff_models, farthest_point_sampling, load_threshold_preset
+from plenoci_ns.change.detect import diff_models, farthest_point_sampling, load_threshold_preset
 from plenoci_ns.change.features import FeatureConfig, FeatureExtractor
 from plenoci_ns.plenoptic import default_config
 from plenoci_ns.render import render

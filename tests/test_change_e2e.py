@@ -112,9 +112,15 @@ def test_no_change_pair_has_low_false_positive_rate(pair):
 
 
 def test_same_inputs_same_masks(pair):
+    """Determinism; the second run goes through the Python API plenoci_ns.change.diff(...)."""
+    from plenoci_ns.change import diff
+    from plenoci_ns.change.features import FeatureConfig
+
     root, runs = pair
     a = _diff(runs["before"], runs["after"], root / "det_a")
-    b = _diff(runs["before"], runs["after"], root / "det_b")
+    b = diff(runs["before"], runs["after"], root / "det_b", device="cpu",
+             features=FeatureConfig(backend="fallback", device="cpu"))
+    assert b == root / "det_b" and (b / "report.json").is_file()
     for f in sorted((a / "masks" / "classes").glob("*.png")):
         assert np.array_equal(cv2.imread(str(f), cv2.IMREAD_UNCHANGED),
                               cv2.imread(str(b / "masks" / "classes" / f.name), cv2.IMREAD_UNCHANGED))

@@ -21,7 +21,7 @@ from ..data.scene_pair import read_change_mask
 from ..eval.metrics import binary_counts, classification_confusion, classification_metrics, image_metrics, \
     mean_metrics, resize_nearest
 from ..render import Camera, Gaussians, render
-from .diff import gate
+from .detect import gate
 from .evidence import Evidence
 from .gating import Thresholds
 

@@ -24,7 +24,7 @@ import torch
 from ..plenoptic import default_config
 from ..render import Camera, Gaussians, render
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
-from .diff import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, load_threshold_preset
+from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, load_threshold_preset
 from .evidence import EvidenceConfig
 from .features import FeatureConfig, FeatureExtractor
 from .baselines import BaselineConfig, pairwise_2d, primitive_space
@@ -321,7 +321,7 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
             res = diff_models(g0, g1, [c.to(device=dev) for c in sample_cams], ecams, extractor, th, cfg.evidence,
                               pcfg, progress=progress)
         if cfg.grid_search:
-            from .diff import gate
+            from .detect import gate
             from .gating import indicators
             from .grid import grid_search
             from .masks import render_change_masks
