@@ -76,7 +76,7 @@ def _config(method: str, data: Path, out: Path, steps: int):
     return cfg
 
 
-def train_and_eval(method: str, data: Path, out: Path, steps: int, warmup: int) -> dict:
+def train_and_eval(method: str, data: Path, out: Path, steps: int, warmup: int, steady_from: int = 0) -> dict:
     import torch
     from pytorch_msssim import SSIM
     from torchmetrics.image import PeakSignalNoiseRatio
@@ -91,7 +91,7 @@ def train_and_eval(method: str, data: Path, out: Path, steps: int, warmup: int) 
     orig = trainer.train_iteration
 
     def timed(step):
-        if step in (warmup, steps - 1):
+        if step in (warmup, steady_from, steps - 1):
             if torch.cuda.is_available():
                 torch.cuda.synchronize()
             marks.setdefault(step, time.perf_counter())
@@ -107,6 +107,8 @@ def train_and_eval(method: str, data: Path, out: Path, steps: int, warmup: int) 
     trainer.train()
     total_s = time.time() - t0
     per_1k = (marks["end"] - marks[warmup]) / (steps - warmup) * 1000.0
+    per_1k_steady = ((marks["end"] - marks[steady_from]) / (steps - steady_from) * 1000.0
+                     if 0 < steady_from < steps - 1 and steady_from in marks else None)
 
     pipeline = trainer.pipeline
     model = pipeline.model
@@ -127,7 +129,8 @@ def train_and_eval(method: str, data: Path, out: Path, steps: int, warmup: int) 
             ss.append(float(ssim(g, p)))
     res = {
         "method": method, "steps": steps, "test_views": len(ps), "psnr": sum(ps) / len(ps),
-        "ssim": sum(ss) / len(ss), "s_per_1k_steps": per_1k, "train_wall_s": total_s, "setup_s": setup_s,
+        "ssim": sum(ss) / len(ss), "s_per_1k_steps": per_1k,
+        "s_per_1k_steps_from_steady": per_1k_steady, "steady_from": steady_from, "train_wall_s": total_s, "setup_s": setup_s,
         "num_gaussians": int(model.num_points), "psnr_per_view": ps,
     }
     if hasattr(model, "plenoci_metadata"):
@@ -148,6 +151,9 @@ def main(argv=None) -> int:
     ap.add_argument("--height", type=int, default=240)
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--warmup", type=int, default=100, help="steps excluded from the time per 1k steps")
+    ap.add_argument("--steady-from", type=int, default=2000,
+                    help="also time the steps from this one to the end: plenoci-splat's instance loss starts at step "
+                         "2000 (instance_warmup), so this is the cost of the remaining ~93 %% of a 30k-step run")
     ap.add_argument("--out", type=Path, default=Path("outputs/bench"))
     ap.add_argument("--methods", nargs="+", default=["splatfacto", "plenoci-splat"])
     ap.add_argument("--report", type=Path, default=None, help="write the markdown table and JSON here (a folder)")
@@ -171,7 +177,7 @@ def main(argv=None) -> int:
     results = []
     for m in args.methods:
         print(f"[bench] training {m} for {args.steps} steps on {args.data}", flush=True)
-        r = train_and_eval(m, args.data, args.out, args.steps, args.warmup)
+        r = train_and_eval(m, args.data, args.out, args.steps, args.warmup, args.steady_from)
         print(f"[bench] {m}: PSNR {r['psnr']:.2f} dB, SSIM {r['ssim']:.4f}, {r['s_per_1k_steps']:.2f} s/1k steps, "
               f"{r['num_gaussians']} Gaussians", flush=True)
         results.append(r)
@@ -179,11 +185,12 @@ def main(argv=None) -> int:
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     cmd = "python " + " ".join([sys.argv[0]] + (argv if argv is not None else sys.argv[1:]))
     lines = [f"GPU: {gpu}; date: {date}; capture: {args.data}; steps: {args.steps}; command: `{cmd}`", "",
-             "| method | PSNR (dB) | SSIM | s / 1k steps | Gaussians | test views |",
-             "|---|---|---|---|---|---|"]
+             f"| method | PSNR (dB) | SSIM | s / 1k steps | s / 1k steps from step {args.steady_from} | Gaussians | "
+             "test views |", "|---|---|---|---|---|---|---|"]
     for r in results:
+        st = r["s_per_1k_steps_from_steady"]
         lines.append(f"| {r['method']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['s_per_1k_steps']:.2f} | "
-                     f"{r['num_gaussians']} | {r['test_views']} |")
+                     f"{'-' if st is None else f'{st:.2f}'} | {r['num_gaussians']} | {r['test_views']} |")
     by = {r["method"]: r for r in results}
     if "splatfacto" in by and "plenoci-splat" in by:
         a, b = by["plenoci-splat"], by["splatfacto"]
@@ -192,6 +199,10 @@ def main(argv=None) -> int:
         lines += ["", f"plenoci-splat - splatfacto: {d_psnr:+.2f} dB PSNR (goal >= -0.5: "
                   f"{'met' if d_psnr >= -0.5 else 'NOT met'}); time ratio {ratio:.2f}x (goal <= 1.5: "
                   f"{'met' if ratio <= 1.5 else 'NOT met'})"]
+        if a["s_per_1k_steps_from_steady"] and b["s_per_1k_steps_from_steady"]:
+            rs = a["s_per_1k_steps_from_steady"] / b["s_per_1k_steps_from_steady"]
+            lines.append(f"time ratio from step {args.steady_from} (instance loss on): {rs:.2f}x "
+                         f"(goal <= 1.5: {'met' if rs <= 1.5 else 'NOT met'})")
     table = "\n".join(lines)
     print(table, flush=True)
     if args.report is not None:
