@@ -23,12 +23,18 @@ import time
 from pathlib import Path
 
 
-def train(capture: Path, out: Path, steps: int, cap_max: int, device: str) -> Path:
+def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse: bool = False) -> Path:
     from plenoci_ns.splat.config import tiny_trainer_config, train as run
 
+    name = f"{capture.parent.name}_{capture.name}"
+    if reuse:
+        done = sorted((out / name / "plenoci-splat").glob("*/config.yml"))
+        if done:
+            print(f"[score_pairs] reusing {done[-1]}", flush=True)
+            return done[-1]
     cfg = tiny_trainer_config(capture, out, steps, device=device, renderer="auto")
     cfg.pipeline.model.cap_max = cap_max
-    cfg.experiment_name = f"{capture.parent.name}_{capture.name}"
+    cfg.experiment_name = name
     return run(cfg)
 
 
@@ -40,6 +46,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--cap-max", type=int, default=50_000)
     ap.add_argument("--only", nargs="*", default=None, help="pair names to score (default: all)")
+    ap.add_argument("--reuse-runs", action="store_true",
+                    help="use the trainings already in --out/runs (the latest of each capture) instead of training")
     args = ap.parse_args(argv)
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
     import torch
@@ -58,11 +66,12 @@ def main(argv=None) -> int:
     for name in names:
         pair = args.pairs / name
         t = time.time()
-        runs = {s: train(pair / s, args.out / "runs", args.steps, args.cap_max, dev) for s in ("before", "after")}
+        runs = {s: train(pair / s, args.out / "runs", args.steps, args.cap_max, dev, args.reuse_runs)
+                for s in ("before", "after")}
         t_train = time.time() - t
         row = {"pair": name, "train_s": t_train}
         for method in ("plenoci", "pairwise2d", "primitive"):
-            out = args.out / "diff" / f"{name}_{method}"
+            out = args.out / ("diff_reused" if args.reuse_runs else "diff") / f"{name}_{method}"
             run_diff(DiffCommandConfig(before=runs["before"], after=runs["after"], output=out, overwrite=True,
                                        device=dev, method=method, features=FeatureConfig(backend="fallback")))
             ev = evaluate_scene(out, pair / "after" / "change")

@@ -83,11 +83,11 @@ def test_fallback_shapes_unit_norm_deterministic_and_batched():
     assert fe.name == f"fallback:{FALLBACK_NAME}" and fe.backend == "fallback" and fe.fallback_reason is None
     img = texture(96, 128, 0)
     f = fe.dense(img)
-    assert f.shape == (12, 16, 82) and f.dtype == torch.float32
+    assert f.shape == (12, 16, 85) and f.dtype == torch.float32
     assert torch.allclose(f.norm(dim=-1), torch.ones(12, 16), atol=1e-5)
     assert torch.equal(f, fe.dense(img.clone()))
     fb = fe.dense(torch.stack([img, texture(96, 128, 1)]))
-    assert fb.shape == (2, 12, 16, 82) and torch.allclose(fb[0], f, atol=1e-6)
+    assert fb.shape == (2, 12, 16, 85) and torch.allclose(fb[0], f, atol=1e-6)
     flat = fe.dense(torch.full((96, 128, 3), 0.3))
     assert torch.isfinite(flat).all() and cosine_dissimilarity(flat, fe.dense(torch.full((96, 128, 3), 0.9))).max() < 1e-6
     with pytest.raises(ValueError, match=r"\[H, W, 3\]"):
@@ -95,6 +95,31 @@ def test_fallback_shapes_unit_norm_deterministic_and_batched():
 
 
 # ------------------------------------------------------------------------------------------------- fallback robustness
+
+
+def test_fallback_sees_a_repaint_of_equal_brightness_but_not_a_global_tint():
+    H, W = 192, 256
+    grey = texture(H, W, 0, 16)
+    red, green = torch.tensor([0.8, 0.3, 0.2]), torch.tensor([0.3, 0.6, 0.3])
+    luma = torch.tensor([0.299, 0.587, 0.114])
+    green = green * float((red * luma).sum() / (green * luma).sum())  # same brightness as the red
+    img = grey * 0.5 + 0.25
+    a, b = img.clone(), img.clone()
+    a[60:130, 90:170] = img[60:130, 90:170] * red / 0.5  # textured red square, repainted green in b
+    b[60:130, 90:170] = img[60:130, 90:170] * green / 0.5
+    tint = a * torch.tensor([1.1, 1.0, 0.8])  # warmer light over the whole image
+    for w, seen in ((1.0, True), (0.0, False)):
+        fe = FeatureExtractor(FeatureConfig(backend="fallback", fallback_chroma_weight=w))
+        fa = fe.dense(a)
+        d_paint = cosine_dissimilarity(fa, fe.dense(b))
+        d_tint = cosine_dissimilarity(fa, fe.dense(tint))
+        inside = d_paint[9:15, 12:20]  # cells whose window lies inside the square (8 px cells here)
+        print(f"chroma weight {w}: repaint {float(inside.mean()):.3f}, global tint mean {float(d_tint.mean()):.4f}")
+        assert float(d_tint.mean()) < 0.01
+        if seen:
+            assert float(inside.mean()) > 0.2 and float(inside.mean()) > 20 * float(d_tint.mean())
+        else:
+            assert float(inside.mean()) < 0.02  # the grey-only descriptor is colour-blind
 
 
 @pytest.mark.parametrize("blob", [4, 16])

@@ -14,7 +14,9 @@ DINOv2 patch features (following MV3DCD / OSCD). This module provides them, plus
   same patch grid: for a window of two cells around each cell, (a) the 7x7 average-pooled grey patch made zero-mean
   and unit-norm (normalised cross-correlation: exactly invariant to a global gain and offset of brightness) and
   (b) a 2x2 x 8 signed gradient-orientation histogram (HOG/SIFT-like: gradients ignore offsets, L2 normalisation
-  with 0.2 clipping ignores gains). Both parts are scaled by a contrast confidence ``s = sigma / (sigma + eps)`` and a
+  with 0.2 clipping ignores gains), and (c) the grey-world normalised log-chromaticity of the window's mean colour
+  (a repainted object of similar brightness is invisible to (a) and (b); chromaticity ignores intensity, grey-world
+  normalisation a global tint). Both parts are scaled by a contrast confidence ``s = sigma / (sigma + eps)`` and a
   constant ``1 - s`` is appended, so flat (textureless) cells compare as equal instead of as amplified noise;
   ``s`` is the one part that moves with a gain (measured on smooth random textures at 448x336: brightness
   ``0.6 x + 0.15`` changes the descriptor by a mean cosine dissimilarity of 0.002-0.007, a texture change by
@@ -45,7 +47,7 @@ log = logging.getLogger(__name__)
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 #: Name of the weight-free descriptor (zero-mean unit-norm grey patches + gradient-orientation histograms).
-FALLBACK_NAME = "zncc7x7+hog2x2x8"
+FALLBACK_NAME = "zncc7x7+hog2x2x8+chroma3"
 RANDOM_INIT_NAME = "random-init dinov2 (plumbing test only)"
 
 
@@ -75,6 +77,11 @@ class FeatureConfig:
     fallback_contrast_eps: float = 0.01
     """Fallback: grey-level RMS contrast (in [0, 1] units) at which a cell's texture counts half; flatter cells tend
     to the common 'flat' descriptor, so sensor-level noise on a blank wall is not amplified into a change."""
+    fallback_chroma_weight: float = 1.0
+    """Fallback: weight of the colour part (grey-world normalised log-chromaticity of the cell's window). The texture
+    part is grey-level only, so without it a repainted object of similar brightness is nearly invisible; grey-world
+    normalisation cancels a global illuminant tint and chromaticity cancels intensity (shading, exposure).
+    0 gives the grey-only descriptor (``zncc7x7+hog2x2x8``)."""
 
 
 def resolve_device(device: str) -> torch.device:
@@ -127,19 +134,23 @@ def _resize(x: Tensor, hw: Tuple[int, int]) -> Tensor:
 # --------------------------------------------------------------------------------------------------------------
 
 
-def fallback_descriptor(x: Tensor, cell: int = 14, contrast_eps: float = 0.01, bins: int = 8, zncc: int = 7) -> Tensor:
+def fallback_descriptor(x: Tensor, cell: int = 14, contrast_eps: float = 0.01, bins: int = 8, zncc: int = 7,
+                        chroma_weight: float = 1.0) -> Tensor:
     """The weight-free descriptor ``FALLBACK_NAME`` on a ``cell``-pixel grid.
 
     ``x [B, 3, H, W]`` RGB in [0, 1] with ``H, W`` multiples of ``cell`` -> ``[B, H/cell, W/cell, D]``, unit norm,
-    ``D = zncc^2 + 4 * bins + 1`` (82 by default). Each cell is described by the window of ``2 * cell`` pixels centred
-    on it (borders replicated):
+    ``D = zncc^2 + 4 * bins + 1 + 3`` (85 by default). Each cell is described by the window of ``2 * cell`` pixels
+    centred on it (borders replicated):
 
     * ``z``: the grey window average-pooled to ``zncc x zncc``, minus its mean, divided by its norm (invariant to
       ``grey -> a * grey + b`` for ``a > 0``);
     * ``h``: magnitude-weighted histograms of signed gradient orientation (``bins`` bins, linear soft binning) over
       the window's 2x2 sub-windows of ``cell`` pixels, L2-normalised, clipped at 0.2, renormalised (SIFT);
     * ``s = sigma / (sigma + contrast_eps)`` with ``sigma`` the RMS deviation of the pooled patch;
-    * descriptor ``normalize([s z / sqrt 2, s h / sqrt 2, 1 - s])``.
+    * ``c``: colour, ``log(q / q_img)`` with ``q = rgb_w / sum(rgb_w)`` the chromaticity of the window's mean colour
+      and ``q_img`` that of the whole image (grey-world: a global illuminant tint cancels; chromaticity cancels
+      intensity), times ``b / (b + 0.05)`` (``b`` the window's mean grey: chromaticity of near-black is noise);
+    * descriptor ``normalize([s z / sqrt 2, s h / sqrt 2, 1 - s, chroma_weight * c])``.
     """
     B, _, H, W = x.shape
     if H % cell or W % cell:
@@ -177,6 +188,17 @@ def fallback_descriptor(x: Tensor, cell: int = 14, contrast_eps: float = 0.01, b
     hh = hh / hh.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     s = sigma / (sigma + contrast_eps)
     d = torch.cat([s * z / math.sqrt(2.0), s * hh / math.sqrt(2.0), 1.0 - s], -1)
+    d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    # (c) grey-world normalised log-chromaticity of the window's mean colour
+    xp = F.pad(x, (pad, win - cell - pad, pad, win - cell - pad), mode="replicate")
+    mean_rgb = F.avg_pool2d(xp, kernel_size=win, stride=cell).permute(0, 2, 3, 1).reshape(B, L, 3)
+    eps_c = 1e-3
+    q = (mean_rgb + eps_c) / (mean_rgb.sum(-1, keepdim=True) + 3 * eps_c)
+    img_rgb = x.mean(dim=(2, 3))[:, None, :]  # [B,1,3]
+    q_img = (img_rgb + eps_c) / (img_rgb.sum(-1, keepdim=True) + 3 * eps_c)
+    bright = (mean_rgb * torch.tensor([0.299, 0.587, 0.114], device=x.device, dtype=x.dtype)).sum(-1, keepdim=True)
+    c = torch.log(q / q_img) * (bright / (bright + 0.05))
+    d = torch.cat([d, chroma_weight * c], -1)
     d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     return d.reshape(B, h, w, -1)
 
@@ -288,7 +310,7 @@ class FeatureExtractor:
 
     ``FeatureExtractor(cfg)`` picks the backend per :class:`FeatureConfig`; ``FeatureExtractor(cfg, model=m)`` uses
     the given DINOv2 module (e.g. one built from a ``Dinov2Config`` with random weights, for plumbing tests).
-    Attributes: ``name`` (``"dinov2:<model>"``, ``"fallback:zncc7x7+hog2x2x8"`` or
+    Attributes: ``name`` (``"dinov2:<model>"``, ``"fallback:zncc7x7+hog2x2x8+chroma3"`` or
     ``"random-init dinov2 (plumbing test only)"``), ``backend`` ("dinov2" / "fallback"), ``fallback_reason`` (why
     "auto" fell back, else None), ``device``, ``patch_size``.
     """
@@ -317,7 +339,9 @@ class FeatureExtractor:
                             FALLBACK_NAME, e)
         if self.model is None:
             self.backend = "fallback"
-            self.name = f"fallback:{FALLBACK_NAME}"
+            w = self.cfg.fallback_chroma_weight
+            self.name = ("fallback:zncc7x7+hog2x2x8" if w == 0 else
+                         f"fallback:{FALLBACK_NAME}" + ("" if w == 1 else f"x{w:g}"))
             self.patch_size = int(cfg.patch_size)
         else:
             self.backend = "dinov2"
@@ -344,7 +368,8 @@ class FeatureExtractor:
         x, batched = _as_bchw(rgb)
         x = _resize(x.to(self.device), self.input_size(x.shape[-2:]))
         if self.backend == "fallback":
-            f = fallback_descriptor(x, self.patch_size, self.cfg.fallback_contrast_eps)
+            f = fallback_descriptor(x, self.patch_size, self.cfg.fallback_contrast_eps,
+                                    chroma_weight=self.cfg.fallback_chroma_weight)
         else:
             f = self._dinov2(x)
         return f if batched else f[0]
