@@ -89,8 +89,10 @@ def main(argv=None) -> int:
     gpu = torch.cuda.get_device_name(0) if dev == "cuda" else platform.processor() or "cpu"
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     cmd = "python " + " ".join([sys.argv[0]] + (argv if argv is not None else sys.argv[1:]))
+    from plenoci_ns.change.features import FALLBACK_NAME
+
     lines = [f"device: {gpu}; date: {date}; {args.steps} training steps per capture; global preset; fallback "
-             f"features (zncc7x7+hog2x2x8, no DINOv2 weights here); command: `{cmd}`", "",
+             f"features ({FALLBACK_NAME}, no DINOv2 weights here); command: `{cmd}`", "",
              "| pair | PlenoCI mIoU | F1 | balanced acc. | FPR % | pairwise2d mIoU / FPR % | primitive mIoU / FPR % | diff s |",
              "|---|---|---|---|---|---|---|---|"]
 
