@@ -4,6 +4,9 @@
 #   render GPU tests (tests/test_cuda.py), splat GPU tests + plenoci-splat vs splatfacto (device_train_bench.sh),
 #   ns-plenoci-diff at 1280x720 (bench_diff.py), the render benchmark, the scene pairs in .pairs/ (score_pairs.py).
 #   carry: [".whl", ".pairs"]; per-stage time limits below (seconds) keep the call inside 10 minutes.
+#   .whl:   bash tools/prepare_device_wheels.sh
+#   .pairs: .venv/bin/ns-plenoci-synth --output-dir .pairs --width 160 --height 120 --spp 36 --points 20000
+#           (~6 min on 2 CPU cores, 24 MB; ignored by git). Without it the score_pairs stage is skipped.
 set -uo pipefail
 FINAL_OUT=${OUT:-$PWD/device_out}
 mkdir -p "$FINAL_OUT"
