@@ -25,13 +25,13 @@ peak GPU memory) into ``--report``.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import platform
 import statistics
 import sys
 import time
 from pathlib import Path
+
+from _report import publish, stamp
 
 
 def make_pair(root: Path, views: int, width: int, height: int, device: str) -> None:
@@ -69,7 +69,6 @@ def random_dinov2_small(folder: Path) -> Path:
 
 def time_synthetic(n: int, width: int, height: int, extractor, repeats: int, device: str) -> dict:
     import math
-    import statistics
 
     import torch
 
@@ -206,9 +205,7 @@ def main(argv=None) -> int:
             print(f"[bench_diff] {backend} run {r}: {wall:.2f} s wall, peak {row['peak_gpu_memory_gib']} GiB, "
                   f"mIoU {row['binary_mIoU']:.3f}" + ("" if backend == "fallback" else " (random weights: ignore)"),
                   flush=True)
-    gpu = torch.cuda.get_device_name(0) if dev == "cuda" else platform.processor() or "cpu"
-    date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    cmd = "python " + " ".join([sys.argv[0]] + (argv if argv is not None else sys.argv[1:]))
+    gpu, date, cmd = stamp(argv, dev == "cuda")
     lines = [f"GPU: {gpu}; date: {date}; command: `{cmd}`",
              f"pair {args.width}x{args.height}, {args.views} views per capture; models: {rows[0]['n_gaussians']} "
              f"Gaussians; {rows[0]['sample_views']} sample views, {rows[0]['evaluation_views']} evaluation views; "
@@ -234,14 +231,9 @@ def main(argv=None) -> int:
             lines.append(f"| {r['n']} | {r['backend']} | {r['median_wall_s']:.2f} | "
                          f"{', '.join(f'{x:.2f}' for x in r['wall_s'])} | {r['peak_gpu_memory_gib']:.2f} | "
                          f"{', '.join(f'{k} {v:.2f}' for k, v in r['seconds_median'].items())} |")
-    table = "\n".join(lines)
-    print(table, flush=True)
-    if args.report is not None:
-        args.report.mkdir(parents=True, exist_ok=True)
-        (args.report / "bench_diff.md").write_text(table + "\n")
-        (args.report / "bench_diff.json").write_text(json.dumps({"rows": rows, "gpu": gpu, "date": date, "command": cmd,
-                                                                 "t_pair": t_pair, "t_train": t_train,
-                                                                 "synthetic": synthetic}, indent=2))
+    publish("\n".join(lines), args.report, "bench_diff.md", "bench_diff.json",
+            {"rows": rows, "gpu": gpu, "date": date, "command": cmd, "t_pair": t_pair, "t_train": t_train,
+             "synthetic": synthetic})
     return 0
 
 

@@ -14,13 +14,13 @@ positive rate. Writes ``score_pairs.md`` and ``score_pairs.json`` into ``--repor
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
+
+from _report import publish, stamp
 
 
 def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse: bool = False) -> Path:
@@ -86,9 +86,7 @@ def main(argv=None) -> int:
             row[method] = r
             print(f"[score_pairs] {name} {method}: {r}", flush=True)
         rows.append(row)
-    gpu = torch.cuda.get_device_name(0) if dev == "cuda" else platform.processor() or "cpu"
-    date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    cmd = "python " + " ".join([sys.argv[0]] + (argv if argv is not None else sys.argv[1:]))
+    gpu, date, cmd = stamp(argv, dev == "cuda")
     from plenoci_ns.change.features import FALLBACK_NAME
 
     lines = [f"device: {gpu}; date: {date}; {args.steps} training steps per capture; global preset; fallback "
@@ -107,13 +105,8 @@ def main(argv=None) -> int:
         else:
             lines.append(f"| {r['pair']} (no change) | - | - | - | {f(p['fpr_pct'])} | {f(a['fpr_pct'])} | "
                          f"{f(b['fpr_pct'])} | {f(p['seconds'], 1)} |")
-    table = "\n".join(lines)
-    print(table, flush=True)
-    if args.report is not None:
-        args.report.mkdir(parents=True, exist_ok=True)
-        (args.report / "score_pairs.md").write_text(table + "\n")
-        (args.report / "score_pairs.json").write_text(json.dumps({"rows": rows, "device": gpu, "date": date,
-                                                                  "command": cmd}, indent=2))
+    publish("\n".join(lines), args.report, "score_pairs.md", "score_pairs.json",
+            {"rows": rows, "device": gpu, "date": date, "command": cmd})
     return 0
 
 

@@ -20,13 +20,12 @@ from __future__ import annotations
 
 import argparse
 import copy
-import datetime
-import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
+
+from _report import publish, stamp
 
 
 def _patch_lpips() -> None:
@@ -181,9 +180,7 @@ def main(argv=None) -> int:
         print(f"[bench] {m}: PSNR {r['psnr']:.2f} dB, SSIM {r['ssim']:.4f}, {r['s_per_1k_steps']:.2f} s/1k steps, "
               f"{r['num_gaussians']} Gaussians", flush=True)
         results.append(r)
-    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else platform.processor() or "cpu"
-    date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    cmd = "python " + " ".join([sys.argv[0]] + (argv if argv is not None else sys.argv[1:]))
+    gpu, date, cmd = stamp(argv, torch.cuda.is_available())
     lines = [f"GPU: {gpu}; date: {date}; capture: {args.data}; steps: {args.steps}; command: `{cmd}`", "",
              f"| method | PSNR (dB) | SSIM | s / 1k steps | s / 1k steps from step {args.steady_from} | Gaussians | "
              "test views |", "|---|---|---|---|---|---|---|"]
@@ -203,13 +200,8 @@ def main(argv=None) -> int:
             rs = a["s_per_1k_steps_from_steady"] / b["s_per_1k_steps_from_steady"]
             lines.append(f"time ratio from step {args.steady_from} (instance loss on): {rs:.2f}x "
                          f"(goal <= 1.5: {'met' if rs <= 1.5 else 'NOT met'})")
-    table = "\n".join(lines)
-    print(table, flush=True)
-    if args.report is not None:
-        args.report.mkdir(parents=True, exist_ok=True)
-        (args.report / "bench_table.md").write_text(table + "\n")
-        (args.report / "bench_results.json").write_text(json.dumps(
-            {"gpu": gpu, "date": date, "command": cmd, "results": results}, indent=2, default=str))
+    publish("\n".join(lines), args.report, "bench_table.md", "bench_results.json",
+            {"gpu": gpu, "date": date, "command": cmd, "results": results})
     return 0
 
 

@@ -196,7 +196,7 @@ def fallback_descriptor(x: Tensor, cell: int = 14, contrast_eps: float = 0.01, b
     q = (mean_rgb + eps_c) / (mean_rgb.sum(-1, keepdim=True) + 3 * eps_c)
     img_rgb = x.mean(dim=(2, 3))[:, None, :]  # [B,1,3]
     q_img = (img_rgb + eps_c) / (img_rgb.sum(-1, keepdim=True) + 3 * eps_c)
-    bright = (mean_rgb * torch.tensor([0.299, 0.587, 0.114], device=x.device, dtype=x.dtype)).sum(-1, keepdim=True)
+    bright = F.avg_pool2d(gp, kernel_size=win, stride=cell).reshape(B, L, 1)  # the window's mean grey (luma)
     c = torch.log(q / q_img) * (bright / (bright + 0.05))
     d = torch.cat([d, chroma_weight * c], -1)
     d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-12)
