@@ -25,12 +25,12 @@ stage builds 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
 tail -3 "$OUT/builds.log"
 stage test_cuda 120 python3 -m pytest -q -rA -s -p no:cacheprovider tests/test_cuda.py
 grep -E "seed|plenoci eigen|passed|failed|Error" "$OUT/test_cuda.log" | tail -14
+stage bench_render "${RENDER_LIMIT:-90}" python3 benchmarks/bench_render.py --out "$OUT/bench_render.json"
+tail -8 "$OUT/bench_render.log"
 stage splat_tests 150 python3 -m pytest -q -rA -m gpu -p no:cacheprovider tests/test_splat_model.py tests/test_splat_strategy.py
 grep -E "passed|failed|Error|assert" "$OUT/splat_tests.log" | tail -8
 stage ns_train_help 60 ns-train plenoci-splat --help
 head -c 600 "$OUT/ns_train_help.log"; echo
-stage bench_render "${RENDER_LIMIT:-90}" python3 benchmarks/bench_render.py --out "$OUT/bench_render.json"
-tail -8 "$OUT/bench_render.log"
 stage train_bench "${TRAIN_LIMIT:-200}" python3 benchmarks/train_vs_splatfacto.py --make-capture /tmp/bench_capture --views 40 \
   --width 320 --height 240 --steps "${STEPS:-3000}" --out /tmp/bench_runs --report "$OUT"
 grep -E "^\[bench\]|^\||goal" "$OUT/train_bench.log" | tail -8
