@@ -42,7 +42,7 @@ class Thresholds:
 
     tau_inst: float = 0.25
     """Mean per-anchor change an instance needs to be marked changed."""
-    tau_inst_geo: float = 0.2
+    tau_inst_geo: float = 0.1
     """Mean PlenoCI-weighted change an instance needs to be marked geometric."""
     tau_anc: float = 0.02
     """Occupancy gate psi: minimum fraction of an instance's primitives that are anchors."""
