@@ -102,3 +102,13 @@ def test_camera_mode_from_image_sizes_and_exif():
     assert decide_camera_mode({"before": [a, a], "after": [b, b]}, "auto") == "per-capture"
     assert decide_camera_mode({"before": [a, b], "after": [b]}, "auto") == "per-image"
     assert decide_camera_mode({"before": [a, b], "after": [b]}, "single") == "single"
+
+
+def test_cli_flags_reach_the_registration_options():
+    import tyro
+
+    from plenoci_ns.scripts.register import RegisterConfig
+
+    cfg = tyro.cli(RegisterConfig, args=["--before", "b", "--after", "a", "--output-dir", "o", "--camera-mode", "single",
+                                         "--matcher", "sequential", "--seed", "3", "--max-num-features", "1024"])
+    assert cfg.registration == RegisterOptions(camera_mode="single", matcher="sequential", seed=3, max_num_features=1024)

@@ -30,15 +30,27 @@ class RegistrationError(RuntimeError):
 
 @dataclass
 class RegisterOptions:
+    """How the two captures are registered (also the options of ``ns-plenoci-register``)."""
+
     camera_mode: Literal["auto", "single", "per-capture", "per-image"] = "auto"
+    """Intrinsics sharing. auto: one camera when all images have one size and EXIF camera, one per capture when each
+    capture has, else one per image."""
     camera_model: str = "SIMPLE_RADIAL"
+    """COLMAP camera model to estimate (e.g. SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, OPENCV)."""
     matcher: Literal["exhaustive", "sequential"] = "exhaustive"
+    """exhaustive: all image pairs (best for a few hundred images); sequential: neighbours by file name (videos)."""
     min_registered_fraction: float = 0.9
+    """Refuse to write the pair when either capture registers less than this fraction of its images."""
     max_image_size: int = 3200
+    """Images are downscaled to this longer side for feature extraction."""
     max_num_features: int = 8192
+    """SIFT features per image."""
     num_threads: int = -1
+    """Threads for COLMAP (-1: all cores)."""
     seed: int = 0
+    """Random seed of the mapper."""
     verbose: bool = False
+    """Show COLMAP's own log."""
 
 
 @dataclass

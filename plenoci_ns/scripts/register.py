@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Optional
 
 import tyro
+from typing_extensions import Annotated
 
+from plenoci_ns.data.register import RegisterOptions
 from plenoci_ns.data.scene_pair import ScenePairError
 
 
@@ -29,27 +31,10 @@ class RegisterConfig:
     """Folder of the after capture's images."""
     output_dir: Path
     """Pair folder to write (before/, after/, pair.json, colmap/)."""
-    camera_mode: Literal["auto", "single", "per-capture", "per-image"] = "auto"
-    """Intrinsics sharing. auto: one camera when all images have one size and EXIF camera, one per capture when each
-    capture has, else one per image."""
-    camera_model: str = "SIMPLE_RADIAL"
-    """COLMAP camera model to estimate (e.g. SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, OPENCV)."""
-    matcher: Literal["exhaustive", "sequential"] = "exhaustive"
-    """exhaustive: all image pairs (best for a few hundred images); sequential: neighbours by file name (videos)."""
-    min_registered_fraction: float = 0.9
-    """Refuse to write the pair when either capture registers less than this fraction of its images."""
-    max_image_size: int = 3200
-    """Images are downscaled to this longer side for feature extraction."""
-    max_num_features: int = 8192
-    """SIFT features per image."""
-    num_threads: int = -1
-    """Threads for COLMAP (-1: all cores)."""
-    seed: int = 0
-    """Random seed of the mapper."""
+    registration: Annotated[RegisterOptions, tyro.conf.OmitArgPrefixes] = field(default_factory=RegisterOptions)
+    """How COLMAP registers the two captures (plenoci_ns.data.register.RegisterOptions)."""
     name: Optional[str] = None
     """Pair name for pair.json (default: the output folder's name)."""
-    verbose: bool = False
-    """Show COLMAP's own log."""
     overwrite: bool = False
     """Replace an existing output folder."""
 
@@ -58,14 +43,9 @@ def main(cfg: RegisterConfig):
     from rich.console import Console
     from tqdm import tqdm
 
-    from plenoci_ns.data.register import RegisterOptions, RegistrationError, register_pair
+    from plenoci_ns.data.register import RegistrationError, register_pair
 
     con = Console(stderr=True)
-    opts = RegisterOptions(
-        camera_mode=cfg.camera_mode, camera_model=cfg.camera_model, matcher=cfg.matcher,
-        min_registered_fraction=cfg.min_registered_fraction, max_image_size=cfg.max_image_size,
-        max_num_features=cfg.max_num_features, num_threads=cfg.num_threads, seed=cfg.seed, verbose=cfg.verbose,
-    )
     t0 = time.time()
     bar: list = [None]
 
@@ -82,7 +62,7 @@ def main(cfg: RegisterConfig):
         bar[0].refresh()
 
     try:
-        report = register_pair(cfg.before, cfg.after, cfg.output_dir, opts, overwrite=cfg.overwrite, name=cfg.name, stage=stage, image_progress=images)
+        report = register_pair(cfg.before, cfg.after, cfg.output_dir, cfg.registration, overwrite=cfg.overwrite, name=cfg.name, stage=stage, image_progress=images)
     except (RegistrationError, ScenePairError, FileExistsError, ValueError) as e:
         if bar[0] is not None:
             bar[0].close()
