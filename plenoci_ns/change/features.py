@@ -46,8 +46,10 @@ log = logging.getLogger(__name__)
 #: ImageNet normalisation used by DINOv2 (``BitImageProcessor`` of facebook/dinov2-*).
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
-#: Name of the weight-free descriptor (zero-mean unit-norm grey patches + gradient-orientation histograms).
-FALLBACK_NAME = "zncc7x7+hog2x2x8+chroma3"
+#: Name of the weight-free descriptor's grey part (zero-mean unit-norm grey patches + gradient-orientation histograms)
+#: and of the whole descriptor, with its colour part.
+FALLBACK_GREY_NAME = "zncc7x7+hog2x2x8"
+FALLBACK_NAME = FALLBACK_GREY_NAME + "+chroma3"
 RANDOM_INIT_NAME = "random-init dinov2 (plumbing test only)"
 
 
@@ -196,7 +198,7 @@ def fallback_descriptor(x: Tensor, cell: int = 14, contrast_eps: float = 0.01, b
     q = (mean_rgb + eps_c) / (mean_rgb.sum(-1, keepdim=True) + 3 * eps_c)
     img_rgb = x.mean(dim=(2, 3))[:, None, :]  # [B,1,3]
     q_img = (img_rgb + eps_c) / (img_rgb.sum(-1, keepdim=True) + 3 * eps_c)
-    bright = F.avg_pool2d(gp, kernel_size=win, stride=cell).reshape(B, L, 1)  # the window's mean grey (luma)
+    bright = cols.mean(1).reshape(B, L, 1)  # the window's mean grey (luma), from the windows unfolded for (a)
     c = torch.log(q / q_img) * (bright / (bright + 0.05))
     d = torch.cat([d, chroma_weight * c], -1)
     d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-12)
@@ -340,7 +342,7 @@ class FeatureExtractor:
         if self.model is None:
             self.backend = "fallback"
             w = self.cfg.fallback_chroma_weight
-            self.name = ("fallback:zncc7x7+hog2x2x8" if w == 0 else
+            self.name = (f"fallback:{FALLBACK_GREY_NAME}" if w == 0 else
                          f"fallback:{FALLBACK_NAME}" + ("" if w == 1 else f"x{w:g}"))
             self.patch_size = int(cfg.patch_size)
         else:
