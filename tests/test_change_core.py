@@ -92,3 +92,11 @@ def test_independent_models_of_unchanged_scene_report_nothing(extractor):
 def test_preset_loads():
     th = load_threshold_preset()
     assert th.tau_geo == 1.0 and th.tau_mask == 0.5
+
+
+def test_threshold_defaults_are_the_global_preset():
+    # the dataclass defaults (Python API) and configs/change.yaml (the CLI's preset) hold the same numbers twice;
+    # this keeps a change to one from leaving the other behind
+    from plenoci_ns.change.gating import Thresholds
+
+    assert load_threshold_preset() == Thresholds()
