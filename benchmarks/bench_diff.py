@@ -35,7 +35,7 @@ from _report import publish, stamp
 
 
 def make_pair(root: Path, views: int, width: int, height: int, device: str) -> None:
-    from plenoci_ns.scripts.demo import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
+    from plenoci_ns.splat.synthetic import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
     from plenoci_ns.splat.synthetic import write_box_capture
 
     kw = dict(n_views=views, width=width, height=height, plane_cells=60, box_cells=14, device=device)

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import torch
 
-from plenoci_ns.scripts.demo import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
+from plenoci_ns.splat.synthetic import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
 
 pytestmark = pytest.mark.slow
 
@@ -93,7 +93,7 @@ def test_diff_detects_and_classifies(pair):
     # over the pixels changed in both ground truth and prediction
     assert cls["geo_recall"] >= 0.8 and cls["app_recall"] >= 0.8, cls
     assert cls["balanced_accuracy"] >= 0.8
-    changes = json.loads((out / "changes.json").read_text())
+    changes = json.loads((out / "changes.json").read_text())["changes"]
     assert {c["class"] for c in changes} == {"geometric", "appearance"}, changes
     ply = (out / "changed_gaussians.ply").read_bytes()
     assert ply.startswith(b"ply\nformat binary_little_endian 1.0\n") and b"property uchar change_class" in ply

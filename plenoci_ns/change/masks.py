@@ -28,3 +28,18 @@ def render_change_masks(g0: Gaussians, c0: Tensor, g1: Gaussians, c1: Tensor, ca
     classes[binary & geo_wins] = 1
     classes[binary & ~geo_wins] = 2
     return {"binary": binary, "geometric": classes == 1, "appearance": classes == 2, "classes": classes, "soft": soft}
+
+
+def render_change_ids(g0: Gaussians, id0: Tensor, g1: Gaussians, id1: Tensor, cam: Camera, n_changes: int,
+                      tau_mask: float = 0.5, backend: str = "auto") -> Tensor:
+    """Per-pixel change id ``[H,W]`` int64 (-1 none) from per-Gaussian ids ``id_t [N_t]`` (-1 = unchanged): each
+    model renders one channel per change (one-hot), the two are combined by max as the masks are, and a pixel takes
+    the id of its largest channel where that reaches ``tau_mask``."""
+    cam = cam.to(device=g0.device, dtype=g0.dtype)
+    soft = None
+    for g, ids in ((g0, id0), (g1, id1)):
+        onehot = torch.nn.functional.one_hot(ids.to(g.device).long() + 1, n_changes + 1)[:, 1:].to(g.means)
+        f = render(g, cam, features=onehot, backend=backend)["features"]
+        soft = f if soft is None else torch.maximum(soft, f)
+    val, idx = soft.max(-1)
+    return torch.where(val >= tau_mask, idx, torch.full_like(idx, -1))

@@ -1,39 +1,260 @@
-"""``ns-plenoci-diff``: validate two plenoci-splat checkpoints, run the diff, write every output atomically.
+"""``ns-plenoci-diff``: validate two plenoci-splat runs, diff them, write every output atomically.
 
-Outputs in ``<output>/``:
+:func:`run_diff` is three steps a reader can follow:
+
+1. :func:`validate` -- everything that can be checked without loading a checkpoint (output folder, options,
+   thresholds file, the two runs' config.yml, which capture each was trained on, identical checkpoints), so a
+   mistake costs seconds, not a full run;
+2. :func:`load_inputs` + :func:`compute` -- load and check the checkpoints (one world frame), pick the views, run
+   the method, group instance decisions into physical changes (:mod:`plenoci_ns.change.changes`);
+3. :func:`write` -- all outputs into a temporary folder that is renamed into place only when complete.
+
+Outputs in ``<output>/`` (paths in report.json are absolute):
   masks/binary|geometric|appearance/<stem>.png (0/255, PASLCD convention), masks/classes/<stem>.png (0/1/2),
-  overlays/<stem>.jpg, changes.json, changed_gaussians.ply, change_channels.pt (per-Gaussian channels of both models,
-  for ns-plenoci-view), report.json, report.md
+  overlays/<stem>.png (the after photo at the capture's resolution, class hatching/outlines, change ids, legend),
+  changes.json (one entry per physical change, world frame), changed_gaussians.ply (with change_class, model,
+  change_id), change_channels.pt (per-Gaussian channels of both models, for ns-plenoci-view), report.json, report.md
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import hashlib
 import json
+import os
 import platform
 import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
+import cv2
 import numpy as np
 import torch
+import yaml
+from rich.progress import Progress
 
-from ..plenoptic import default_config
+from ..plenoptic import PlenoCIConfig, default_config
 from ..render import Camera, Gaussians, render
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
-from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, load_threshold_preset
+from ..splat.runs import RunConfigError, capture_of, load_run_config
+from .baselines import BaselineConfig, pairwise_2d, primitive_space
+from .changes import GroupingConfig, group_changes, kept_masks
+from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, gate, \
+    load_threshold_preset
 from .evidence import EvidenceConfig
 from .features import FeatureConfig, FeatureExtractor
-from .baselines import BaselineConfig, pairwise_2d, primitive_space
-
-CLASS_COLORS = {1: (230, 40, 40), 2: (40, 110, 240)}  # RGB: geometric red, appearance blue
+from .gating import Thresholds, indicators
+from .grid import grid_search
+from .masks import render_change_masks, render_change_ids
+from .overlay import enlargement, overlay
 
 
 class DiffInputError(ValueError):
     """Bad input to ns-plenoci-diff; the message names the file and the fix. Raised before any work."""
+
+
+@dataclass
+class DiffCommandConfig:
+    """Find and classify changes between two plenoci-splat checkpoints of one scene pair (PlenoCI, sec. 4)."""
+
+    before: Path
+    """config.yml (or run folder) of the model trained on the pair's before/ capture."""
+    after: Path
+    """config.yml (or run folder) of the model trained on the pair's after/ capture."""
+    output: Path
+    """Folder to write; refused if it exists unless --overwrite (results land only when complete)."""
+    overwrite: bool = False
+    """Replace an existing output folder (only after the new results are complete)."""
+    allow_swapped: bool = False
+    """Accept runs whose captures are not named as the scene-pair layout names them (the --before run trained on a
+    folder called 'after', or the --after run on one called 'before'); without it such runs are refused as swapped."""
+    n_sample_views: int = 20
+    """After-capture training views chosen by farthest point sampling for the evidence (the paper: 20)."""
+    thresholds: Path = DEFAULT_THRESHOLDS_PATH
+    """Threshold preset (YAML with a `thresholds:` section; keys you leave out keep the global preset's values).
+    The default is the global preset used on every scene."""
+    device: str = "auto"
+    """'auto' (cuda when available), 'cuda' or 'cpu'."""
+    seed: int = 0
+    """Seed for everything random (determinism: same inputs and seed, same masks)."""
+    grid_search: bool = False
+    """Select tau_inst, tau_anc, tau_inst_geo on THIS scene against --gt (the paper's per-scene grid search); the
+    report then says the thresholds were tuned on the scene. Default: the global preset."""
+    gt: Optional[Path] = None
+    """Ground-truth change masks for --grid-search: <pair>/after/change."""
+    method: str = "plenoci"
+    """'plenoci' (the paper's pipeline), or a baseline in the same harness: 'pairwise2d' (per-pixel eq. 8 on the two
+    renders of each evaluation view) or 'primitive' (nearest-primitive matching by position and colour)."""
+    grouping: GroupingConfig = field(default_factory=GroupingConfig)
+    """How changed instances become physical changes in changes.json (fragment size, moves, same place)."""
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    """Baseline thresholds (used by --method pairwise2d / primitive only)."""
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    """Per-ray feature backend (DINOv2 or the named fallback)."""
+    evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
+    """Edge-ray and PlenoCI-ray evidence settings."""
+
+
+METHODS = ("plenoci", "pairwise2d", "primitive")
+
+
+# ---------------------------------------------------------------------------------------------------- 1. validate
+
+
+@dataclass
+class RunRef:
+    """One run as named on the command line, read from its config.yml only (no checkpoint loaded)."""
+
+    name: str  # "before" / "after"
+    config_path: Path
+    trainer_config: Any
+    ckpt_path: Path
+    capture: Optional[Path]
+
+
+@dataclass
+class Plan:
+    """What :func:`validate` established; everything after it may take minutes."""
+
+    out_dir: Path
+    thresholds: Thresholds
+    thresholds_source: str
+    device: torch.device
+    before: RunRef
+    after: RunRef
+
+
+def read_thresholds(path: Path) -> Tuple[Thresholds, str]:
+    """A threshold preset file, strictly: it must exist, parse as YAML and have a ``thresholds:`` mapping whose keys
+    are all known (at least one). Returns the thresholds (keys left out keep the global preset's values) and the
+    source to report."""
+    path = Path(path)
+    default = DEFAULT_THRESHOLDS_PATH
+    fix = f"see {default} for the format"
+    if not path.exists():
+        raise DiffInputError(f"--thresholds {path}: no such file. Pass a YAML file with a `thresholds:` section "
+                             f"({fix}), or leave --thresholds out for the global preset.")
+    if path.is_dir():
+        raise DiffInputError(f"--thresholds {path} is a folder; pass the YAML file itself ({fix}).")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        where = getattr(e, "problem_mark", None)
+        at = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
+        raise DiffInputError(f"--thresholds {path}: not valid YAML{at} ({getattr(e, 'problem', None) or e}); fix "
+                             f"the file ({fix}).") from e
+    except (OSError, UnicodeDecodeError) as e:
+        raise DiffInputError(f"--thresholds {path}: cannot be read ({e}).") from e
+    known = sorted(Thresholds.__dataclass_fields__)
+    if not isinstance(data, dict) or "thresholds" not in data:
+        top = sorted(data) if isinstance(data, dict) else []
+        if set(top) & set(known):
+            raise DiffInputError(f"--thresholds {path}: keys {sorted(set(top) & set(known))} are at the top level; "
+                                 f"put them under a `thresholds:` section ({fix}).")
+        raise DiffInputError(f"--thresholds {path}: no `thresholds:` section (top-level keys: {top or 'none'}); "
+                             f"nothing in it would be used ({fix}).")
+    th = data["thresholds"]
+    if not isinstance(th, dict) or not th:
+        raise DiffInputError(f"--thresholds {path}: `thresholds:` is empty or not a mapping; give at least one of "
+                             f"{known} ({fix}).")
+    unknown = sorted(set(th) - set(known))
+    if unknown:
+        hints = [f"{k} (did you mean {m[0]}?)" if (m := difflib.get_close_matches(str(k), known, 1)) else str(k)
+                 for k in unknown]
+        raise DiffInputError(f"--thresholds {path}: unknown key(s) {', '.join(hints)}; valid keys: {known}.")
+    for k, v in th.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise DiffInputError(f"--thresholds {path}: thresholds.{k} = {v!r} is not a number.")
+    if path.resolve() == default.resolve():
+        return load_threshold_preset(default), "global preset"
+    base = load_threshold_preset(default)
+    return dataclasses.replace(base, **{k: float(v) for k, v in th.items()}), \
+        f"user file {path.resolve()} (keys {sorted(th)}; the others from the global preset)"
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise DiffInputError("--device cuda but CUDA is not available here; use --device cpu")
+    if not (name == "cpu" or name.startswith("cuda")):
+        raise DiffInputError(f"--device must be auto, cpu or cuda[:N], got {name!r}")
+    return torch.device(name)
+
+
+def _run_ref(path: Path, name: str) -> RunRef:
+    try:
+        cfg_path, tcfg = load_run_config(Path(path))
+    except RunConfigError as e:
+        raise DiffInputError(f"--{name} {e}") from e
+    method = getattr(tcfg, "method_name", None)
+    if method != "plenoci-splat":
+        raise DiffInputError(f"--{name} {cfg_path}: trained by method '{method}', not plenoci-splat. ns-plenoci-diff "
+                             "needs instance ids and a world-frame record: retrain with "
+                             "`ns-train plenoci-splat --data ...`.")
+    try:
+        ckpt = resolve_checkpoint(cfg_path.parent).resolve()
+    except CheckpointError as e:
+        raise DiffInputError(f"--{name} {e}") from e
+    return RunRef(name, cfg_path, tcfg, ckpt, capture_of(tcfg, cfg_path.parent))
+
+
+def _sha1(path: Path) -> str:
+    h = hashlib.sha1()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 22), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def check_distinct(b: RunRef, a: RunRef) -> None:
+    """Refuse the same checkpoint (or a byte-identical copy) as --before and --after."""
+    if b.ckpt_path == a.ckpt_path:
+        raise DiffInputError(f"--before and --after are the same checkpoint ({b.ckpt_path}): the diff of a model with "
+                             "itself is empty. Pass the run trained on the after capture as --after.")
+    if b.ckpt_path.stat().st_size == a.ckpt_path.stat().st_size and _sha1(b.ckpt_path) == _sha1(a.ckpt_path):
+        raise DiffInputError(f"--before {b.ckpt_path} and --after {a.ckpt_path} are byte-identical copies of one "
+                             "checkpoint: the diff would be empty. Pass the run trained on the after capture as --after.")
+
+
+def check_order(b: RunRef, a: RunRef, allow_swapped: bool) -> None:
+    """Refuse runs whose recorded captures say they are swapped (scene-pair layout: <pair>/before, <pair>/after)."""
+    if allow_swapped:
+        return
+    nb = b.capture.name if b.capture is not None else None
+    na = a.capture.name if a.capture is not None else None
+    if nb == "after" or na == "before":
+        what = "swapped" if (nb == "after" and na == "before") else "in the wrong role"
+        raise DiffInputError(f"captures {what}: --before {b.config_path} was trained on {b.capture} and --after "
+                             f"{a.config_path} on {a.capture}. Exchange --before and --after (or pass --allow-swapped "
+                             "if your captures are not named as the scene-pair layout names them).")
+
+
+def validate(cfg: DiffCommandConfig) -> Plan:
+    """Every check that needs no checkpoint loaded (seconds); raises :class:`DiffInputError` naming file and fix."""
+    out_dir = Path(cfg.output).resolve()
+    if out_dir.exists() and not cfg.overwrite:
+        raise DiffInputError(f"{out_dir} exists: pass --overwrite to replace it (nothing was written).")
+    if cfg.method not in METHODS:
+        raise DiffInputError(f"--method must be plenoci, pairwise2d or primitive, got {cfg.method!r}")
+    if cfg.grid_search and (cfg.gt is None or not Path(cfg.gt).is_dir()):
+        raise DiffInputError(f"--grid-search needs --gt <pair>/after/change (got {cfg.gt}): the folder of ground-truth "
+                             "masks to tune against.")
+    if cfg.n_sample_views < 1:
+        raise DiffInputError(f"--n-sample-views must be at least 1, got {cfg.n_sample_views}")
+    th, th_source = read_thresholds(Path(cfg.thresholds))
+    dev = _device(cfg.device)
+    b, a = _run_ref(cfg.before, "before"), _run_ref(cfg.after, "after")
+    check_distinct(b, a)
+    check_order(b, a, cfg.allow_swapped)
+    return Plan(out_dir, th, th_source, dev, b, a)
+
+
+# ---------------------------------------------------------------------------------------------------- 2. load
 
 
 @dataclass
@@ -46,44 +267,22 @@ class LoadedModel:
     trainer_config: Any
 
 
-def _load_trainer_config(path: Path):
-    import yaml
-
-    if not path.exists():
-        raise DiffInputError(f"{path}: no such file. Pass the config.yml that `ns-train plenoci-splat` wrote "
-                             "(outputs/<experiment>/plenoci-splat/<timestamp>/config.yml).")
-    if path.is_dir():
-        path = path / "config.yml"
-        if not path.exists():
-            raise DiffInputError(f"{path}: no config.yml in that folder. Pass the run folder or its config.yml.")
+def load_model(ref: RunRef) -> LoadedModel:
+    """Load and validate one checkpoint (plenoci-splat metadata, instance ids)."""
     try:
-        return path, yaml.load(path.read_text(), Loader=yaml.Loader)
-    except Exception as e:  # noqa: BLE001
-        raise DiffInputError(f"{path}: cannot be read as a nerfstudio config ({type(e).__name__}: {e}).") from e
-
-
-def load_model(path: Path, name: str) -> LoadedModel:
-    """Load and validate one checkpoint (plenoci-splat, instance ids, world-frame record)."""
-    cfg_path, tcfg = _load_trainer_config(Path(path))
-    method = getattr(tcfg, "method_name", None)
-    if method != "plenoci-splat":
-        raise DiffInputError(f"{cfg_path}: trained by method '{method}', not plenoci-splat. ns-plenoci-diff needs "
-                             "instance ids and a world-frame record: retrain with `ns-train plenoci-splat --data ...`.")
-    run_dir = cfg_path.parent
-    try:
-        ckpt_path = resolve_checkpoint(run_dir)
-        ckpt = load_checkpoint_dict(ckpt_path)
+        ckpt = load_checkpoint_dict(ref.ckpt_path)
         meta = ckpt.get("plenoci")
         if not isinstance(meta, dict) or meta.get("method") != "plenoci-splat":
-            raise DiffInputError(f"{ckpt_path}: no plenoci-splat metadata (ckpt['plenoci']). It was not written by "
+            raise DiffInputError(f"{ref.ckpt_path}: no plenoci-splat metadata (ckpt['plenoci']). It was not written by "
                                  "plenoci-splat's trainer: retrain with `ns-train plenoci-splat`.")
-        g = Gaussians.from_nerfstudio_checkpoint(ckpt_path)
+        del ckpt
+        g = Gaussians.from_nerfstudio_checkpoint(ref.ckpt_path)
     except CheckpointError as e:
         raise DiffInputError(str(e)) from e
     if g.instance_ids is None:
-        raise DiffInputError(f"{ckpt_path}: no instance ids (_model.instance_ids). Train to the end with "
+        raise DiffInputError(f"{ref.ckpt_path}: no instance ids (_model.instance_ids). Train to the end with "
                              "plenoci-splat (ids are clustered at every checkpoint) or resume it for one step.")
-    return LoadedModel(name, cfg_path, ckpt_path, g, meta, tcfg)
+    return LoadedModel(ref.name, ref.config_path, ref.ckpt_path, g, meta, ref.trainer_config)
 
 
 def check_one_frame(m0: LoadedModel, m1: LoadedModel) -> Dict[str, Any]:
@@ -115,7 +314,15 @@ def check_one_frame(m0: LoadedModel, m1: LoadedModel) -> Dict[str, Any]:
     return a
 
 
-def eval_and_sample_cameras(after: LoadedModel, n_sample: int) -> Tuple[Dict[str, Camera], List[Camera], List[str]]:
+@dataclass
+class Views:
+    eval_cams: Dict[str, Camera]  # stem -> camera (model frame)
+    eval_images: Dict[str, Path]  # stem -> the after capture's photo
+    sample_cams: List[Camera]
+    sample_names: List[str]
+
+
+def eval_and_sample_cameras(after: LoadedModel, n_sample: int) -> Views:
     """Evaluation views (the after capture's test split) and FPS-chosen sample views (its train split), in the
     model frame, from the after model's own dataparser (so the same normalisation is applied)."""
     dm_cfg = after.trainer_config.pipeline.datamanager
@@ -124,82 +331,135 @@ def eval_and_sample_cameras(after: LoadedModel, n_sample: int) -> Tuple[Dict[str
         dp_cfg.data = dm_cfg.data
     data = getattr(dp_cfg, "data", None)
     if data is not None and not Path(data).exists():
-        raise DiffInputError(f"{after.config_path}: its capture {data} does not exist from here. Run from the folder "
-                             "training ran in, or fix `data:` in config.yml.")
+        raise DiffInputError(f"{after.config_path}: its capture {data} does not exist (also looked for it relative to "
+                             "the folder training ran in and at the path training recorded); fix `data:` in "
+                             "config.yml.")
     dp = dp_cfg.setup()
     outs = {}
     for split in ("train", "test"):
         try:
             outs[split] = dp.get_dataparser_outputs(split=split)
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:  # noqa: BLE001 - any reader error is an input error naming the capture
             raise DiffInputError(f"{after.config_path}: cannot read the {split} views of {data} "
                                  f"({type(e).__name__}: {e}).") from e
     test = outs["test"]
     if len(test.image_filenames) == 0:
         raise DiffInputError(f"{data}: the after capture has no evaluation (test) views.")
     eval_cams = {Path(f).stem: Camera.from_nerfstudio(test.cameras, i) for i, f in enumerate(test.image_filenames)}
+    eval_images = {Path(f).stem: Path(f).resolve() for f in test.image_filenames}
     train = outs["train"]
     centres = train.cameras.camera_to_worlds[:, :3, 3]
     idx = farthest_point_sampling(centres, n_sample)
     sample = [Camera.from_nerfstudio(train.cameras, i) for i in idx]
-    return eval_cams, sample, [Path(train.image_filenames[i]).stem for i in idx]
+    return Views(eval_cams, eval_images, sample, [Path(train.image_filenames[i]).stem for i in idx])
 
 
 @dataclass
-class DiffCommandConfig:
-    """Find and classify changes between two plenoci-splat checkpoints of one scene pair (PlenoCI, sec. 4)."""
-
-    before: Path
-    """config.yml (or run folder) of the model trained on the pair's before/ capture."""
-    after: Path
-    """config.yml (or run folder) of the model trained on the pair's after/ capture."""
-    output: Path
-    """Folder to write; refused if it exists unless --overwrite (results land only when complete)."""
-    overwrite: bool = False
-    """Replace an existing output folder (only after the new results are complete)."""
-    n_sample_views: int = 20
-    """After-capture training views chosen by farthest point sampling for the evidence (the paper: 20)."""
-    thresholds: Path = DEFAULT_THRESHOLDS_PATH
-    """Threshold preset (YAML); the default is the global preset used on every scene."""
-    device: str = "auto"
-    """'auto' (cuda when available), 'cuda' or 'cpu'."""
-    seed: int = 0
-    """Seed for everything random (determinism: same inputs and seed, same masks)."""
-    grid_search: bool = False
-    """Select tau_inst, tau_anc, tau_inst_geo on THIS scene against --gt (the paper's per-scene grid search); the
-    report then says the thresholds were tuned on the scene. Default: the global preset."""
-    gt: Optional[Path] = None
-    """Ground-truth change masks for --grid-search: <pair>/after/change."""
-    method: str = "plenoci"
-    """'plenoci' (the paper's pipeline), or a baseline in the same harness: 'pairwise2d' (per-pixel eq. 8 on the two
-    renders of each evaluation view) or 'primitive' (nearest-primitive matching by position and colour)."""
-    baseline: BaselineConfig = field(default_factory=BaselineConfig)
-    """Baseline thresholds (used by --method pairwise2d / primitive only)."""
-    features: FeatureConfig = field(default_factory=FeatureConfig)
-    """Per-ray feature backend (DINOv2 or the named fallback)."""
-    evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
-    """Edge-ray and PlenoCI-ray evidence settings."""
+class Inputs:
+    m0: LoadedModel
+    m1: LoadedModel
+    frame: Dict[str, Any]
+    views: Views
+    seconds: float
 
 
-def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise DiffInputError("--device cuda but CUDA is not available here; use --device cpu")
-    return torch.device(name)
+def load_inputs(plan: Plan, n_sample_views: int) -> Inputs:
+    t = time.time()
+    m0, m1 = load_model(plan.before), load_model(plan.after)
+    frame = check_one_frame(m0, m1)
+    views = eval_and_sample_cameras(m1, n_sample_views)
+    return Inputs(m0, m1, frame, views, time.time() - t)
+
+
+# ---------------------------------------------------------------------------------------------------- 2. compute
+
+
+@dataclass
+class Computed:
+    res: DiffResult
+    g0: Gaussians
+    g1: Gaussians
+    extractor: FeatureExtractor
+    pcfg: PlenoCIConfig
+    thresholds: Thresholds
+    thresholds_source: str
+    grid_rows: Optional[List[Dict[str, Any]]]
+    changes: List[Dict[str, Any]]
+    change_ids: Tuple[np.ndarray, np.ndarray]
+    dropped: List[Dict[str, Any]]
+
+
+def _masks_for(g0, g1, changed, geometric, cams, tau_mask):
+    ind = [indicators(c, g).to(g0.device) for c, g in zip(changed, geometric)]
+    return {k: render_change_masks(g0, ind[0], g1, ind[1], c, tau_mask) for k, c in cams.items()}
+
+
+def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str], None] = print) -> Computed:
+    """Run the chosen method; group instance decisions into physical changes (dropped fragments unmarked)."""
+    dev = plan.device
+    th, th_source, grid_rows = plan.thresholds, plan.thresholds_source, None
+    torch.manual_seed(cfg.seed)
+    g0, g1 = inp.m0.gaussians.to(dev), inp.m1.gaussians.to(dev)
+    extractor = FeatureExtractor(dataclasses.replace(cfg.features, device=str(dev)))
+    v = inp.views
+    log(f"ns-plenoci-diff: {len(g0)} / {len(g1)} Gaussians, {len(v.sample_cams)} sample views, {len(v.eval_cams)} "
+        f"evaluation views, features {extractor.name}, device {dev}")
+    pcfg = default_config()
+    ecams = {k: c.to(device=dev) for k, c in v.eval_cams.items()}
+    if cfg.method == "plenoci":
+        with Progress() as prog:
+            tasks: Dict[str, Any] = {}
+
+            def progress(stage, i, n):
+                if stage not in tasks:
+                    tasks[stage] = prog.add_task(stage, total=n)
+                prog.update(tasks[stage], completed=i)
+
+            res = diff_models(g0, g1, [c.to(device=dev) for c in v.sample_cams], ecams, extractor, th, cfg.evidence,
+                              pcfg, progress=progress)
+        if cfg.grid_search:
+            t0 = time.time()
+            th, grid_rows = grid_search(g0, g1, res.evidence, ecams, Path(cfg.gt), th)
+            th_source = f"tuned on this scene (grid search against {Path(cfg.gt).resolve()})"
+            changed, geometric, decisions = gate(g0, g1, res.evidence, th)
+            res = dataclasses.replace(res, thresholds=th, changed=changed, geometric=geometric, decisions=decisions,
+                                      masks=_masks_for(g0, g1, changed, geometric, ecams, th.tau_mask))
+            res.seconds["grid_search"] = time.time() - t0
+        changes, ids, dropped = group_changes(res.decisions, g0, g1, inp.frame, cfg.grouping)
+        if dropped:  # fragments below the minimum size: unmarked, so every output agrees with changes.json
+            t0 = time.time()
+            changed = kept_masks(ids, res.changed)
+            geometric = tuple(gm & c for gm, c in zip(res.geometric, changed))
+            res = dataclasses.replace(res, changed=changed, geometric=geometric,
+                                      masks=_masks_for(g0, g1, changed, geometric, ecams, th.tau_mask))
+            res.seconds["masks_without_fragments"] = time.time() - t0
+    else:
+        t0 = time.time()
+        masks = pairwise_2d(g0, g1, ecams, extractor, cfg.baseline) if cfg.method == "pairwise2d" else \
+            primitive_space(g0, g1, ecams, cfg.baseline)
+        n0, n1 = len(g0), len(g1)
+        z = torch.zeros
+        res = DiffResult(evidence=None, thresholds=th, changed=(z(n0, dtype=torch.bool), z(n1, dtype=torch.bool)),
+                         geometric=(z(n0, dtype=torch.bool), z(n1, dtype=torch.bool)), decisions=[], masks=masks,
+                         seconds={"masks": time.time() - t0})
+        changes, ids, dropped = [], (np.full(n0, -1), np.full(n1, -1)), []
+    return Computed(res, g0, g1, extractor, pcfg, th, th_source, grid_rows, changes, ids, dropped)
+
+
+# ---------------------------------------------------------------------------------------------------- 3. write
 
 
 def _save_png(path: Path, img: np.ndarray) -> None:
-    import cv2
-
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), img):
         raise OSError(f"could not write {path}")
 
 
-def write_ply(path: Path, g: Gaussians, classes: np.ndarray, model: np.ndarray) -> None:
-    """Standard 3DGS PLY (INRIA layout: x y z nx ny nz f_dc_* f_rest_* opacity scale_* rot_*) plus uint8
-    ``change_class`` (1 geometric, 2 appearance) and ``model`` (0 before, 1 after) attributes."""
+def write_ply(path: Path, g: Gaussians, classes: np.ndarray, model: np.ndarray,
+              change_id: Optional[np.ndarray] = None) -> None:
+    """Standard 3DGS PLY (INRIA layout: x y z nx ny nz f_dc_* f_rest_* opacity scale_* rot_*, model frame) plus
+    uint8 ``change_class`` (1 geometric, 2 appearance), uint8 ``model`` (0 before, 1 after) and int32 ``change_id``
+    (the ``id`` in changes.json)."""
     n = len(g)
     rest = g.features_rest.detach().cpu().numpy()  # [N,K,3] -> channel-major [N, 3*K] as INRIA
     rest = rest.transpose(0, 2, 1).reshape(n, 3 * rest.shape[1])
@@ -213,192 +473,19 @@ def write_ply(path: Path, g: Gaussians, classes: np.ndarray, model: np.ndarray) 
     sc = g.scales.detach().cpu().numpy()
     q = g.quats.detach().cpu().numpy()
     arrs += [(f"scale_{i}", sc[:, i]) for i in range(3)] + [(f"rot_{i}", q[:, i]) for i in range(4)]
-    dtype = [(k, "<f4") for k, _ in arrs] + [("change_class", "u1"), ("model", "u1")]
+    dtype = [(k, "<f4") for k, _ in arrs] + [("change_class", "u1"), ("model", "u1"), ("change_id", "<i4")]
     data = np.empty(n, dtype=dtype)
     for k, v in arrs:
         data[k] = v.astype(np.float32)
     data["change_class"] = classes.astype(np.uint8)
     data["model"] = model.astype(np.uint8)
+    data["change_id"] = (np.full(n, -1) if change_id is None else change_id).astype(np.int32)
     header = "ply\nformat binary_little_endian 1.0\n" + f"element vertex {n}\n"
     header += "".join(f"property float {k}\n" for k, _ in arrs)
-    header += "property uchar change_class\nproperty uchar model\nend_header\n"
+    header += "property uchar change_class\nproperty uchar model\nproperty int change_id\nend_header\n"
     with open(path, "wb") as fh:
         fh.write(header.encode("ascii"))
         fh.write(data.tobytes())
-
-
-def _bbox(g: Gaussians, sel: torch.Tensor) -> List[List[float]]:
-    p = g.means[sel].detach().cpu()
-    return [p.min(0).values.tolist(), p.max(0).values.tolist()]
-
-
-def _iou3d(a, b) -> float:
-    lo = np.maximum(a[0], b[0])
-    hi = np.minimum(a[1], b[1])
-    inter = float(np.prod(np.clip(np.asarray(hi) - np.asarray(lo), 0, None)))
-    va = float(np.prod(np.asarray(a[1]) - np.asarray(a[0])))
-    vb = float(np.prod(np.asarray(b[1]) - np.asarray(b[0])))
-    return inter / max(va + vb - inter, 1e-12)
-
-
-def change_list(res: DiffResult, g0: Gaussians, g1: Gaussians, merge_iou: float = 0.25) -> List[Dict[str, Any]]:
-    """One entry per changed instance; a before and an after instance whose 3D boxes overlap (IoU >= merge_iou)
-    are one change seen by both models (e.g. a recoloured object)."""
-    entries = []
-    for d in res.decisions:
-        if not d.changed:
-            continue
-        g = (g0, g1)[d.model]
-        sel = g.instance_ids == d.instance
-        entries.append({"model": ("before", "after")[d.model], "instance": d.instance, "class": d.cls,
-                        "score": d.score, "anchor_fraction": d.psi, "geo_score": d.geo_score,
-                        "mean_w_geo": d.mean_wgeo, "geo_mass": d.geo_mass, "n_primitives": int(sel.sum()),
-                        "bbox": _bbox(g, sel)})
-    used = set()
-    out = []
-    for i, e in enumerate(entries):
-        if i in used:
-            continue
-        if e["model"] == "before":
-            for j, f in enumerate(entries):
-                if j not in used and j != i and f["model"] == "after" and _iou3d(e["bbox"], f["bbox"]) >= merge_iou:
-                    used.add(j)
-                    e = {**e, "model": "both", "instance_after": f["instance"],
-                         "class": "geometric" if "geometric" in (e["class"], f["class"]) else "appearance",
-                         "bbox_after": f["bbox"], "n_primitives_after": f["n_primitives"]}
-                    break
-        used.add(i)
-        out.append(e)
-    for k, e in enumerate(out):
-        e["id"] = k
-    return out
-
-
-def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
-    """Validate, diff, write. Nothing existing is touched unless everything succeeded (and --overwrite)."""
-    t_start = time.time()
-    grid_rows = None
-    out_dir = Path(cfg.output)
-    if out_dir.exists() and not cfg.overwrite:
-        raise DiffInputError(f"{out_dir} exists: pass --overwrite to replace it (nothing was written).")
-    if cfg.grid_search and (cfg.gt is None or not Path(cfg.gt).is_dir()):
-        raise DiffInputError(f"--grid-search needs --gt <pair>/after/change (got {cfg.gt}): the folder of ground-truth "
-                             "masks to tune against.")
-    if cfg.method not in ("plenoci", "pairwise2d", "primitive"):
-        raise DiffInputError(f"--method must be plenoci, pairwise2d or primitive, got {cfg.method!r}")
-    th = load_threshold_preset(Path(cfg.thresholds))
-    th_source = "global preset" if Path(cfg.thresholds).resolve() == DEFAULT_THRESHOLDS_PATH.resolve() else \
-        f"user file {cfg.thresholds}"
-    dev = _device(cfg.device)
-    if dev.type == "cuda":
-        torch.cuda.reset_peak_memory_stats(dev)
-    t_load = time.time()
-    m0 = load_model(cfg.before, "before")
-    m1 = load_model(cfg.after, "after")
-    frame = check_one_frame(m0, m1)
-    eval_cams, sample_cams, sample_names = eval_and_sample_cameras(m1, cfg.n_sample_views)
-    t_load = time.time() - t_load
-    torch.manual_seed(cfg.seed)
-    g0, g1 = m0.gaussians.to(dev), m1.gaussians.to(dev)
-    extractor = FeatureExtractor(dataclasses.replace(cfg.features, device=str(dev)))
-    log(f"ns-plenoci-diff: {len(g0)} / {len(g1)} Gaussians, {len(sample_cams)} sample views, {len(eval_cams)} "
-        f"evaluation views, features {extractor.name}, device {dev}")
-    if extractor.fallback_reason:
-        log(f"ns-plenoci-diff: WARNING feature fallback in use ({extractor.name}): {extractor.fallback_reason}")
-    pcfg = default_config()
-    from rich.progress import Progress
-
-    ecams = {k: c.to(device=dev) for k, c in eval_cams.items()}
-    if cfg.method == "plenoci":
-        with Progress() as prog:
-            tasks = {}
-
-            def progress(stage, i, n):
-                if stage not in tasks:
-                    tasks[stage] = prog.add_task(stage, total=n)
-                prog.update(tasks[stage], completed=i)
-
-            res = diff_models(g0, g1, [c.to(device=dev) for c in sample_cams], ecams, extractor, th, cfg.evidence,
-                              pcfg, progress=progress)
-        if cfg.grid_search:
-            from .detect import gate
-            from .gating import indicators
-            from .grid import grid_search
-            from .masks import render_change_masks
-
-            t0 = time.time()
-            th, grid_rows = grid_search(g0, g1, res.evidence, ecams, Path(cfg.gt), th)
-            th_source = f"tuned on this scene (grid search against {cfg.gt})"
-            changed, geometric, decisions = gate(g0, g1, res.evidence, th)
-            ind = [indicators(c, g).to(dev) for c, g in zip(changed, geometric)]
-            res = dataclasses.replace(res, thresholds=th, changed=changed, geometric=geometric, decisions=decisions,
-                                      masks={k: render_change_masks(g0, ind[0], g1, ind[1], c, th.tau_mask)
-                                             for k, c in ecams.items()})
-            res.seconds["grid_search"] = time.time() - t0
-    else:
-        t0 = time.time()
-        masks = pairwise_2d(g0, g1, ecams, extractor, cfg.baseline) if cfg.method == "pairwise2d" else \
-            primitive_space(g0, g1, ecams, cfg.baseline)
-        n0, n1 = len(g0), len(g1)
-        z = torch.zeros
-        res = DiffResult(evidence=None, thresholds=th, changed=(z(n0, dtype=torch.bool), z(n1, dtype=torch.bool)),
-                         geometric=(z(n0, dtype=torch.bool), z(n1, dtype=torch.bool)), decisions=[], masks=masks,
-                         seconds={"masks": time.time() - t0})
-    t_write = time.time()
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-    try:
-        _write_outputs(tmp, res, g0, g1, eval_cams, dev)
-        changes = change_list(res, g0, g1)
-        (tmp / "changes.json").write_text(json.dumps(changes, indent=2))
-        from .gating import indicators
-
-        torch.save({"before": indicators(res.changed[0], res.geometric[0]).cpu(),
-                    "after": indicators(res.changed[1], res.geometric[1]).cpu(),
-                    "channels": ["changed", "geometric", "appearance"]}, tmp / "change_channels.pt")
-        cls0 = np.where(res.changed[0].cpu().numpy(), np.where(res.geometric[0].cpu().numpy(), 1, 2), 0)
-        cls1 = np.where(res.changed[1].cpu().numpy(), np.where(res.geometric[1].cpu().numpy(), 1, 2), 0)
-        sel0, sel1 = cls0 > 0, cls1 > 0
-        gcat = Gaussians(*(torch.cat([a[torch.as_tensor(sel0, device=a.device)], b[torch.as_tensor(sel1, device=b.device)]])
-                           for a, b in [(g0.means, g1.means), (g0.quats, g1.quats), (g0.scales, g1.scales),
-                                        (g0.opacities.reshape(-1, 1), g1.opacities.reshape(-1, 1)),
-                                        (g0.features_dc, g1.features_dc), _pad_rest(g0, g1)]))
-        write_ply(tmp / "changed_gaussians.ply", gcat, np.concatenate([cls0[sel0], cls1[sel1]]),
-                  np.concatenate([np.zeros(int(sel0.sum())), np.ones(int(sel1.sum()))]))
-        seconds = {"load_and_validate": t_load, **res.seconds}
-        seconds["write"] = time.time() - t_write
-        seconds["total"] = time.time() - t_start
-        report = {
-            "before": str(m0.config_path), "after": str(m1.config_path),
-            "checkpoints": [str(m0.ckpt_path), str(m1.ckpt_path)],
-            "method": cfg.method, "grid_search": grid_rows,
-            "thresholds": th.to_dict() if cfg.method == "plenoci" else dataclasses.asdict(cfg.baseline),
-            "thresholds_source": th_source if cfg.method == "plenoci" else "baseline defaults (BaselineConfig)",
-            "plenoci": pcfg.to_dict(), "evidence": dataclasses.asdict(cfg.evidence),
-            "feature_backend": extractor.describe(),
-            "mask_source": {"before": m0.meta.get("masks"), "after": m1.meta.get("masks")},
-            "oracle": bool((m0.meta.get("masks") or {}).get("oracle") or (m1.meta.get("masks") or {}).get("oracle")),
-            "world_frame": frame, "sample_views": sample_names, "evaluation_views": list(eval_cams),
-            "resolution": [next(iter(eval_cams.values())).width, next(iter(eval_cams.values())).height],
-            "n_gaussians": [len(g0), len(g1)], "n_changes": len(changes),
-            "n_edge_rays": res.evidence.n_edge_rays if res.evidence else None,
-            "n_plenoci_rays": res.evidence.n_plenoci_rays if res.evidence else None,
-            "seconds": seconds, "device": str(dev),
-            "gpu": torch.cuda.get_device_name(dev) if dev.type == "cuda" else None,
-            "peak_gpu_memory_gib": (torch.cuda.max_memory_allocated(dev) / 2**30) if dev.type == "cuda" else None,
-            "host": platform.node(), "torch": torch.__version__, "seed": cfg.seed,
-            "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-        }
-        (tmp / "report.json").write_text(json.dumps(report, indent=2, default=str))
-        (tmp / "report.md").write_text(_report_md(report, changes))
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        tmp.rename(out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    log(f"ns-plenoci-diff: {len(changes)} changes -> {out_dir}/ ({seconds['total']:.1f} s)")
-    return out_dir
 
 
 def _pad_rest(g0: Gaussians, g1: Gaussians):
@@ -410,30 +497,145 @@ def _pad_rest(g0: Gaussians, g1: Gaussians):
     return pad(g0.features_rest), pad(g1.features_rest)
 
 
-def _write_outputs(tmp: Path, res: DiffResult, g0: Gaussians, g1: Gaussians, eval_cams: Dict[str, Camera], dev):
+def _write_masks_and_overlays(tmp: Path, comp: Computed, views: Views) -> Dict[str, Any]:
+    res, g0, g1 = comp.res, comp.g0, comp.g1
+    ids = [torch.as_tensor(i, device=g0.device) for i in comp.change_ids]
+    sizes = set()
     for stem, m in res.masks.items():
         for k in ("binary", "geometric", "appearance"):
             _save_png(tmp / "masks" / k / f"{stem}.png", (m[k].cpu().numpy() * 255).astype(np.uint8))
         cls = m["classes"].cpu().numpy()
         _save_png(tmp / "masks" / "classes" / f"{stem}.png", cls.astype(np.uint8))
-        rgb = render(g1, eval_cams[stem].to(device=dev))["rgb"].clamp(0, 1).cpu().numpy()
-        img = (rgb * 255).astype(np.float32)
-        for c, col in CLASS_COLORS.items():
-            sel = cls == c
-            img[sel] = 0.45 * img[sel] + 0.55 * np.asarray(col, dtype=np.float32)
-        import cv2
+        photo = cv2.imread(str(views.eval_images[stem]), cv2.IMREAD_COLOR)
+        if photo is None:
+            raise DiffInputError(f"{views.eval_images[stem]}: the after capture's image cannot be read")
+        idmap = render_change_ids(g0, ids[0], g1, ids[1], views.eval_cams[stem], len(comp.changes),
+                                  res.thresholds.tau_mask) if comp.changes else None
+        if idmap is not None:
+            idmap = np.where(cls > 0, idmap.cpu().numpy(), -1)
+        img = overlay(photo[..., ::-1], cls, idmap)
+        sizes.add((photo.shape[1], photo.shape[0]))
+        _save_png(tmp / "overlays" / f"{stem}.png", np.ascontiguousarray(img[..., ::-1]))
+    w, h = sorted(sizes)[0] if sizes else (0, 0)
+    return {"capture_resolution": [w, h], "enlarged": enlargement(w),
+            "note": "the after capture's photo at its resolution (enlarged by the integer factor 'enlarged', nearest, "
+                    "when narrower than 480 px), geometric: solid outline + / hatching, appearance: dashed outline + "
+                    "\\ hatching, #k = change id; legend band below"}
 
-        (tmp / "overlays").mkdir(exist_ok=True)
-        cv2.imwrite(str(tmp / "overlays" / f"{stem}.jpg"), img.round().astype(np.uint8)[..., ::-1],
-                    [cv2.IMWRITE_JPEG_QUALITY, 92])
+
+def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out_dir: Path,
+            seconds: Dict[str, float], overlays: Dict[str, Any]) -> Dict[str, Any]:
+    m0, m1, dev = inp.m0, inp.m1, plan.device
+    cams = inp.views.eval_cams
+    first = next(iter(cams.values()))
+    return {
+        "output": str(out_dir),
+        "before": str(m0.config_path), "after": str(m1.config_path),
+        "checkpoints": [str(m0.ckpt_path), str(m1.ckpt_path)],
+        "captures": [str(plan.before.capture), str(plan.after.capture)],
+        "paths": "absolute",
+        "method": cfg.method, "grid_search": comp.grid_rows,
+        "thresholds": comp.thresholds.to_dict() if cfg.method == "plenoci" else dataclasses.asdict(cfg.baseline),
+        "thresholds_source": comp.thresholds_source if cfg.method == "plenoci" else "baseline defaults (BaselineConfig)",
+        "plenoci": comp.pcfg.to_dict(), "evidence": dataclasses.asdict(cfg.evidence),
+        "feature_backend": comp.extractor.describe(),
+        "mask_source": {"before": m0.meta.get("masks"), "after": m1.meta.get("masks")},
+        "oracle": bool((m0.meta.get("masks") or {}).get("oracle") or (m1.meta.get("masks") or {}).get("oracle")),
+        "world_frame": inp.frame, "sample_views": inp.views.sample_names, "evaluation_views": list(cams),
+        "resolution": [first.width, first.height], "overlays": overlays,
+        "n_gaussians": [len(comp.g0), len(comp.g1)], "n_changes": len(comp.changes),
+        "grouping": dataclasses.asdict(cfg.grouping), "n_dropped_fragments": len(comp.dropped),
+        "n_edge_rays": comp.res.evidence.n_edge_rays if comp.res.evidence else None,
+        "n_plenoci_rays": comp.res.evidence.n_plenoci_rays if comp.res.evidence else None,
+        "seconds": seconds, "device": str(dev),
+        "gpu": torch.cuda.get_device_name(dev) if dev.type == "cuda" else None,
+        "peak_gpu_memory_gib": (torch.cuda.max_memory_allocated(dev) / 2**30) if dev.type == "cuda" else None,
+        "host": platform.node(), "torch": torch.__version__, "seed": cfg.seed,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+
+
+def _umask() -> int:
+    um = os.umask(0)
+    os.umask(um)
+    return um
+
+
+def write(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, t_start: float) -> Path:
+    """Write every output into a temporary sibling folder, then rename it into place (replacing an existing output
+    only with --overwrite, only now that the new one is complete)."""
+    t_write = time.time()
+    out_dir, res, g0, g1 = plan.out_dir, comp.res, comp.g0, comp.g1
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; the output is an ordinary folder
+    try:
+        overlays = _write_masks_and_overlays(tmp, comp, inp.views)
+        frame = comp.changes[0] if comp.changes else {}
+        doc = {"frame": frame.get("frame", "world frame of the capture's transforms.json (the pair's shared frame)"),
+               "units": frame.get("units", "units of the capture's camera poses (metres for a metric capture)"),
+               "box": "axis-aligned box of the Gaussians' centres: min, max, center, size",
+               "min_primitives": cfg.grouping.min_primitives,
+               "min_primitives_rule": "changed instances with fewer Gaussians are merged into an enclosing change of "
+                                      "the same model, else dropped from every output (listed in dropped_fragments)",
+               "ids": "id = change_id in changed_gaussians.ply and #id in overlays/",
+               "changes": comp.changes, "dropped_fragments": comp.dropped}
+        (tmp / "changes.json").write_text(json.dumps(doc, indent=2))
+        torch.save({"before": indicators(res.changed[0], res.geometric[0]).cpu(),
+                    "after": indicators(res.changed[1], res.geometric[1]).cpu(),
+                    "channels": ["changed", "geometric", "appearance"],
+                    "change_ids": [torch.as_tensor(i) for i in comp.change_ids]}, tmp / "change_channels.pt")
+        cls0 = np.where(res.changed[0].cpu().numpy(), np.where(res.geometric[0].cpu().numpy(), 1, 2), 0)
+        cls1 = np.where(res.changed[1].cpu().numpy(), np.where(res.geometric[1].cpu().numpy(), 1, 2), 0)
+        sel0, sel1 = cls0 > 0, cls1 > 0
+        gcat = Gaussians(*(torch.cat([a[torch.as_tensor(sel0, device=a.device)], b[torch.as_tensor(sel1, device=b.device)]])
+                           for a, b in [(g0.means, g1.means), (g0.quats, g1.quats), (g0.scales, g1.scales),
+                                        (g0.opacities.reshape(-1, 1), g1.opacities.reshape(-1, 1)),
+                                        (g0.features_dc, g1.features_dc), _pad_rest(g0, g1)]))
+        write_ply(tmp / "changed_gaussians.ply", gcat, np.concatenate([cls0[sel0], cls1[sel1]]),
+                  np.concatenate([np.zeros(int(sel0.sum())), np.ones(int(sel1.sum()))]),
+                  np.concatenate([comp.change_ids[0][sel0], comp.change_ids[1][sel1]]))
+        seconds = {"load_and_validate": inp.seconds, **res.seconds}
+        seconds["write"] = time.time() - t_write
+        seconds["total"] = time.time() - t_start
+        report = _report(cfg, plan, inp, comp, out_dir, seconds, overlays)
+        (tmp / "report.json").write_text(json.dumps(report, indent=2, default=str))
+        (tmp / "report.md").write_text(_report_md(report, comp.changes))
+        if out_dir.exists():
+            shutil.rmtree(out_dir)
+        tmp.rename(out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir
+
+
+def run_diff(cfg: DiffCommandConfig, log: Callable[[str], None] = print) -> Path:
+    """Validate, compute, write. Nothing existing is touched unless everything succeeded (and --overwrite)."""
+    t_start = time.time()
+    plan = validate(cfg)
+    if plan.device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(plan.device)
+    inp = load_inputs(plan, cfg.n_sample_views)
+    comp = compute(cfg, plan, inp, log)
+    out = write(cfg, plan, inp, comp, t_start)
+    log(f"ns-plenoci-diff: {len(comp.changes)} changes -> {out}/ ({time.time() - t_start:.1f} s)")
+    return out
+
+
+def _fmt_vec(v) -> str:
+    return "(" + ", ".join(f"{x:.3f}" for x in v) + ")"
 
 
 def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
+    fb = r["feature_backend"]
+    reason = fb.get("fallback_reason")
     lines = [f"# ns-plenoci-diff report ({r['date']}, method {r['method']})", "",
              f"- before: `{r['before']}`", f"- after: `{r['after']}`",
              f"- thresholds ({r['thresholds_source']}): " + ", ".join(f"{k}={v}" for k, v in r["thresholds"].items()),
-             f"- feature backend: {r['feature_backend']['name']}"
-             + (f" (fallback because: {r['feature_backend']['fallback_reason']})" if r["feature_backend"].get("fallback_reason") else ""),
+             f"- feature backend: {fb['name']}"
+             + (f" (fallback: {reason.split('. ')[0]}; README 'DINOv2 weights' says how to provide them)"
+                if reason else ""),
              f"- mask source: before {((r['mask_source']['before'] or {}).get('source'))}, after "
              f"{((r['mask_source']['after'] or {}).get('source'))}" + (" -- ORACLE instance masks" if r["oracle"] else ""),
              f"- resolution {r['resolution'][0]}x{r['resolution'][1]}, {len(r['sample_views'])} sample views, "
@@ -442,8 +644,17 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
     lines += [f"| {k} | {v:.2f} |" for k, v in r["seconds"].items()]
     if r.get("peak_gpu_memory_gib") is not None:
         lines += ["", f"Peak GPU memory (torch allocator): {r['peak_gpu_memory_gib']:.2f} GiB"]
-    lines += ["", f"## Changes ({len(changes)})", "", "| id | class | model | score | anchor fraction | primitives |",
-              "|---|---|---|---|---|---|"]
-    lines += [f"| {c['id']} | {c['class']} | {c['model']} | {c['score']:.3f} | {c['anchor_fraction']:.3f} | "
-              f"{c['n_primitives']} |" for c in changes]
+    lines += ["", f"## Changes ({len(changes)})", "",
+              "Boxes: centre of the axis-aligned box of the Gaussians' centres, in the world frame of the capture's "
+              "transforms.json (units of its camera poses). Fragments under "
+              f"{r['grouping']['min_primitives']} Gaussians are merged or dropped ({r['n_dropped_fragments']} dropped, "
+              "see changes.json).", "",
+              "| id | kind | class | seen by | before centre | after centre | displacement | Gaussians |",
+              "|---|---|---|---|---|---|---|---|"]
+    for c in changes:
+        b, a = c.get("before"), c.get("after")
+        lines.append(f"| {c['id']} | {c['kind']} | {c['class']} | {', '.join(c['seen_by'])} | "
+                     f"{_fmt_vec(b['box']['center']) if b else '-'} | {_fmt_vec(a['box']['center']) if a else '-'} | "
+                     f"{_fmt_vec(c['displacement']) if 'displacement' in c else '-'} | "
+                     f"{(b or {}).get('n_primitives', 0) + (a or {}).get('n_primitives', 0)} |")
     return "\n".join(lines) + "\n"

@@ -22,6 +22,7 @@ import tyro
 from ..plenoptic import default_config, plenoci
 from ..render import Camera, Gaussians
 from ..render.shapes import checker, concat, plane_gaussians, uniform
+from ..splat.synthetic import BOXES_AFTER, BOXES_BEFORE, write_ground_truth  # noqa: F401 (re-exported)
 
 
 
@@ -57,14 +58,6 @@ class DemoConfig:
     """Views per capture (every 5th after view held out for evaluation)."""
     backend: str = "auto"
     """Renderer for PlenoCI maps: auto (CUDA kernel when available), torch or cuda."""
-
-
-BOXES_BEFORE = [((-0.45, -0.3), (0.45, 0.45, 0.5), (0.85, 0.15, 0.1)),
-                ((0.45, -0.2), (0.4, 0.55, 0.35), (0.1, 0.7, 0.2)),
-                ((0.0, 0.5), (0.5, 0.35, 0.6), (0.15, 0.25, 0.9))]
-BOXES_AFTER = [((-0.6, 0.25), (0.45, 0.45, 0.5), (0.85, 0.15, 0.1)),
-               ((0.45, -0.2), (0.4, 0.55, 0.35), (0.9, 0.8, 0.1)),
-               ((0.0, 0.5), (0.5, 0.35, 0.6), (0.15, 0.25, 0.9))]
 
 
 def _heat(x: np.ndarray) -> np.ndarray:
@@ -142,31 +135,6 @@ def main(cfg: DemoConfig) -> Path:
     print(f"demo done in {summary['seconds']:.0f} s: mIoU {head['mIoU']:.3f}, F1 {head['F1']:.3f}, balanced accuracy "
           f"{summary['balanced_accuracy']}; open {diff}/overlays/, {diff}/report.md, or `ns-plenoci-view {diff}`")
     return out
-
-
-def write_ground_truth(after_dir: Path, info_before, info_after, device: str = "cpu") -> None:
-    """after/change/<stem>.png from the ground-truth Gaussians: 1 moved box (both places), 2 repainted box.
-    Rendered on ``device`` (the reference renderer on CPU; the CUDA kernel, checked against it, on a GPU)."""
-    import cv2
-
-    from ..render import render
-
-    labs = []
-    for info in (info_before, info_after):
-        sc = info["scene"]
-        labs.append((Gaussians(**sc.params).to(device),
-                     torch.stack([(sc.instance == 1).float(), (sc.instance == 2).float()], -1).to(device)))
-    (after_dir / "change").mkdir(exist_ok=True)
-    for i, cam in enumerate(info_after["cameras"]):
-        name = f"images/{i:04d}.png"
-        if name not in info_after["test"]:
-            continue
-        soft = torch.maximum(*[render(g, cam.to(device=device), features=ch, backend="auto")["features"]
-                               for g, ch in labs]).cpu()
-        m = np.zeros((cam.height, cam.width), np.uint8)
-        m[soft[..., 1].numpy() >= 0.5] = 2
-        m[soft[..., 0].numpy() >= 0.5] = 1
-        cv2.imwrite(str(after_dir / "change" / f"{i:04d}.png"), m)
 
 
 def entrypoint() -> None:

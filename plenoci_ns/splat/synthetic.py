@@ -207,3 +207,101 @@ def write_box_capture(out: Path, *, n_views: int = 20, width: int = 64, height: 
             "train_filenames": train, "test_filenames": test}
     (out / "transforms.json").write_text(json.dumps(meta, indent=2))
     return {"scene": scene, "cameras": cams, "train": train, "test": test}
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Scene-pair fixtures (tests, benchmarks, `make demo`): the box pair and its ground truth
+# ----------------------------------------------------------------------------------------------------------------
+
+#: The demo pair: box 1 (red) moves (geometric), box 2 is repainted green -> yellow (appearance), box 3 unchanged.
+BOXES_BEFORE = [((-0.45, -0.3), (0.45, 0.45, 0.5), (0.85, 0.15, 0.1)),
+                ((0.45, -0.2), (0.4, 0.55, 0.35), (0.1, 0.7, 0.2)),
+                ((0.0, 0.5), (0.5, 0.35, 0.6), (0.15, 0.25, 0.9))]
+BOXES_AFTER = [((-0.6, 0.25), (0.45, 0.45, 0.5), (0.85, 0.15, 0.1)),
+               ((0.45, -0.2), (0.4, 0.55, 0.35), (0.9, 0.8, 0.1)),
+               ((0.0, 0.5), (0.5, 0.35, 0.6), (0.15, 0.25, 0.9))]
+
+
+def write_ground_truth(after_dir: Path, info_before, info_after, device: str = "cpu") -> None:
+    """after/change/<stem>.png from the ground-truth Gaussians: 1 moved box (both places), 2 repainted box.
+    Rendered on ``device`` (the reference renderer on CPU; the CUDA kernel, checked against it, on a GPU)."""
+    import cv2
+
+    from plenoci_ns.render import Gaussians, render
+
+    labs = []
+    for info in (info_before, info_after):
+        sc = info["scene"]
+        labs.append((Gaussians(**sc.params).to(device),
+                     torch.stack([(sc.instance == 1).float(), (sc.instance == 2).float()], -1).to(device)))
+    (after_dir / "change").mkdir(exist_ok=True)
+    for i, cam in enumerate(info_after["cameras"]):
+        name = f"images/{i:04d}.png"
+        if name not in info_after["test"]:
+            continue
+        soft = torch.maximum(*[render(g, cam.to(device=device), features=ch, backend="auto")["features"]
+                               for g, ch in labs]).cpu()
+        m = np.zeros((cam.height, cam.width), np.uint8)
+        m[soft[..., 1].numpy() >= 0.5] = 2
+        m[soft[..., 0].numpy() >= 0.5] = 1
+        cv2.imwrite(str(after_dir / "change" / f"{i:04d}.png"), m)
+
+
+def write_box_pair(root: Path, *, n_views: int = 20, width: int = 64, height: int = 48, device: str = "cpu"
+                   ) -> Dict[str, Dict[str, object]]:
+    """``root/before`` and ``root/after`` of the demo pair (different trajectories), with ``after/change/`` ground
+    truth. Returns the two :func:`write_box_capture` results."""
+    root = Path(root)
+    kw = dict(n_views=n_views, width=width, height=height, device=device)
+    before = write_box_capture(root / "before", boxes=BOXES_BEFORE, seed=0, **kw)
+    after = write_box_capture(root / "after", boxes=BOXES_AFTER, seed=1, phase=0.13, radius=2.8,
+                              elevation_deg=38.0, **kw)
+    write_ground_truth(root / "after", before, after, device=device)
+    return {"before": before, "after": after}
+
+
+def write_reference_run(capture: Path, scene: BoxScene, output_dir: Path, feature_dim: int = 8) -> Path:
+    """A plenoci-splat run folder (``config.yml``, ``plenoci_world_frame.json``, ``nerfstudio_models/step-0.ckpt``)
+    whose checkpoint holds the capture's *ground-truth* Gaussians and instance ids, moved into the model frame the
+    dataparser computes: what a perfect training would give, without minutes of training. For tests of everything
+    around the diff (inputs, outputs, viewer); it is not a trained model and says so (``ckpt["plenoci"]["note"]``).
+    Returns the path of ``config.yml``."""
+    from scipy.spatial.transform import Rotation
+
+    from plenoci_ns.splat.config import tiny_trainer_config
+
+    capture = Path(capture).resolve()
+    cfg = tiny_trainer_config(capture, Path(output_dir).resolve(), steps=1)
+    cfg.set_timestamp()
+    dp = cfg.pipeline.datamanager.dataparser
+    dp.data = capture
+    outs = dp.setup().get_dataparser_outputs(split="train")
+    rec = outs.metadata["plenoci"]["world_frame"]
+    T = torch.tensor(rec["transform"], dtype=torch.float64)  # [3, 4]: x_model = s * (R x + t)
+    s = float(rec["scale"])
+    p = {k: v.double() for k, v in scene.params.items()}
+    means = s * (p["means"] @ T[:, :3].T + T[:, 3])
+    q_r = Rotation.from_matrix(T[:, :3].numpy())
+    q = p["quats"].numpy()
+    q = (q_r * Rotation.from_quat(q[:, [1, 2, 3, 0]])).as_quat()[:, [3, 0, 1, 2]]  # wxyz
+    n = means.shape[0]
+    inst = scene.instance.long()
+    feats = torch.nn.functional.one_hot(inst % feature_dim, feature_dim).float()
+    prefix = "_model.gauss_params."
+    state = {"_model.device_indicator_param": torch.empty(0), "_model.instance_ids": inst,
+             prefix + "means": means.float(), prefix + "quats": torch.from_numpy(q).float(),
+             prefix + "scales": (p["scales"] + math.log(s)).float(), prefix + "opacities": p["opacities"].float(),
+             prefix + "features_dc": p["features_dc"].float(), prefix + "features_rest": p["features_rest"].float(),
+             prefix + "instance_features": feats}
+    base = cfg.get_base_dir()
+    cfg.save_config()
+    (base / "plenoci_world_frame.json").write_text(json.dumps(rec, indent=2))
+    meta = {"world_frame": rec, "masks": {"source": "ground truth", "oracle": True, "reason": "write_reference_run"},
+            "method": "plenoci-splat", "renderer": "none (not trained)", "mcmc_backend": "none",
+            "scale_eps": float(cfg.pipeline.model.scale_eps), "instance_feature_dim": feature_dim,
+            "num_instances": int(inst.max()) + 1, "lpips": "not constructed",
+            "note": "ground-truth Gaussians written by plenoci_ns.splat.synthetic.write_reference_run (a test "
+                    "fixture, not a trained model)", "n": n}
+    (base / "nerfstudio_models").mkdir(parents=True, exist_ok=True)
+    torch.save({"step": 0, "pipeline": state, "plenoci": meta}, base / "nerfstudio_models" / "step-000000000.ckpt")
+    return base / "config.yml"

@@ -29,6 +29,16 @@ class PlenociTrainerConfig(TrainerConfig):
 
     _target: Type = field(default_factory=lambda: PlenociTrainer)
 
+    def save_config(self) -> None:
+        """nerfstudio's, with the capture and output paths made absolute first: the run's config.yml then works from
+        any folder (ns-plenoci-diff / -view started elsewhere). Same files, so training is unaffected."""
+        dm = self.pipeline.datamanager
+        for obj in (self, dm, getattr(dm, "dataparser", None)):
+            if obj is not None and getattr(obj, "data", None) is not None:
+                obj.data = Path(obj.data).resolve()
+        self.output_dir = Path(self.output_dir).resolve()
+        super().save_config()
+
 
 class PlenociTrainer(Trainer):
     def _model(self):
