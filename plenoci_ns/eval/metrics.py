@@ -18,7 +18,10 @@ Inputs
 Protocol (MV3DCD / OSCD on PASLCD, with the improvements field.md asks for)
 --------------------------------------------------------------------------
 * GT 1 or 2 -> changed, 0 -> unchanged, 255 -> ignored (never scored). Prediction ``> 127`` -> changed.
-* The prediction is resized to the GT size by nearest neighbour (:func:`resize_nearest`, pixel-centre aligned).
+* The prediction is resized to the GT size by nearest neighbour (:func:`resize_nearest`, pixel-centre aligned); a
+  prediction of another aspect ratio (e.g. transposed) is refused unless ``allow_aspect_change`` (``--resize``).
+* Ground truth must be for the predicted views: ``<pair>/before`` is refused, and so is a capture other than the one
+  report.json records, or one with no evaluation view in common with the predictions.
 * IoU, F1, precision and recall of the changed class are computed per image and averaged over the scene's images;
   scenes are averaged with equal weight (:func:`aggregate_scenes`).
 * A missing prediction is scored as an empty mask and listed by name (MV3DCD/OSCD silently skip it).
@@ -337,6 +340,11 @@ def _resolve_gt(gt: Path) -> _GtSource:
         after_dir, change_dir = gt, gt / "change"
     else:
         after_dir, change_dir = gt.parent, gt
+    if after_dir.name == "before":
+        raise EvalError(
+            f"--gt {gt}: that is the pair's before capture, which has no ground truth; pass --gt "
+            f"{after_dir.parent / 'after' / 'change'} (change masks live in <pair>/after/change)"
+        )
     tf = after_dir / "transforms.json"
     have_gt_dir = change_dir.is_dir()
     if not have_gt_dir and not tf.is_file():
@@ -440,8 +448,35 @@ def _pct(a: int, b: int) -> float | None:
     return 100.0 * a / b if b else None
 
 
+def _aspect_differs(a: tuple[int, int], b: tuple[int, int], tol: float = 0.01) -> bool:
+    """Whether two (H, W) sizes have aspect ratios more than ``tol`` (relative) apart (a transposed mask included)."""
+    ra, rb = a[1] / max(a[0], 1), b[1] / max(b[0], 1)
+    return abs(ra - rb) > tol * rb
+
+
+def check_views_match(pred: Path, report: Mapping[str, Any], src: "_GtSource") -> None:
+    """Refuse ground truth that is not for the predicted views: another capture than the one ns-plenoci-diff
+    recorded, or no evaluation view in common."""
+    caps = report.get("captures")
+    if isinstance(caps, list) and len(caps) == 2 and caps[1] and Path(caps[1]).is_dir():
+        after_dir = src.change_dir.parent
+        if after_dir.resolve() != Path(caps[1]).resolve():
+            raise EvalError(
+                f"--gt {src.change_dir}: {pred / 'report.json'} says the predictions are views of {caps[1]}, not of "
+                f"{after_dir}; pass --gt {Path(caps[1]) / 'change'}"
+            )
+    predicted = set(report.get("evaluation_views") or []) or {p.stem for p in (pred / "masks" / "binary").glob("*.png")}
+    if predicted and not predicted & set(src.stems):
+        raise EvalError(
+            f"--gt {src.change_dir}: none of its {len(src.stems)} evaluation views ({src.stems[:4]}...) is among the "
+            f"{len(predicted)} predicted views in {pred / 'masks' / 'binary'} ({sorted(predicted)[:4]}...): the ground "
+            "truth is for another capture"
+        )
+
+
 def evaluate_scene(pred: str | os.PathLike, gt: str | os.PathLike, threshold: int = THRESHOLD,
-                   name: str | None = None, resize: str = "centre") -> dict[str, Any]:
+                   name: str | None = None, resize: str = "centre", allow_aspect_change: bool = False
+                   ) -> dict[str, Any]:
     """Score one prediction folder against one ground-truth folder; returns a JSON-ready dict.
 
     ``pred``: the ``ns-plenoci-diff --output`` folder. ``gt``: ``<pair>/after/change`` (``<pair>`` or
@@ -453,6 +488,7 @@ def evaluate_scene(pred: str | os.PathLike, gt: str | os.PathLike, threshold: in
     pred = _check_pred_dir(Path(pred))
     src = _resolve_gt(Path(gt))
     report = _read_report(pred)
+    check_views_match(pred, report, src)
     warnings: list[str] = []
     bdir, cdir = pred / "masks" / "binary", pred / "masks" / "classes"
     gdir, adir = pred / "masks" / "geometric", pred / "masks" / "appearance"
@@ -486,6 +522,12 @@ def evaluate_scene(pred: str | os.PathLike, gt: str | os.PathLike, threshold: in
         bp = bdir / f"{stem}.png"
         if bp.is_file():
             pb_raw = read_binary_prediction(bp, threshold)
+            if _aspect_differs(pb_raw.shape, hw) and not allow_aspect_change:
+                raise EvalError(
+                    f"{bp}: {pb_raw.shape[1]}x{pb_raw.shape[0]} but its ground truth {src.paths[stem] or stem} is "
+                    f"{hw[1]}x{hw[0]}: another aspect ratio (transposed, cropped or another camera?). Re-run "
+                    "ns-plenoci-diff for these views, or pass --resize to stretch the predictions anyway"
+                )
             pred_sizes.append((pb_raw.shape[1], pb_raw.shape[0]))
             pb = resize_nearest(pb_raw, hw, resize)
         else:
@@ -588,6 +630,11 @@ def evaluate_scene(pred: str | os.PathLike, gt: str | os.PathLike, threshold: in
             "note": "percent of scored pixels predicted changed, pooled over the scene's images (paper table 5)",
         }
 
+    odd = sorted({f"{w}x{h}" for (w, h) in pred_sizes for (gw, gh) in gt_sizes
+                  if _aspect_differs((h, w), (gh, gw))})
+    if odd:
+        warnings.append(f"--resize: predictions of another aspect ratio ({odd}) were stretched to the ground truth's "
+                        f"{sorted({f'{w}x{h}' for w, h in gt_sizes})}")
     rep_res = report.get("resolution")
     file_res = [list(r) for r in sorted(set(pred_sizes))]
     if rep_res is not None and file_res and file_res != [list(rep_res)]:
@@ -673,14 +720,15 @@ def aggregate_scenes(scenes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 def evaluate(pairs: Sequence[tuple[str | os.PathLike, str | os.PathLike]], threshold: int = THRESHOLD,
-             resize: str = "centre") -> dict[str, Any]:
+             resize: str = "centre", allow_aspect_change: bool = False) -> dict[str, Any]:
     """Score several (pred, gt) scenes: ``{"protocol", "scenes", "aggregate"}`` (aggregate only for 2+ scenes).
     Scene names are made unique by appending ``#2``, ``#3``..."""
     if not pairs:
         raise EvalError("nothing to evaluate: give --pred <diff output> --gt <pair>/after/change, or --pairs PRED:GT ...")
     if resize not in RESIZE_MODES:
         raise EvalError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
-    scenes = [evaluate_scene(p, g, threshold, resize=resize) for p, g in pairs]
+    scenes = [evaluate_scene(p, g, threshold, resize=resize, allow_aspect_change=allow_aspect_change)
+              for p, g in pairs]
     seen: dict[str, int] = {}
     for s in scenes:
         n = seen.get(s["name"], 0) + 1

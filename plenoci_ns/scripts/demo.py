@@ -19,6 +19,8 @@ import numpy as np
 import torch
 import tyro
 
+from plenoci_ns.scripts._cli import run
+
 from ..plenoptic import default_config, plenoci
 from ..render import Camera, Gaussians
 from ..render.shapes import checker, concat, plane_gaussians, uniform
@@ -138,7 +140,7 @@ def main(cfg: DemoConfig) -> Path:
 
 
 def entrypoint() -> None:
-    main(tyro.cli(DemoConfig))
+    run("ns-plenoci-demo", main, tyro.cli(DemoConfig))
 
 
 if __name__ == "__main__":

@@ -6,20 +6,15 @@
 
 from __future__ import annotations
 
-import sys
-
 import tyro
 
-from ..change.run import DiffCommandConfig, DiffInputError, run_diff
+from ..change.run import DiffCommandConfig, run_diff
+from ._cli import run
 
 
 def entrypoint() -> None:
     cfg = tyro.cli(DiffCommandConfig)
-    try:
-        run_diff(cfg)
-    except DiffInputError as e:
-        print(f"ns-plenoci-diff: error: {e}", file=sys.stderr)
-        sys.exit(2)
+    run("ns-plenoci-diff", run_diff, cfg)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,8 @@ from typing import Any, List, Literal, Mapping, Optional, Sequence
 
 import tyro
 
+from plenoci_ns.scripts._cli import run
+
 from plenoci_ns.eval.metrics import CONVENTIONS, HEADLINE_CONVENTION, THRESHOLD, EvalError, evaluate
 
 
@@ -39,7 +41,10 @@ class EvalConfig:
     """JSON report to write. Default: <pred>/eval.json for one scene; for several, nothing unless given."""
     threshold: int = THRESHOLD
     """Prediction masks are binarised as value > threshold (field.md protocol: 127)."""
-    resize: Literal["centre", "floor"] = "centre"
+    resize: bool = False
+    """Also score predictions whose aspect ratio differs from the ground truth's (e.g. transposed), stretching them to
+    the GT size with a warning. Without it they are refused (same aspect ratio, other size: always resized)."""
+    resize_mode: Literal["centre", "floor"] = "centre"
     """Nearest-neighbour convention for resizing predictions to the GT size: centre (source pixel containing the
     target pixel's centre; PIL NEAREST) or floor (OpenCV INTER_NEAREST). Identical for integer upscaling."""
     per_image: bool = False
@@ -186,7 +191,7 @@ def main(cfg: EvalConfig) -> dict:
     err = Console(stderr=True)
     try:
         pairs = collect_pairs(cfg)
-        result = evaluate(pairs, threshold=cfg.threshold, resize=cfg.resize)
+        result = evaluate(pairs, threshold=cfg.threshold, resize=cfg.resize_mode, allow_aspect_change=cfg.resize)
     except (EvalError, FileExistsError) as e:
         err.print(f"[red]error:[/red] {e}", markup=True, highlight=False, soft_wrap=True)
         raise SystemExit(1) from e
@@ -214,7 +219,7 @@ def main(cfg: EvalConfig) -> dict:
 
 
 def entrypoint() -> None:
-    main(tyro.cli(EvalConfig))
+    run("ns-plenoci-eval", main, tyro.cli(EvalConfig))
 
 
 if __name__ == "__main__":

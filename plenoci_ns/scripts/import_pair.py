@@ -9,6 +9,8 @@ from typing import Annotated, Optional, Union
 
 import tyro
 
+from plenoci_ns.scripts._cli import run
+
 from plenoci_ns.data.scene_pair import ScenePairError
 
 
@@ -81,7 +83,7 @@ def main(cmd: Union[PASLCD, CLSplats]) -> Path:
 
 
 def entrypoint() -> None:
-    main(tyro.cli(Command))  # type: ignore[arg-type]
+    run("ns-plenoci-import", main, tyro.cli(Command))  # type: ignore[arg-type]
 
 
 if __name__ == "__main__":

@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import Optional
 
 import tyro
+
+from plenoci_ns.scripts._cli import run
 from typing_extensions import Annotated
 
 from plenoci_ns.data.register import RegisterOptions
@@ -82,7 +84,7 @@ def entrypoint() -> None:
     import signal
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # so that a killed run removes its temporary folders
-    main(tyro.cli(RegisterConfig))
+    run("ns-plenoci-register", main, tyro.cli(RegisterConfig))
 
 
 if __name__ == "__main__":

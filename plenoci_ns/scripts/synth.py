@@ -10,6 +10,8 @@ from typing import Optional
 
 import tyro
 
+from plenoci_ns.scripts._cli import run
+
 from plenoci_ns.data import synth_scenes as S
 from plenoci_ns.data.scene_pair import AtomicOutputDir, check_output_dir
 
@@ -113,7 +115,7 @@ def entrypoint() -> None:
     import signal
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # so that a killed run removes its temporary folder
-    main(tyro.cli(SynthConfig))
+    run("ns-plenoci-synth", main, tyro.cli(SynthConfig))
 
 
 if __name__ == "__main__":

@@ -174,17 +174,11 @@ class PlenociSplatModel(SplatfactoModel):
 
         self.psnr = PeakSignalNoiseRatio(data_range=1.0)
         self.ssim = SSIM(data_range=1.0, size_average=True, channel=3)
+        # LPIPS needs torchvision's pretrained AlexNet, which torchmetrics downloads when the metric is constructed:
+        # built on first use (an evaluation), so that loading a model (ns-plenoci-view, ns-viewer, eval_setup) never
+        # touches the network. Its frozen weights are not part of the checkpoint (load_state_dict drops lpips.*).
         self.lpips = None
-        self._lpips_status = "not constructed"
-        try:  # needs torchvision's pretrained AlexNet, downloaded on first use: impossible offline
-            from torchmetrics.image.lpip import LearnedPerceptualImagePatchSimilarity
-
-            self.lpips = LearnedPerceptualImagePatchSimilarity(normalize=True)
-            self._lpips_status = "available"
-        except Exception as e:  # noqa: BLE001 - reported, metric left out
-            self._lpips_status = f"unavailable ({type(e).__name__}: {str(e)[:120]})"
-            CONSOLE.log(f"[yellow]plenoci-splat: LPIPS metric disabled: pretrained AlexNet weights could not be "
-                        f"loaded ({type(e).__name__}). PSNR/SSIM are still computed.")
+        self._lpips_status = "not constructed (built at the first evaluation)"
         self.step = 0
         self.crop_box: Optional[OrientedBox] = None
         if cfg.background_color == "random":
@@ -216,7 +210,29 @@ class PlenociSplatModel(SplatfactoModel):
             groups["instance_features"] = [self.gauss_params["instance_features"]]
         return groups
 
+    def _lpips_metric(self):
+        """The LPIPS metric, constructed on first call (downloads AlexNet once where the network allows); None,
+        with the reason in the checkpoint metadata, where it cannot be built."""
+        if self.lpips is None and self._lpips_status.startswith("not constructed"):
+            try:
+                from torchmetrics.image.lpip import LearnedPerceptualImagePatchSimilarity  # on first use: see above
+
+                self.lpips = LearnedPerceptualImagePatchSimilarity(normalize=True).to(self.device)
+                self._lpips_status = "available"
+            except Exception as e:  # noqa: BLE001 - reported, metric left out
+                self._lpips_status = f"unavailable ({type(e).__name__}: {str(e)[:120]})"
+                CONSOLE.log(f"[yellow]plenoci-splat: LPIPS metric disabled: pretrained AlexNet weights could not be "
+                            f"loaded ({type(e).__name__}). PSNR/SSIM are still computed.")
+        return self.lpips
+
+    def state_dict(self, *args, **kwargs):  # the LPIPS network (frozen, pretrained) is not model state
+        sd = super().state_dict(*args, **kwargs)
+        for k in [k for k in sd if k.startswith("lpips.") or ".lpips." in k]:
+            del sd[k]
+        return sd
+
     def load_state_dict(self, dict, **kwargs):  # type: ignore  # noqa: A002 - nerfstudio's signature
+        dict = {k: v for k, v in dict.items() if not k.startswith("lpips.")}  # older checkpoints carried AlexNet
         n = dict["gauss_params.means"].shape[0]
         for name, param in self.gauss_params.items():
             self.gauss_params[name] = Parameter(torch.zeros((n,) + param.shape[1:], device=self.device))
@@ -509,8 +525,9 @@ class PlenociSplatModel(SplatfactoModel):
         gt = torch.moveaxis(gt_rgb, -1, 0)[None, ...]
         pred = torch.moveaxis(predicted_rgb, -1, 0)[None, ...]
         metrics = {"psnr": float(self.psnr(gt, pred).item()), "ssim": float(self.ssim(gt, pred))}
-        if self.lpips is not None:
-            metrics["lpips"] = float(self.lpips(gt, pred))
+        lpips = self._lpips_metric()
+        if lpips is not None:
+            metrics["lpips"] = float(lpips(gt.to(self.device), pred.to(self.device)))
         images = {"img": combined_rgb}
         if "instance" in outputs:
             images["instance"] = outputs["instance"]

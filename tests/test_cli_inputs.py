@@ -1,0 +1,296 @@
+"""Inputs that cannot be confused and outputs a person can read (issue 13), on fast fixtures.
+
+The runs are :func:`plenoci_ns.splat.synthetic.write_reference_run`: real plenoci-splat run folders (config.yml,
+world-frame record, checkpoint) holding the ground-truth Gaussians of the box pair, so nothing is trained. One real
+diff (2 sample views, CPU, fallback features) checks the written outputs; everything else refuses before work.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from plenoci_ns.change.changes import GroupingConfig, group_changes, to_world
+from plenoci_ns.change.features import FeatureConfig
+from plenoci_ns.change.gating import InstanceDecision
+from plenoci_ns.change.overlay import CLASS_RGB, enlargement, overlay
+from plenoci_ns.change.run import DiffCommandConfig, DiffInputError, read_thresholds, run_diff, validate
+from plenoci_ns.eval.metrics import EvalError, evaluate_scene
+from plenoci_ns.render import Gaussians
+from plenoci_ns.splat.runs import load_run_config
+from plenoci_ns.splat.synthetic import write_box_pair, write_reference_run
+
+REPO = Path(__file__).resolve().parents[1]
+W, H = 32, 24
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    torch.set_num_threads(2)
+    root = tmp_path_factory.mktemp("cli")
+    info = write_box_pair(root / "pair", n_views=10, width=W, height=H)
+    cfgs = {k: write_reference_run(root / "pair" / k, info[k]["scene"], root / "runs") for k in ("before", "after")}
+    return root, cfgs
+
+
+def _cfg(before, after, out, **kw):
+    return DiffCommandConfig(before=before, after=after, output=out, device="cpu",
+                             features=FeatureConfig(backend="fallback", device="cpu"), **kw)
+
+
+@pytest.fixture
+def no_loading(monkeypatch):
+    """Fail the test if a checkpoint is loaded (the refusals must come before anything heavy)."""
+    import plenoci_ns.change.run as run_mod
+
+    def boom(*a, **k):
+        raise AssertionError("a checkpoint was loaded before the input was refused")
+
+    monkeypatch.setattr(run_mod, "load_model", boom)
+    monkeypatch.setattr(run_mod, "load_checkpoint_dict", boom)
+
+
+# ------------------------------------------------------------------------------------------- refusals (no loading)
+
+
+def test_swapped_captures_are_refused_unless_allowed(runs, tmp_path, no_loading):
+    _, c = runs
+    with pytest.raises(DiffInputError, match=r"captures swapped: --before .* trained on .*after.*Exchange --before and "
+                                             r"--after \(or pass --allow-swapped"):
+        run_diff(_cfg(c["after"], c["before"], tmp_path / "o"))
+    plan = validate(_cfg(c["after"], c["before"], tmp_path / "o", allow_swapped=True))
+    assert plan.before.config_path == c["after"].resolve()
+    assert not (tmp_path / "o").exists()
+
+
+def test_identical_checkpoints_are_refused(runs, tmp_path, no_loading):
+    root, c = runs
+    with pytest.raises(DiffInputError, match="same checkpoint"):
+        run_diff(_cfg(c["before"], c["before"], tmp_path / "o"))
+    copy = tmp_path / "copy" / "after" / "plenoci-splat" / "x"
+    shutil.copytree(c["before"].parent, copy)
+    with pytest.raises(DiffInputError, match="byte-identical"):
+        run_diff(_cfg(c["before"], copy / "config.yml", tmp_path / "o", allow_swapped=True))
+
+
+@pytest.mark.parametrize("text, match", [
+    (None, "no such file"),
+    ("thresholds: [1, 2\n", "not valid YAML at line"),
+    ("tau_inst: 0.3\n", r"at the top level; put them under a `thresholds:` section"),
+    ("other: 1\n", r"no `thresholds:` section \(top-level keys: \['other'\]\)"),
+    ("thresholds: {}\n", "empty or not a mapping"),
+    ("thresholds:\n  tau_insta: 0.3\n", r"unknown key\(s\) tau_insta \(did you mean tau_inst\?\)"),
+    ("thresholds:\n  tau_inst: high\n", "is not a number"),
+])
+def test_bad_thresholds_files_are_refused_with_the_file_named(runs, tmp_path, no_loading, text, match):
+    _, c = runs
+    p = tmp_path / "th.yaml"
+    if text is not None:
+        p.write_text(text)
+    with pytest.raises(DiffInputError, match=match) as e:
+        run_diff(_cfg(c["before"], c["after"], tmp_path / "o", thresholds=p))
+    assert str(p) in str(e.value)
+
+
+def test_a_partial_thresholds_file_is_used_and_reported():
+    default, src = read_thresholds(Path(REPO / "configs" / "change.yaml"))
+    assert src == "global preset"
+    p = Path(os.environ.get("TMPDIR", "/tmp")) / f"plenoci-th-{os.getpid()}.yaml"
+    p.write_text("thresholds:\n  tau_inst: 0.4\n")
+    try:
+        th, src = read_thresholds(p)
+    finally:
+        p.unlink()
+    assert th.tau_inst == 0.4 and th.tau_anc == default.tau_anc
+    assert src.startswith(f"user file {p.resolve()}") and "tau_inst" in src
+
+
+def _cli(module, *args, cwd=None):
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="2")
+    env.pop("PLENOCI_TRACEBACK", None)
+    return subprocess.run([sys.executable, "-m", f"plenoci_ns.scripts.{module}", *map(str, args)], cwd=cwd or REPO,
+                          env=env, capture_output=True, text=True, timeout=300)
+
+
+def test_input_errors_print_one_line_and_no_traceback(runs, tmp_path):
+    root, c = runs
+    r = _cli("diff", "--before", c["before"], "--after", c["after"], "--output", tmp_path / "o", "--thresholds",
+             tmp_path / "missing.yaml")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert lines == [f"ns-plenoci-diff: error: --thresholds {tmp_path / 'missing.yaml'}: no such file. Pass a YAML "
+                     "file with a `thresholds:` section (see " + str(REPO / "configs" / "change.yaml")
+                     + " for the format), or leave --thresholds out for the global preset."], lines
+    r = _cli("eval", "--pred", tmp_path / "nothing", "--gt", root / "pair" / "after" / "change")
+    assert r.returncode != 0 and "Traceback" not in r.stderr and "nothing" in r.stderr
+    r = _cli("view", tmp_path / "nothing")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    last = r.stderr.strip().splitlines()[-1]  # (nerfstudio's imports may warn before it)
+    assert last.startswith("ns-plenoci-view: error:") and "report.json not found" in last
+
+
+# ------------------------------------------------------------------------------------------- eval ground truth
+
+
+def _pred(root: Path, stems, hw, report=None):
+    for s in stems:
+        (root / "masks" / "binary").mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(root / "masks" / "binary" / f"{s}.png"), np.zeros(hw, np.uint8))
+    if report is not None:
+        (root / "report.json").write_text(json.dumps(report))
+    return root
+
+
+def test_eval_refuses_ground_truth_that_is_not_for_the_predicted_views(runs, tmp_path):
+    root, _ = runs
+    pair = root / "pair"
+    stems = sorted(p.stem for p in (pair / "after" / "change").glob("*.png"))
+    rep = {"captures": [str(pair / "before"), str(pair / "after")], "evaluation_views": stems}
+    pred = _pred(tmp_path / "pred", stems, (H, W), rep)
+    assert evaluate_scene(pred, pair / "after" / "change")["kind"] == "change"
+    with pytest.raises(EvalError, match=r"before capture, which has no ground truth; pass --gt .*after/change"):
+        evaluate_scene(pred, pair / "before")
+    other = tmp_path / "other"
+    shutil.copytree(pair / "after", other / "after")
+    with pytest.raises(EvalError, match="says the predictions are views of"):
+        evaluate_scene(pred, other / "after" / "change")
+    lone = _pred(tmp_path / "lone", ["x1", "x2"], (H, W))
+    with pytest.raises(EvalError, match="none of its .* evaluation views"):
+        evaluate_scene(lone, pair / "after" / "change")
+
+
+def test_eval_refuses_another_aspect_ratio_unless_resize(runs, tmp_path):
+    root, _ = runs
+    gt = root / "pair" / "after" / "change"
+    stems = sorted(p.stem for p in gt.glob("*.png"))
+    half = _pred(tmp_path / "half", stems, (H // 2, W // 2))
+    assert evaluate_scene(half, gt)["resolution"]["mask_files_wh"] == [[W // 2, H // 2]]  # same aspect: resized
+    transposed = _pred(tmp_path / "t", stems, (W, H))
+    with pytest.raises(EvalError, match=r"another aspect ratio .* pass --resize"):
+        evaluate_scene(transposed, gt)
+    r = evaluate_scene(transposed, gt, allow_aspect_change=True)
+    assert any("another aspect ratio" in w for w in r["warnings"])
+    r = _cli("eval", "--pred", transposed, "--gt", gt)
+    assert r.returncode != 0 and "--resize" in r.stderr and "Traceback" not in r.stderr
+    assert _cli("eval", "--pred", transposed, "--gt", gt, "--resize").returncode == 0
+
+
+# ------------------------------------------------------------------------------------------- paths from anywhere
+
+
+def test_run_config_with_relative_paths_is_read_from_any_folder(runs, tmp_path, monkeypatch):
+    from nerfstudio.engine.trainer import TrainerConfig
+
+    from plenoci_ns.splat.config import tiny_trainer_config
+
+    root, _ = runs
+    work = tmp_path / "work"
+    shutil.copytree(root / "pair" / "after", work / "pair" / "after")
+    monkeypatch.chdir(work)
+    cfg = tiny_trainer_config(Path("pair/after"), Path("outputs"), steps=1)
+    cfg.set_timestamp()
+    TrainerConfig.save_config(cfg)  # nerfstudio's own: relative paths as typed
+    run_dir = work / cfg.get_base_dir()
+    assert "data: &id" in (run_dir / "config.yml").read_text() and not Path(cfg.data).is_absolute()
+    monkeypatch.chdir(tmp_path)
+    _, loaded = load_run_config(run_dir / "config.yml")
+    assert Path(loaded.pipeline.datamanager.data) == (work / "pair" / "after").resolve()
+    assert loaded.get_base_dir() == run_dir.resolve()
+    assert loaded.get_checkpoint_dir() == run_dir.resolve() / "nerfstudio_models"
+    # new runs store absolute paths (PlenociTrainerConfig.save_config)
+    monkeypatch.chdir(work)
+    cfg2 = tiny_trainer_config(Path("pair/after"), Path("outputs2"), steps=1)
+    cfg2.set_timestamp()
+    cfg2.save_config()
+    text = (work / "outputs2").glob("*/plenoci-splat/*/config.yml").__next__().read_text()
+    assert str((work / "pair" / "after").resolve()).split("/")[-1] in text
+    assert Path(cfg2.data).is_absolute() and Path(cfg2.output_dir).is_absolute()
+
+
+# ------------------------------------------------------------------------------------------- changes.json
+
+
+def _gaussians(parts):
+    """Gaussians from [(centres [n,3], rgb, instance id)]: flat, opaque, SH degree 0."""
+    means = torch.cat([torch.as_tensor(p, dtype=torch.float32) for p, _, _ in parts])
+    n = means.shape[0]
+    dc = torch.cat([((torch.tensor(c, dtype=torch.float32) - 0.5) / 0.28209479177387814).expand(len(p), 3)
+                    for p, c, _ in parts])
+    ids = torch.cat([torch.full((len(p),), i, dtype=torch.long) for p, _, i in parts])
+    return Gaussians(means, torch.tensor([[1.0, 0, 0, 0]]).expand(n, 4).clone(), torch.full((n, 3), -3.0),
+                     torch.full((n, 1), 4.0), dc, torch.zeros(n, 0, 3), instance_ids=ids)
+
+
+def _cube(centre, size, n=4):
+    t = (torch.arange(n, dtype=torch.float32) / (n - 1) - 0.5) * size
+    g = torch.stack(torch.meshgrid(t, t, t, indexing="ij"), -1).reshape(-1, 3)
+    return g + torch.tensor(centre, dtype=torch.float32)
+
+
+def _dec(model, inst, geometric, n):
+    return InstanceDecision(model=model, instance=inst, n_primitives=n, n_anchors=n, score=0.5, psi=0.5, changed=True,
+                            geo_score=0.3 if geometric else 0.0, geo_psi=0.0, geo_mass=2.0, mean_wgeo=0.8 if geometric
+                            else 0.1, n_plenoci_rays=10, geometric=geometric)
+
+
+def test_changes_json_groups_a_move_into_one_change_in_the_world_frame():
+    # model frame = world scaled by 0.5 and shifted by (1, 0, 0): x_model = 0.5 (x + t)
+    rec = {"transform": [[1, 0, 0, 1.0], [0, 1, 0, 0], [0, 0, 1, 0]], "scale": 0.5}
+    red, green = (0.85, 0.15, 0.1), (0.1, 0.7, 0.2)
+    # before: red cube (inst 1) at A, green cube (inst 2), a 5-Gaussian fragment (inst 3) inside the green cube's
+    # box, a lone 5-Gaussian fragment (inst 4). after: red cube at B (inst 7), green cube repainted (inst 8).
+    A, B = np.array([0.2, 0.1, 0.1]), np.array([0.4, -0.2, 0.1])  # model frame
+    g0 = _gaussians([(_cube(A, 0.1), red, 1), (_cube((-0.3, 0, 0.1), 0.1), green, 2),
+                     (_cube((-0.3, 0, 0.1), 0.02, 2)[:5], green, 3), (_cube((0.6, 0.6, 0.6), 0.02, 2)[:5], red, 4)])
+    g1 = _gaussians([(_cube(B, 0.1), red, 7), (_cube((-0.3, 0, 0.1), 0.1), (0.9, 0.8, 0.1), 8)])
+    decisions = [_dec(0, 1, True, 64), _dec(0, 2, False, 64), _dec(0, 3, False, 5), _dec(0, 4, False, 5),
+                 _dec(1, 7, True, 64), _dec(1, 8, False, 64)]
+    changes, (id0, id1), dropped = group_changes(decisions, g0, g1, rec, GroupingConfig(min_primitives=32))
+    assert [c["kind"] for c in changes] == ["moved", "appearance"]
+    move, paint = changes
+    assert move["seen_by"] == ["before", "after"] and move["class"] == "geometric"
+    wa, wb = to_world(A[None], rec)[0], to_world(B[None], rec)[0]
+    assert np.allclose(wa, A / 0.5 - [1, 0, 0]) and np.allclose(move["before"]["box"]["center"], wa, atol=1e-5)
+    assert np.allclose(move["displacement"], wb - wa, atol=1e-5)
+    assert move["before"]["box"]["size"] == pytest.approx([0.2, 0.2, 0.2], abs=1e-5)  # world units: model / 0.5
+    assert "units of the capture's camera poses" in move["units"]
+    assert paint["before"]["merged_fragments"] == [3] and paint["before"]["n_primitives"] == 69
+    assert [(d["instance"], d["n_primitives"]) for d in dropped] == [(4, 5)]
+    # the same ids per Gaussian: 64 + 64 for the move, 69 + 64 for the repaint, the dropped fragment unmarked
+    assert (id0 == 0).sum() == 64 and (id1 == 0).sum() == 64 and (id0 == 1).sum() == 69 and (id1 == 1).sum() == 64
+    assert (id0[-5:] == -1).all()
+    keep_all, _, none = group_changes(decisions, g0, g1, rec, GroupingConfig(min_primitives=0))
+    assert none == [] and len(keep_all) == 4  # move, repaint, and the two fragments on their own
+
+
+# ------------------------------------------------------------------------------------------- overlays
+
+
+def test_overlay_marks_read_on_any_scene_colour_and_carry_a_legend():
+    cls = np.zeros((24, 32), np.uint8)
+    cls[4:14, 4:14] = 1
+    cls[10:20, 18:30] = 2
+    ids = np.where(cls > 0, (cls == 2).astype(np.int32), -1)
+    for bg in ((255, 0, 0), (0, 0, 255), (0, 0, 0), (255, 255, 255)):
+        img = overlay(np.full((24, 32, 3), bg, np.uint8), cls, ids)
+        k = enlargement(32)
+        assert img.shape[1] == 32 * k and img.shape[0] > 24 * k  # enlarged to >= 480 px wide, legend band below
+        top = img[: 24 * k]
+        for c in (1, 2):
+            region = np.repeat(np.repeat(cls == c, k, 0), k, 1)
+            px = top[region].reshape(-1, 3)
+            for colour in ((0, 0, 0), (255, 255, 255), CLASS_RGB[c]):
+                assert (px == colour).all(-1).mean() > 0.02, (bg, c, colour)  # black, white and class strokes
+        assert (top[~np.repeat(np.repeat(cls > 0, k, 0), k, 1)] == bg).all(-1).mean() > 0.8  # no tint elsewhere
+        band = img[24 * k:]
+        assert (band == 255).all(-1).mean() > 0.6 and (band == 0).all(-1).any()  # white legend with black text
