@@ -294,3 +294,68 @@ def test_overlay_marks_read_on_any_scene_colour_and_carry_a_legend():
         assert (top[~np.repeat(np.repeat(cls > 0, k, 0), k, 1)] == bg).all(-1).mean() > 0.8  # no tint elsewhere
         band = img[24 * k:]
         assert (band == 255).all(-1).mean() > 0.6 and (band == 0).all(-1).any()  # white legend with black text
+
+
+# ------------------------------------------------------------------------------------------- one real diff
+
+
+@pytest.fixture(scope="module")
+def diff_out(runs, tmp_path_factory):
+    """A real ns-plenoci-diff (2 sample views, CPU, features 'auto' -> the fallback here), run from another folder."""
+    root, c = runs
+    elsewhere = tmp_path_factory.mktemp("elsewhere")
+    cwd = os.getcwd()
+    lines = []
+    os.chdir(elsewhere)
+    try:
+        out = run_diff(DiffCommandConfig(before=c["before"], after=c["after"], output=Path("diff"), device="cpu",
+                                         n_sample_views=2, features=FeatureConfig(device="cpu")), log=lines.append)
+    finally:
+        os.chdir(cwd)
+    return root, elsewhere / "diff", lines
+
+
+def test_diff_outputs_are_absolute_readable_and_consistent(diff_out):
+    root, out, lines = diff_out
+    rep = json.loads((out / "report.json").read_text())
+    for p in [rep["output"], rep["before"], rep["after"], *rep["checkpoints"], *rep["captures"]]:
+        assert Path(p).is_absolute() and Path(p).exists(), p
+    um = os.umask(0)
+    os.umask(um)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o777 & ~um  # not mkdtemp's 0700
+    doc = json.loads((out / "changes.json").read_text())
+    assert "units of the capture's camera poses" in doc["units"] and doc["min_primitives"] == 32
+    ids = {c["id"] for c in doc["changes"]}
+    assert ids == set(range(len(doc["changes"])))
+    # the PLY carries the same ids
+    ply = (out / "changed_gaussians.ply").read_bytes()
+    head, body = ply.split(b"end_header\n", 1)
+    props = [ln.split()[1:] for ln in head.decode().splitlines() if ln.startswith("property")]
+    dt = np.dtype([(n, {"float": "<f4", "uchar": "u1", "int": "<i4"}[t]) for t, n in props])
+    v = np.frombuffer(body, dtype=dt)
+    assert set(np.unique(v["change_id"]).tolist()) == ids and (v["change_class"] > 0).all()
+    # the moved red box is one change with a displacement in the world frame (box centres (-0.45,-0.3) -> (-0.6,0.25))
+    moved = [c for c in doc["changes"] if c["kind"] == "moved"]
+    assert len(moved) == 1, [(c["kind"], c["seen_by"]) for c in doc["changes"]]
+    assert np.allclose(moved[0]["displacement"][:2], [-0.15, 0.55], atol=0.05)
+    # overlays: the after photo at its resolution (enlarged to >= 480 px), a legend band below
+    for f in sorted((out / "overlays").glob("*.png")):
+        im = cv2.imread(str(f))
+        k = enlargement(W)
+        assert im.shape[1] == W * k and im.shape[0] > H * k
+    assert rep["overlays"]["capture_resolution"] == [W, H] and rep["overlays"]["enlarged"] == enlargement(W)
+    # the fallback is named once, in one line, in the log; report.md says it in one line too
+    md = (out / "report.md").read_text()
+    assert sum("DINOv2" in ln for ln in md.splitlines()) == 1 and "Provide them either" not in md
+    assert not any("DINOv2" in ln for ln in lines)  # run_diff's own log does not repeat it
+
+
+def test_fallback_warning_is_one_line_once(caplog, tmp_path):
+    from plenoci_ns.change.features import FeatureExtractor
+
+    with caplog.at_level("WARNING"):
+        fe = FeatureExtractor(FeatureConfig(backend="auto", dinov2_model=str(tmp_path / "no-weights"), device="cpu"))
+    recs = [r.getMessage() for r in caplog.records if "DINOv2" in r.getMessage()]
+    assert fe.backend == "fallback" and len(recs) == 1, recs
+    assert "\n" not in recs[0] and len(recs[0]) < 300 and "README" in recs[0] and "no-weights" in recs[0]
+    assert "Provide them either" in fe.fallback_reason  # the full how-to stays in report.json

@@ -1,7 +1,6 @@
 """Dense image features for the feature term of the per-ray change score (paper sec. 4.1).
 
-The per-ray change (paper eq. ``eqn:generalising_ray_change``, eq. 8 in our notes; the 10th numbered equation of
-the paper) is ``delta = w_rgb * delta_rgb + w_feat * delta_feat`` with ``w_rgb = w_feat = 0.5``, where ``delta_feat``
+The per-ray change (paper eq. 10, ``eqn:generalising_ray_change``) is ``delta = w_rgb * delta_rgb + w_feat * delta_feat`` with ``w_rgb = w_feat = 0.5``, where ``delta_feat``
 is the cosine dissimilarity between the feature embeddings of the two renders at the ray's pixel. The paper uses
 DINOv2 patch features (following MV3DCD / OSCD). This module provides them, plus a weight-free fallback:
 
@@ -21,9 +20,11 @@ DINOv2 patch features (following MV3DCD / OSCD). This module provides them, plus
   ``s`` is the one part that moves with a gain (measured on smooth random textures at 448x336: brightness
   ``0.6 x + 0.15`` changes the descriptor by a mean cosine dissimilarity of 0.002-0.007, a texture change by
   0.6-0.75, grey noise of 2/255 on a flat image by 0.04; ``tests/test_change_features.py``).
-  It sees structure (texture, edges, shading pattern), not colour: a recolouring that keeps the grey pattern leaves
-  it unchanged, which is left to ``delta_rgb``.
-* ``"auto"``: DINOv2 when its weights are found locally, else the fallback, with a WARNING saying which and why.
+  Parts (a) and (b) see structure (texture, edges, shading pattern); part (c) sees colour, so a repaint that keeps
+  the grey pattern changes the descriptor too (``fallback_chroma_weight=0`` gives the grey-only descriptor, which
+  leaves colour to ``delta_rgb``).
+* ``"auto"``: DINOv2 when its weights are found locally, else the fallback, with one WARNING line saying which and
+  why (the full how-to is in :attr:`FeatureExtractor.fallback_reason`, report.json and the README).
 
 Everything is deterministic (eval mode, no dropout, no random ops) and runs on CPU or CUDA.
 """
@@ -59,7 +60,7 @@ class FeatureBackendError(RuntimeError):
 
 @dataclass
 class FeatureConfig:
-    """Which dense features feed ``delta_feat`` of the per-ray change score (paper eq. 8)."""
+    """Which dense features feed ``delta_feat`` of the per-ray change score (paper eq. 10)."""
 
     backend: str = "auto"
     """"dinov2" (error when its weights are not found locally), "fallback" (weight-free descriptor), or "auto"
@@ -101,7 +102,7 @@ def grid_size(hw: Sequence[int], long_side: int, patch: int) -> Tuple[int, int]:
 
 
 def cosine_dissimilarity(a: Tensor, b: Tensor, dim: int = -1, eps: float = 1e-8) -> Tensor:
-    """``delta_feat`` of paper eq. 8: ``1 - cos(a, b)`` along ``dim``, clamped to ``[0, 1]``.
+    """``delta_feat`` of paper eq. 10: ``1 - cos(a, b)`` along ``dim``, clamped to ``[0, 1]``.
 
     ``a, b [..., C]`` (broadcastable; need not be normalised) -> ``[...]``. 0 for parallel vectors, 1 for
     orthogonal ones; anti-parallel vectors (cos < 0, 1 - cos up to 2) are clamped to 1 ("completely different"), so
@@ -336,9 +337,8 @@ class FeatureExtractor:
                 if cfg.backend == "dinov2":
                     raise
                 self.fallback_reason = str(e)
-                log.warning("features: backend 'auto' falls back to fallback:%s (weight-free: zero-mean unit-norm grey "
-                            "patches + gradient-orientation histograms) because DINOv2 is unavailable: %s",
-                            FALLBACK_NAME, e)
+                log.warning("features: DINOv2 is unavailable (%s); using the weight-free fallback:%s (README, 'DINOv2 "
+                            "weights', says how to provide them)", str(e).split(". ")[0], FALLBACK_NAME)
         if self.model is None:
             self.backend = "fallback"
             w = self.cfg.fallback_chroma_weight

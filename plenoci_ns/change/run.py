@@ -87,7 +87,7 @@ class DiffCommandConfig:
     gt: Optional[Path] = None
     """Ground-truth change masks for --grid-search: <pair>/after/change."""
     method: str = "plenoci"
-    """'plenoci' (the paper's pipeline), or a baseline in the same harness: 'pairwise2d' (per-pixel eq. 8 on the two
+    """'plenoci' (the paper's pipeline), or a baseline in the same harness: 'pairwise2d' (per-pixel eq. 10 on the two
     renders of each evaluation view) or 'primitive' (nearest-primitive matching by position and colour)."""
     grouping: GroupingConfig = field(default_factory=GroupingConfig)
     """How changed instances become physical changes in changes.json (fragment size, moves, same place)."""
