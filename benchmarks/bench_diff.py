@@ -52,7 +52,6 @@ def train(capture: Path, out: Path, steps: int, cap_max: int, device: str) -> Pa
     cfg.pipeline.model.cap_max = cap_max
     cfg.pipeline.model.refine_every = 100
     cfg.pipeline.model.refine_start_iter = 500
-    cfg.pipeline.model.clustering.num_seeds = 128
     return run(cfg)
 
 

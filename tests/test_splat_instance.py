@@ -64,13 +64,13 @@ def _blobs(seed=0):
 
 def test_clustering_separates_by_feature_and_by_space():
     means, feats, labels = _blobs()
-    ids = cluster_instances(means, feats, torch.full((len(means),), 0.9), InstanceClusteringConfig(num_seeds=32))
+    ids = cluster_instances(means, feats, torch.full((len(means),), 0.9), InstanceClusteringConfig())
     assert ids.dtype == torch.int64 and ids.shape == labels.shape
     # adjacent boxes with different features split; same feature but not adjacent also split
     assert adjusted_rand_score(labels.numpy(), ids.numpy()) > 0.95
     assert ids.unique().numel() == 3
     # ids are numbered by size, deterministic
-    ids2 = cluster_instances(means, feats, torch.full((len(means),), 0.9), InstanceClusteringConfig(num_seeds=32))
+    ids2 = cluster_instances(means, feats, torch.full((len(means),), 0.9), InstanceClusteringConfig())
     assert torch.equal(ids, ids2)
 
 
@@ -78,7 +78,7 @@ def test_transparent_gaussians_take_the_nearest_cluster():
     means, feats, labels = _blobs()
     opa = torch.full((len(means),), 0.9)
     opa[::7] = 0.001
-    ids = cluster_instances(means, feats, opa, InstanceClusteringConfig(num_seeds=32))
+    ids = cluster_instances(means, feats, opa, InstanceClusteringConfig())
     assert adjusted_rand_score(labels.numpy(), ids.numpy()) > 0.95
 
 
@@ -88,3 +88,24 @@ def test_palette_and_colorize():
     assert len({tuple(np.round(c, 3)) for c in pal.numpy()}) == 20
     img = colorize_ids(torch.tensor([[0, 1], [-1, 19]]), 20)
     assert img.shape == (2, 2, 3) and float(img[1, 0].abs().sum()) == 0.0
+
+
+def test_boundary_features_do_not_chain_objects_into_one():
+    """Two touching boxes (features 0 and 1.2 apart) with two bridge layers of intermediate features (0.4, 0.8):
+    every step is below the merge distance, so single linkage would chain all into one instance; centroid linkage
+    keeps two, and the bridge layers join the side they are closest to."""
+    g = torch.Generator().manual_seed(3)
+    parts, feats, labels = [], [], []
+    # x-slabs: box A [0,0.5), bridge 1 [0.5,0.56), bridge 2 [0.56,0.62), box B [0.62,1.12)
+    for x0, w, f, lab, n in ((0.0, 0.5, 0.0, 0, 600), (0.5, 0.06, 0.4, 0, 80), (0.56, 0.06, 0.8, 1, 80),
+                             (0.62, 0.5, 1.2, 1, 600)):
+        p = torch.rand(n, 3, generator=g) * torch.tensor([w, 0.5, 0.5]) + torch.tensor([x0, 0.0, 0.0])
+        parts.append(p)
+        base = torch.zeros(n, 4)
+        base[:, 0] = f
+        feats.append(base + 0.02 * torch.randn(n, 4, generator=g))
+        labels.append(torch.full((n,), lab))
+    means, feats, labels = torch.cat(parts), torch.cat(feats), torch.cat(labels)
+    ids = cluster_instances(means, feats, torch.full((len(means),), 0.9), InstanceClusteringConfig())
+    assert ids.unique().numel() == 2
+    assert adjusted_rand_score(labels.numpy(), ids.numpy()) > 0.9

@@ -82,7 +82,6 @@ def tiny_trainer_config(capture, output_dir, steps: int = 400, device: str = "cp
     m.refine_stop_iter = int(steps * 0.8)
     m.cap_max = 3000
     m.instance_warmup = steps // 3
-    m.clustering.num_seeds = 32
     cfg.pipeline.datamanager.masks.source = "classical"
     return cfg
 

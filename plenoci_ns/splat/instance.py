@@ -6,9 +6,9 @@ Every Gaussian carries a feature vector ``f_i`` (``instance_features``, dimensio
 mask (cohesion) while the masks' means are pushed at least a margin apart (separation). Mask ids need not agree
 between images: the loss only compares pixels of one image.
 
-After training the Gaussians are clustered into instance ids (:func:`cluster_instances`): farthest-point centres in
-the joint (feature, position) space give an over-segmentation, and neighbouring clusters whose mean features are
-close are merged (union-find over a k-nearest-neighbour adjacency graph).
+After training the Gaussians are clustered into instance ids (:func:`cluster_instances`): spatial superpoints
+(farthest-point centres, joined by joint feature/position distance) give an over-segmentation, and adjacent
+superpoints are merged bottom-up by centroid linkage of their mean features (see `InstanceClusteringConfig`).
 """
 
 from __future__ import annotations
@@ -84,27 +84,45 @@ def contrastive_instance_loss(
 # ------------------------------------------------------------------------------------------- clustering
 @dataclass
 class InstanceClusteringConfig:
-    """How Gaussians are grouped into instance ids after training (features and position)."""
+    """How Gaussians are grouped into instance ids after training (features and position).
+
+    Bottom-up, as InstanceGaussian's instance aggregation: spatial superpoints (farthest-point centres, each
+    Gaussian joins the candidate centre nearest in the joint feature/position space), then adjacent superpoints are
+    merged closest-first by the distance of their *group* mean features (centroid linkage: a group's mean is
+    recomputed after every merge). Ours, not InstanceGaussian's: the number of superpoints follows the number of
+    Gaussians, and merging uses centroid rather than single linkage, because single linkage chained objects into
+    the background through boundary Gaussians with intermediate features (one id held 93-98 % of the Gaussians of
+    GPU-trained rooms, issue 10).
+    """
 
     _target: Type = field(default_factory=lambda: InstanceClusterer)
-    num_seeds: int = 64
-    """Farthest-point centres of the over-segmentation (in the joint feature/position space)."""
+    points_per_superpoint: int = 40
+    """About this many Gaussians per superpoint (the over-segmentation follows the model's size)."""
+    min_superpoints: int = 32
+    """At least this many superpoints (small models)."""
+    max_superpoints: int = 2048
+    """At most this many superpoints (large models)."""
+    candidates: int = 4
+    """Each Gaussian joins the superpoint nearest in the joint space among its this many spatially nearest centres."""
     position_weight: float = 0.5
     """Weight of position (in units of the scene's extent) against feature distance in the joint space."""
     merge_feature_distance: float = 0.5
-    """Neighbouring clusters whose mean features are closer than this are merged (the loss's margin is 1.0)."""
+    """Adjacent groups whose mean features are closer than this are merged (the loss's margin is 1.0)."""
     knn: int = 8
     """Neighbours per Gaussian in the spatial adjacency graph."""
     min_adjacent_pairs: int = 3
-    """Two clusters are adjacent when at least this many k-NN pairs connect them."""
+    """Two superpoints are adjacent when at least this many k-NN pairs connect them."""
     min_cluster_size: int = 10
-    """Clusters with fewer Gaussians are merged into the adjacent cluster with the closest mean feature."""
+    """Groups with fewer Gaussians are merged into the adjacent group with the closest mean feature."""
     min_opacity: float = 0.05
     """Gaussians below this opacity do not seed or shape clusters; they take the id of the nearest cluster."""
     max_points: int = 200_000
     """At most this many Gaussians (a deterministic subsample) build the clusters; the rest are assigned."""
     seed: int = 0
     """Seed of the subsample and the first farthest-point centre."""
+
+    def num_superpoints(self, n: int) -> int:
+        return int(min(max(n // max(self.points_per_superpoint, 1), self.min_superpoints), self.max_superpoints, n))
 
     def setup(self, **kwargs) -> "InstanceClusterer":
         return self._target(self, **kwargs)
@@ -135,18 +153,64 @@ def _farthest_point_sample(x: np.ndarray, k: int, first: int) -> np.ndarray:
     return idx
 
 
-def _find(parent: np.ndarray, a: int) -> int:
-    root = a
-    while parent[root] != root:
-        root = parent[root]
-    while parent[a] != root:
-        parent[a], a = root, parent[a]
-    return root
+def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max_dist: float) -> np.ndarray:
+    """Agglomerate nodes along ``edges`` [E,2], closest group means first, while the distance of the two groups'
+    mean features is below ``max_dist``; after a merge the group's mean is the size-weighted mean of its members.
+    Returns each node's group root."""
+    import heapq
+
+    K = size.shape[0]
+    fsum, size = fsum.copy(), size.astype(np.float64).copy()
+    parent = np.arange(K)
+    version = np.zeros(K, dtype=np.int64)
+    nbrs = [set() for _ in range(K)]
+    for i, j in edges.tolist():
+        if i != j:
+            nbrs[i].add(j)
+            nbrs[j].add(i)
+
+    def dist(i, j):
+        return float(np.linalg.norm(fsum[i] / size[i] - fsum[j] / size[j]))
+
+    heap = []
+    for i in range(K):
+        for j in nbrs[i]:
+            if i < j:
+                heap.append((dist(i, j), i, j, 0, 0))
+    heapq.heapify(heap)
+    while heap:
+        d, i, j, vi, vj = heapq.heappop(heap)
+        if d >= max_dist:
+            break
+        if parent[i] != i or parent[j] != j or version[i] != vi or version[j] != vj:
+            continue  # stale: one side was merged or changed since this pair was pushed
+        a, b = (i, j) if i < j else (j, i)  # keep the smaller index as the root (deterministic)
+        parent[b] = a
+        fsum[a] += fsum[b]
+        size[a] += size[b]
+        version[a] += 1
+        nbrs[a] |= nbrs[b]
+        nbrs[a].discard(a)
+        nbrs[a].discard(b)
+        for c in nbrs[b]:
+            if c != a:
+                nbrs[c].discard(b)
+                nbrs[c].add(a)
+        nbrs[b] = set()
+        for c in nbrs[a]:
+            heapq.heappush(heap, (dist(a, c), min(a, c), max(a, c), version[min(a, c)], version[max(a, c)]))
+    roots = np.arange(K)
+    for i in range(K):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        roots[i] = r
+    return roots
 
 
 def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
                       config: Optional[InstanceClusteringConfig] = None) -> Tensor:
-    """Cluster Gaussians into instance ids (see the module docstring). Deterministic for fixed inputs and seed."""
+    """Cluster Gaussians into instance ids (see `InstanceClusteringConfig`). Deterministic for fixed inputs/seed."""
     from scipy.spatial import cKDTree
 
     cfg = config or InstanceClusteringConfig()
@@ -166,58 +230,58 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
     p_core, f_core = pos[core], feat[core]
     lo, hi = np.percentile(p_core, 2, axis=0), np.percentile(p_core, 98, axis=0)
     extent = float(np.max(hi - lo)) or 1.0
-    joint = np.concatenate([f_core, cfg.position_weight * p_core / extent], axis=1)
+    pn = cfg.position_weight * p_core / extent
+    joint = np.concatenate([f_core, pn], axis=1)
 
-    # 1. over-segmentation: farthest-point centres, nearest-centre assignment in the joint space
-    centres = _farthest_point_sample(joint, cfg.num_seeds, first=int(rng.integers(core.size)))
-    _, label = cKDTree(joint[centres]).query(joint, k=1)
+    # 1. superpoints: farthest-point centres in space; each Gaussian joins, among its `candidates` spatially
+    #    nearest centres, the one nearest in the joint (feature, position) space
+    K = cfg.num_superpoints(core.size)
+    centres = _farthest_point_sample(pn, K, first=int(rng.integers(core.size)))
     K = centres.size
+    nc = min(max(cfg.candidates, 1), K)
+    _, cand = cKDTree(pn[centres]).query(pn, k=nc)
+    cand = np.asarray(cand).reshape(core.size, nc)
+    d_joint = np.linalg.norm(joint[:, None, :] - joint[centres][cand], axis=2)
+    label = cand[np.arange(core.size), d_joint.argmin(axis=1)]
+    used, label = np.unique(label, return_inverse=True)  # drop centres nobody joined
+    K = used.size
 
-    # 2. cluster statistics and spatial adjacency (k-NN pairs across clusters)
+    # 2. superpoint statistics and spatial adjacency (k-NN pairs across superpoints)
     counts = np.bincount(label, minlength=K).astype(np.float64)
-    fmean = np.zeros((K, feat.shape[1]))
-    np.add.at(fmean, label, f_core)
-    fmean /= np.maximum(counts, 1)[:, None]
+    fsum = np.zeros((K, feat.shape[1]))
+    np.add.at(fsum, label, f_core)
     k = min(cfg.knn + 1, core.size)
     _, nbr = cKDTree(p_core).query(p_core, k=k)
     nbr = np.asarray(nbr).reshape(core.size, -1)
     a = np.repeat(label, nbr.shape[1])
     b = label[nbr.reshape(-1)]
     cross = a != b
-    pairs, npairs = np.unique(np.stack([np.minimum(a[cross], b[cross]), np.maximum(a[cross], b[cross])], 1),
-                              axis=0, return_counts=True) if cross.any() else (np.zeros((0, 2), int), np.zeros(0, int))
+    if cross.any():
+        pairs, npairs = np.unique(np.stack([np.minimum(a[cross], b[cross]), np.maximum(a[cross], b[cross])], 1),
+                                  axis=0, return_counts=True)
+    else:
+        pairs, npairs = np.zeros((0, 2), int), np.zeros(0, int)
     adjacent = pairs[npairs >= cfg.min_adjacent_pairs]
 
-    # 3. merge adjacent clusters with close mean features (union-find, closest pairs first)
-    parent = np.arange(K)
-    if adjacent.size:
-        dist = np.linalg.norm(fmean[adjacent[:, 0]] - fmean[adjacent[:, 1]], axis=1)
-        for (i, j), d in sorted(zip(adjacent.tolist(), dist.tolist()), key=lambda t: t[1]):
-            if d < cfg.merge_feature_distance:
-                ri, rj = _find(parent, i), _find(parent, j)
-                if ri != rj:
-                    parent[max(ri, rj)] = min(ri, rj)
-    roots = np.array([_find(parent, i) for i in range(K)])
+    # 3. bottom-up aggregation: centroid linkage over adjacent superpoints
+    roots = _centroid_linkage(fsum, counts, adjacent, cfg.merge_feature_distance)
 
-    # 4. small groups join their adjacent group of closest mean feature
-    def group_stats(r):
-        g_ids, g_inv = np.unique(r[label], return_inverse=True)
-        g_cnt = np.bincount(g_inv)
-        g_mean = np.zeros((g_ids.size, feat.shape[1]))
-        np.add.at(g_mean, g_inv, f_core)
-        return g_ids, g_cnt, g_mean / g_cnt[:, None]
-
+    # 4. small groups join their adjacent group of closest mean feature (any k-NN contact counts here)
     for _ in range(4):
-        g_ids, g_cnt, g_mean = group_stats(roots)
+        g_ids, g_inv = np.unique(roots[label], return_inverse=True)
+        g_cnt = np.bincount(g_inv)
         small = g_ids[g_cnt < cfg.min_cluster_size]
         if small.size == 0 or g_ids.size == 1:
             break
+        g_mean = np.zeros((g_ids.size, feat.shape[1]))
+        np.add.at(g_mean, g_inv, f_core)
+        g_mean /= g_cnt[:, None]
         pos_of = {g: i for i, g in enumerate(g_ids)}
         changed = False
+        rp = roots[pairs] if pairs.size else np.zeros((0, 2), int)
         for g in small:
             best, best_d = None, np.inf
-            for i, j in pairs.tolist():
-                ri, rj = roots[i], roots[j]
+            for ri, rj in rp.tolist():
                 other = rj if ri == g else ri if rj == g else None
                 if other is None or other == g:
                     continue
