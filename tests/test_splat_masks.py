@@ -171,3 +171,77 @@ def test_erode_boundaries_drops_thin_segments():
     ids[:, 4] = 2  # a one-pixel band, as blurred edges produce
     out = erode_boundaries(ids, 1)
     assert 2 not in out and (out[:, :3] == 0).all() and (out[:, 6:] == 1).all() and (out[:, 3:6] == -1).all()
+
+
+def _raycast_room(W=96, H=72, f=90.0):
+    """z-depth (metres) and object ids of a floor (1), a box (2) and a sphere (3) seen from above at an angle."""
+    eye = np.array([0.0, -1.6, 1.2])
+    fwd = -eye / np.linalg.norm(eye)
+    right = np.cross(fwd, [0, 0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    dirs = ((u - W / 2) / f)[..., None] * right - ((v - H / 2) / f)[..., None] * up + fwd
+    t = np.full((H, W), np.inf)
+    ids = np.zeros((H, W), np.int64)
+    tf = -eye[2] / dirs[..., 2]  # floor z = 0
+    hit = tf > 0
+    t[hit], ids[hit] = tf[hit], 1
+    lo, hi = np.array([-0.45, -0.2, 0.0]), np.array([-0.05, 0.2, 0.3])  # box (slab method)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0, t1 = (lo - eye) / dirs, (hi - eye) / dirs
+    tn, tx = np.minimum(t0, t1).max(-1), np.maximum(t0, t1).min(-1)
+    hit = (tn <= tx) & (tn > 0) & (tn < t)
+    t[hit], ids[hit] = tn[hit], 2
+    c, r = np.array([0.4, 0.0, 0.16]), 0.16  # sphere
+    oc = eye - c
+    b = (dirs * oc).sum(-1)
+    a = (dirs * dirs).sum(-1)
+    disc = b * b - a * ((oc * oc).sum() - r * r)
+    ts = (-b - np.sqrt(np.clip(disc, 0, None))) / a
+    hit = (disc > 0) & (ts > 0) & (ts < t)
+    t[hit], ids[hit] = ts[hit], 3
+    z = t * (dirs * fwd).sum(-1)  # z-depth along the viewing axis
+    z[~np.isfinite(z)] = 0
+    return np.round(z * 1000) / 1000, ids, (f, f, W / 2, H / 2)  # millimetre quantisation as the PNGs
+
+
+def test_geometric_segmentation_separates_objects_from_the_floor():
+    from plenoci_ns.splat.masks import segment_geometric
+
+    z, gt, K = _raycast_room()
+    seg = segment_geometric(z, K, InstanceMaskConfig())
+    for o in (1, 2, 3):
+        sel = (gt == o) & (seg >= 0)
+        vals, cnt = np.unique(seg[sel], return_counts=True)
+        main = vals[cnt.argmax()]
+        # the object's main segment covers most of it and holds (almost) nothing else
+        assert cnt.max() > 0.8 * sel.sum(), (o, cnt.max(), sel.sum())
+        assert ((seg == main) & (gt != o)).sum() < 0.02 * (seg == main).sum(), o
+    # the floor's texture plays no part: a floor with no depth change is one segment whatever the image shows
+    assert np.array_equal(segment_geometric(z, K, InstanceMaskConfig()), seg)
+
+
+def test_classical_auto_picks_geometric_with_depth_maps(tmp_path):
+    import cv2
+
+    z, gt, K = _raycast_room()
+    img = np.random.default_rng(0).integers(0, 255, (*z.shape, 3), dtype=np.uint8)  # texture everywhere
+    paths, dpaths = [], []
+    for k in range(2):
+        p = tmp_path / "images" / f"f{k}.png"
+        p.parent.mkdir(exist_ok=True)
+        cv2.imwrite(str(p), img)
+        d = tmp_path / "depth" / f"f{k}.png"
+        d.parent.mkdir(exist_ok=True)
+        cv2.imwrite(str(d), (z * 1000).astype(np.uint16))
+        paths.append(p)
+        dpaths.append(d)
+    logs = []
+    ms = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, paths, lambda i: img, depth_paths=dpaths,
+                       intrinsics=[K, K], log=logs.append)
+    assert ms.details["classical_mode"] == "geometric" and "geometric" in ms.reason
+    box = (gt == 2) & (ms.masks[0] >= 0)
+    assert np.unique(ms.masks[0][box]).size <= 3  # random texture does not fragment the box
+    ms2 = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, paths, lambda i: img, log=logs.append)
+    assert ms2.details["classical_mode"] == "colour" and ms2.cache != ms.cache

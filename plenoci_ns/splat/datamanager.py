@@ -64,8 +64,13 @@ class PlenociDataManager(FullImageDatamanager):
 
         inst = ds.metadata.get("instance_filenames")
         depth = ds.metadata.get("depth_filenames")
+        cams = ds.cameras  # after cached_train: intrinsics of the undistorted images
+        distorted = cams.distortion_params is not None and bool(torch.any(cams.distortion_params != 0))
+        # depth maps are not undistorted with the images: no geometric segmentation of distorted captures
+        intr = None if distorted else [(float(cams.fx[i]), float(cams.fy[i]), float(cams.cx[i]), float(cams.cy[i]))
+                                       for i in range(len(cams))]
         ms = compute_masks(self.config.masks, Path(self.config.dataparser.data), ds.image_filenames, image,
-                           instance_paths=inst, depth_paths=depth, log=CONSOLE.log)
+                           instance_paths=inst, depth_paths=depth, intrinsics=intr, log=CONSOLE.log)
         for i, m in enumerate(ms.masks):
             cached[i]["instance_mask"] = torch.from_numpy(m).to(cached[i]["image"].device)
         meta["masks"] = ms.metadata()

@@ -9,8 +9,12 @@ Sources (``InstanceMaskConfig.source``):
 - ``folder``: precomputed masks, one PNG of integer ids per image named ``<image stem>.png`` (any segmenter).
   Without ``folder`` the frames' ``instance_path`` entries of the capture are used: those are synthetic ground
   truth, i.e. an **oracle**, and every output of such a run says so (log, checkpoint metadata).
-- ``classical``: Felzenszwalb's graph-based segmentation of the image (with the depth map as a fourth channel where
-  the frame has ``depth_file_path``). Needs no weights.
+- ``classical``: needs no weights. Where the frame has a depth map (``depth_file_path``, e.g. an RGB-D robot's or the
+  synthetic data's) and the camera's intrinsics are known: a geometric segmentation (:func:`segment_geometric`:
+  pixels connect across smooth or convex surface junctions, split at depth discontinuities and concave creases,
+  so an object standing on a textured floor is one segment and the floor another, whatever its texture).
+  Without depth: Felzenszwalb's graph-based colour segmentation (which fragments textured surfaces).
+  ``classical_mode`` chooses; the log and the checkpoint say which ran.
 - ``auto``: ``sam`` when SAM weights are found, else ``classical``; the log and the checkpoint say which and why.
 
 Computed masks are cached once per dataset beside it, in ``<capture>/instance_masks/<source>-<hash>/<stem>.png``
@@ -73,6 +77,18 @@ class InstanceMaskConfig:
     """classical: minimum segment size as a fraction of the image."""
     classical_depth_weight: float = 1.0
     """classical: weight of the normalised depth channel (when depth maps exist)."""
+    classical_mode: Literal["auto", "geometric", "colour"] = "auto"
+    """classical: 'geometric' (depth + surface convexity, needs depth maps and intrinsics), 'colour' (Felzenszwalb on
+    the image, plus depth as a fourth channel where present) or 'auto' (geometric where depth maps exist)."""
+    geometric_depth_jump: float = 1.0
+    """geometric: neighbours whose distance off each other's tangent plane exceeds this many pixel footprints
+    (depth / focal length) are split (a depth discontinuity; a flat object lying on the floor is about 2 high)."""
+    geometric_crease_deg: float = 15.0
+    """geometric: neighbours whose normals differ by more than this are split unless the junction is convex."""
+    geometric_convex_tolerance: float = 0.05
+    """geometric: a junction counts as convex when (n_p - n_q) . (P - Q) / |P - Q| exceeds this."""
+    geometric_normal_smoothing_px: int = 1
+    """geometric: box-filter radius (pixels) applied to the depth-derived normals."""
     classical_max_side: int = 512
     """classical: images are segmented at most this large (ids are resized back with nearest neighbour)."""
     classical_boundary_px: int = 1
@@ -196,6 +212,94 @@ def segment_classical(image: np.ndarray, depth: Optional[np.ndarray], cfg: Insta
     return erode_boundaries(seg, cfg.classical_boundary_px)
 
 
+def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float, float],
+                      cfg: InstanceMaskConfig) -> np.ndarray:
+    """Geometric segmentation of a z-depth map [H,W] (metres, 0 = no surface) with pinhole ``intrinsics``
+    (fx, fy, cx, cy, at the map's resolution): ids [H,W], -1 where unlabelled.
+
+    Two 4-neighbours P, Q (back-projected) are depth-continuous when each lies within ``geometric_depth_jump``
+    pixel footprints of the other's tangent plane. Stage 1: smooth patches, the connected components of
+    depth-continuous pairs whose normals differ by less than ``geometric_crease_deg``. Stage 2: two adjacent
+    patches merge when most depth-continuous pairs on their common boundary are convex ((n_p - n_q) . (P - Q) > 0:
+    the surface bends away, as across a box's edge); concave creases (an object's contact with the floor or a
+    table) and depth jumps keep them apart (the convexity criterion of LCCP-style segmentation, on a depth map).
+    """
+    import cv2
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    z = depth_m.astype(np.float64)
+    H, W = z.shape
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    valid = np.isfinite(z) & (z > 0)
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    P = np.stack([(u - cx) / fx * z, (v - cy) / fy * z, z], axis=-1)
+    # normals from one-sided differences, on each axis the side with the smaller depth change (so that a normal
+    # never straddles a depth discontinuity), oriented to the camera
+    Pz = np.where(valid[..., None], P, np.nan)
+
+    def one_sided(axis):
+        fwd = np.full_like(P, np.nan)
+        bwd = np.full_like(P, np.nan)
+        if axis == 1:
+            fwd[:, :-1] = Pz[:, 1:] - Pz[:, :-1]
+            bwd[:, 1:] = Pz[:, 1:] - Pz[:, :-1]
+        else:
+            fwd[:-1] = Pz[1:] - Pz[:-1]
+            bwd[1:] = Pz[1:] - Pz[:-1]
+        use_bwd = np.isnan(fwd[..., 2]) | (np.abs(np.nan_to_num(bwd[..., 2], nan=np.inf)) < np.abs(fwd[..., 2]))
+        return np.where(use_bwd[..., None], bwd, fwd)
+
+    du, dv = one_sided(1), one_sided(0)
+    n = np.cross(du, dv)
+    n = np.nan_to_num(n)
+    r = int(cfg.geometric_normal_smoothing_px)
+    if r > 0:
+        n = cv2.blur(n.astype(np.float32), (2 * r + 1, 2 * r + 1)).astype(np.float64)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True).clip(min=1e-12)
+    flip = (n * P).sum(-1) > 0  # normals face the camera
+    n[flip] *= -1
+    footprint = z / max(fx, fy)
+    cos_crease = np.cos(np.deg2rad(cfg.geometric_crease_deg))
+    idx = np.arange(H * W).reshape(H, W)
+    pa, pb, smooth_l, convex_l = [], [], [], []
+    for sa, sb in (((slice(None), slice(None, -1)), (slice(None), slice(1, None))),
+                   ((slice(None, -1), slice(None)), (slice(1, None), slice(None)))):
+        Pa, Pb, na, nb = P[sa], P[sb], n[sa], n[sb]
+        dvec = Pa - Pb
+        off = 0.5 * (np.abs((na * dvec).sum(-1)) + np.abs((nb * dvec).sum(-1)))
+        both = valid[sa] & valid[sb] & (off <= cfg.geometric_depth_jump * np.minimum(footprint[sa], footprint[sb]))
+        dist = np.linalg.norm(dvec, axis=-1).clip(min=1e-12)
+        pa.append(idx[sa][both])
+        pb.append(idx[sb][both])
+        smooth_l.append(((na * nb).sum(-1) >= cos_crease)[both])
+        convex_l.append((((na - nb) * dvec).sum(-1) / dist > cfg.geometric_convex_tolerance)[both])
+    pa, pb = np.concatenate(pa), np.concatenate(pb)
+    smooth, convex = np.concatenate(smooth_l), np.concatenate(convex_l)
+    # stage 1: smooth surface patches (depth-continuous, normals within the crease angle)
+    graph = coo_matrix((np.ones(int(smooth.sum())), (pa[smooth], pb[smooth])), shape=(H * W, H * W))
+    _, comp = connected_components(graph, directed=False)
+    # stage 2: adjacent patches merge when most of the depth-continuous pairs on their common boundary are convex
+    # (a box's faces, a cylinder's cap); concave creases and depth jumps keep them apart. Deciding per boundary,
+    # not per pixel pair, keeps one noisy pair at a contact line from joining an object to the floor.
+    ca, cb = comp[pa], comp[pb]
+    cross = ca != cb
+    if cross.any():
+        lo, hi = np.minimum(ca[cross], cb[cross]), np.maximum(ca[cross], cb[cross])
+        key = lo.astype(np.int64) * (H * W) + hi
+        uniq, inv = np.unique(key, return_inverse=True)
+        total = np.bincount(inv)
+        conv = np.bincount(inv, weights=convex[cross].astype(np.float64))
+        join = conv > 0.5 * total
+        ja, jb = uniq[join] // (H * W), uniq[join] % (H * W)
+        g2 = coo_matrix((np.ones(ja.size), (ja, jb)), shape=(H * W, H * W))
+        _, merged = connected_components(g2, directed=False)
+        comp = merged[comp]
+    comp = comp.reshape(H, W).astype(np.int64)
+    comp[~valid] = UNLABELLED
+    return erode_boundaries(comp, cfg.classical_boundary_px)
+
+
 def erode_boundaries(ids: np.ndarray, px: int) -> np.ndarray:
     """Set pixels within ``px`` pixels of a label change to unlabelled (-1)."""
     if px <= 0:
@@ -287,6 +391,7 @@ def compute_masks(
     *,
     instance_paths: Optional[Sequence[Optional[Path]]] = None,
     depth_paths: Optional[Sequence[Optional[Path]]] = None,
+    intrinsics: Optional[Sequence[Tuple[float, float, float, float]]] = None,
     log: Callable[[str], None] = print,
     sam_model=None,
     sam_processor=None,
@@ -294,7 +399,8 @@ def compute_masks(
     """Masks for ``image_paths`` (the training images), computed or read once and cached.
 
     ``images(i)`` returns image i as the model sees it ([H,W,3], undistorted). ``instance_paths`` are the frames'
-    ``instance_path`` (ground truth) entries, ``depth_paths`` their ``depth_file_path`` entries.
+    ``instance_path`` (ground truth) entries, ``depth_paths`` their ``depth_file_path`` entries (uint16 millimetres,
+    the scene-pair format), ``intrinsics`` each image's pinhole (fx, fy, cx, cy) at the image's resolution.
     ``sam_model``/``sam_processor`` inject a model object (tests build a randomly initialised small SAM).
     """
     source = cfg.source
@@ -347,8 +453,24 @@ def compute_masks(
             log("plenoci-splat masks: ORACLE instance masks (ground truth) -- results of this run are an oracle study")
         return MaskSet(masks, "folder", oracle, reason, None, {"folder": where})
 
+    classical_mode = None
+    if source == "classical":
+        have_depth = (depth_paths is not None and intrinsics is not None
+                      and all(p is not None and Path(p).is_file() for p in depth_paths))
+        classical_mode = cfg.classical_mode
+        if classical_mode == "geometric" and not have_depth:
+            raise MaskSourceError(f"{capture_dir}: classical_mode=geometric needs a depth map (depth_file_path) for "
+                                  "every training frame and the camera intrinsics; use classical_mode=colour")
+        if classical_mode == "auto":
+            classical_mode = "geometric" if have_depth else "colour"
+            reason += (f"; classical -> {classical_mode} "
+                       f"({'every frame has a depth map' if have_depth else 'no depth maps'})")
+        log(f"plenoci-splat masks: classical segmentation mode {classical_mode}")
     settings = {k: v for k, v in asdict(cfg).items()
-                if k.startswith(source + "_") or k in ("min_mask_fraction",)}
+                if k.startswith(source + "_") or k in ("min_mask_fraction",)
+                or (classical_mode == "geometric" and k.startswith("geometric_"))}
+    if classical_mode is not None:
+        settings["classical_mode"] = classical_mode
     if source == "sam":
         settings["model"] = sam_path or (type(sam_model).__name__ + "(injected)")
     tag = f"{source}-{_hash(settings)}"
@@ -376,7 +498,18 @@ def compute_masks(
                 masks.append(relabel(m, cfg.min_mask_fraction))
                 continue
         img = images(i)
-        if source == "classical":
+        if classical_mode == "geometric":
+            import cv2
+
+            d_mm = cv2.imread(str(depth_paths[i]), cv2.IMREAD_UNCHANGED)  # type: ignore[index]
+            if d_mm is None or d_mm.ndim != 2:
+                raise MaskSourceError(f"{depth_paths[i]}: not a single-channel depth PNG (uint16 millimetres)")
+            fx, fy, cx, cy = intrinsics[i]  # type: ignore[index]
+            if d_mm.shape != img.shape[:2]:  # intrinsics are at the image's resolution: rescale the depth map
+                d_mm = cv2.resize(d_mm.astype(np.float32), (img.shape[1], img.shape[0]),
+                                  interpolation=cv2.INTER_NEAREST)
+            m = segment_geometric(d_mm.astype(np.float64) / 1000.0, (fx, fy, cx, cy), cfg)
+        elif source == "classical":
             depth = None
             if depth_paths is not None and depth_paths[i] is not None and Path(depth_paths[i]).is_file():
                 import cv2
@@ -395,4 +528,7 @@ def compute_masks(
         masks.append(m)
         n_computed += 1
     log(f"plenoci-splat masks: {source}, {n - n_computed} cached + {n_computed} computed, cache {cache}")
-    return MaskSet(masks, source, False, reason, str(cache), {"settings": settings})
+    details = {"settings": settings}
+    if classical_mode is not None:
+        details["classical_mode"] = classical_mode
+    return MaskSet(masks, source, False, reason, str(cache), details)
