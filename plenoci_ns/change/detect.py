@@ -18,6 +18,7 @@ from ..plenoptic import PlenoCIConfig, default_config
 from ..render import Camera, Gaussians
 from .evidence import Evidence, EvidenceConfig, gather_evidence
 from .gating import InstanceDecision, Thresholds, gate_model, indicators
+from .instance_check import InstanceCheckConfig, gating_ids
 from .masks import render_change_masks
 
 DEFAULT_THRESHOLDS_PATH = Path(__file__).resolve().parents[2] / "configs" / "change.yaml"
@@ -60,16 +61,21 @@ class DiffResult:
     decisions: List[InstanceDecision]
     masks: Dict[str, Dict[str, Tensor]] = field(default_factory=dict)  # eval view name -> masks
     seconds: Dict[str, float] = field(default_factory=dict)
+    instance_paths: List[Dict] = field(default_factory=list)  # per model: which ids the gating used, and why
+    gating_ids: Tuple[Optional[Tensor], Optional[Tensor]] = (None, None)  # per model: those ids
 
 
-def gate(g0: Gaussians, g1: Gaussians, evidence: Evidence, th: Thresholds):
-    """Instance gating of both models (cheap: reuse ``evidence`` for threshold searches)."""
+def gate(g0: Gaussians, g1: Gaussians, evidence: Evidence, th: Thresholds,
+         check: Optional[InstanceCheckConfig] = None, ids: Optional[Tuple[Tensor, Tensor]] = None):
+    """Instance gating of both models (cheap: reuse ``evidence`` for threshold searches). ``ids`` are the ids to
+    gate on (from ``gating_ids``); without them they are chosen here with ``check``."""
     out_c, out_g, dec = [], [], []
     for t, (g, ev) in enumerate(zip((g0, g1), evidence.models)):
         if g.instance_ids is None:
             raise ValueError(f"model {'before' if t == 0 else 'after'} has no instance ids: train it with "
                              "`ns-train plenoci-splat` (instance features are clustered into ids after training)")
-        c, geo, d = gate_model(ev, g.instance_ids, g.opacity(), th, t)
+        gid = ids[t] if ids is not None else gating_ids(g, check or InstanceCheckConfig())[0]
+        c, geo, d = gate_model(ev, gid, g.opacity(), th, t)
         out_c.append(c)
         out_g.append(geo)
         dec.extend(d)
@@ -79,11 +85,14 @@ def gate(g0: Gaussians, g1: Gaussians, evidence: Evidence, th: Thresholds):
 def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eval_cams: Dict[str, Camera],
                 extractor, thresholds: Optional[Thresholds] = None, evidence_cfg: Optional[EvidenceConfig] = None,
                 plenoci_cfg: Optional[PlenoCIConfig] = None, backend: str = "auto",
-                progress: Optional[Callable[[str, int, int], None]] = None) -> DiffResult:
+                progress: Optional[Callable[[str, int, int], None]] = None,
+                instance_check: Optional[InstanceCheckConfig] = None) -> DiffResult:
     """Detect and classify changes between ``g0`` (before) and ``g1`` (after), both in one world frame.
 
     ``sample_cams`` are the views where evidence is gathered (the paper: 20 after-capture training views by
     farthest point sampling), ``eval_cams`` the views where masks are rendered (name -> camera).
+    ``instance_check`` says when the gating uses spatial superpoints instead of collapsed instance ids
+    (``change.instance_check``); the path taken is in ``DiffResult.instance_paths``.
     """
     th = thresholds or load_threshold_preset()
     pcfg = plenoci_cfg or default_config()
@@ -91,7 +100,10 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
     ev = gather_evidence(g0, g1, sample_cams, extractor, evidence_cfg, pcfg,
                          progress=None if progress is None else (lambda i, n: progress("evidence", i, n)))
     t1 = time.time()
-    changed, geometric, decisions = gate(g0, g1, ev, th)
+    chk = instance_check or InstanceCheckConfig()
+    picked = [gating_ids(g, chk) for g in (g0, g1)]
+    ids = (picked[0][0], picked[1][0])
+    changed, geometric, decisions = gate(g0, g1, ev, th, ids=ids)
     t2 = time.time()
     ind = [indicators(c, g) for c, g in zip(changed, geometric)]
     masks = {}
@@ -103,4 +115,6 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
     t3 = time.time()
     seconds = dict(ev.seconds)
     seconds.update({"evidence_total": t1 - t0, "gating": t2 - t1, "masks": t3 - t2})
-    return DiffResult(ev, th, changed, geometric, decisions, masks, seconds)
+    return DiffResult(ev, th, changed, geometric, decisions, masks, seconds,
+                      instance_paths=[dict(p[1], model=name) for p, name in zip(picked, ("before", "after"))],
+                      gating_ids=ids)

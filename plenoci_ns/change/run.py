@@ -26,6 +26,7 @@ from ..render import Camera, Gaussians, render
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
 from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, load_threshold_preset
 from .evidence import EvidenceConfig
+from .instance_check import InstanceCheckConfig
 from .features import FeatureConfig, FeatureExtractor
 from .baselines import BaselineConfig, pairwise_2d, primitive_space
 
@@ -179,6 +180,8 @@ class DiffCommandConfig:
     """Per-ray feature backend (DINOv2 or the named fallback)."""
     evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
     """Edge-ray and PlenoCI-ray evidence settings."""
+    instance_check: InstanceCheckConfig = field(default_factory=InstanceCheckConfig)
+    """When the gating uses the instance ids (the paper) and when spatial superpoints (collapsed ids; ours)."""
 
 
 def _device(name: str) -> torch.device:
@@ -319,7 +322,7 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
                 prog.update(tasks[stage], completed=i)
 
             res = diff_models(g0, g1, [c.to(device=dev) for c in sample_cams], ecams, extractor, th, cfg.evidence,
-                              pcfg, progress=progress)
+                              pcfg, progress=progress, instance_check=cfg.instance_check)
         if cfg.grid_search:
             from .detect import gate
             from .gating import indicators
@@ -327,9 +330,11 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
             from .masks import render_change_masks
 
             t0 = time.time()
-            th, grid_rows = grid_search(g0, g1, res.evidence, ecams, Path(cfg.gt), th)
+            # search over the ids the gating used (instance ids, or superpoints where they had collapsed)
+            gg0, gg1 = (dataclasses.replace(g, instance_ids=i) for g, i in zip((g0, g1), res.gating_ids))
+            th, grid_rows = grid_search(gg0, gg1, res.evidence, ecams, Path(cfg.gt), th)
             th_source = f"tuned on this scene (grid search against {cfg.gt})"
-            changed, geometric, decisions = gate(g0, g1, res.evidence, th)
+            changed, geometric, decisions = gate(gg0, gg1, res.evidence, th)
             ind = [indicators(c, g).to(dev) for c, g in zip(changed, geometric)]
             res = dataclasses.replace(res, thresholds=th, changed=changed, geometric=geometric, decisions=decisions,
                                       masks={k: render_change_masks(g0, ind[0], g1, ind[1], c, th.tau_mask)
@@ -381,6 +386,7 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
             "world_frame": frame, "sample_views": sample_names, "evaluation_views": list(eval_cams),
             "resolution": [next(iter(eval_cams.values())).width, next(iter(eval_cams.values())).height],
             "n_gaussians": [len(g0), len(g1)], "n_changes": len(changes),
+            "instance_path": res.instance_paths if cfg.method == "plenoci" else None,
             "n_edge_rays": res.evidence.n_edge_rays if res.evidence else None,
             "n_plenoci_rays": res.evidence.n_plenoci_rays if res.evidence else None,
             "seconds": seconds, "device": str(dev),
@@ -436,6 +442,8 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
              + (f" (fallback because: {r['feature_backend']['fallback_reason']})" if r["feature_backend"].get("fallback_reason") else ""),
              f"- mask source: before {((r['mask_source']['before'] or {}).get('source'))}, after "
              f"{((r['mask_source']['after'] or {}).get('source'))}" + (" -- ORACLE instance masks" if r["oracle"] else ""),
+             *([f"- gating on: " + "; ".join(f"{p['model']} {p['path']} ({p['reason']})" for p in r["instance_path"])]
+               if r.get("instance_path") else []),
              f"- resolution {r['resolution'][0]}x{r['resolution'][1]}, {len(r['sample_views'])} sample views, "
              f"{len(r['evaluation_views'])} evaluation views, device {r['device']}" + (f" ({r['gpu']})" if r["gpu"] else ""),
              "", "## Timings (s)", "", "| stage | seconds |", "|---|---|"]

@@ -191,12 +191,17 @@ BACKGROUND_NAME_WORDS = ("environment", "ground", "floor", "wall", "ceiling", "t
 
 
 def background_ids_of_pair(pair_dir: Path) -> Tuple[List[int], Dict[int, str]]:
-    """(background ids, id -> name) from ``pair.json``: its ``background_ids`` list when present, else every id
-    whose name contains one of ``BACKGROUND_NAME_WORDS`` (the environment, the ground, support surfaces)."""
+    """(background ids, id -> name) from ``pair.json``: its ``instance_record`` (``ns-plenoci-synth --suite``:
+    environment, background and support ids) when present, else every id whose name contains one of
+    ``BACKGROUND_NAME_WORDS`` (the environment, the ground, support surfaces)."""
     info = json.loads((Path(pair_dir) / "pair.json").read_text())
     names = {int(k): str(v) for k, v in (info.get("instances") or {}).items()}
-    if "background_ids" in info:
-        return [int(i) for i in info["background_ids"]], names
+    rec = info.get("instance_record")
+    if isinstance(rec, dict) and "background_ids" in rec:
+        ids = {int(i) for i in rec.get("background_ids", [])} | {int(i) for i in rec.get("support_ids", [])}
+        if rec.get("environment_id") is not None:
+            ids.add(int(rec["environment_id"]))
+        return sorted(ids), names
     return sorted(i for i, nm in names.items() if any(w in nm.lower() for w in BACKGROUND_NAME_WORDS)), names
 
 

@@ -343,3 +343,26 @@ def feature_projection(features: Tensor) -> Tuple[Tensor, Tensor, Tensor]:
     proj = x @ basis
     scale = proj.abs().quantile(0.99, dim=0).clamp(min=1e-6) if f.shape[0] > 1 else torch.ones(3, device=f.device)
     return mu, basis, scale
+
+
+# ------------------------------------------------------------------------------------------- superpoints
+def spatial_superpoints(means: Tensor, groups: Tensor, points_per_superpoint: int = 40, seed: int = 0) -> Tensor:
+    """[N] int64 ids of compact spatial groups of about ``points_per_superpoint`` Gaussians, never straddling two
+    ``groups`` (e.g. instance ids; -1 stays -1): farthest-point centres per group, nearest-centre assignment.
+    Deterministic for fixed inputs and seed."""
+    from scipy.spatial import cKDTree
+
+    pos = means.detach().double().cpu().numpy()
+    grp = groups.reshape(-1).long().cpu().numpy()
+    out = np.full(grp.shape[0], -1, dtype=np.int64)
+    rng = np.random.default_rng(seed)
+    nxt = 0
+    for gid in np.unique(grp[grp >= 0]):
+        idx = np.nonzero(grp == gid)[0]
+        k = max(1, int(round(idx.size / max(points_per_superpoint, 1))))
+        cen = _farthest_point_sample(pos[idx], k, first=int(rng.integers(idx.size)))
+        _, lab = cKDTree(pos[idx][cen]).query(pos[idx], k=1)
+        used, lab = np.unique(np.asarray(lab).reshape(-1), return_inverse=True)
+        out[idx] = nxt + lab
+        nxt += used.size
+    return torch.from_numpy(out)
