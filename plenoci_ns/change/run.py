@@ -49,6 +49,7 @@ from .evidence import EvidenceConfig
 from .features import FeatureConfig, FeatureExtractor
 from .gating import Thresholds, indicators
 from .grid import grid_search
+from .instance_check import InstanceCheckConfig
 from .masks import render_change_masks, render_change_ids
 from .overlay import enlargement, overlay
 
@@ -97,6 +98,8 @@ class DiffCommandConfig:
     """Per-ray feature backend (DINOv2 or the named fallback)."""
     evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
     """Edge-ray and PlenoCI-ray evidence settings."""
+    instance_check: InstanceCheckConfig = field(default_factory=InstanceCheckConfig)
+    """When the gating uses the instance ids (the paper) and when spatial superpoints (collapsed ids; ours)."""
 
 
 METHODS = ("plenoci", "pairwise2d", "primitive")
@@ -416,16 +419,18 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
                 prog.update(tasks[stage], completed=i)
 
             res = diff_models(g0, g1, [c.to(device=dev) for c in v.sample_cams], ecams, extractor, th, cfg.evidence,
-                              pcfg, progress=progress)
+                              pcfg, progress=progress, instance_check=cfg.instance_check)
+        # the ids the gating used (instance ids, or superpoints where they had collapsed): decisions refer to them
+        gg0, gg1 = (dataclasses.replace(g, instance_ids=i) for g, i in zip((g0, g1), res.gating_ids))
         if cfg.grid_search:
             t0 = time.time()
-            th, grid_rows = grid_search(g0, g1, res.evidence, ecams, Path(cfg.gt), th)
+            th, grid_rows = grid_search(gg0, gg1, res.evidence, ecams, Path(cfg.gt), th)
             th_source = f"tuned on this scene (grid search against {Path(cfg.gt).resolve()})"
-            changed, geometric, decisions = gate(g0, g1, res.evidence, th)
+            changed, geometric, decisions = gate(gg0, gg1, res.evidence, th)
             res = dataclasses.replace(res, thresholds=th, changed=changed, geometric=geometric, decisions=decisions,
                                       masks=_masks_for(g0, g1, changed, geometric, ecams, th.tau_mask))
             res.seconds["grid_search"] = time.time() - t0
-        changes, ids, dropped = group_changes(res.decisions, g0, g1, inp.frame, cfg.grouping)
+        changes, ids, dropped = group_changes(res.decisions, gg0, gg1, inp.frame, cfg.grouping)
         if dropped:  # fragments below the minimum size: unmarked, so every output agrees with changes.json
             t0 = time.time()
             changed = kept_masks(ids, res.changed)
@@ -544,6 +549,7 @@ def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out
         "world_frame": inp.frame, "sample_views": inp.views.sample_names, "evaluation_views": list(cams),
         "resolution": [first.width, first.height], "overlays": overlays,
         "n_gaussians": [len(comp.g0), len(comp.g1)], "n_changes": len(comp.changes),
+        "instance_path": comp.res.instance_paths if cfg.method == "plenoci" else None,
         "grouping": dataclasses.asdict(cfg.grouping), "n_dropped_fragments": len(comp.dropped),
         "n_edge_rays": comp.res.evidence.n_edge_rays if comp.res.evidence else None,
         "n_plenoci_rays": comp.res.evidence.n_plenoci_rays if comp.res.evidence else None,
@@ -638,6 +644,8 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
                 if reason else ""),
              f"- mask source: before {((r['mask_source']['before'] or {}).get('source'))}, after "
              f"{((r['mask_source']['after'] or {}).get('source'))}" + (" -- ORACLE instance masks" if r["oracle"] else ""),
+             *([f"- gating on: " + "; ".join(f"{p['model']} {p['path']} ({p['reason']})" for p in r["instance_path"])]
+               if r.get("instance_path") else []),
              f"- resolution {r['resolution'][0]}x{r['resolution'][1]}, {len(r['sample_views'])} sample views, "
              f"{len(r['evaluation_views'])} evaluation views, device {r['device']}" + (f" ({r['gpu']})" if r["gpu"] else ""),
              "", "## Timings (s)", "", "| stage | seconds |", "|---|---|"]
