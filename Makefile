@@ -1,6 +1,7 @@
 # plenoci-ns: one-command set-up, tests and demo.
 #   make test   create .venv/ (first run only), install everything, run the CPU test suite
 #   make demo   same set-up, then run the main job end to end
+#   make wheel-smoke   build the wheel, install it in a fresh venv, run a smoke command from it (CI runs it too)
 # A second run reuses .venv/ and installs nothing (the stamp .venv/.installed tracks pyproject.toml).
 
 PYTHON ?= python3
@@ -11,7 +12,7 @@ STAMP  := $(VENV)/.installed
 GSPLAT_VERSION := 1.5.3
 PYTEST_ARGS ?=
 
-.PHONY: test demo install gpu-test clean-venv
+.PHONY: test demo install gpu-test clean-venv wheel-smoke
 
 install: $(STAMP)
 
@@ -31,6 +32,11 @@ $(STAMP): pyproject.toml | $(VENV)/bin/python
 	  (apt-get install -y -q $$missing >/dev/null 2>&1 || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q $$missing >/dev/null 2>&1)) \
 	    || { echo "[make] ERROR: could not install$$missing with apt-get (Mitsuba needs libllvm19, Open3D libusb)"; exit 1; }; \
 	fi
+	@# headless Chromium for the viewer test (tests/test_view_browser.py); optional: the test is skipped, saying why,
+	@# where it cannot be installed
+	@command -v chromium >/dev/null 2>&1 || ! command -v apt-get >/dev/null 2>&1 || { echo "[make] installing chromium (apt-get)"; \
+	  apt-get install -y -q --no-install-recommends chromium >/dev/null 2>&1 || (apt-get update -q >/dev/null 2>&1 && \
+	  apt-get install -y -q --no-install-recommends chromium >/dev/null 2>&1) || echo "[make] WARNING: could not install chromium: the browser test will be skipped"; }
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q nerfstudio==1.1.5
 	$(PIP) install -q -e '.[test,synth]'
@@ -44,6 +50,10 @@ test: $(STAMP)
 
 demo: $(STAMP)
 	$(PY) -m plenoci_ns.scripts.demo
+
+# build the wheel, install it into a fresh venv (dependencies reused from .venv) and run a smoke command from it
+wheel-smoke: $(STAMP)
+	PY=$(abspath $(PY)) bash tools/wheel_smoke.sh
 
 gpu-test:
 	bash tools/device_gpu_tests.sh

@@ -16,12 +16,13 @@ from torch import Tensor
 
 from ..plenoptic import PlenoCIConfig, default_config
 from ..render import Camera, Gaussians
+from ..resources import data_dir
 from .evidence import Evidence, EvidenceConfig, gather_evidence
 from .gating import InstanceDecision, Thresholds, gate_model, indicators
 from .instance_check import InstanceCheckConfig, gating_ids
 from .masks import render_change_masks
 
-DEFAULT_THRESHOLDS_PATH = Path(__file__).resolve().parents[2] / "configs" / "change.yaml"
+DEFAULT_THRESHOLDS_PATH = data_dir("configs") / "change.yaml"
 
 
 def load_threshold_preset(path: Path = DEFAULT_THRESHOLDS_PATH) -> Thresholds:

@@ -32,8 +32,9 @@ import torch
 from torch import Tensor
 
 from ..render import Camera, Gaussians, render
+from ..resources import data_dir
 
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "plenoci.yaml"
+DEFAULT_CONFIG_PATH = data_dir("configs") / "plenoci.yaml"
 
 
 @dataclass

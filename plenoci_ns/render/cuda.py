@@ -12,18 +12,18 @@ from __future__ import annotations
 
 import os
 from functools import lru_cache
-from pathlib import Path
 from typing import Dict, Optional
 
 import torch
 from torch import Tensor
 
+from ..resources import data_dir
 from .camera import Camera, tangent_basis
 from .gaussians import Gaussians
 from .intersect import prepare_view, tile_lists
 from .reference import finish_outputs
 
-KERNEL_DIR = Path(__file__).resolve().parents[2] / "kernels"
+KERNEL_DIR = data_dir("kernels")
 _SOURCES = ["plenoptic_render_fwd.cu"]
 MAX_FDIM = 16
 
@@ -34,8 +34,8 @@ def _extension():
 
     missing = [s for s in _SOURCES if not (KERNEL_DIR / s).exists()]
     if missing:
-        raise RuntimeError(f"CUDA sources {missing} not found in {KERNEL_DIR}: install plenoci-ns in editable mode "
-                           "(`pip install -e .`) from a checkout that has kernels/.")
+        raise RuntimeError(f"CUDA sources {missing} not found in {KERNEL_DIR}: the installation lacks plenoci_ns/kernels "
+                           "(reinstall plenoci-ns: `pip install .` or the wheel carries them).")
     return load(name="plenoci_kernels", sources=[str(KERNEL_DIR / s) for s in _SOURCES],
                 extra_cuda_cflags=["-O3", "-lineinfo"], verbose=bool(os.environ.get("PLENOCI_VERBOSE_BUILD")))
 
