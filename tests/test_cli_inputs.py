@@ -359,3 +359,19 @@ def test_fallback_warning_is_one_line_once(caplog, tmp_path):
     assert fe.backend == "fallback" and len(recs) == 1, recs
     assert "\n" not in recs[0] and len(recs[0]) < 300 and "README" in recs[0] and "no-weights" in recs[0]
     assert "Provide them either" in fe.fallback_reason  # the full how-to stays in report.json
+
+
+def test_eval_writes_montage_and_plots_in_its_report(diff_out, tmp_path):
+    from plenoci_ns.scripts.eval import EvalConfig, main
+
+    root, out, _ = diff_out
+    res = main(EvalConfig(pred=[out], gt=[root / "pair" / "after" / "change"], out=tmp_path / "ev.json"))
+    md = (tmp_path / "ev.md").read_text()
+    name = res["scenes"][0]["name"]
+    for f in ("montage.png", "per_view.png", "confusion.png"):
+        p = tmp_path / "ev_figures" / name / f
+        assert p.is_file() and f"ev_figures/{name}/{f}" in md
+    m = cv2.imread(str(tmp_path / "ev_figures" / name / "montage.png"))
+    n_views = len(res["scenes"][0]["images"])
+    assert m.shape[1] >= 3 * 240 and m.shape[0] > n_views * H * 10  # three enlarged panels per view row
+    assert f"mIoU {res['scenes'][0]['binary']['headline']['mIoU']:.3f}" in md

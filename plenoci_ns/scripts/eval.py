@@ -11,6 +11,7 @@ import tyro
 
 from plenoci_ns.scripts._cli import run
 
+from plenoci_ns.eval.figures import write_report
 from plenoci_ns.eval.metrics import CONVENTIONS, HEADLINE_CONVENTION, THRESHOLD, EvalError, evaluate
 
 
@@ -49,6 +50,9 @@ class EvalConfig:
     target pixel's centre; PIL NEAREST) or floor (OpenCV INTER_NEAREST). Identical for integer upscaling."""
     per_image: bool = False
     """Also print the per-image table."""
+    figures: bool = True
+    """Write <out>.md with, per scene, a montage (after | prediction | ground truth), per-view IoU and the class
+    confusion (<out>_figures/); needs an --out (default for one scene: <pred>/eval.json)."""
 
 
 def _split_pair(s: str, where: str) -> tuple[Path, Path]:
@@ -213,6 +217,10 @@ def main(cfg: EvalConfig) -> dict:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=2) + "\n")
         con.print(f"wrote {out}", highlight=False)
+        if cfg.figures:
+            rep = write_report(result, out)
+            con.print(f"wrote {rep['markdown']} (montage, per-view IoU, class confusion in "
+                      f"{out.with_name(out.stem + '_figures')}/)", highlight=False)
     else:
         con.print("(pass --out FILE.json to save the report)", highlight=False)
     return result
