@@ -1,4 +1,4 @@
-"""`render()`: one entry point over the torch reference and the CUDA kernel."""
+"""`render()`: one entry point over the torch reference, the compiled CPU backend and the CUDA kernel."""
 
 from __future__ import annotations
 
@@ -11,7 +11,50 @@ from .camera import Camera
 from .gaussians import Gaussians
 from .reference import render_torch
 
-BACKENDS = ("auto", "torch", "cuda")
+BACKENDS = ("auto", "torch", "cpu", "cuda")
+
+#: How many renders each backend did in this process (``backends_used()``): what reports record as "ran".
+_USED: Dict[str, int] = {}
+
+
+def backends_used() -> Dict[str, int]:
+    """Backends that actually rendered in this process, name -> number of renders (``"auto"`` never appears: it is
+    resolved first). Reports (``report.json``, training metadata) record this next to the backend asked for."""
+    return dict(_USED)
+
+
+def resolve_backend(gaussians: Gaussians, backend: str = "auto") -> str:
+    """The backend ``render(gaussians, ..., backend=backend)`` uses.
+
+    ``"auto"``: ``"cuda"`` for float32 Gaussians on a CUDA device when the kernel builds, ``"cpu"`` for Gaussians on
+    the CPU when the C++ extension builds, ``"torch"`` otherwise. A compiled backend that should have been used but
+    does not build is reported once (warning with the compiler's error and the fix, ``_build.build_failures()``).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend != "auto":
+        return backend
+    from ._build import report_failure
+
+    if gaussians.device.type == "cuda":
+        if gaussians.dtype != torch.float32:
+            return "torch"
+        from . import cuda as _cuda
+
+        if _cuda.available():
+            return "cuda"
+        err = getattr(_cuda, "build_error", lambda: None)()
+        if err is not None:
+            report_failure("cuda", err, getattr(_cuda, "FIX", "see the error above, or pass backend='torch'"))
+        return "torch"
+    if gaussians.device.type == "cpu":
+        from . import cpu as _cpu
+
+        err = _cpu.build_error()
+        if err is None:
+            return "cpu"
+        report_failure("cpu", err, _cpu.FIX)
+    return "torch"
 
 
 def render(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False,
@@ -26,9 +69,10 @@ def render(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False,
         camera: pinhole camera (OpenGL c2w), image H x W.
         derivatives: also return ``dL`` and ``tangent_basis``.
         features: extra per-Gaussian channels to alpha-blend: a [N,F] tensor, or True for ``gaussians.features``.
-        backend: ``"torch"`` (reference, CPU/GPU, float32/float64, autograd), ``"cuda"`` (one-pass kernel,
-            float32, CUDA tensors) or ``"auto"`` (cuda when the Gaussians are on a CUDA device, float32, and the
-            kernel is available; torch otherwise).
+        backend: ``"torch"`` (reference, CPU/GPU, float32/float64, autograd), ``"cpu"`` (compiled C++/OpenMP
+            twin of the reference, CPU tensors, float32/float64, autograd; built on first use), ``"cuda"`` (one-pass
+            kernel, float32, CUDA tensors, no autograd) or ``"auto"`` (see `resolve_backend`: cuda, then cpu, then
+            torch; a compiled backend that fails to build is reported once, never skipped silently).
         sh_degree: SH degree to evaluate (default: all the coefficients carry).
         background: [3] colour behind the scene (default black), blended with the final transmittance.
         scale_eps: epsilon added to the scales, ``S^-1 = 1/(s + eps)`` (supplementary A; 1e-3 in the paper);
@@ -48,19 +92,20 @@ def render(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False,
         ``dL [H,W,3,5]`` (colour channel x [d/dx, d/dy, d/dz of the ray origin in world axes, d/du, d/dv of the
         ray direction]) and ``tangent_basis [H,W,2,3]`` (u and v).
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if features is True:
         if gaussians.features is None:
             raise ValueError("features=True but the Gaussians carry no features")
         features = gaussians.features
     elif features is False:
         features = None
-    if backend == "auto":
-        from . import cuda as _cuda
+    backend = resolve_backend(gaussians, backend)
+    _USED[backend] = _USED.get(backend, 0) + 1
+    if backend == "cpu":
+        from .cpu import render_cpu
 
-        use_cuda = gaussians.device.type == "cuda" and gaussians.dtype == torch.float32 and _cuda.available()
-        backend = "cuda" if use_cuda else "torch"
+        return render_cpu(gaussians, camera, derivatives=derivatives, features=features, sh_degree=sh_degree,
+                          background=background, scale_eps=scale_eps, near_plane=near_plane, tangent=tangent,
+                          culling=culling)
     if backend == "cuda":
         from .cuda import render_cuda
 

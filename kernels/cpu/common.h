@@ -1,0 +1,134 @@
+// Shared parts of the CPU 3DGUT rasteriser (plenoci_ns/render/cpu.py): the float64 contributor screening and the
+// per-pair blend terms, written to reproduce plenoci_ns/render/reference.py pair for pair.
+//
+// Screening (reference.py `_Screen` / `_screen_tile`, float64, decides WHICH pairs contribute):
+//   A = M^T M, b = M^T gro, c = |gro|^2 per Gaussian; per ray d: d_perp^2 = c - (b.d)^2 / (d^T A d)
+//   (eq. 3 and 9: squared distance of the ray to the Gaussian centre in its canonical frame), alpha =
+//   min(0.999, opacity exp(-d_perp^2 / 2)); a pair is kept when alpha >= 1/255 and the running transmittance after
+//   it stays above 1e-4 (gsplat's early stop: the pair that would reach it and every later one are dropped).
+// Blend (reference.py `_blend_tile`, input dtype): g = M d, grd = g / |g|, beta = -|grd x gro|^2 / 2,
+//   alpha = min(0.999, opacity exp(beta)), T_i = exp(sum_{j<i} log(1 - alpha_j)), w_i = alpha_i T_i.
+
+#pragma once
+
+#include <torch/extension.h>
+
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+namespace plenoci_cpu {
+
+constexpr int TILE = 16;
+constexpr double ALPHA_THRESHOLD = 1.0 / 255.0;
+constexpr double ALPHA_MAX = 0.999;
+constexpr double T_MIN = 1e-4;
+
+// float64 per-Gaussian screening terms (reference.py `_Screen`), one row per prepared Gaussian.
+struct Screen {
+    std::vector<double> A6, b, c, k2, op;  // [n,6] (A00, A11, A22, 2A01, 2A02, 2A12), [n,3], [n], [n], [n]
+
+    template <typename scalar_t>
+    Screen(const scalar_t *M, const scalar_t *gro, const scalar_t *opacity, int64_t n)
+        : A6(n * 6), b(n * 3), c(n), k2(n), op(n) {
+        at::parallel_for(0, n, 1024, [&](int64_t r0, int64_t r1) {
+            for (int64_t r = r0; r < r1; ++r) {
+                double m[9], o[3];
+                for (int k = 0; k < 9; ++k) m[k] = (double)M[r * 9 + k];
+                for (int k = 0; k < 3; ++k) o[k] = (double)gro[r * 3 + k];
+                double A[3][3];
+                for (int i = 0; i < 3; ++i)
+                    for (int j = 0; j < 3; ++j) A[i][j] = m[0 * 3 + i] * m[0 * 3 + j] + m[1 * 3 + i] * m[1 * 3 + j] + m[2 * 3 + i] * m[2 * 3 + j];
+                double *a6 = &A6[r * 6];
+                a6[0] = A[0][0]; a6[1] = A[1][1]; a6[2] = A[2][2];
+                a6[3] = 2 * A[0][1]; a6[4] = 2 * A[0][2]; a6[5] = 2 * A[1][2];
+                for (int i = 0; i < 3; ++i) b[r * 3 + i] = m[0 * 3 + i] * o[0] + m[1 * 3 + i] * o[1] + m[2 * 3 + i] * o[2];
+                c[r] = o[0] * o[0] + o[1] * o[1] + o[2] * o[2];
+                op[r] = (double)opacity[r];
+                // alpha >= 1/255 <=> d_perp^2 <= 2 ln(255 opacity); the margin keeps borderline pairs for the exact test
+                k2[r] = 2 * std::log(op[r] * 255.0) * (1 + 1e-6) + 1e-9;
+            }
+        });
+    }
+};
+
+// One tile's list packed as structure-of-arrays, so that the screening loop runs over contiguous memory.
+struct TilePack {
+    std::vector<double> a0, a1, a2, a3, a4, a5, b0, b1, b2, c, k2;
+    std::vector<int32_t> row;
+    int64_t L = 0;
+
+    void load(const Screen &s, const int64_t *ids, int64_t n) {
+        L = n;
+        for (auto *v : {&a0, &a1, &a2, &a3, &a4, &a5, &b0, &b1, &b2, &c, &k2}) v->resize(n);
+        row.resize(n);
+        for (int64_t k = 0; k < n; ++k) {
+            const int64_t r = ids[k];
+            row[k] = (int32_t)r;
+            const double *a = &s.A6[r * 6];
+            a0[k] = a[0]; a1[k] = a[1]; a2[k] = a[2]; a3[k] = a[3]; a4[k] = a[4]; a5[k] = a[5];
+            b0[k] = s.b[r * 3]; b1[k] = s.b[r * 3 + 1]; b2[k] = s.b[r * 3 + 2];
+            c[k] = s.c[r];
+            k2[k] = s.k2[r];
+        }
+    }
+};
+
+// Calls on_pair(row) for every contributing pair of the ray d (front to back), as reference.py `_screen_tile`.
+template <typename OnPair>
+inline void screen_ray(const Screen &s, const TilePack &tp, const double d[3], OnPair &&on_pair) {
+    constexpr int BLK = 64;
+    const double dd0 = d[0] * d[0], dd1 = d[1] * d[1], dd2 = d[2] * d[2];
+    const double dd3 = d[0] * d[1], dd4 = d[0] * d[2], dd5 = d[1] * d[2];
+    double cum = 0.0;  // sum of log(1 - alpha) over the kept pairs (float64)
+    double d2b[BLK];
+    for (int64_t k0 = 0; k0 < tp.L; k0 += BLK) {
+        const int nb = (int)std::min<int64_t>(BLK, tp.L - k0);
+        // dense part (vectorised): d_perp^2 for a block of Gaussians
+        for (int t = 0; t < nb; ++t) {
+            const int64_t k = k0 + t;
+            const double den = dd0 * tp.a0[k] + dd1 * tp.a1[k] + dd2 * tp.a2[k] + dd3 * tp.a3[k] + dd4 * tp.a4[k] +
+                               dd5 * tp.a5[k];
+            const double num = d[0] * tp.b0[k] + d[1] * tp.b1[k] + d[2] * tp.b2[k];
+            d2b[t] = tp.c[k] - num * num / den;
+        }
+        for (int t = 0; t < nb; ++t) {
+            const int64_t k = k0 + t;
+            if (!(d2b[t] <= tp.k2[k])) continue;
+            const int32_t r = tp.row[k];
+            const double d2 = d2b[t] > 0 ? d2b[t] : 0.0;
+            const double alpha = std::min(ALPHA_MAX, s.op[r] * std::exp(-0.5 * d2));
+            if (alpha < ALPHA_THRESHOLD) continue;
+            const double l = std::log1p(-alpha);
+            if (std::exp(cum + l) <= T_MIN) return;  // early stop: this pair and every later one are dropped
+            cum += l;
+            on_pair(r);
+        }
+    }
+}
+
+// Blend terms of one (ray, Gaussian) pair in the input dtype (reference.py `_blend_tile`).
+template <typename scalar_t>
+struct Pair {
+    scalar_t g[3], gn, e[3], o[3], cr[3], d2, ex, araw, a;
+
+    inline void eval(const scalar_t *M, const scalar_t *gro, scalar_t opacity, const scalar_t d[3]) {
+        for (int j = 0; j < 3; ++j) g[j] = M[j * 3 + 0] * d[0] + M[j * 3 + 1] * d[1] + M[j * 3 + 2] * d[2];
+        gn = std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+        for (int j = 0; j < 3; ++j) { e[j] = g[j] / gn; o[j] = gro[j]; }
+        cr[0] = e[1] * o[2] - e[2] * o[1];
+        cr[1] = e[2] * o[0] - e[0] * o[2];
+        cr[2] = e[0] * o[1] - e[1] * o[0];
+        d2 = cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2];
+        ex = std::exp(scalar_t(-0.5) * d2);
+        araw = opacity * ex;
+        a = std::min(araw, scalar_t(ALPHA_MAX));
+    }
+
+    // distance along the ray to the max-response point (eq. 4, |d| = 1)
+    inline scalar_t tau() const { return -(o[0] * g[0] + o[1] * g[1] + o[2] * g[2]) / (gn * gn); }
+};
+
+inline int threads() { return std::max(1, at::get_num_threads()); }
+
+}  // namespace plenoci_cpu

@@ -1,0 +1,25 @@
+// Python bindings of the CPU rasteriser (plenoci_ns/render/cpu.py builds and loads them).
+
+#include <torch/extension.h>
+
+namespace plenoci_cpu {
+std::vector<torch::Tensor> render_fwd(torch::Tensor tile_offsets, torch::Tensor flatten_ids, int64_t tiles_x,
+                                      int64_t tiles_y, int64_t W, int64_t H, torch::Tensor M, torch::Tensor gro,
+                                      torch::Tensor opacity, torch::Tensor colors, torch::Tensor dc_do,
+                                      torch::Tensor zc, torch::Tensor feats, torch::Tensor dirs, torch::Tensor basis,
+                                      torch::Tensor bg, bool derivatives, bool save_pairs);
+std::vector<torch::Tensor> render_bwd(torch::Tensor pair_rows, torch::Tensor pix_offsets, int64_t tiles_x,
+                                      int64_t tiles_y, int64_t W, int64_t H, torch::Tensor M, torch::Tensor gro,
+                                      torch::Tensor opacity, torch::Tensor colors, torch::Tensor zc,
+                                      torch::Tensor feats, torch::Tensor dirs, torch::Tensor bg, torch::Tensor g_rgb,
+                                      torch::Tensor g_alpha, torch::Tensor g_depth, torch::Tensor g_depthz,
+                                      torch::Tensor g_feat);
+}  // namespace plenoci_cpu
+
+PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+    m.def("render_fwd", &plenoci_cpu::render_fwd,
+          "3DGUT eval3d render with plenoptic derivatives on CPU (OpenMP over tiles); optionally the contributing "
+          "rows of every pixel for the backward pass");
+    m.def("render_bwd", &plenoci_cpu::render_bwd,
+          "backward of the blend w.r.t. M, gro, opacity, colours, z, features and background");
+}

@@ -1,0 +1,173 @@
+// CPU backward pass of the blend (rgb, alpha, depth and depth_z accumulators, feature channels) w.r.t. the per-row
+// rasteriser inputs M = S^-1 R^T, gro = M (o - mu), opacity, colours, camera depth z and features; autograd takes
+// them through the PyTorch pre-pass (prepare_view) to means, quats, scales, opacities, SH and features.
+//
+// Per pixel, contributors i (front to back, as saved by render_fwd), w_i = alpha_i T_i, T_f the final transmittance:
+//   v_i = gC . c_i + gD tau_i + gZ z_i + gF . f_i          (gX the upstream gradient of output X at this pixel)
+//   dLoss/dalpha_i = T_i v_i - (sum_{k>i} w_k v_k + T_f (gC . bg - gA)) / (1 - alpha_i)
+// evaluated back to front (gsplat-style), then alpha = min(0.999, o exp(-|grd x gro|^2 / 2)), grd = g / |g|,
+// g = M d, tau = -(gro . g) / |g|^2 by the chain rule. Gradients are accumulated per thread in float64 and
+// reduced in thread order; tiles go to threads round-robin (static schedule), so a run is deterministic for a
+// given number of threads.
+
+#include "common.h"
+
+#include <omp.h>
+
+namespace plenoci_cpu {
+
+template <typename scalar_t>
+std::vector<torch::Tensor> render_bwd_impl(
+    const torch::Tensor &pair_rows, const torch::Tensor &pix_offsets, int64_t tiles_x, int64_t tiles_y, int64_t W,
+    int64_t H, const torch::Tensor &M, const torch::Tensor &gro, const torch::Tensor &opacity,
+    const torch::Tensor &colors, const torch::Tensor &zc, const torch::Tensor &feats, const torch::Tensor &dirs,
+    const torch::Tensor &bg, const torch::Tensor &g_rgb, const torch::Tensor &g_alpha, const torch::Tensor &g_depth,
+    const torch::Tensor &g_depthz, const torch::Tensor &g_feat) {
+    using S = scalar_t;
+    const int64_t n = M.size(0);
+    const int64_t F = feats.dim() == 2 ? feats.size(1) : 0;
+    // per-row gradient layout: M[9], gro[3], opacity, colors[3], z, feats[F], then bg[3] once at the end
+    const int64_t G = 9 + 3 + 1 + 3 + 1 + F;
+    const int nt = threads();
+    std::vector<std::vector<double>> buf(nt);
+
+    const int32_t *prow = pair_rows.data_ptr<int32_t>();
+    const int64_t *po = pix_offsets.data_ptr<int64_t>();
+    const S *pM = M.data_ptr<S>(), *pgro = gro.data_ptr<S>(), *pop = opacity.data_ptr<S>();
+    const S *pcol = colors.data_ptr<S>(), *pz = zc.data_ptr<S>(), *pf = F ? feats.data_ptr<S>() : nullptr;
+    const S *pdir = dirs.data_ptr<S>();
+    const S bgc[3] = {bg.data_ptr<S>()[0], bg.data_ptr<S>()[1], bg.data_ptr<S>()[2]};
+    const S *gC = g_rgb.data_ptr<S>(), *gA = g_alpha.data_ptr<S>(), *gD = g_depth.data_ptr<S>();
+    const S *gZ = g_depthz.data_ptr<S>(), *gF = F ? g_feat.data_ptr<S>() : nullptr;
+    const int64_t n_tiles = tiles_x * tiles_y;
+
+#pragma omp parallel num_threads(nt)
+    {
+        const int tid = omp_get_thread_num();
+        std::vector<double> &acc = buf[tid];
+        acc.assign(n * G + 3, 0.0);
+        struct Rec { S a, T, w; };
+        std::vector<Rec> rec;
+#pragma omp for schedule(static, 1)
+        for (int64_t t = 0; t < n_tiles; ++t) {
+            const int64_t ty = t / tiles_x, tx = t % tiles_x;
+            const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
+            for (int64_t i = ty * TILE; i < i1; ++i) {
+                for (int64_t j = tx * TILE; j < j1; ++j) {
+                    const int64_t pix = i * W + j;
+                    const int32_t *rows = prow + po[pix];
+                    const int64_t K = po[pix + 1] - po[pix];
+                    const S d[3] = {pdir[pix * 3], pdir[pix * 3 + 1], pdir[pix * 3 + 2]};
+                    // forward again over the saved contributors: alpha, T, w
+                    rec.resize(K);
+                    double cum = 0.0;
+                    Pair<S> p;
+                    for (int64_t q = 0; q < K; ++q) {
+                        const int32_t r = rows[q];
+                        p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
+                        const S T = std::exp((S)cum);
+                        rec[q] = {p.a, T, p.a * T};
+                        cum += (double)std::log1p(-p.a);
+                    }
+                    const S Tf = (S)std::exp(cum);
+                    const S gc[3] = {gC[pix * 3], gC[pix * 3 + 1], gC[pix * 3 + 2]};
+                    const S gd = gD[pix], gz = gZ[pix];
+                    const S *gf = F ? gF + pix * F : nullptr;
+                    for (int c = 0; c < 3; ++c) acc[n * G + c] += (double)(Tf * gc[c]);
+                    S suffix = Tf * (gc[0] * bgc[0] + gc[1] * bgc[1] + gc[2] * bgc[2] - gA[pix]);
+                    for (int64_t q = K - 1; q >= 0; --q) {
+                        const int32_t r = rows[q];
+                        const Rec &R = rec[q];
+                        p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
+                        const S *col = pcol + (int64_t)r * 3;
+                        const S tau = p.tau();
+                        S v = gc[0] * col[0] + gc[1] * col[1] + gc[2] * col[2] + gd * tau + gz * pz[r];
+                        for (int64_t k = 0; k < F; ++k) v += gf[k] * pf[(int64_t)r * F + k];
+                        const S da = R.T * v - suffix / (S(1) - R.a);
+                        suffix += R.w * v;
+                        double *gr = &acc[(int64_t)r * G];
+                        // colours, z, features
+                        for (int c = 0; c < 3; ++c) gr[13 + c] += (double)(R.w * gc[c]);
+                        gr[16] += (double)(R.w * gz);
+                        for (int64_t k = 0; k < F; ++k) gr[17 + k] += (double)(R.w * gf[k]);
+                        // depth: tau = -(o . g) / |g|^2
+                        const S dtau = R.w * gd;
+                        const S gn2 = p.gn * p.gn;
+                        const S og = p.o[0] * p.g[0] + p.o[1] * p.g[1] + p.o[2] * p.g[2];
+                        S dgo[3], dg[3];
+                        for (int k = 0; k < 3; ++k) {
+                            dgo[k] = -dtau * p.g[k] / gn2;
+                            dg[k] = dtau * (-p.o[k] / gn2 + S(2) * og * p.g[k] / (gn2 * gn2));
+                        }
+                        // alpha = min(0.999, o exp(-d2 / 2)); torch's clamp_max passes the gradient where araw <= max
+                        if (p.araw <= (S)ALPHA_MAX) {
+                            gr[12] += (double)(da * p.ex);
+                            const S dd2 = S(-0.5) * da * p.araw;
+                            const S k0 = S(2) * dd2 * p.cr[0], k1 = S(2) * dd2 * p.cr[1], k2 = S(2) * dd2 * p.cr[2];
+                            // cr = e x o:  dL/do = dcr x e,  dL/de = o x dcr
+                            dgo[0] += k1 * p.e[2] - k2 * p.e[1];
+                            dgo[1] += k2 * p.e[0] - k0 * p.e[2];
+                            dgo[2] += k0 * p.e[1] - k1 * p.e[0];
+                            const S de[3] = {p.o[1] * k2 - p.o[2] * k1, p.o[2] * k0 - p.o[0] * k2, p.o[0] * k1 - p.o[1] * k0};
+                            const S ede = de[0] * p.e[0] + de[1] * p.e[1] + de[2] * p.e[2];
+                            for (int k = 0; k < 3; ++k) dg[k] += (de[k] - ede * p.e[k]) / p.gn;
+                        }
+                        for (int a = 0; a < 3; ++a) {
+                            gr[9 + a] += (double)dgo[a];
+                            for (int b = 0; b < 3; ++b) gr[a * 3 + b] += (double)(dg[a] * d[b]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // reduce the per-thread buffers in thread order (deterministic)
+    std::vector<double> tot(n * G + 3, 0.0);
+    at::parallel_for(0, n * G + 3, 4096, [&](int64_t a, int64_t b) {
+        for (int th = 0; th < nt; ++th) {
+            const double *src = buf[th].data();
+            for (int64_t k = a; k < b; ++k) tot[k] += src[k];
+        }
+    });
+    auto fopt = M.options();
+    auto dM = torch::empty({n, 9}, fopt), dgro = torch::empty({n, 3}, fopt), dop = torch::empty({n}, fopt);
+    auto dcol = torch::empty({n, 3}, fopt), dz = torch::empty({n}, fopt), df = torch::empty({n, F}, fopt);
+    auto dbg = torch::empty({3}, fopt);
+    S *a = dM.data_ptr<S>(), *b = dgro.data_ptr<S>(), *c = dop.data_ptr<S>(), *e = dcol.data_ptr<S>();
+    S *z = dz.data_ptr<S>(), *f = F ? df.data_ptr<S>() : nullptr;
+    at::parallel_for(0, n, 1024, [&](int64_t r0, int64_t r1) {
+        for (int64_t r = r0; r < r1; ++r) {
+            const double *g = &tot[r * G];
+            for (int k = 0; k < 9; ++k) a[r * 9 + k] = (S)g[k];
+            for (int k = 0; k < 3; ++k) { b[r * 3 + k] = (S)g[9 + k]; e[r * 3 + k] = (S)g[13 + k]; }
+            c[r] = (S)g[12];
+            z[r] = (S)g[16];
+            for (int64_t k = 0; k < F; ++k) f[r * F + k] = (S)g[17 + k];
+        }
+    });
+    for (int k = 0; k < 3; ++k) dbg.data_ptr<S>()[k] = (S)tot[n * G + k];
+    return {dM, dgro, dop, dcol, dz, df, dbg};
+}
+
+std::vector<torch::Tensor> render_bwd(torch::Tensor pair_rows, torch::Tensor pix_offsets, int64_t tiles_x,
+                                      int64_t tiles_y, int64_t W, int64_t H, torch::Tensor M, torch::Tensor gro,
+                                      torch::Tensor opacity, torch::Tensor colors, torch::Tensor zc,
+                                      torch::Tensor feats, torch::Tensor dirs, torch::Tensor bg, torch::Tensor g_rgb,
+                                      torch::Tensor g_alpha, torch::Tensor g_depth, torch::Tensor g_depthz,
+                                      torch::Tensor g_feat) {
+    TORCH_CHECK(pair_rows.scalar_type() == at::kInt && pix_offsets.scalar_type() == at::kLong, "pairs int32, offsets int64");
+    TORCH_CHECK(pix_offsets.numel() == H * W + 1, "pix_offsets must have H * W + 1 entries");
+    const auto dt = M.scalar_type();
+    for (const auto *t : {&M, &gro, &opacity, &colors, &zc, &dirs, &bg, &g_rgb, &g_alpha, &g_depth, &g_depthz})
+        TORCH_CHECK(t->device().is_cpu() && t->scalar_type() == dt && t->is_contiguous(),
+                    "all float inputs and gradients must be contiguous CPU tensors of one dtype");
+    if (feats.dim() == 2) TORCH_CHECK(g_feat.scalar_type() == dt && g_feat.is_contiguous(), "g_feat must match feats");
+    std::vector<torch::Tensor> out;
+    AT_DISPATCH_FLOATING_TYPES(dt, "render_bwd_cpu", [&] {
+        out = render_bwd_impl<scalar_t>(pair_rows, pix_offsets, tiles_x, tiles_y, W, H, M, gro, opacity, colors, zc,
+                                        feats, dirs, bg, g_rgb, g_alpha, g_depth, g_depthz, g_feat);
+    });
+    return out;
+}
+
+}  // namespace plenoci_cpu

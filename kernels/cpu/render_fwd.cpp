@@ -1,0 +1,182 @@
+// CPU forward pass: rgb, alpha, depth, dominant primitive, contributor count, feature channels and the 15 plenoptic
+// derivative channels (paper eq. 2, supplementary A), tiles in parallel (OpenMP). Per pair, front to back:
+//   L   += c alpha T
+//   L_* += alpha T ((c)_* + c (beta_* [alpha unclamped] - S_*)),  S_* += alpha beta_* / (1 - alpha)
+//   beta_o = -M^T perp, beta_d = (gro . grd) / |g| M^T perp, perp = gro - (gro . grd) grd
+// and at the end L += T bg, L_* -= bg T S_* (reference.py module docstring). Optionally the contributing rows of
+// every pixel are returned (pixel-major) so that the backward pass (render_bwd.cpp) does not screen again.
+
+#include "common.h"
+
+#include <omp.h>
+
+namespace plenoci_cpu {
+
+template <typename scalar_t>
+std::vector<torch::Tensor> render_fwd_impl(
+    const torch::Tensor &tile_offsets, const torch::Tensor &flatten_ids, int64_t tiles_x, int64_t tiles_y, int64_t W,
+    int64_t H, const torch::Tensor &M, const torch::Tensor &gro, const torch::Tensor &opacity,
+    const torch::Tensor &colors, const torch::Tensor &dc_do, const torch::Tensor &zc, const torch::Tensor &feats,
+    const torch::Tensor &dirs, const torch::Tensor &basis, const torch::Tensor &bg, bool derivatives,
+    bool save_pairs) {
+    using S = scalar_t;
+    const int64_t n = M.size(0);
+    const int64_t F = feats.dim() == 2 ? feats.size(1) : 0;
+    auto fopt = M.options();
+    auto rgb = torch::zeros({H, W, 3}, fopt);
+    auto alpha = torch::zeros({H, W}, fopt);
+    auto depth = torch::zeros({H, W}, fopt);
+    auto depthz = torch::zeros({H, W}, fopt);
+    auto dom_row = torch::full({H, W}, -1, fopt.dtype(at::kLong));
+    auto dom_w = torch::zeros({H, W}, fopt);
+    auto feat_out = torch::zeros({H, W, F}, fopt);
+    auto dL = torch::zeros({derivatives ? H : 0, derivatives ? W : 0, 15}, fopt);
+    auto count = torch::zeros({H, W}, fopt.dtype(at::kLong));
+
+    const Screen scr(M.data_ptr<S>(), gro.data_ptr<S>(), opacity.data_ptr<S>(), n);
+    const int64_t *toff = tile_offsets.data_ptr<int64_t>();
+    const int64_t *fid = flatten_ids.data_ptr<int64_t>();
+    const S *pM = M.data_ptr<S>(), *pgro = gro.data_ptr<S>(), *pop = opacity.data_ptr<S>();
+    const S *pcol = colors.data_ptr<S>(), *pz = zc.data_ptr<S>();
+    const S *pdc = derivatives ? dc_do.data_ptr<S>() : nullptr;
+    const S *pf = F ? feats.data_ptr<S>() : nullptr;
+    const S *pdir = dirs.data_ptr<S>(), *pbasis = derivatives ? basis.data_ptr<S>() : nullptr;
+    const S bgc[3] = {bg.data_ptr<S>()[0], bg.data_ptr<S>()[1], bg.data_ptr<S>()[2]};
+    S *orgb = rgb.data_ptr<S>(), *oa = alpha.data_ptr<S>(), *od = depth.data_ptr<S>(), *odz = depthz.data_ptr<S>();
+    int64_t *odr = dom_row.data_ptr<int64_t>(), *ocount = count.data_ptr<int64_t>();
+    S *odw = dom_w.data_ptr<S>(), *of = feat_out.data_ptr<S>(), *odL = derivatives ? dL.data_ptr<S>() : nullptr;
+
+    const int64_t n_tiles = tiles_x * tiles_y;
+    std::vector<std::vector<int32_t>> tile_pairs(save_pairs ? n_tiles : 0);
+
+#pragma omp parallel num_threads(threads())
+    {
+        TilePack tp;
+        std::vector<S> facc(F);
+#pragma omp for schedule(dynamic, 1)
+        for (int64_t t = 0; t < n_tiles; ++t) {
+            const int64_t ty = t / tiles_x, tx = t % tiles_x;
+            tp.load(scr, fid + toff[t], toff[t + 1] - toff[t]);
+            std::vector<int32_t> *pairs = save_pairs ? &tile_pairs[t] : nullptr;
+            const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
+            for (int64_t i = ty * TILE; i < i1; ++i) {
+                for (int64_t j = tx * TILE; j < j1; ++j) {
+                    const int64_t pix = i * W + j;
+                    const S d[3] = {pdir[pix * 3], pdir[pix * 3 + 1], pdir[pix * 3 + 2]};
+                    const double d64[3] = {(double)d[0], (double)d[1], (double)d[2]};
+                    S u[3] = {0, 0, 0}, v[3] = {0, 0, 0};
+                    if (derivatives)
+                        for (int k = 0; k < 3; ++k) { u[k] = pbasis[pix * 6 + k]; v[k] = pbasis[pix * 6 + 3 + k]; }
+                    double cum = 0.0;       // sum log(1 - alpha) (reference: float64 segmented cumsum)
+                    double Sx[5] = {0, 0, 0, 0, 0};  // exclusive sum of alpha beta_* / (1 - alpha) (float64 cumsum)
+                    S Sf[5] = {0, 0, 0, 0, 0};        // the same sum, accumulated in the input dtype (index_add)
+                    S c_rgb[3] = {0, 0, 0}, c_depth = 0, c_depthz = 0, wmax = 0, c_dL[15];
+                    for (int k = 0; k < 15; ++k) c_dL[k] = 0;
+                    for (int64_t k = 0; k < F; ++k) facc[k] = 0;
+                    int64_t best = -1, cnt = 0;
+                    Pair<S> p;
+                    screen_ray(scr, tp, d64, [&](int32_t r) {
+                        p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
+                        const S l = std::log1p(-p.a);
+                        const S T = std::exp((S)cum);
+                        const S w = p.a * T;
+                        cum += (double)l;
+                        ++cnt;
+                        const S *col = pcol + (int64_t)r * 3;
+                        for (int c = 0; c < 3; ++c) c_rgb[c] += w * col[c];
+                        c_depth += w * p.tau();
+                        c_depthz += w * pz[r];
+                        if (w > wmax) { wmax = w; best = r; }
+                        for (int64_t k = 0; k < F; ++k) facc[k] += w * pf[(int64_t)r * F + k];
+                        if (derivatives) {
+                            const S proj = p.o[0] * p.e[0] + p.o[1] * p.e[1] + p.o[2] * p.e[2];
+                            const S pp[3] = {p.o[0] - proj * p.e[0], p.o[1] - proj * p.e[1], p.o[2] - proj * p.e[2]};
+                            const S *Mr = pM + (int64_t)r * 9;
+                            S q[3];
+                            for (int k = 0; k < 3; ++k) q[k] = pp[0] * Mr[0 * 3 + k] + pp[1] * Mr[1 * 3 + k] + pp[2] * Mr[2 * 3 + k];
+                            const S sd = proj / p.gn;
+                            const S unc = p.araw < (S)ALPHA_MAX ? S(1) : S(0);
+                            const S B[5] = {-q[0] * unc, -q[1] * unc, -q[2] * unc,
+                                            sd * (q[0] * u[0] + q[1] * u[1] + q[2] * u[2]) * unc,
+                                            sd * (q[0] * v[0] + q[1] * v[1] + q[2] * v[2]) * unc};
+                            const S *dc = pdc + (int64_t)r * 9;
+                            for (int c = 0; c < 3; ++c)
+                                for (int k = 0; k < 5; ++k) {
+                                    S geo = (B[k] - (S)Sx[k]) * col[c];
+                                    if (k < 3) geo += dc[c * 3 + k];
+                                    c_dL[c * 5 + k] += w * geo;
+                                }
+                            for (int k = 0; k < 5; ++k) {
+                                const S ratio = p.a * B[k] / (S(1) - p.a);
+                                Sx[k] += (double)ratio;
+                                Sf[k] += ratio;
+                            }
+                        }
+                        if (pairs) pairs->push_back(r);
+                    });
+                    const S T = (S)std::exp(cum);
+                    for (int c = 0; c < 3; ++c) orgb[pix * 3 + c] = c_rgb[c] + T * bgc[c];
+                    oa[pix] = S(1) - T;
+                    od[pix] = c_depth;
+                    odz[pix] = c_depthz;
+                    odr[pix] = best;
+                    odw[pix] = wmax;
+                    ocount[pix] = cnt;
+                    for (int64_t k = 0; k < F; ++k) of[pix * F + k] = facc[k];
+                    if (derivatives)
+                        for (int c = 0; c < 3; ++c)
+                            for (int k = 0; k < 5; ++k) odL[pix * 15 + c * 5 + k] = c_dL[c * 5 + k] - bgc[c] * (T * Sf[k]);
+                }
+            }
+        }
+    }
+
+    torch::Tensor pair_rows = torch::zeros({0}, fopt.dtype(at::kInt));
+    torch::Tensor pix_offsets = torch::zeros({0}, fopt.dtype(at::kLong));
+    if (save_pairs) {
+        pix_offsets = torch::zeros({H * W + 1}, fopt.dtype(at::kLong));
+        int64_t *po = pix_offsets.data_ptr<int64_t>();
+        for (int64_t p = 0; p < H * W; ++p) po[p + 1] = po[p] + ocount[p];
+        pair_rows = torch::empty({po[H * W]}, fopt.dtype(at::kInt));
+        int32_t *pr = pair_rows.data_ptr<int32_t>();
+#pragma omp parallel for schedule(dynamic, 4) num_threads(threads())
+        for (int64_t t = 0; t < n_tiles; ++t) {
+            const int64_t ty = t / tiles_x, tx = t % tiles_x;
+            const int32_t *src = tile_pairs[t].data();
+            const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
+            for (int64_t i = ty * TILE; i < i1; ++i)
+                for (int64_t j = tx * TILE; j < j1; ++j) {
+                    const int64_t pix = i * W + j;
+                    std::copy(src, src + ocount[pix], pr + po[pix]);
+                    src += ocount[pix];
+                }
+        }
+    }
+    return {rgb, alpha, depth, depthz, dom_row, dom_w, feat_out, dL, count, pair_rows, pix_offsets};
+}
+
+std::vector<torch::Tensor> render_fwd(torch::Tensor tile_offsets, torch::Tensor flatten_ids, int64_t tiles_x,
+                                      int64_t tiles_y, int64_t W, int64_t H, torch::Tensor M, torch::Tensor gro,
+                                      torch::Tensor opacity, torch::Tensor colors, torch::Tensor dc_do,
+                                      torch::Tensor zc, torch::Tensor feats, torch::Tensor dirs, torch::Tensor basis,
+                                      torch::Tensor bg, bool derivatives, bool save_pairs) {
+    TORCH_CHECK(tile_offsets.scalar_type() == at::kLong && flatten_ids.scalar_type() == at::kLong,
+                "tile_offsets and flatten_ids must be int64");
+    TORCH_CHECK(tile_offsets.numel() == tiles_x * tiles_y + 1, "tile_offsets must have tiles_x * tiles_y + 1 entries");
+    const auto dt = M.scalar_type();
+    for (const auto *t : {&M, &gro, &opacity, &colors, &zc, &dirs, &bg})
+        TORCH_CHECK(t->device().is_cpu() && t->scalar_type() == dt && t->is_contiguous(),
+                    "all float inputs must be contiguous CPU tensors of one dtype");
+    if (derivatives)
+        TORCH_CHECK(dc_do.scalar_type() == dt && basis.scalar_type() == dt && dc_do.is_contiguous() && basis.is_contiguous(),
+                    "dc_do and basis must match M");
+    if (feats.dim() == 2) TORCH_CHECK(feats.scalar_type() == dt && feats.is_contiguous() && feats.size(0) == M.size(0), "feats must be [n,F] of the dtype of M");
+    std::vector<torch::Tensor> out;
+    AT_DISPATCH_FLOATING_TYPES(dt, "render_fwd_cpu", [&] {
+        out = render_fwd_impl<scalar_t>(tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors,
+                                        dc_do, zc, feats, dirs, basis, bg, derivatives, save_pairs);
+    });
+    return out;
+}
+
+}  // namespace plenoci_cpu

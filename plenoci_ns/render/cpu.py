@@ -1,0 +1,156 @@
+"""Compiled CPU backend: the reference renderer's per-pixel loop in C++ (OpenMP over tiles), forward and backward.
+
+``render(..., backend="cpu")`` gives exactly the reference's outputs (``reference.render_torch``: rgb, alpha, depth,
+depth_z, dominant id and weight, contributor counts, feature channels and the 15 plenoptic derivative channels),
+float32 or float64, and is differentiable w.r.t. every Gaussian parameter (means, quats, scales, opacities, SH
+coefficients, features) through ``rgb``, ``alpha``, ``depth``, ``depth_z`` and ``features``, as the reference is
+(``dL``, ``dominant_*`` and ``n_contrib`` carry no gradient in either backend).
+
+Split of the work:
+
+- PyTorch pre-pass shared with the reference and the CUDA backend (``intersect.prepare_view``, ``tile_lists``,
+  ``sh.sh_colors``): activation, culling, depth sort, SH colours, tile lists. It is cheap and autograd
+  differentiates it.
+- C++ rasteriser (``kernels/cpu/``): ``render_fwd.cpp`` screens each pixel's tile list in float64 exactly as the
+  reference does (``reference._screen_tile``: alpha >= 1/255, early stop at T <= 1e-4), so both evaluate the same
+  pairs in the same order, then blends them in the input dtype; ``render_bwd.cpp`` is the reverse pass (back to
+  front over each pixel's contributors, which the forward saves) giving the gradients of the per-row inputs
+  ``M = S^-1 R^T [n,3,3]``, ``gro = M (o - mu) [n,3]``, ``opacity [n]``, ``colors [n,3]``, camera depth ``z [n]``,
+  ``features [n,F]`` and the background ``[3]``.
+
+The extension is JIT-compiled on first use with ``-O3 -fopenmp`` (no ``-march=native``: the cached build may be
+shared by machines with different CPUs) and cached by torch (``TORCH_EXTENSIONS_DIR``, default
+``~/.cache/torch_extensions``); it needs a C++ compiler (g++) and ninja. Threads: ``torch.get_num_threads()``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from functools import lru_cache
+from pathlib import Path
+from typing import Dict, Optional
+
+import torch
+from torch import Tensor
+
+from ._build import BuildError, require_cxx, require_ninja
+from .camera import Camera, tangent_basis
+from .gaussians import Gaussians
+from .intersect import prepare_view, tile_lists
+from .reference import finish_outputs
+
+KERNEL_DIR = Path(__file__).resolve().parents[2] / "kernels" / "cpu"
+_SOURCES = ["render_fwd.cpp", "render_bwd.cpp", "ext.cpp"]
+_HEADERS = ["common.h"]
+EXTENSION_NAME = "plenoci_cpu_render"
+FIX = ("install a C++ compiler (Debian/Ubuntu: `sudo apt-get install g++`) and ninja (`pip install ninja`), "
+       "run from a checkout that has kernels/cpu/ (`pip install -e .`), or pass backend='torch' to use the reference "
+       "on purpose. PLENOCI_VERBOSE_BUILD=1 shows the full build log.")
+
+
+@lru_cache(maxsize=1)
+def _extension():
+    """Build (first call, ~1 min) or load (cached) the C++ extension. Raises BuildError / RuntimeError."""
+    missing = [s for s in _SOURCES + _HEADERS if not (KERNEL_DIR / s).exists()]
+    if missing:
+        raise BuildError(f"CPU renderer sources {missing} not found in {KERNEL_DIR}: install plenoci-ns in editable "
+                         "mode (`pip install -e .`) from a checkout that has kernels/cpu/.")
+    require_cxx()
+    require_ninja()
+    from torch.utils.cpp_extension import load
+
+    # torch re-builds when a source or a flag changes; the header's hash goes in as a flag so that edits to it count
+    hdr = hashlib.sha1(b"".join((KERNEL_DIR / h).read_bytes() for h in _HEADERS)).hexdigest()[:12]
+    return load(name=EXTENSION_NAME, sources=[str(KERNEL_DIR / s) for s in _SOURCES],
+                extra_include_paths=[str(KERNEL_DIR)], extra_cflags=["-O3", "-fopenmp", f"-DPLENOCI_HEADERS={hdr}"],
+                extra_ldflags=["-fopenmp"],
+                verbose=bool(os.environ.get("PLENOCI_VERBOSE_BUILD")))
+
+
+def available() -> bool:
+    """True when the extension builds (attempted once per process). The error itself: `build_error()`."""
+    return build_error() is None
+
+
+def build_error() -> Optional[BaseException]:
+    """None when the extension builds, else the exception the build raised (attempted once per process)."""
+    try:
+        _extension()
+    except Exception as e:  # noqa: BLE001 - handed to the caller, who reports or raises it
+        return e
+    return None
+
+
+class _Rasterize(torch.autograd.Function):
+    """C++ blend of the prepared rows. Differentiable inputs: M [n,9], gro [n,3], opacity [n], colors [n,3],
+    z [n], feats [n,F], bg [3]; ``static`` holds the tile lists, rays, tangent basis and colour derivatives."""
+
+    @staticmethod
+    def forward(ctx, M, gro, opacity, colors, z, feats, bg, static):
+        ext = _extension()
+        lists, dirs, basis, dc_do, W, H, derivatives = static
+        save = any(ctx.needs_input_grad[:7])
+        out = ext.render_fwd(lists.tile_offsets, lists.flatten_ids, lists.tiles_x, lists.tiles_y, W, H, M, gro,
+                             opacity, colors, dc_do, z, feats, dirs, basis, bg, derivatives, save)
+        rgb, alpha, depth, depthz, dom_row, dom_w, feat, dL, count, pair_rows, pix_offsets = out
+        ctx.mark_non_differentiable(dom_row, dom_w, dL, count)
+        ctx.dims = (lists.tiles_x, lists.tiles_y, W, H)
+        if save:
+            ctx.save_for_backward(M, gro, opacity, colors, z, feats, bg, dirs, pair_rows, pix_offsets)
+        return rgb, alpha, depth, depthz, feat, dom_row, dom_w, dL, count
+
+    @staticmethod
+    def backward(ctx, g_rgb, g_alpha, g_depth, g_depthz, g_feat, *_):
+        M, gro, opacity, colors, z, feats, bg, dirs, pair_rows, pix_offsets = ctx.saved_tensors
+        tiles_x, tiles_y, W, H = ctx.dims
+
+        def grad(g, shape):
+            return torch.zeros(shape, dtype=M.dtype) if g is None else g.contiguous()
+
+        F = feats.shape[1]
+        dM, dgro, dop, dcol, dz, df, dbg = _extension().render_bwd(
+            pair_rows, pix_offsets, tiles_x, tiles_y, W, H, M, gro, opacity, colors, z, feats, dirs, bg,
+            grad(g_rgb, (H, W, 3)), grad(g_alpha, (H, W)), grad(g_depth, (H, W)), grad(g_depthz, (H, W)),
+            grad(g_feat, (H, W, F)))
+        return dM, dgro, dop, dcol, dz, df, dbg, None
+
+
+def render_cpu(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
+               sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: Optional[float] = None,
+               near_plane: float = 0.01, tangent: str = "camera", culling: str = "exact") -> Dict[str, Tensor]:
+    """Compiled CPU twin of ``reference.render_torch`` (float32 or float64, autograd). Same arguments and outputs
+    (see ``plenoci_ns.render.render``): rgb [H,W,3], alpha/depth/depth_z [H,W,1], dominant_id/n_contrib [H,W]
+    int64, dominant_weight [H,W], features [H,W,F], dL [H,W,3,5], tangent_basis [H,W,2,3]."""
+    if gaussians.device.type != "cpu":
+        raise ValueError(f"backend='cpu' needs the Gaussians on the CPU, got {gaussians.device} "
+                         "(gaussians.to('cpu'), or backend='cuda' / 'auto' on a GPU)")
+    dt = gaussians.dtype
+    if dt not in (torch.float32, torch.float64):
+        raise ValueError(f"backend='cpu' renders float32 or float64; got {dt}")
+    _extension()  # raise the build error (with its message) before any work
+    cam = camera.to(device="cpu", dtype=dt)
+    bg = torch.zeros(3, dtype=dt) if background is None else torch.as_tensor(background).to("cpu", dt)
+    prep = prepare_view(gaussians, cam, sh_degree=sh_degree, scale_eps=scale_eps, near_plane=near_plane,
+                        with_color_grad=derivatives, features=None if features is None else features.to("cpu", dt))
+    lists = tile_lists(prep, cam, culling=culling)
+    H, W = cam.height, cam.width
+    n = prep.ids.shape[0]
+    with torch.no_grad():
+        dirs = cam.ray_directions().contiguous()
+        basis = tangent_basis(dirs, cam, tangent).contiguous() if derivatives else torch.zeros(0, dtype=dt)
+        dc_do = prep.dc_do.detach().reshape(n, 9).contiguous() if derivatives else torch.zeros(0, dtype=dt)
+    feats = prep.features if prep.features is not None else torch.zeros(n, 0, dtype=dt)
+    static = (lists, dirs, basis, dc_do, W, H, bool(derivatives))
+    rgb, alpha, depth, depthz, feat, dom_row, dom_w, dL, count = _Rasterize.apply(
+        prep.M.reshape(n, 9).contiguous(), prep.gro.contiguous(), prep.opacity.contiguous(),
+        prep.colors.contiguous(), prep.z.contiguous(), feats.contiguous(), bg.contiguous(), static)
+    out = finish_outputs(prep, rgb=rgb, alpha=alpha[..., None], depth_acc=depth[..., None],
+                         depthz_acc=depthz[..., None], dom_row=dom_row, dom_w=dom_w)
+    out["n_contrib"] = count
+    if features is not None:
+        out["features"] = feat
+    if derivatives:
+        out["dL"] = dL.reshape(H, W, 3, 5)
+        out["tangent_basis"] = basis
+    return out
