@@ -4,8 +4,10 @@ One model, two renderers with the same semantics and the same losses:
 - CUDA: gsplat 1.5.3 ``rasterization(..., with_ut=True, with_eval3d=True, packed=False)`` (3DGUT: unscented
   projection, Gaussian response evaluated in 3D along each ray). gsplat accepts only 3 channels per call with
   eval3d, so features and depth go through a second call with ``channel_chunk=3``.
-- CPU: ``plenoci_ns.render.render(..., backend="torch")``, the reference renderer with the same eval3d semantics,
-  differentiable by autograd. It exists so that tests and CI can train a tiny scene end to end.
+- CPU: ``plenoci_ns.render.render(..., backend="cpu")``, the compiled C++/OpenMP twin of the reference renderer
+  (same eval3d semantics, same pairs, a C++ backward pass), or ``backend="torch"``, the pure-PyTorch reference
+  differentiated by autograd (``--pipeline.model.renderer reference``; also what ``auto`` falls back to, with the
+  build error reported, when the C++ extension cannot be built).
 
 The paper's scale epsilon (supplementary A: ``S_ii = s_i + eps``, eps = 1e-3, in every forward and backward pass)
 is applied to the scales handed to either renderer (``scale_eps``).
@@ -41,6 +43,12 @@ from plenoci_ns.splat.instance import (
 )
 from plenoci_ns.splat.strategy import PlenociMCMCStrategy
 
+def _build_failures() -> Dict[str, str]:
+    from plenoci_ns.render._build import build_failures
+
+    return build_failures()
+
+
 #: ckpt["pipeline"] keys written by this model (read by `plenoci_ns.render.Gaussians.from_nerfstudio_checkpoint`).
 INSTANCE_FEATURES_KEY = "_model.gauss_params.instance_features"
 INSTANCE_IDS_KEY = "_model.instance_ids"
@@ -71,9 +79,11 @@ class PlenociSplatModelConfig(SplatfactoModelConfig):
     """plenoci-splat: instance-aware 3DGUT splatfacto with MCMC densification (PlenoCI paper, sec. 5)."""
 
     _target: Type = field(default_factory=lambda: PlenociSplatModel)
-    renderer: Literal["auto", "gsplat", "reference"] = "auto"
-    """Rasteriser: 'gsplat' (CUDA, 3DGUT eval3d), 'reference' (plenoci_ns.render torch backend, any device) or
-    'auto' (gsplat on CUDA, reference elsewhere; the choice is logged and stored in the checkpoint's metadata)."""
+    renderer: Literal["auto", "gsplat", "cpu", "reference"] = "auto"
+    """Rasteriser: 'gsplat' (CUDA, 3DGUT eval3d), 'cpu' (plenoci_ns.render compiled CPU backend: C++/OpenMP, built on
+    first use), 'reference' (plenoci_ns.render torch backend, any device, slow) or 'auto' (gsplat on CUDA; on CPU the
+    compiled backend when it builds, else the reference with the build error reported). The renderer that ran is
+    logged and stored in the checkpoint's metadata."""
     reference_culling: Literal["gsplat", "exact"] = "gsplat"
     """Culling of the reference renderer: 'gsplat' reproduces gsplat 1.5.3's 3DGUT culling and tile boxes, so that
     CPU and GPU training see the same Gaussian/pixel pairs; 'exact' keeps every pair that can reach alpha >= 1/255
@@ -276,6 +286,7 @@ class PlenociSplatModel(SplatfactoModel):
         meta.update({
             "method": "plenoci-splat",
             "renderer": self._renderer_used or "not yet used",
+            "renderer_build_failures": _build_failures(),
             "mcmc_backend": self.strategy.last_backend,
             "scale_eps": self.config.scale_eps,
             "instance_feature_dim": self.config.instance_feature_dim,
@@ -289,12 +300,15 @@ class PlenociSplatModel(SplatfactoModel):
     # --------------------------------------------------------------------------------------------- rendering
     def _use_gsplat(self) -> bool:
         r = self.config.renderer
+        if r == "cpu" and self.device.type != "cpu":
+            raise RuntimeError(f"plenoci-splat: renderer='cpu' renders CPU tensors but the model is on {self.device}; "
+                               "use --machine.device-type cpu, or --pipeline.model.renderer auto/gsplat on a GPU")
         if r == "gsplat":
             if self.device.type != "cuda":
                 raise RuntimeError("plenoci-splat: renderer='gsplat' needs CUDA (gsplat has no CPU kernels); use "
                                    "--pipeline.model.renderer reference (or auto) on this machine")
             return True
-        if r == "reference":
+        if r in ("reference", "cpu"):
             return False
         return self.device.type == "cuda"
 
@@ -340,9 +354,6 @@ class PlenociSplatModel(SplatfactoModel):
             self._renderer_used = "gsplat-3dgut-eval3d"
         else:
             rgb, alpha, depth, feats = self._render_reference(p, c2w, K, W, H, sh_degree, want_depth, want_feats)
-            if self._renderer_used is None:
-                CONSOLE.log(f"plenoci-splat: rendering with the reference (torch) 3DGUT renderer on {self.device}")
-            self._renderer_used = "reference-torch"
 
         rgb = torch.clamp(rgb + (1 - alpha) * background, 0.0, 1.0)
         if self.config.use_bilateral_grid and self.training:
@@ -426,12 +437,37 @@ class PlenociSplatModel(SplatfactoModel):
         return Camera(c2w=c2w[0], fx=float(K[0, 0, 0]), fy=float(K[0, 1, 1]), cx=float(K[0, 0, 2]),
                       cy=float(K[0, 1, 2]), width=W, height=H)
 
+    def _render_backend(self) -> str:
+        """plenoci_ns.render backend of the non-gsplat path: 'cpu' (compiled) or 'torch' (reference); logged once and
+        recorded (``_renderer_used``, checkpoint metadata)."""
+        from plenoci_ns.render.api import resolve_backend
+
+        r = self.config.renderer
+        if r == "reference" or self.device.type != "cpu":
+            backend = "torch"
+        elif r == "cpu":
+            backend = "cpu"
+        else:  # auto on CPU: the compiled backend when it builds (a build failure is reported once, with the fix)
+            backend = resolve_backend(self.means, "auto")
+        used = "cpu-compiled" if backend == "cpu" else "reference-torch"
+        if self._renderer_used != used:
+            from plenoci_ns.render._build import build_failures
+
+            why = ""
+            if backend == "torch" and r == "auto" and "cpu" in build_failures():
+                why = " (the compiled CPU backend failed to build, see the warning above)"
+            name = "compiled CPU (C++/OpenMP)" if backend == "cpu" else "reference (torch)"
+            CONSOLE.log(f"plenoci-splat: rendering with the {name} 3DGUT renderer, backend='{backend}', on "
+                        f"{self.device}{why}")
+            self._renderer_used = used
+        return backend
+
     def _render_reference(self, p, c2w, K, W, H, sh_degree, want_depth, want_feats):
         from plenoci_ns.render import render
 
         cam = self._reference_camera(c2w, K, W, H)
         g = self._reference_gaussians(p)
-        kw = dict(backend="torch", sh_degree=sh_degree or 0,
+        kw = dict(backend=self._render_backend(), sh_degree=sh_degree or 0,
                   scale_eps=self.config.scale_eps, near_plane=0.01,
                   culling=self.config.reference_culling)
         if want_feats and not self.config.instance_detach_geometry:
@@ -460,7 +496,7 @@ class PlenociSplatModel(SplatfactoModel):
             return out[0].clamp(0, 1)
         from plenoci_ns.render import render
 
-        out = render(self._reference_gaussians(p), self._reference_camera(c2w, K, W, H), backend="torch",
+        out = render(self._reference_gaussians(p), self._reference_camera(c2w, K, W, H), backend=self._render_backend(),
                      scale_eps=self.config.scale_eps, sh_degree=0, culling=self.config.reference_culling)
         dom = out["dominant_id"]
         pix_ids = torch.where(dom >= 0, ids.to(dom.device)[dom.clamp(min=0)], torch.full_like(dom, -1))
