@@ -82,6 +82,9 @@ def test_diff_detects_and_classifies(pair):
     assert report["thresholds_source"] == "global preset"
     assert report["feature_backend"]["name"].startswith("fallback:")
     assert report["oracle"] is False
+    # the renderer that ran is recorded, not only the "auto" that was asked for (on CPU: the compiled backend)
+    assert report["render_backend"]["requested"] == "auto"
+    assert set(report["render_backend"]["used"]) == {"cpu"} and report["render_backend"]["build_failures"] == {}
     ev = evaluate_scene(out, root / "pair" / "after" / "change")
     miou = ev["binary"]["headline"]["mIoU"]
     cls = ev["classification"]

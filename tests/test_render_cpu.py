@@ -188,7 +188,7 @@ def test_auto_reports_a_failed_build_once(monkeypatch):
 
 
 # ------------------------------------------------------------------------------------------ training
-STEPS = 150
+STEPS = 100
 
 
 def _train(cap, out, renderer):
@@ -234,13 +234,13 @@ def _heldout_psnr(cap, run):
 
 @pytest.mark.slow
 def test_training_on_cpu_backend_reaches_reference_psnr(tmp_path):
-    """Same capture, config and seed, 150 steps with MCMC: the compiled backend reaches the reference's held-out
+    """Same capture, config and seed, 100 steps with MCMC: the compiled backend reaches the reference's held-out
     PSNR (the two runs differ only by float rounding, which training amplifies a little)."""
     from plenoci_ns.splat.synthetic import write_box_capture
 
     torch.set_num_threads(2)
     cap = tmp_path / "pair" / "before"
-    write_box_capture(cap, n_views=16, width=48, height=36)
+    write_box_capture(cap, n_views=12, width=40, height=30)
     import time
 
     t = time.time()

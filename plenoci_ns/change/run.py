@@ -277,6 +277,10 @@ def change_list(res: DiffResult, g0: Gaussians, g1: Gaussians, merge_iou: float 
 def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
     """Validate, diff, write. Nothing existing is touched unless everything succeeded (and --overwrite)."""
     t_start = time.time()
+    from ..render._build import build_failures
+    from ..render.api import backends_used
+
+    renders_before = backends_used()
     grid_rows = None
     out_dir = Path(cfg.output)
     if out_dir.exists() and not cfg.overwrite:
@@ -375,6 +379,11 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
             "thresholds": th.to_dict() if cfg.method == "plenoci" else dataclasses.asdict(cfg.baseline),
             "thresholds_source": th_source if cfg.method == "plenoci" else "baseline defaults (BaselineConfig)",
             "plenoci": pcfg.to_dict(), "evidence": dataclasses.asdict(cfg.evidence),
+            # what rendered (pcfg's "backend" is what was asked for, e.g. "auto"): renders per backend in this run
+            "render_backend": {"requested": pcfg.backend,
+                               "used": {k: v - renders_before.get(k, 0) for k, v in backends_used().items()
+                                        if v > renders_before.get(k, 0)},
+                               "build_failures": build_failures()},
             "feature_backend": extractor.describe(),
             "mask_source": {"before": m0.meta.get("masks"), "after": m1.meta.get("masks")},
             "oracle": bool((m0.meta.get("masks") or {}).get("oracle") or (m1.meta.get("masks") or {}).get("oracle")),
@@ -438,6 +447,10 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
              f"{((r['mask_source']['after'] or {}).get('source'))}" + (" -- ORACLE instance masks" if r["oracle"] else ""),
              f"- resolution {r['resolution'][0]}x{r['resolution'][1]}, {len(r['sample_views'])} sample views, "
              f"{len(r['evaluation_views'])} evaluation views, device {r['device']}" + (f" ({r['gpu']})" if r["gpu"] else ""),
+             f"- renderer: {', '.join(f'{k} ({v} renders)' for k, v in r['render_backend']['used'].items()) or 'none'}"
+             f" (asked for: {r['render_backend']['requested']})"
+             + "".join(f"; {k} build FAILED: {v.splitlines()[1] if len(v.splitlines()) > 1 else v}"
+                       for k, v in r["render_backend"]["build_failures"].items()),
              "", "## Timings (s)", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in r["seconds"].items()]
     if r.get("peak_gpu_memory_gib") is not None:

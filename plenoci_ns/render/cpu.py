@@ -73,6 +73,7 @@ def available() -> bool:
     return build_error() is None
 
 
+@lru_cache(maxsize=1)
 def build_error() -> Optional[BaseException]:
     """None when the extension builds, else the exception the build raised (attempted once per process)."""
     try:
@@ -128,7 +129,9 @@ def render_cpu(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fals
     dt = gaussians.dtype
     if dt not in (torch.float32, torch.float64):
         raise ValueError(f"backend='cpu' renders float32 or float64; got {dt}")
-    _extension()  # raise the build error (with its message) before any work
+    err = build_error()  # raise the build error (with its message and the fix) before any work
+    if err is not None:
+        raise BuildError(f"backend='cpu' is not available, its build failed: {err}\nFix: {FIX}") from err
     cam = camera.to(device="cpu", dtype=dt)
     bg = torch.zeros(3, dtype=dt) if background is None else torch.as_tensor(background).to("cpu", dt)
     prep = prepare_view(gaussians, cam, sh_degree=sh_degree, scale_eps=scale_eps, near_plane=near_plane,

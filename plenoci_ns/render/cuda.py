@@ -40,15 +40,27 @@ def _extension():
                 extra_cuda_cflags=["-O3", "-lineinfo"], verbose=bool(os.environ.get("PLENOCI_VERBOSE_BUILD")))
 
 
+FIX = ("check the CUDA toolkit (nvcc on PATH or CUDA_HOME, matching torch.version.cuda) and a C++ compiler "
+       "(`sudo apt-get install g++`); on the H100/H200 machine set TORCH_CUDA_ARCH_LIST=9.0; or pass backend='torch'. "
+       "PLENOCI_VERBOSE_BUILD=1 shows the full build log.")
+
+
 def available() -> bool:
-    """True when CUDA is usable and the kernel builds (the build is attempted once and cached)."""
+    """True when CUDA is usable and the kernel builds (the build is attempted once and cached). A failed build is
+    not swallowed: `build_error()` returns it and ``render(backend="auto")`` reports it once (``_build``)."""
+    return torch.cuda.is_available() and build_error() is None
+
+
+@lru_cache(maxsize=1)
+def build_error() -> Optional[BaseException]:
+    """None when CUDA is unusable or the kernel builds; else the exception the build raised (attempted once)."""
     if not torch.cuda.is_available():
-        return False
+        return None
     try:
         _extension()
-    except Exception:  # noqa: BLE001 - reported by render_cuda when asked for explicitly
-        return False
-    return True
+    except Exception as e:  # noqa: BLE001 - handed to the caller, who reports (auto) or raises (backend='cuda')
+        return e
+    return None
 
 
 def render_cuda(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
