@@ -39,6 +39,8 @@ from rich.progress import Progress
 
 from ..plenoptic import PlenoCIConfig, default_config
 from ..render import Camera, Gaussians, render
+from ..render._build import build_failures
+from ..render.api import backends_used
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
 from ..splat.runs import RunConfigError, capture_of, load_run_config
 from .baselines import BaselineConfig, pairwise_2d, primitive_space
@@ -529,7 +531,8 @@ def _write_masks_and_overlays(tmp: Path, comp: Computed, views: Views) -> Dict[s
 
 
 def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out_dir: Path,
-            seconds: Dict[str, float], overlays: Dict[str, Any]) -> Dict[str, Any]:
+            seconds: Dict[str, float], overlays: Dict[str, Any],
+            render_backend: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
     m0, m1, dev = inp.m0, inp.m1, plan.device
     cams = inp.views.eval_cams
     first = next(iter(cams.values()))
@@ -543,6 +546,8 @@ def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out
         "thresholds": comp.thresholds.to_dict() if cfg.method == "plenoci" else dataclasses.asdict(cfg.baseline),
         "thresholds_source": comp.thresholds_source if cfg.method == "plenoci" else "baseline defaults (BaselineConfig)",
         "plenoci": comp.pcfg.to_dict(), "evidence": dataclasses.asdict(cfg.evidence),
+        # what rendered (pcfg's "backend" is what was asked for, e.g. "auto"): renders per backend in this run
+        "render_backend": render_backend,
         "feature_backend": comp.extractor.describe(),
         "mask_source": {"before": m0.meta.get("masks"), "after": m1.meta.get("masks")},
         "oracle": bool((m0.meta.get("masks") or {}).get("oracle") or (m1.meta.get("masks") or {}).get("oracle")),
@@ -567,7 +572,8 @@ def _umask() -> int:
     return um
 
 
-def write(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, t_start: float) -> Path:
+def write(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, t_start: float,
+          render_backend: Optional[Dict[str, Any]] = None) -> Path:
     """Write every output into a temporary sibling folder, then rename it into place (replacing an existing output
     only with --overwrite, only now that the new one is complete)."""
     t_write = time.time()
@@ -604,7 +610,7 @@ def write(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, t_sta
         seconds = {"load_and_validate": inp.seconds, **res.seconds}
         seconds["write"] = time.time() - t_write
         seconds["total"] = time.time() - t_start
-        report = _report(cfg, plan, inp, comp, out_dir, seconds, overlays)
+        report = _report(cfg, plan, inp, comp, out_dir, seconds, overlays, render_backend)
         (tmp / "report.json").write_text(json.dumps(report, indent=2, default=str))
         (tmp / "report.md").write_text(_report_md(report, comp.changes))
         if out_dir.exists():
@@ -619,12 +625,15 @@ def write(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, t_sta
 def run_diff(cfg: DiffCommandConfig, log: Callable[[str], None] = print) -> Path:
     """Validate, compute, write. Nothing existing is touched unless everything succeeded (and --overwrite)."""
     t_start = time.time()
+    renders_before = backends_used()
     plan = validate(cfg)
     if plan.device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(plan.device)
     inp = load_inputs(plan, cfg.n_sample_views)
     comp = compute(cfg, plan, inp, log)
-    out = write(cfg, plan, inp, comp, t_start)
+    used = {k: v - renders_before.get(k, 0) for k, v in backends_used().items() if v > renders_before.get(k, 0)}
+    rb = {"requested": comp.pcfg.backend, "used": used, "build_failures": build_failures()}
+    out = write(cfg, plan, inp, comp, t_start, rb)
     log(f"ns-plenoci-diff: {len(comp.changes)} changes -> {out}/ ({time.time() - t_start:.1f} s)")
     return out
 
@@ -648,6 +657,10 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
                if r.get("instance_path") else []),
              f"- resolution {r['resolution'][0]}x{r['resolution'][1]}, {len(r['sample_views'])} sample views, "
              f"{len(r['evaluation_views'])} evaluation views, device {r['device']}" + (f" ({r['gpu']})" if r["gpu"] else ""),
+             *([f"- renderer: {', '.join(f'{k} ({v} renders)' for k, v in rb['used'].items()) or 'none'}"
+                f" (asked for: {rb['requested']})"
+                + "".join(f"; {k} build FAILED: {v.splitlines()[1] if len(v.splitlines()) > 1 else v}"
+                          for k, v in rb["build_failures"].items())] if (rb := r.get("render_backend")) else []),
              "", "## Timings (s)", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in r["seconds"].items()]
     if r.get("peak_gpu_memory_gib") is not None:
