@@ -30,8 +30,10 @@ class InstanceCheckConfig:
     path: Literal["auto", "instances", "superpoints"] = "auto"
     """'instances' (the paper), 'superpoints' (always split into spatial superpoints) or 'auto' (superpoints when the
     instance ids look collapsed: see max_largest_share)."""
-    max_largest_share: float = 0.85
-    """auto: the ids count as collapsed when one id holds more than this share of the (opaque) Gaussians."""
+    max_largest_share: float = 0.9
+    """auto: the ids count as collapsed when one id holds more than this share of the (opaque) Gaussians (the
+    collapsed GPU-trained rooms of issue 10 had 93-98.5 %; a room's floor and walls alone may hold 80 %+; not yet
+    fitted on the calib split)."""
     points_per_superpoint: int = 40
     """Superpoints: about this many Gaussians each."""
     min_opacity: float = 0.05
