@@ -14,7 +14,7 @@ superpoints are merged bottom-up by centroid linkage of their mean features (see
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, Optional, Tuple, Type
+from typing import Dict, Literal, Optional, Tuple, Type
 
 import numpy as np
 import torch
@@ -102,8 +102,12 @@ class InstanceClusteringConfig:
     """At least this many superpoints (small models)."""
     max_superpoints: int = 2048
     """At most this many superpoints (large models)."""
+    superpoint_space: Literal["joint", "position"] = "joint"
+    """Where the farthest-point centres are drawn: 'joint' (features and position: a small object with its own
+    feature gets its own centres however few Gaussians it has) or 'position' (space only)."""
     candidates: int = 4
-    """Each Gaussian joins the superpoint nearest in the joint space among its this many spatially nearest centres."""
+    """'position' superpoints: each Gaussian joins the superpoint nearest in the joint space among its this many
+    spatially nearest centres ('joint': the nearest centre in the joint space)."""
     position_weight: float = 0.5
     """Weight of position (in units of the scene's extent) against feature distance in the joint space."""
     merge_feature_distance: float = 0.5
@@ -233,16 +237,21 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
     pn = cfg.position_weight * p_core / extent
     joint = np.concatenate([f_core, pn], axis=1)
 
-    # 1. superpoints: farthest-point centres in space; each Gaussian joins, among its `candidates` spatially
-    #    nearest centres, the one nearest in the joint (feature, position) space
+    # 1. superpoints: farthest-point centres (joint space or position); each Gaussian joins the centre nearest in
+    #    the joint (feature, position) space (for 'position': among its `candidates` spatially nearest centres)
     K = cfg.num_superpoints(core.size)
-    centres = _farthest_point_sample(pn, K, first=int(rng.integers(core.size)))
-    K = centres.size
-    nc = min(max(cfg.candidates, 1), K)
-    _, cand = cKDTree(pn[centres]).query(pn, k=nc)
-    cand = np.asarray(cand).reshape(core.size, nc)
-    d_joint = np.linalg.norm(joint[:, None, :] - joint[centres][cand], axis=2)
-    label = cand[np.arange(core.size), d_joint.argmin(axis=1)]
+    first = int(rng.integers(core.size))
+    if cfg.superpoint_space == "joint":
+        centres = _farthest_point_sample(joint, K, first=first)
+        _, label = cKDTree(joint[centres]).query(joint, k=1)
+        label = np.asarray(label).reshape(-1)
+    else:
+        centres = _farthest_point_sample(pn, K, first=first)
+        nc = min(max(cfg.candidates, 1), centres.size)
+        _, cand = cKDTree(pn[centres]).query(pn, k=nc)
+        cand = np.asarray(cand).reshape(core.size, nc)
+        d_joint = np.linalg.norm(joint[:, None, :] - joint[centres][cand], axis=2)
+        label = cand[np.arange(core.size), d_joint.argmin(axis=1)]
     used, label = np.unique(label, return_inverse=True)  # drop centres nobody joined
     K = used.size
 
