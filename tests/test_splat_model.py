@@ -57,6 +57,20 @@ def test_reference_outputs_for_viewer_cpu():
     assert 3 <= len(cols) <= 4
 
 
+@pytest.mark.parametrize("renderer", ["cpu", "auto"])
+def test_compiled_cpu_renderer_matches_reference_in_the_model(renderer):
+    """renderer='cpu' (and 'auto' on CPU) renders through the compiled backend: same outputs as the reference."""
+    ref, _ = _model("cpu", "reference")
+    model, _ = _model("cpu", renderer)
+    a = model.get_outputs_for_camera(_camera("cpu"))
+    b = ref.get_outputs_for_camera(_camera("cpu"))
+    assert model._renderer_used == "cpu-compiled" and ref._renderer_used == "reference-torch"
+    for k in ("rgb", "accumulation", "instance", "instance_features"):
+        assert float((a[k] - b[k]).abs().max()) <= 1e-5, k
+    # depth = accumulated depth / alpha: float32 rounding of alpha grows where alpha is small
+    assert float((a["depth"] - b["depth"]).abs().max()) <= 1e-5 * float(b["depth"].abs().max()) * 10
+
+
 def test_scale_epsilon_reaches_the_renderer():
     m0, _ = _model("cpu", "reference", scale_eps=0.0)
     m1, _ = _model("cpu", "reference", scale_eps=1e-3)

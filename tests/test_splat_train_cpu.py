@@ -1,4 +1,4 @@
-"""End-to-end CPU training of plenoci-splat on a tiny generated scene (reference renderer, MCMC torch ops).
+"""End-to-end CPU training of plenoci-splat on a tiny generated scene (compiled CPU renderer, MCMC torch ops).
 
 One training run (module fixture, ~1 min on 2 cores, classical masks) serves all tests here: held-out PSNR, instance ids against
 ground truth (ARI on rendered instance maps), checkpoint contents and loading through our API, the viewer's load
@@ -25,7 +25,8 @@ def _trainer_config(cap: Path, out: Path, steps: int):
 
     # classical graph-based segmentation of the training images: no weights, no ground truth (not an oracle);
     # the capture's instance_path maps are only used below to score the result
-    return tiny_trainer_config(cap, out, steps, device="cpu", renderer="reference")
+    # the compiled CPU backend (tests/test_render_cpu.py checks it against the reference, training included)
+    return tiny_trainer_config(cap, out, steps, device="cpu", renderer="cpu")
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +84,8 @@ def test_checkpoint_contents_and_metadata(trained):
     meta = ck["plenoci"]
     assert meta["masks"]["source"] == "classical" and meta["masks"]["oracle"] is False and "oracle" not in meta
     assert Path(meta["masks"]["cache"]).is_dir()
-    assert meta["renderer"] == "reference-torch" and meta["mcmc_backend"] == "torch"
+    assert meta["renderer"] == "cpu-compiled" and meta["mcmc_backend"] == "torch"
+    assert meta["renderer_build_failures"] == {}
     assert meta["scale_eps"] == pytest.approx(1e-3)
     wf = meta["world_frame"]
     assert wf["world_frame"] == "pair" and wf["one_frame"] is True
@@ -168,8 +170,8 @@ def test_resume_continues_training(trained):
 
 def test_training_is_deterministic(tmp_path):
     """Same capture, config and seed: identical checkpoints (MCMC relocation/add/noise and the instance loss
-    included). Single-threaded: with several threads the reference renderer's backward accumulates in a
-    varying order (differences of ~1e-4 after 30 steps)."""
+    included). Single-threaded: with several threads PyTorch's CPU reductions (and the reference renderer's
+    backward) accumulate in a varying order (differences of ~1e-4 after 30 steps)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     from plenoci_ns.splat.synthetic import write_box_capture

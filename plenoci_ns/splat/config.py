@@ -60,9 +60,10 @@ def plenoci_trainer_config(max_steps: int = 30000) -> PlenociTrainerConfig:
 
 
 def tiny_trainer_config(capture, output_dir, steps: int = 400, device: str = "cpu",
-                        renderer: str = "reference") -> PlenociTrainerConfig:
+                        renderer: str = "auto") -> PlenociTrainerConfig:
     """Preset for tiny generated captures (tests, ``make demo``): CPU by default, no viewer or periodic evals,
-    classical masks (no weights, no ground truth: not an oracle), MCMC capped at 3000 Gaussians."""
+    classical masks (no weights, no ground truth: not an oracle), MCMC capped at 3000 Gaussians. ``renderer``:
+    see ``PlenociSplatModelConfig.renderer`` ('auto': gsplat on CUDA, the compiled CPU backend on CPU)."""
     cfg = plenoci_trainer_config(max_steps=steps)
     cfg.machine.device_type = device
     cfg.vis = "tensorboard"
@@ -99,6 +100,6 @@ def train(cfg: PlenociTrainerConfig):
 
 plenoci_splat = MethodSpecification(
     config=plenoci_trainer_config(),
-    description="PlenoCI instance-aware 3DGUT splatfacto: gsplat eval3d (CUDA) or reference renderer (CPU), "
+    description="PlenoCI instance-aware 3DGUT splatfacto: gsplat eval3d (CUDA) or the compiled CPU renderer, "
                 "MCMC densification, scale epsilon, contrastive instance features clustered into instance ids.",
 )
