@@ -4,7 +4,7 @@
 
 Random scenes as ``bench_render.py`` builds them (a 4 m box in front of the camera, scales chosen for the count),
 float32, SH degree 3, at 160x120 with 20k Gaussians and 320x240 with 50k. Two timings per backend, both in this
-process, medians of ``--reps`` runs after one warm-up:
+process, medians (wall and process CPU time) of ``--reps`` runs after one warm-up:
 
 - ``forward+derivatives``: ``render(..., derivatives=True)`` under ``torch.no_grad()`` (what PlenoCI does);
 - ``train step``: forward of rgb/alpha/depth_z with autograd on every Gaussian parameter, then ``backward()`` of a
@@ -53,14 +53,16 @@ def camera(width: int, height: int) -> Camera:
 
 
 def time_fn(fn, reps: int, warmup: int = 1):
+    """Median wall and CPU (process: all threads) seconds of ``reps`` calls after ``warmup`` calls."""
     for _ in range(warmup):
         fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(reps):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
         ts.append(time.perf_counter() - t)
-    return statistics.median(ts), ts
+        cs.append(time.process_time() - c)
+    return statistics.median(ts), statistics.median(cs)
 
 
 def train_step(g0: Gaussians, cam: Camera, target: torch.Tensor, backend: str):
@@ -78,7 +80,10 @@ def main():
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--reps-torch", type=int, default=3, help="repeats for the (slow) reference")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: as set)")
     args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     from plenoci_ns.render import cpu
 
     t = time.perf_counter()
@@ -106,20 +111,22 @@ def main():
             with torch.no_grad():
                 render(g, cam, derivatives=True, backend=be)
 
-        f_cpu, f_cpu_all = time_fn(lambda: fwd("cpu"), args.reps)
-        f_ref, f_ref_all = time_fn(lambda: fwd("torch"), args.reps_torch)
-        s_cpu, s_cpu_all = time_fn(lambda: train_step(g, cam, target, "cpu"), args.reps)
-        s_ref, s_ref_all = time_fn(lambda: train_step(g, cam, target, "torch"), args.reps_torch)
+        f_cpu, fc_cpu = time_fn(lambda: fwd("cpu"), args.reps)
+        f_ref, fc_ref = time_fn(lambda: fwd("torch"), args.reps_torch)
+        s_cpu, sc_cpu = time_fn(lambda: train_step(g, cam, target, "cpu"), args.reps)
+        s_ref, sc_ref = time_fn(lambda: train_step(g, cam, target, "torch"), args.reps_torch)
         row = dict(case=case, width=W, height=H, n=n, mean_contributors=float(b["n_contrib"].float().mean()),
-                   fwd_deriv_s={"cpu": f_cpu, "torch": f_ref, "ratio": f_ref / f_cpu, "cpu_all": f_cpu_all,
-                                "torch_all": f_ref_all},
-                   train_step_s={"cpu": s_cpu, "torch": s_ref, "ratio": s_ref / s_cpu, "cpu_all": s_cpu_all,
-                                 "torch_all": s_ref_all},
+                   fwd_deriv={"wall_s": {"cpu": f_cpu, "torch": f_ref, "ratio": f_ref / f_cpu},
+                              "cpu_s": {"cpu": fc_cpu, "torch": fc_ref, "ratio": fc_ref / fc_cpu}},
+                   train_step={"wall_s": {"cpu": s_cpu, "torch": s_ref, "ratio": s_ref / s_cpu},
+                               "cpu_s": {"cpu": sc_cpu, "torch": sc_ref, "ratio": sc_ref / sc_cpu}},
                    agreement=errs)
         rows.append(row)
-        print(f"{case}: {row['mean_contributors']:.1f} contributors/pixel | forward+derivatives: cpu {f_cpu * 1e3:.0f} ms, "
-              f"torch {f_ref * 1e3:.0f} ms, x{f_ref / f_cpu:.1f} | train step (fwd+bwd): cpu {s_cpu * 1e3:.0f} ms, "
-              f"torch {s_ref * 1e3:.0f} ms, x{s_ref / s_cpu:.1f}")
+        print(f"{case}: {row['mean_contributors']:.1f} contributors/pixel\n"
+              f"   forward+derivatives: wall cpu {f_cpu * 1e3:.0f} ms, torch {f_ref * 1e3:.0f} ms, x{f_ref / f_cpu:.1f}; "
+              f"CPU time cpu {fc_cpu * 1e3:.0f} ms, torch {fc_ref * 1e3:.0f} ms, x{fc_ref / fc_cpu:.1f}\n"
+              f"   train step (fwd+bwd): wall cpu {s_cpu * 1e3:.0f} ms, torch {s_ref * 1e3:.0f} ms, x{s_ref / s_cpu:.1f}; "
+              f"CPU time cpu {sc_cpu * 1e3:.0f} ms, torch {sc_ref * 1e3:.0f} ms, x{sc_ref / sc_cpu:.1f}")
         print("   agreement: " + ", ".join(f"{k} {v:.1e}" for k, v in errs.items()))
     res = dict(rows=rows, threads=torch.get_num_threads(), host=platform.node(), cpu=platform.processor(),
                torch=torch.__version__, date=time.strftime("%Y-%m-%d %H:%M:%S"), reps=args.reps,

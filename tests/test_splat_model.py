@@ -65,7 +65,7 @@ def test_compiled_cpu_renderer_matches_reference_in_the_model(renderer):
     a = model.get_outputs_for_camera(_camera("cpu"))
     b = ref.get_outputs_for_camera(_camera("cpu"))
     assert model._renderer_used == "cpu-compiled" and ref._renderer_used == "reference-torch"
-    for k in ("rgb", "accumulation", "instance", "instance_features"):
+    for k in ("rgb", "accumulation", "instance", "instance_features_raw"):  # (the feature colours' PCA sign is free)
         assert float((a[k] - b[k]).abs().max()) <= 1e-5, k
     # depth = accumulated depth / alpha: float32 rounding of alpha grows where alpha is small
     assert float((a["depth"] - b["depth"]).abs().max()) <= 1e-5 * float(b["depth"].abs().max()) * 10

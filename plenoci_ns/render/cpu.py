@@ -20,7 +20,8 @@ Split of the work:
 
 The extension is JIT-compiled on first use with ``-O3 -fopenmp`` (no ``-march=native``: the cached build may be
 shared by machines with different CPUs) and cached by torch (``TORCH_EXTENSIONS_DIR``, default
-``~/.cache/torch_extensions``); it needs a C++ compiler (g++) and ninja. Threads: ``torch.get_num_threads()``.
+``~/.cache/torch_extensions``, one folder ``plenoci_cpu_render_<hash>`` per checkout and source version); it needs
+a C++ compiler (g++) and ninja. Threads: ``torch.get_num_threads()``.
 """
 
 from __future__ import annotations
@@ -60,10 +61,13 @@ def _extension():
     require_ninja()
     from torch.utils.cpp_extension import load
 
-    # torch re-builds when a source or a flag changes; the header's hash goes in as a flag so that edits to it count
-    hdr = hashlib.sha1(b"".join((KERNEL_DIR / h).read_bytes() for h in _HEADERS)).hexdigest()[:12]
-    return load(name=EXTENSION_NAME, sources=[str(KERNEL_DIR / s) for s in _SOURCES],
-                extra_include_paths=[str(KERNEL_DIR)], extra_cflags=["-O3", "-fopenmp", f"-DPLENOCI_HEADERS={hdr}"],
+    # One cache folder per checkout and source version (name + hash of the sources and their folder): two checkouts
+    # sharing ~/.cache/torch_extensions would otherwise rebuild over each other on every first call of a process.
+    h = hashlib.sha1(str(KERNEL_DIR).encode())
+    for s in _SOURCES + _HEADERS:
+        h.update((KERNEL_DIR / s).read_bytes())
+    return load(name=f"{EXTENSION_NAME}_{h.hexdigest()[:10]}", sources=[str(KERNEL_DIR / s) for s in _SOURCES],
+                extra_include_paths=[str(KERNEL_DIR)], extra_cflags=["-O3", "-fopenmp"],
                 extra_ldflags=["-fopenmp"],
                 verbose=bool(os.environ.get("PLENOCI_VERBOSE_BUILD")))
 
