@@ -112,9 +112,9 @@ def main():
                 render(g, cam, derivatives=True, backend=be)
 
         f_cpu, fc_cpu = time_fn(lambda: fwd("cpu"), args.reps)
-        f_ref, fc_ref = time_fn(lambda: fwd("torch"), args.reps_torch)
+        f_ref, fc_ref = time_fn(lambda: fwd("torch"), args.reps_torch, warmup=0)  # nothing to warm up (no JIT)
         s_cpu, sc_cpu = time_fn(lambda: train_step(g, cam, target, "cpu"), args.reps)
-        s_ref, sc_ref = time_fn(lambda: train_step(g, cam, target, "torch"), args.reps_torch)
+        s_ref, sc_ref = time_fn(lambda: train_step(g, cam, target, "torch"), args.reps_torch, warmup=0)
         row = dict(case=case, width=W, height=H, n=n, mean_contributors=float(b["n_contrib"].float().mean()),
                    fwd_deriv={"wall_s": {"cpu": f_cpu, "torch": f_ref, "ratio": f_ref / f_cpu},
                               "cpu_s": {"cpu": fc_cpu, "torch": fc_ref, "ratio": fc_ref / fc_cpu}},
