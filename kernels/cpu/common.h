@@ -80,6 +80,7 @@ inline void screen_ray(const Screen &s, const TilePack &tp, const double d[3], O
     constexpr int BLK = 64;
     const double dd0 = d[0] * d[0], dd1 = d[1] * d[1], dd2 = d[2] * d[2];
     const double dd3 = d[0] * d[1], dd4 = d[0] * d[2], dd5 = d[1] * d[2];
+    static const double LOG_T_MIN = std::log(T_MIN);
     double cum = 0.0;  // sum of log(1 - alpha) over the kept pairs (float64)
     double d2b[BLK];
     for (int64_t k0 = 0; k0 < tp.L; k0 += BLK) {
@@ -100,7 +101,8 @@ inline void screen_ray(const Screen &s, const TilePack &tp, const double d[3], O
             const double alpha = std::min(ALPHA_MAX, s.op[r] * std::exp(-0.5 * d2));
             if (alpha < ALPHA_THRESHOLD) continue;
             const double l = std::log1p(-alpha);
-            if (std::exp(cum + l) <= T_MIN) return;  // early stop: this pair and every later one are dropped
+            // early stop (reference: exp(cum + l) <= T_MIN): this pair and every later one are dropped
+            if (cum + l <= LOG_T_MIN) return;
             cum += l;
             on_pair(r);
         }

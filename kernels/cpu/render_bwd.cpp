@@ -46,7 +46,7 @@ std::vector<torch::Tensor> render_bwd_impl(
         const int tid = omp_get_thread_num();
         std::vector<double> &acc = buf[tid];
         acc.assign(n * G + 3, 0.0);
-        struct Rec { S a, T, w; };
+        struct Rec { Pair<S> p; S T, w; };
         std::vector<Rec> rec;
 #pragma omp for schedule(static, 1)
         for (int64_t t = 0; t < n_tiles; ++t) {
@@ -61,13 +61,13 @@ std::vector<torch::Tensor> render_bwd_impl(
                     // forward again over the saved contributors: alpha, T, w
                     rec.resize(K);
                     double cum = 0.0;
-                    Pair<S> p;
                     for (int64_t q = 0; q < K; ++q) {
                         const int32_t r = rows[q];
-                        p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
-                        const S T = std::exp((S)cum);
-                        rec[q] = {p.a, T, p.a * T};
-                        cum += (double)std::log1p(-p.a);
+                        Rec &R = rec[q];
+                        R.p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
+                        R.T = std::exp((S)cum);
+                        R.w = R.p.a * R.T;
+                        cum += (double)std::log1p(-R.p.a);
                     }
                     const S Tf = (S)std::exp(cum);
                     const S gc[3] = {gC[pix * 3], gC[pix * 3 + 1], gC[pix * 3 + 2]};
@@ -78,12 +78,12 @@ std::vector<torch::Tensor> render_bwd_impl(
                     for (int64_t q = K - 1; q >= 0; --q) {
                         const int32_t r = rows[q];
                         const Rec &R = rec[q];
-                        p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
+                        const Pair<S> &p = R.p;
                         const S *col = pcol + (int64_t)r * 3;
                         const S tau = p.tau();
                         S v = gc[0] * col[0] + gc[1] * col[1] + gc[2] * col[2] + gd * tau + gz * pz[r];
                         for (int64_t k = 0; k < F; ++k) v += gf[k] * pf[(int64_t)r * F + k];
-                        const S da = R.T * v - suffix / (S(1) - R.a);
+                        const S da = R.T * v - suffix / (S(1) - p.a);
                         suffix += R.w * v;
                         double *gr = &acc[(int64_t)r * G];
                         // colours, z, features
