@@ -24,7 +24,8 @@ def backends_used() -> Dict[str, int]:
 
 
 def resolve_backend(gaussians: Gaussians, backend: str = "auto") -> str:
-    """The backend ``render(gaussians, ..., backend=backend)`` uses.
+    """The backend ``render(gaussians, ..., backend=backend)`` uses (``gaussians``: the scene, or any tensor with its
+    device and dtype).
 
     ``"auto"``: ``"cuda"`` for float32 Gaussians on a CUDA device when the kernel builds, ``"cpu"`` for Gaussians on
     the CPU when the C++ extension builds, ``"torch"`` otherwise. A compiled backend that should have been used but

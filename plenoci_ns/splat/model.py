@@ -43,7 +43,9 @@ from plenoci_ns.splat.instance import (
 )
 from plenoci_ns.splat.strategy import PlenociMCMCStrategy
 
+
 def _build_failures() -> Dict[str, str]:
+    """Compiled render backends that failed to build in this process (recorded in the checkpoint metadata)."""
     from plenoci_ns.render._build import build_failures
 
     return build_failures()
