@@ -29,7 +29,7 @@ def main(argv=None) -> int:
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
     import torch
 
-    from plenoci_ns.change.run import load_model
+    from plenoci_ns.change.run import open_run
     from plenoci_ns.eval.instances import (background_ids_of_pair, evaluate_run_instances, instance_report,
                                            report_markdown)
     from plenoci_ns.splat.instance import InstanceClusteringConfig, cluster_instances
@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     dev = "cuda" if torch.cuda.is_available() else "cpu"
     parts, payload = [f"## Instance layer vs ground truth ({device}, {date})", "", f"`{cmd}`", ""], []
     for run in args.runs:
-        m = load_model(run, "model")
+        m = open_run(run)
         g = m.gaussians.to(dev)
         rep = evaluate_run_instances(run, split=args.split, gaussians=g)
         labels = rep.pop("gt_labels")

@@ -272,6 +272,11 @@ class LoadedModel:
     trainer_config: Any
 
 
+def open_run(path: Path, name: str = "model") -> LoadedModel:
+    """Validate and load one trained plenoci-splat run (its config.yml or folder), as ns-plenoci-diff does."""
+    return load_model(_run_ref(Path(path), name))
+
+
 def load_model(ref: RunRef) -> LoadedModel:
     """Load and validate one checkpoint (plenoci-splat metadata, instance ids)."""
     try:

@@ -208,9 +208,9 @@ def background_ids_of_pair(pair_dir: Path) -> Tuple[List[int], Dict[int, str]]:
 def run_views(config_path: Path, split: str = "train") -> Tuple[Path, Dict[str, Camera]]:
     """(capture folder, stem -> camera in the model's frame) of a trained plenoci-splat run's ``split`` views,
     through the run's own dataparser (the normalisation training applied)."""
-    from ..change.run import load_model
+    from ..change.run import open_run
 
-    m = load_model(Path(config_path), "model")
+    m = open_run(Path(config_path))
     dm_cfg = m.trainer_config.pipeline.datamanager
     dp_cfg = dm_cfg.dataparser
     if getattr(dm_cfg, "data", None) is not None:
@@ -224,10 +224,10 @@ def evaluate_run_instances(config_path: Path, *, split: str = "train", pred_ids:
                            gaussians: Optional[Gaussians] = None, backend: str = "auto") -> Dict:
     """Instance report of a trained run against its capture's ground-truth instance maps (``split`` views).
     ``pred_ids`` overrides the checkpoint's ids (e.g. to score another clustering of the same Gaussians)."""
-    from ..change.run import load_model
+    from ..change.run import open_run
 
     capture, cams = run_views(config_path, split)
-    g = gaussians if gaussians is not None else load_model(Path(config_path), "model").gaussians
+    g = gaussians if gaussians is not None else open_run(Path(config_path)).gaussians
     views = load_instance_views(capture, cams)
     labels, _ = gaussian_gt_labels(g, views, backend=backend)
     bg, names = background_ids_of_pair(capture.parent)
