@@ -32,7 +32,7 @@ $(STAMP): pyproject.toml | $(VENV)/bin/python
 	  (apt-get install -y -q $$missing >/dev/null 2>&1 || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q $$missing >/dev/null 2>&1)) \
 	    || { echo "[make] ERROR: could not install$$missing with apt-get (Mitsuba needs libllvm19, Open3D libusb)"; exit 1; }; \
 	fi
-	@# headless Chromium for the viewer test (tests/test_view_browser.py); optional: the test is skipped, saying why,
+	@# headless Chromium for the viewer test (tests/test_cli_inputs.py, in a browser); optional: the test is skipped, saying why,
 	@# where it cannot be installed
 	@command -v chromium >/dev/null 2>&1 || ! command -v apt-get >/dev/null 2>&1 || { echo "[make] installing chromium (apt-get)"; \
 	  apt-get install -y -q --no-install-recommends chromium >/dev/null 2>&1 || (apt-get update -q >/dev/null 2>&1 && \

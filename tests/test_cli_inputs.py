@@ -375,3 +375,141 @@ def test_eval_writes_montage_and_plots_in_its_report(diff_out, tmp_path):
     n_views = len(res["scenes"][0]["images"])
     assert m.shape[1] >= 3 * 240 and m.shape[0] > n_views * H * 10  # three enlarged panels per view row
     assert f"mIoU {res['scenes'][0]['binary']['headline']['mIoU']:.3f}" in md
+
+
+# ------------------------------------------------------------------------------------------- the viewer in a browser
+
+#: run in the viewer's process before anything else: record (and refuse) every attempt to reach another machine
+_NETWORK_GUARD = r"""
+import json, os, socket, sys
+_log = os.environ["PLENOCI_NET_LOG"]
+_LOCAL = {"127.0.0.1", "::1", "localhost", "0.0.0.0", None, ""}
+def _note(what):
+    with open(_log, "a") as fh:
+        fh.write(json.dumps(what) + "\n")
+_gai = socket.getaddrinfo
+def _getaddrinfo(host, *a, **k):
+    if host not in _LOCAL:
+        _note(["getaddrinfo", str(host)])
+        raise socket.gaierror(f"network blocked by the test: {host}")
+    return _gai(host, *a, **k)
+socket.getaddrinfo = _getaddrinfo
+_connect = socket.socket.connect
+def _sock_connect(self, addr):
+    if isinstance(addr, tuple) and addr[0] not in _LOCAL:
+        _note(["connect", str(addr)])
+        raise OSError("network blocked by the test")
+    return _connect(self, addr)
+socket.socket.connect = _sock_connect
+from plenoci_ns.scripts.view import entrypoint
+sys.argv = ["ns-plenoci-view", *sys.argv[1:]]
+entrypoint()
+"""
+
+
+def _chromium():
+    """Debian's chromium; installed here with apt-get when missing (the Makefile's install does the same)."""
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None and shutil.which("apt-get") and hasattr(os, "geteuid") and os.geteuid() == 0:
+        subprocess.run(["apt-get", "install", "-y", "-q", "--no-install-recommends", "chromium"], capture_output=True,
+                       timeout=900)
+        exe = shutil.which("chromium")
+    return exe
+
+
+def _free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait(pred, timeout, what, proc=None):
+    import time
+
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"{what}: process exited with {proc.returncode}")
+        try:
+            v = pred()
+            if v:
+                return v
+        except OSError:
+            pass
+        time.sleep(0.5)
+    raise AssertionError(f"{what}: not ready after {timeout} s")
+
+
+@pytest.mark.slow
+def test_viewer_offers_change_outputs_and_an_image_arrives_in_chromium(diff_out, tmp_path):
+    import base64
+    import time
+    import urllib.request
+
+    from websockets.sync.client import connect
+
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("Debian's chromium is not installed and could not be installed with apt-get (not root, no "
+                    "apt-get, or no package source): `apt-get install chromium` enables this test")
+    _, out, _ = diff_out
+    port, cdp_port = _free_port(), _free_port()
+    net_log = tmp_path / "net.jsonl"
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="2", PLENOCI_NET_LOG=str(net_log))
+    viewer_log = open(tmp_path / "viewer.log", "w")
+    viewer = subprocess.Popen([sys.executable, "-c", _NETWORK_GUARD, str(out), "--host", "127.0.0.1", "--port",
+                               str(port)], cwd=tmp_path, env=env, stdout=viewer_log, stderr=subprocess.STDOUT)
+    browser = None
+    try:
+        _wait(lambda: urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2).status == 200, 400,
+              "ns-plenoci-view", viewer)
+        browser = subprocess.Popen([exe, "--headless=new", "--no-sandbox", "--disable-dev-shm-usage",
+                                    "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--window-size=800,600",
+                                    f"--remote-debugging-port={cdp_port}", f"--user-data-dir={tmp_path / 'chrome'}",
+                                    "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        pages = _wait(lambda: [p for p in json.loads(urllib.request.urlopen(
+            f"http://127.0.0.1:{cdp_port}/json/list", timeout=2).read()) if p.get("type") == "page"], 60,
+            "chromium", browser)
+        seen = b""
+        got_image = False
+        with connect(pages[0]["webSocketDebuggerUrl"], max_size=None) as ws:
+            for i, m in enumerate(["Network.enable", "Page.enable"]):
+                ws.send(json.dumps({"id": i + 1, "method": m}))
+            # viser's client talks to the server from a web worker: attach to workers to see their websocket
+            ws.send(json.dumps({"id": 3, "method": "Target.setAutoAttach",
+                                "params": {"autoAttach": True, "waitForDebuggerOnStart": False, "flatten": True}}))
+            ws.send(json.dumps({"id": 9, "method": "Page.navigate", "params": {"url": f"http://127.0.0.1:{port}/"}}))
+            t0 = time.time()
+            while time.time() - t0 < 300:
+                try:
+                    ev = json.loads(ws.recv(timeout=5))
+                except TimeoutError:
+                    continue
+                if ev.get("method") == "Target.attachedToTarget":
+                    ws.send(json.dumps({"sessionId": ev["params"]["sessionId"], "id": 100, "method": "Network.enable"}))
+                if ev.get("method") != "Network.webSocketFrameReceived":
+                    continue
+                r = ev["params"]["response"]
+                data = base64.b64decode(r["payloadData"]) if r.get("opcode") == 2 else r["payloadData"].encode()
+                seen += data
+                # viser's BackgroundImageMessage (msgpack): media_type image/jpeg, rgb_bytes = a JPEG of the render
+                got_image |= b"media_type" in data and b"rgb_bytes" in data and b"\xff\xd8\xff" in data
+                if got_image and all(k in seen for k in (b"change_overlay", b"before_rgb")):
+                    break
+        assert b"Output type" in seen, "the viewer's control panel did not arrive"
+        for k in (b"change", b"change_overlay", b"before_rgb"):
+            assert k in seen, f"output {k!r} is not offered in the viewer's Output type"
+        assert got_image, "no rendered image reached the browser"
+    finally:
+        for p in (browser, viewer):
+            if p is not None:
+                p.terminate()
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        viewer_log.close()
+    attempts = net_log.read_text().splitlines() if net_log.exists() else []
+    assert attempts == [], f"the viewer tried to reach the network at start: {attempts}"
