@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from ..data.scene_pair import read_change_mask
-from ..eval.metrics import binary_counts, classification_confusion, classification_metrics, image_metrics, \
+from .scoring import binary_counts, classification_confusion, classification_metrics, image_metrics, \
     mean_metrics, resize_nearest
 from ..render import Camera, Gaussians, render
 from .detect import gate

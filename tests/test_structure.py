@@ -1,0 +1,40 @@
+"""The shape of the code (issue 13): the pipeline's arrows point one way, shared pieces exist once."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_change_does_not_import_eval():
+    mods = sorted(f"plenoci_ns.change.{p.stem}" for p in (REPO / "plenoci_ns" / "change").glob("*.py")
+                  if p.stem != "__init__")
+    code = ("import sys\n" + "".join(f"import {m}\n" for m in mods) +
+            "bad = sorted(k for k in sys.modules if k.startswith('plenoci_ns.eval'))\nprint(bad)\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300,
+                       env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip().splitlines()[-1] == "[]", r.stdout
+    for p in (REPO / "plenoci_ns" / "change").glob("*.py"):  # nor lazily, inside a function
+        tree = ast.parse(p.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and ("eval" in node.module.split(".")):
+                raise AssertionError(f"{p.name}:{node.lineno} imports {node.module}")
+
+
+def test_scoring_is_one_implementation():
+    from plenoci_ns.change import scoring
+    from plenoci_ns.eval import metrics
+
+    for name in ("binary_counts", "image_metrics", "classification_metrics", "resize_nearest", "Counts"):
+        assert getattr(metrics, name) is getattr(scoring, name)
+
+
+def test_fixtures_come_from_the_library_not_the_demo_script():
+    for folder in ("tests", "benchmarks"):
+        for p in (REPO / folder).glob("*.py"):
+            if p.name == Path(__file__).name:
+                continue
+            assert "scripts.demo import" not in p.read_text(), f"{p} takes fixtures from scripts/demo.py"
