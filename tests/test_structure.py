@@ -38,3 +38,24 @@ def test_fixtures_come_from_the_library_not_the_demo_script():
             if p.name == Path(__file__).name:
                 continue
             assert "scripts.demo import" not in p.read_text(), f"{p} takes fixtures from scripts/demo.py"
+
+
+def test_shared_pieces_have_one_definition():
+    import numpy as np
+    import torch
+
+    from plenoci_ns.change.detect import farthest_point_sampling as fps_views
+    from plenoci_ns.render import intersect, sh, shapes
+    from plenoci_ns.render.gaussians import INSTANCE_FEATURES_KEY, INSTANCE_IDS_KEY
+    from plenoci_ns.sampling import farthest_point_sampling
+    from plenoci_ns.splat import model, strategy
+
+    assert strategy.quat_to_rotmat is intersect.quat_to_rotmat
+    assert shapes.C0 is sh.C0 and sh.C0 == 0.5 / np.pi ** 0.5
+    assert (model.INSTANCE_FEATURES_KEY, model.INSTANCE_IDS_KEY) == (INSTANCE_FEATURES_KEY, INSTANCE_IDS_KEY)
+    pts = torch.tensor([[0.0, 0], [1, 0], [5, 0], [2, 0], [-3, 0]])
+    assert farthest_point_sampling(pts, 3).tolist() == [0, 2, 4]
+    assert fps_views(pts, 3) == [0, 2, 4] and fps_views(pts, 9) == [0, 1, 2, 3, 4]
+    text = "\n".join(p.read_text() for p in (REPO / "plenoci_ns").rglob("*.py"))
+    assert text.count("0.28209479") == 1, "the SH constant is defined in render/sh.py only"
+    assert text.count("def quat_to_rotmat") == 1 and text.count("torch.cuda.is_available() else") == 1

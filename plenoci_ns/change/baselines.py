@@ -19,10 +19,10 @@ import torch
 from torch import Tensor
 
 from ..render import Camera, Gaussians, render
+from ..render.sh import C0
 from .features import cosine_dissimilarity
 from .masks import render_change_masks
 
-C0 = 0.28209479177387814
 
 
 @dataclass

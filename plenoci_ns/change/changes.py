@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from ..render import Gaussians
-from ..render.shapes import C0
+from ..render.sh import C0
 
 
 @dataclass

@@ -17,6 +17,7 @@ from torch import Tensor
 from ..plenoptic import PlenoCIConfig, default_config
 from ..render import Camera, Gaussians
 from ..resources import data_dir
+from ..sampling import farthest_point_sampling as _fps
 from .evidence import Evidence, EvidenceConfig, gather_evidence
 from .gating import InstanceDecision, Thresholds, gate_model, indicators
 from .instance_check import InstanceCheckConfig, gating_ids
@@ -40,17 +41,9 @@ def load_threshold_preset(path: Path = DEFAULT_THRESHOLDS_PATH) -> Thresholds:
 
 
 def farthest_point_sampling(points: Tensor, k: int, start: int = 0) -> List[int]:
-    """Indices of ``k`` points chosen greedily farthest from those already chosen (first: ``start``)."""
-    n = points.shape[0]
-    if k >= n:
-        return list(range(n))
-    chosen = [start]
-    d = (points - points[start]).norm(dim=-1)
-    for _ in range(k - 1):
-        i = int(torch.argmax(d))
-        chosen.append(i)
-        d = torch.minimum(d, (points - points[i]).norm(dim=-1))
-    return sorted(chosen)
+    """Indices of ``k`` points chosen greedily farthest from those already chosen (first: ``start``), sorted
+    (:func:`plenoci_ns.sampling.farthest_point_sampling` in pick order)."""
+    return sorted(int(i) for i in _fps(points, k, start))
 
 
 @dataclass

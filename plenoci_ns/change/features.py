@@ -42,6 +42,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from ..devices import resolve_device as _resolve_device
+
 log = logging.getLogger(__name__)
 
 #: ImageNet normalisation used by DINOv2 (``BitImageProcessor`` of facebook/dinov2-*).
@@ -87,10 +89,7 @@ class FeatureConfig:
     0 gives the grey-only descriptor (``zncc7x7+hog2x2x8``)."""
 
 
-def resolve_device(device: str) -> torch.device:
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+resolve_device = _resolve_device  # re-exported: the package's one device resolution (plenoci_ns.devices)
 
 
 def grid_size(hw: Sequence[int], long_side: int, patch: int) -> Tuple[int, int]:

@@ -37,6 +37,7 @@ import torch
 import yaml
 from rich.progress import Progress
 
+from ..devices import resolve_device
 from ..plenoptic import PlenoCIConfig, default_config
 from ..render import Camera, Gaussians, render
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
@@ -180,13 +181,10 @@ def read_thresholds(path: Path) -> Tuple[Thresholds, str]:
 
 
 def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise DiffInputError("--device cuda but CUDA is not available here; use --device cpu")
-    if not (name == "cpu" or name.startswith("cuda")):
-        raise DiffInputError(f"--device must be auto, cpu or cuda[:N], got {name!r}")
-    return torch.device(name)
+    try:
+        return resolve_device(name)
+    except ValueError as e:
+        raise DiffInputError(f"--device: {e}") from e
 
 
 def _run_ref(path: Path, name: str) -> RunRef:

@@ -12,7 +12,9 @@ from typing import Optional, Tuple
 import torch
 from torch import Tensor
 
-_C0 = 0.2820947917738781
+#: degree-0 SH constant 1 / (2 sqrt(pi)): colour = features_dc * C0 + 0.5 (the one definition in the package)
+C0 = 0.28209479177387814
+_C0 = C0
 _C1 = 0.48860251190292
 _A2 = 0.5462742152960395
 _B2 = -1.092548430592079

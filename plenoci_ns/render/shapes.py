@@ -5,8 +5,7 @@ from __future__ import annotations
 import torch
 
 from .gaussians import Gaussians
-
-C0 = 0.2820947917738781
+from .sh import C0
 
 
 def plane_gaussians(size: float, n: int, color_fn, *, z: float = 0.0, center=(0.0, 0.0), opacity_logit: float = 6.0,

@@ -22,6 +22,7 @@ import tyro
 from plenoci_ns.scripts._cli import run
 
 from ..plenoptic import default_config, plenoci
+from ..devices import resolve_device
 from ..render import Camera, Gaussians
 from ..render.shapes import checker, concat, plane_gaussians, uniform
 from ..splat.synthetic import BOXES_AFTER, BOXES_BEFORE, write_ground_truth  # noqa: F401 (re-exported)
@@ -111,7 +112,7 @@ def main(cfg: DemoConfig) -> Path:
         shutil.rmtree(cfg.output)
     t0 = time.time()
     out = cfg.output
-    device = "cuda" if torch.cuda.is_available() else "cpu"
+    device = resolve_device("auto").type
     w, h = cfg.width, cfg.width * 3 // 4
     print(f"[demo 1/5] captures: {cfg.views} + {cfg.views} views at {w}x{h} -> {out / 'pair'}")
     before = write_box_capture(out / "pair" / "before", boxes=BOXES_BEFORE, seed=0, n_views=cfg.views, width=w, height=h)

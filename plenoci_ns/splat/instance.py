@@ -20,6 +20,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from plenoci_ns.sampling import farthest_point_sampling
+
 
 # ------------------------------------------------------------------------------------------- contrastive loss
 def contrastive_instance_loss(
@@ -142,15 +144,7 @@ class InstanceClusterer:
 
 
 def _farthest_point_sample(x: np.ndarray, k: int, first: int) -> np.ndarray:
-    n = x.shape[0]
-    k = min(k, n)
-    idx = np.empty(k, dtype=np.int64)
-    idx[0] = first
-    d = np.linalg.norm(x - x[first], axis=1)
-    for j in range(1, k):
-        idx[j] = int(np.argmax(d))
-        d = np.minimum(d, np.linalg.norm(x - x[idx[j]], axis=1))
-    return idx
+    return farthest_point_sampling(x, k, first)  # the package's one implementation (plenoci_ns.sampling)
 
 
 def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max_dist: float) -> np.ndarray:

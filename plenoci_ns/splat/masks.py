@@ -343,7 +343,9 @@ class SamSegmenter:
         except ImportError as e:
             raise MaskSourceError("source=sam needs the 'transformers' package: pip install transformers") from e
         self.cfg = cfg
-        device = cfg.sam_device or ("cuda" if torch.cuda.is_available() else "cpu")
+        from plenoci_ns.devices import resolve_device  # beside the lazy SAM imports above
+
+        device = str(resolve_device(cfg.sam_device or "auto"))
         if model is None:
             if model_path is None:
                 raise MaskSourceError("source=sam: no SAM weights (set --pipeline.datamanager.masks.sam-model "

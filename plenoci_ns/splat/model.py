@@ -41,9 +41,9 @@ from plenoci_ns.splat.instance import (
 )
 from plenoci_ns.splat.strategy import PlenociMCMCStrategy
 
-#: ckpt["pipeline"] keys written by this model (read by `plenoci_ns.render.Gaussians.from_nerfstudio_checkpoint`).
-INSTANCE_FEATURES_KEY = "_model.gauss_params.instance_features"
-INSTANCE_IDS_KEY = "_model.instance_ids"
+#: ckpt["pipeline"] keys written by this model, defined once beside their reader
+#: (`plenoci_ns.render.Gaussians.from_nerfstudio_checkpoint`).
+from plenoci_ns.render.gaussians import INSTANCE_FEATURES_KEY, INSTANCE_IDS_KEY  # noqa: E402
 
 
 def viewmat_from_c2w(c2w: Tensor) -> Tensor:

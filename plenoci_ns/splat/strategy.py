@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from plenoci_ns.compat import require_gsplat
+from plenoci_ns.render.intersect import quat_to_rotmat  # the one implementation (wxyz, normalised)
 
 require_gsplat()  # refuse gsplat < 1.5.2 (nerfstudio 1.1.5's pin, no 3DGUT) before anything is built on it
 
@@ -32,21 +33,6 @@ ParamDict = Union[Dict[str, torch.nn.Parameter], torch.nn.ParameterDict]
 
 
 # ------------------------------------------------------------------------------------------- building blocks
-def quat_to_rotmat(quats: Tensor) -> Tensor:
-    """[..., 3, 3] rotation matrices of (w, x, y, z) quaternions (normalised here), as gsplat's `_quat_to_rotmat`."""
-    q = F.normalize(quats, p=2, dim=-1)
-    w, x, y, z = torch.unbind(q, dim=-1)
-    R = torch.stack(
-        [
-            1 - 2 * (y**2 + z**2), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x**2 + z**2), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x**2 + y**2),
-        ],
-        dim=-1,
-    )
-    return R.reshape(q.shape[:-1] + (3, 3))
-
-
 def covariance_torch(quats: Tensor, scales: Tensor) -> Tensor:
     """[N, 3, 3] world covariances ``R S S^T R^T`` (gsplat's `quat_scale_to_covar_preci(..., triu=False)`)."""
     M = quat_to_rotmat(quats) * scales[..., None, :]

@@ -18,8 +18,9 @@ import numpy as np
 import torch
 
 from plenoci_ns.data.scene_pair import default_split
+from plenoci_ns.render.gaussians import INSTANCE_IDS_KEY, _PREFIX
+from plenoci_ns.render.sh import C0
 
-C0 = 0.28209479177387814
 
 
 @dataclass
@@ -287,8 +288,8 @@ def write_reference_run(capture: Path, scene: BoxScene, output_dir: Path, featur
     n = means.shape[0]
     inst = scene.instance.long()
     feats = torch.nn.functional.one_hot(inst % feature_dim, feature_dim).float()
-    prefix = "_model.gauss_params."
-    state = {"_model.device_indicator_param": torch.empty(0), "_model.instance_ids": inst,
+    prefix = _PREFIX
+    state = {"_model.device_indicator_param": torch.empty(0), INSTANCE_IDS_KEY: inst,
              prefix + "means": means.float(), prefix + "quats": torch.from_numpy(q).float(),
              prefix + "scales": (p["scales"] + math.log(s)).float(), prefix + "opacities": p["opacities"].float(),
              prefix + "features_dc": p["features_dc"].float(), prefix + "features_rest": p["features_rest"].float(),
