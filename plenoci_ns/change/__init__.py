@@ -19,7 +19,7 @@ def diff(before: str | Path, after: str | Path, output: str | Path, **options: A
     :class:`plenoci_ns.change.run.DiffCommandConfig` (e.g. ``overwrite=True``, ``device="cuda"``,
     ``n_sample_views=20``, ``features=FeatureConfig(backend="fallback")``, ``method="pairwise2d"``).
     Returns the output folder."""
-    from .run import DiffCommandConfig, run_diff
+    from .run import DiffCommandConfig, run_diff  # lazy: the CLI stack (rich, yaml, grid search) only when called
 
     return run_diff(DiffCommandConfig(before=Path(before), after=Path(after), output=Path(output), **options))
 

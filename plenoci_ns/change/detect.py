@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import torch
+import yaml
 from torch import Tensor
 
 from ..plenoptic import PlenoCIConfig, default_config
@@ -28,8 +29,6 @@ DEFAULT_THRESHOLDS_PATH = data_dir("configs") / "change.yaml"
 
 def load_threshold_preset(path: Path = DEFAULT_THRESHOLDS_PATH) -> Thresholds:
     """The global threshold preset (one for every scene)."""
-    import yaml
-
     if not path.exists():
         raise FileNotFoundError(f"{path}: threshold preset not found")
     data = (yaml.safe_load(path.read_text()) or {}).get("thresholds", {})

@@ -218,7 +218,7 @@ def _hf_cache_dir() -> str:
     if os.environ.get("HF_HOME"):
         return os.path.join(os.path.expanduser(os.environ["HF_HOME"]), "hub")
     try:
-        from huggingface_hub import constants
+        from huggingface_hub import constants  # lazy: only when DINOv2 is asked for (slow import)
 
         return str(constants.HF_HUB_CACHE)
     except Exception:  # pragma: no cover - huggingface_hub always comes with transformers
@@ -248,7 +248,7 @@ def _local_checkpoint(name_or_dir: str) -> str:
     if name_or_dir.startswith((".", "/", "~")) or name_or_dir.count("/") > 1:
         raise FeatureBackendError(f"DINOv2 model directory {p} not found. {_how_to_provide(name_or_dir)}")
     try:
-        from huggingface_hub import try_to_load_from_cache
+        from huggingface_hub import try_to_load_from_cache  # lazy: as above
 
         hit = try_to_load_from_cache(name_or_dir, "config.json", cache_dir=_hf_cache_dir())
     except Exception as e:  # invalid repo id, unreadable cache
@@ -271,7 +271,7 @@ def load_dinov2(name_or_dir: str, device: torch.device) -> torch.nn.Module:
     the weights.
     """
     try:
-        import transformers
+        import transformers  # lazy: seconds to import, only when DINOv2 is asked for
         from transformers import AutoConfig, Dinov2Model
     except ImportError as e:
         raise FeatureBackendError(

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+import cv2
 import numpy as np
 
 from plenoci_ns.data.scene_pair import (
@@ -96,8 +97,6 @@ class EvalError(ValueError):
 
 
 def _imread(path: Path) -> np.ndarray:
-    import cv2
-
     m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if m is None:
         raise EvalError(f"{path}: cannot be read as an image; prediction masks are single-channel uint8 PNGs")
@@ -148,8 +147,6 @@ class _GtSource:
 
 def _image_hw(after_dir: Path, meta: Mapping[str, Any], stem: str) -> tuple[int, int]:
     """Size (H, W) of an after/ view from its image file, else from transforms.json's w/h."""
-    import cv2
-
     for fr in meta["frames"]:
         if Path(fr["file_path"]).stem == stem:
             p = after_dir / fr["file_path"]

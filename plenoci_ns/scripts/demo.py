@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 import tyro
@@ -22,10 +23,14 @@ import tyro
 from plenoci_ns.scripts._cli import run
 
 from ..plenoptic import default_config, plenoci
+from ..change.features import FeatureConfig
+from ..change.run import DiffCommandConfig, run_diff
 from ..devices import resolve_device
+from ..eval.metrics import evaluate_scene
 from ..render import Camera, Gaussians
 from ..render.shapes import checker, concat, plane_gaussians, uniform
-from ..splat.synthetic import BOXES_AFTER, BOXES_BEFORE, write_ground_truth  # noqa: F401 (re-exported)
+from ..splat.config import tiny_trainer_config, train
+from ..splat.synthetic import BOXES_AFTER, BOXES_BEFORE, write_box_capture, write_ground_truth  # noqa: F401
 
 
 
@@ -64,8 +69,6 @@ class DemoConfig:
 
 
 def _heat(x: np.ndarray) -> np.ndarray:
-    import cv2
-
     v = np.log1p(np.maximum(x, 0))
     v = (255 * v / max(v.max(), 1e-12)).astype(np.uint8)
     return cv2.applyColorMap(v, cv2.COLORMAP_INFERNO)
@@ -73,8 +76,6 @@ def _heat(x: np.ndarray) -> np.ndarray:
 
 def write_plenoci_maps(out: Path, backend: str, width: int = 160, height: int = 120) -> dict:
     """PlenoCI of one synthetic view: rgb, lambda0-2 heat maps, mask, overlay."""
-    import cv2
-
     device = "cuda" if (backend != "torch" and torch.cuda.is_available()) else "cpu"
     g = demo_scene().to(device)
     cam = Camera.look_at((0.4, -1.6, 2.4), (0.0, 0.0, 0.0), width=width, height=height, fov_deg=45.0, device=device)
@@ -95,16 +96,10 @@ def write_plenoci_maps(out: Path, backend: str, width: int = 160, height: int = 
 
 
 def _train(cap: Path, out: Path, steps: int, device: str) -> Path:
-    from ..splat.config import tiny_trainer_config, train
-
     return train(tiny_trainer_config(cap, out, steps, device=device, renderer="auto"))
 
 
 def main(cfg: DemoConfig) -> Path:
-    from ..change.features import FeatureConfig
-    from ..change.run import DiffCommandConfig, run_diff
-    from ..eval.metrics import evaluate_scene
-    from ..splat.synthetic import write_box_capture
 
     if cfg.output.exists() and not cfg.overwrite:
         raise SystemExit(f"{cfg.output} exists; pass --overwrite to replace it (nothing was written).")

@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import Any, List, Literal, Mapping, Optional, Sequence
 
 import tyro
+from rich.console import Console
+from rich.table import Table
 
 from plenoci_ns.scripts._cli import run
 
@@ -116,8 +118,6 @@ def _res(r: Any) -> str:
 
 def format_tables(result: Mapping[str, Any], per_image: bool = False) -> list[Any]:
     """rich Tables (binary detection, classification, false positive rate, optional per-image) for printing."""
-    from rich.table import Table
-
     scenes: Sequence[Mapping[str, Any]] = result["scenes"]
     agg = result.get("aggregate")
     tables = []
@@ -189,8 +189,6 @@ def format_tables(result: Mapping[str, Any], per_image: bool = False) -> list[An
 
 
 def main(cfg: EvalConfig) -> dict:
-    from rich.console import Console
-
     con = Console()
     err = Console(stderr=True)
     try:

@@ -23,10 +23,10 @@ ENV = "TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD"
 def register_plenoci_methods() -> None:
     """Make ``plenoci-splat`` known to nerfstudio even where the package's entry point is not installed
     (a source checkout on PYTHONPATH, the GPU machine): nerfstudio's eval_setup looks the method up by name."""
-    from nerfstudio.configs import method_configs
+    from nerfstudio.configs import method_configs  # lazy: nerfstudio is imported only by the commands that need it
 
     if "plenoci-splat" not in method_configs.all_methods:
-        from plenoci_ns.splat.config import plenoci_splat
+        from plenoci_ns.splat.config import plenoci_splat  # lazy: only where the entry point is missing
 
         method_configs.all_methods["plenoci-splat"] = plenoci_splat.config
         method_configs.all_descriptions["plenoci-splat"] = plenoci_splat.description
@@ -52,7 +52,7 @@ def entrypoint() -> None:
     """Run nerfstudio's viewer (``ns-viewer``) with checkpoint loading fixed for torch >= 2.6."""
     os.environ[ENV] = "1"
     register_plenoci_methods()
-    from nerfstudio.scripts.viewer.run_viewer import entrypoint as ns_viewer
+    from nerfstudio.scripts.viewer.run_viewer import entrypoint as ns_viewer  # after ENV is set: read at import
 
     sys.argv[0] = "ns-plenoci-viewer"
     ns_viewer()

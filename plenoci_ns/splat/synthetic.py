@@ -14,10 +14,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
+import cv2
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from plenoci_ns.data.scene_pair import default_split
+from plenoci_ns.render import Camera, Gaussians, render
 from plenoci_ns.render.gaussians import INSTANCE_IDS_KEY, _PREFIX
 from plenoci_ns.render.sh import C0
 
@@ -117,8 +120,6 @@ def ring_cameras(n: int, width: int, height: int, radius: float = 3.0, elevation
                  fov_deg: float = 50.0, jitter_seed: int = 0, phase: float = 0.0):
     """``n`` cameras on a ring around the origin (looking at (0,0,0.15)), slightly varying elevation; ``phase``
     (radians) rotates the ring (a second capture on a different trajectory)."""
-    from plenoci_ns.render import Camera
-
     rng = np.random.default_rng(jitter_seed)
     cams = []
     for i in range(n):
@@ -141,7 +142,7 @@ def _write_ply(path: Path, xyz: np.ndarray, rgb: np.ndarray) -> None:
 @torch.no_grad()
 def _render_gsplat(scene: BoxScene, cam, device: str):
     """GT view with gsplat 3DGUT (CUDA): rgb uint8 and instance map (id + 1; 0 = uncovered) by one-hot argmax."""
-    from gsplat.rendering import rasterization
+    from gsplat.rendering import rasterization  # lazy: CUDA only (gsplat has no CPU kernels)
 
     p = {k: v.to(device) for k, v in scene.params.items()}
     cam = cam.to(device=device)
@@ -170,10 +171,6 @@ def write_box_capture(out: Path, *, n_views: int = 20, width: int = 64, height: 
 
     ``boxes`` (see `box_scene`) changes the objects, ``phase``/``radius``/``elevation_deg`` the trajectory: two
     calls make the two captures of a scene pair."""
-    import cv2
-
-    from plenoci_ns.render import Gaussians, render
-
     out = Path(out)
     (out / "images").mkdir(parents=True, exist_ok=True)
     (out / "instances").mkdir(parents=True, exist_ok=True)
@@ -226,10 +223,6 @@ BOXES_AFTER = [((-0.6, 0.25), (0.45, 0.45, 0.5), (0.85, 0.15, 0.1)),
 def write_ground_truth(after_dir: Path, info_before, info_after, device: str = "cpu") -> None:
     """after/change/<stem>.png from the ground-truth Gaussians: 1 moved box (both places), 2 repainted box.
     Rendered on ``device`` (the reference renderer on CPU; the CUDA kernel, checked against it, on a GPU)."""
-    import cv2
-
-    from plenoci_ns.render import Gaussians, render
-
     labs = []
     for info in (info_before, info_after):
         sc = info["scene"]
@@ -267,9 +260,7 @@ def write_reference_run(capture: Path, scene: BoxScene, output_dir: Path, featur
     dataparser computes: what a perfect training would give, without minutes of training. For tests of everything
     around the diff (inputs, outputs, viewer); it is not a trained model and says so (``ckpt["plenoci"]["note"]``).
     Returns the path of ``config.yml``."""
-    from scipy.spatial.transform import Rotation
-
-    from plenoci_ns.splat.config import tiny_trainer_config
+    from plenoci_ns.splat.config import tiny_trainer_config  # lazy: nerfstudio, only for this fixture
 
     capture = Path(capture).resolve()
     cfg = tiny_trainer_config(capture, Path(output_dir).resolve(), steps=1)
