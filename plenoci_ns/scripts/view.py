@@ -3,8 +3,10 @@
 Opens the *after* model in nerfstudio's viewer (viser) and adds selectable outputs (the viewer's "Output type"):
 
 - ``change``: colour-coded change classes rendered from both models' per-Gaussian channels
-  (max(M_0, M_1), as the masks: red = geometric, blue = appearance, black = unchanged);
-- ``change_overlay``: the after render with the change colours blended in;
+  (max(M_0, M_1), as the masks: magenta = geometric, cyan = appearance, black = unchanged; the colours of
+  ``overlays/``);
+- ``change_overlay``: the after render with changed pixels striped black / class colour / white (``/`` geometric,
+  ``\\`` appearance), readable on any scene colour;
 - ``before_rgb``: the before model rendered from the same viewpoint (so removed objects are visible too).
 
     ns-plenoci-view diffs/mypair            # the folder ns-plenoci-diff wrote (reads report.json, change_channels.pt)
