@@ -17,6 +17,8 @@ import contextlib
 import os
 import sys
 
+from plenoci_ns.scripts._cli import run
+
 ENV = "TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD"
 
 
@@ -55,7 +57,7 @@ def entrypoint() -> None:
     from nerfstudio.scripts.viewer.run_viewer import entrypoint as ns_viewer  # after ENV is set: read at import
 
     sys.argv[0] = "ns-plenoci-viewer"
-    ns_viewer()
+    run("ns-plenoci-viewer", ns_viewer)
 
 
 if __name__ == "__main__":
