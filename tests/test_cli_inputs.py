@@ -338,6 +338,8 @@ def test_diff_outputs_are_absolute_readable_and_consistent(diff_out):
     moved = [c for c in doc["changes"] if c["kind"] == "moved"]
     assert len(moved) == 1, [(c["kind"], c["seen_by"]) for c in doc["changes"]]
     assert np.allclose(moved[0]["displacement"][:2], [-0.15, 0.55], atol=0.05)
+    # both sides of the move are geometric in the PLY (and so in the masks), whatever the gating said
+    assert (v["change_class"][v["change_id"] == moved[0]["id"]] == 1).all()
     # overlays: the after photo at its resolution (enlarged to >= 480 px), a legend band below
     for f in sorted((out / "overlays").glob("*.png")):
         im = cv2.imread(str(f))

@@ -17,6 +17,9 @@ the same place. This module groups those decisions into physical changes:
    ``displacement`` of the box centres). Pairs are taken greedily by colour difference (mean SH-DC colour).
 4. The rest: "removed" (before only, geometric), "added" (after only, geometric), "appearance" (one model only).
 
+A move paired across classes (one side gated appearance) is geometric: that side's Gaussians are made geometric
+in every output (:func:`geometric_ids`; the entry's ``reclassified`` names the side).
+
 Boxes are axis-aligned boxes of the Gaussians' centres, transformed from the model frame back to the world frame of
 the capture's ``transforms.json`` (the pair's shared frame; the inverse of the dataparser's
 ``x_model = s (R x + t)``): their units are those of the capture's camera poses (metres for a metric capture).
@@ -193,6 +196,8 @@ def group_changes(decisions: Sequence[Any], g0: Gaussians, g1: Gaussians, record
                        "mean_colour_rgb": inst.colour.round(4).tolist(), "instance_class": inst.cls,
                        "score": float(d.score), "anchor_fraction": float(d.psi), "geo_score": float(d.geo_score),
                        "mean_w_geo": float(d.mean_wgeo), "geo_mass": float(d.geo_mass)}
+        if kind == "moved":
+            e["reclassified"] = [n for n, x in (("before", b), ("after", a)) if x.cls == "appearance"]
         if b is not None and a is not None:
             e["displacement"] = (np.asarray(e["after"]["box"]["center"]) - np.asarray(e["before"]["box"]["center"])
                                  ).tolist()
@@ -200,6 +205,13 @@ def group_changes(decisions: Sequence[Any], g0: Gaussians, g1: Gaussians, record
         e.update(frame)
         out.append(e)
     return out, (change_id[0], change_id[1]), dropped
+
+
+def geometric_ids(changes: Sequence[Mapping[str, Any]]) -> List[int]:
+    """Ids of the changes whose class is geometric although a side was gated appearance (a move paired across
+    classes): their Gaussians are geometric in every output, so masks, PLY and changes.json agree."""
+    return [c["id"] for c in changes if c["class"] == "geometric"
+            and any(c.get(s, {}).get("instance_class") == "appearance" for s in ("before", "after"))]
 
 
 def kept_masks(change_id: Tuple[np.ndarray, np.ndarray], changed: Tuple[torch.Tensor, torch.Tensor]

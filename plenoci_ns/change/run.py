@@ -43,7 +43,7 @@ from ..render import Camera, Gaussians, render
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
 from ..splat.runs import RunConfigError, capture_of, load_run_config
 from .baselines import BaselineConfig, pairwise_2d, primitive_space
-from .changes import GroupingConfig, group_changes, kept_masks
+from .changes import GroupingConfig, geometric_ids, group_changes, kept_masks
 from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, gate, \
     load_threshold_preset
 from .evidence import EvidenceConfig
@@ -429,10 +429,12 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
                                       masks=_masks_for(g0, g1, changed, geometric, ecams, th.tau_mask))
             res.seconds["grid_search"] = time.time() - t0
         changes, ids, dropped = group_changes(res.decisions, gg0, gg1, inp.frame, cfg.grouping)
-        if dropped:  # fragments below the minimum size: unmarked, so every output agrees with changes.json
+        regeo = geometric_ids(changes)
+        if dropped or regeo:  # every output agrees with changes.json: fragments unmarked, moves geometric
             t0 = time.time()
             changed = kept_masks(ids, res.changed)
-            geometric = tuple(gm & c for gm, c in zip(res.geometric, changed))
+            geometric = tuple((gm | torch.as_tensor(np.isin(i, regeo), device=gm.device)) & c
+                              for gm, c, i in zip(res.geometric, changed, ids))
             res = dataclasses.replace(res, changed=changed, geometric=geometric,
                                       masks=_masks_for(g0, g1, changed, geometric, ecams, th.tau_mask))
             res.seconds["masks_without_fragments"] = time.time() - t0
