@@ -18,3 +18,4 @@ plenoci:
   min_alpha: 0.5
   tangent: camera
   backend: auto
+  culling: gsplat     # render with gsplat's culling and tile lists, as plenoci-splat trains (render(culling=...))

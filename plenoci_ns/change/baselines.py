@@ -44,7 +44,7 @@ def pairwise_2d(g0: Gaussians, g1: Gaussians, eval_cams: Dict[str, Camera], extr
     out = {}
     for name, cam in eval_cams.items():
         cam = cam.to(device=g0.device, dtype=g0.dtype)
-        r0, r1 = render(g0, cam, backend=backend), render(g1, cam, backend=backend)
+        r0, r1 = (render(g, cam, backend=backend, culling="gsplat") for g in (g0, g1))
         H, W = cam.height, cam.width
         d_rgb = (r0["rgb"] - r1["rgb"]).abs().mean(-1)
         yy, xx = torch.meshgrid(torch.arange(H, device=g0.device), torch.arange(W, device=g0.device), indexing="ij")
@@ -92,5 +92,5 @@ def primitive_space(g0: Gaussians, g1: Gaussians, eval_cams: Dict[str, Camera], 
         changed = live & ~both_ok
         geo = live & ~pos_ok
         chans.append(torch.stack([changed.float(), geo.float(), (changed & ~geo).float()], -1))
-    return {name: render_change_masks(g0, chans[0], g1, chans[1], cam, 0.5, backend=backend)
+    return {name: render_change_masks(g0, chans[0], g1, chans[1], cam, 0.5, backend=backend, culling="gsplat")
             for name, cam in eval_cams.items()}

@@ -97,7 +97,7 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
     masks = {}
     for i, (name, cam) in enumerate(eval_cams.items()):
         masks[name] = render_change_masks(g0, ind[0].to(g0.device), g1, ind[1].to(g1.device), cam, th.tau_mask,
-                                          backend=backend)
+                                          backend=backend, culling=pcfg.culling)
         if progress is not None:
             progress("masks", i + 1, len(eval_cams))
     t3 = time.time()

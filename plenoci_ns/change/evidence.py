@@ -150,7 +150,7 @@ def gather_evidence(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera],
         else:
             from ..render import render
 
-            p = [render(g, cam, backend=pcfg.backend) for g in (g0, g1)]
+            p = [render(g, cam, backend=pcfg.backend, culling=pcfg.culling) for g in (g0, g1)]
         if g0.device.type == "cuda":
             torch.cuda.synchronize()
         t_render += time.time() - t

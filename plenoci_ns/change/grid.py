@@ -39,7 +39,7 @@ def instance_coverage(g: Gaussians, cams: Dict[str, Camera]) -> Dict[str, torch.
     onehot = torch.zeros(len(g), max(n, 1), device=g.device, dtype=g.dtype)
     valid = ids >= 0
     onehot[valid.nonzero().reshape(-1), ids[valid]] = 1
-    return {k: render(g, c.to(device=g.device, dtype=g.dtype), features=onehot)["features"] for k, c in cams.items()}
+    return {k: render(g, c.to(device=g.device, dtype=g.dtype), features=onehot, culling="gsplat")["features"] for k, c in cams.items()}
 
 
 def _inst_vec(per_gauss: torch.Tensor, ids: torch.Tensor, n: int) -> torch.Tensor:

@@ -11,16 +11,17 @@ from ..render import Camera, Gaussians, render
 
 
 def render_change_masks(g0: Gaussians, c0: Tensor, g1: Gaussians, c1: Tensor, cam: Camera, tau_mask: float = 0.5,
-                        backend: str = "auto") -> Dict[str, Tensor]:
+                        backend: str = "auto", culling: str = "gsplat") -> Dict[str, Tensor]:
     """Masks at one view from per-Gaussian channels c_t [N_t, 3] = (changed, geometric, appearance).
 
     Returns ``binary``, ``geometric``, ``appearance`` [H,W] bool and ``classes`` [H,W] uint8 (0 unchanged,
     1 geometric, 2 appearance: where a pixel is changed, the larger of its geometric and appearance values wins),
-    and the soft maps ``soft`` [H,W,3] = max over the two models.
+    and the soft maps ``soft`` [H,W,3] = max over the two models. ``culling`` as ``render`` (default: gsplat's, which
+    the models were trained with).
     """
     cam = cam.to(device=g0.device, dtype=g0.dtype)
-    m0 = render(g0, cam, features=c0.to(g0.means), backend=backend)["features"]
-    m1 = render(g1, cam, features=c1.to(g1.means), backend=backend)["features"]
+    m0 = render(g0, cam, features=c0.to(g0.means), backend=backend, culling=culling)["features"]
+    m1 = render(g1, cam, features=c1.to(g1.means), backend=backend, culling=culling)["features"]
     soft = torch.maximum(m0, m1)
     binary = soft[..., 0] >= tau_mask
     geo_wins = soft[..., 1] >= soft[..., 2]

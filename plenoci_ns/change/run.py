@@ -416,7 +416,7 @@ def _write_outputs(tmp: Path, res: DiffResult, g0: Gaussians, g1: Gaussians, eva
             _save_png(tmp / "masks" / k / f"{stem}.png", (m[k].cpu().numpy() * 255).astype(np.uint8))
         cls = m["classes"].cpu().numpy()
         _save_png(tmp / "masks" / "classes" / f"{stem}.png", cls.astype(np.uint8))
-        rgb = render(g1, eval_cams[stem].to(device=dev))["rgb"].clamp(0, 1).cpu().numpy()
+        rgb = render(g1, eval_cams[stem].to(device=dev), culling="gsplat")["rgb"].clamp(0, 1).cpu().numpy()
         img = (rgb * 255).astype(np.float32)
         for c, col in CLASS_COLORS.items():
             sel = cls == c

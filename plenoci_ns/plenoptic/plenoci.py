@@ -32,6 +32,7 @@ import torch
 from torch import Tensor
 
 from ..render import Camera, Gaussians, render
+from .eig import eigvalsh5
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "plenoci.yaml"
 
@@ -66,6 +67,10 @@ class PlenoCIConfig:
     """Direction-derivative basis: 'camera' (orientation independent) or 'angular' (paper's J_ang)."""
     backend: str = "auto"
     """Renderer backend: 'auto', 'torch' or 'cuda'."""
+    culling: str = "gsplat"
+    """Which Gaussians each pixel sees: 'gsplat' (gsplat 1.5.3's 3DGUT culling and tile lists, what plenoci-splat
+    trains with: on CUDA gsplat's own projection and lists, on CPU their PyTorch emulation) or 'exact' (every pair
+    that can reach alpha >= 1/255; see ``plenoci_ns.render.render``)."""
 
     @classmethod
     def from_yaml(cls, path: str | Path = DEFAULT_CONFIG_PATH) -> "PlenoCIConfig":
@@ -138,14 +143,44 @@ def canny_edges(rgb: Tensor, low: int, high: int) -> Tensor:
     return torch.from_numpy(e > 0).to(rgb.device)
 
 
+def median_depth_tensor(out: Dict[str, Tensor], min_alpha: float) -> Tensor:
+    """0-dim median rendered depth over pixels with alpha >= ``min_alpha`` (all covered pixels if none), on the
+    render's device without host synchronisation; NaN when the view renders empty (checked by the caller)."""
+    alpha, depth = out["alpha"][..., 0], out["depth"][..., 0]
+    nan = torch.full_like(depth, float("nan"))
+    d_sel = torch.nanmedian(torch.where(alpha >= min_alpha, depth, nan))
+    d_any = torch.nanmedian(torch.where(alpha > 0, depth, nan))
+    return torch.where(torch.isnan(d_sel), d_any, d_sel)
+
+
 def median_depth(out: Dict[str, Tensor], min_alpha: float) -> float:
-    sel = out["alpha"][..., 0] >= min_alpha
-    d = out["depth"][..., 0][sel]
-    if d.numel() == 0:
-        d = out["depth"][..., 0][out["alpha"][..., 0] > 0]
-    if d.numel() == 0:
+    D = float(median_depth_tensor(out, min_alpha))
+    if math.isnan(D):
         raise ValueError("the view renders empty (alpha = 0 everywhere): no depth for the camera array")
-    return float(d.median())
+    return D
+
+
+def _uses_cuda(gaussians: Gaussians, backend: str) -> bool:
+    """Whether ``render(..., backend=backend)`` takes the CUDA kernel for these Gaussians (``render``'s rule)."""
+    if backend == "cuda":
+        return True
+    if backend != "auto" or gaussians.device.type != "cuda" or gaussians.dtype != torch.float32:
+        return False
+    from ..render import cuda as _cuda
+
+    return _cuda.available()
+
+
+def render_array_derivatives(gaussians: Gaussians, cameras: List[Camera], config: PlenoCIConfig) -> Tensor:
+    """dL [K,H,W,3,5] of K cameras of one size: on CUDA one pre-pass and one kernel launch for all of them
+    (``render_cuda_batch``), else one reference render each."""
+    if _uses_cuda(gaussians, config.backend):
+        from ..render.cuda import render_cuda_batch
+
+        return render_cuda_batch(gaussians, cameras, derivatives=True, tangent=config.tangent, culling=config.culling,
+                                 return_basis=False)["dL"]
+    return torch.stack([render(gaussians, c, derivatives=True, backend=config.backend, tangent=config.tangent,
+                               culling=config.culling)["dL"] for c in cameras])
 
 
 def structure_tensor(dLs: Tensor, pos: Tensor, config: PlenoCIConfig) -> Tensor:
@@ -161,14 +196,11 @@ def structure_tensor(dLs: Tensor, pos: Tensor, config: PlenoCIConfig) -> Tensor:
     return blur_pixels(outer.reshape(H, W, 25), config.window_d).reshape(H, W, 5, 5)
 
 
-def eigenvalues_desc(M: Tensor, chunk: int = 1 << 16) -> Tensor:
-    """[...,5] eigenvalues (descending, clamped at 0) of symmetric [...,5,5], in float64, in chunks (the batched
-    CUDA solver's workspace grows with the batch: one 1280x720 view at once asked for 477 GB on an H100)."""
-    flat = M.reshape(-1, 5, 5)
-    out = torch.empty(flat.shape[0], 5, dtype=M.dtype, device=M.device)
-    for s in range(0, flat.shape[0], chunk):
-        out[s:s + chunk] = torch.linalg.eigvalsh(flat[s:s + chunk].to(torch.float64)).flip(-1).clamp_min(0).to(M.dtype)
-    return out.reshape(M.shape[:-1])
+def eigenvalues_desc(M: Tensor) -> Tensor:
+    """[...,5] eigenvalues (descending, clamped at 0) of symmetric [...,5,5] structure tensors: float32 fixed-sweep
+    Jacobi (``plenoptic.eig``; the fused CUDA kernel on the GPU, the same rotations in PyTorch elsewhere), no
+    cuSOLVER; float64 input stays float64 (PyTorch path)."""
+    return eigvalsh5(M)
 
 
 def plenoci(gaussians: Gaussians, camera: Camera, config: Optional[PlenoCIConfig] = None, *,
@@ -182,27 +214,29 @@ def plenoci(gaussians: Gaussians, camera: Camera, config: Optional[PlenoCIConfig
     cfg = config or default_config()
     if cfg.array_size < 1 or cfg.array_size % 2 == 0:
         raise ValueError(f"array_size must be odd and >= 1, got {cfg.array_size}")
-    kw = dict(derivatives=True, backend=cfg.backend, tangent=cfg.tangent)
-    centre = render(gaussians, camera, **kw)
-    D = median_depth(centre, cfg.min_alpha)
+    if cfg.culling not in ("gsplat", "exact"):
+        raise ValueError(f"culling must be 'gsplat' or 'exact', got {cfg.culling!r}")
+    centre = render(gaussians, camera, derivatives=True, backend=cfg.backend, tangent=cfg.tangent,
+                    culling=cfg.culling)
+    D = median_depth_tensor(centre, cfg.min_alpha)  # stays on the device: no host sync before the array renders
     pos = array_offsets(cfg.array_size)
+    cam = camera.to(device=D.device)
     spacing = cfg.baseline_px * D / camera.fx
-    right, up = camera.c2w[:3, 0], camera.c2w[:3, 1]
-    dLs: List[Tensor] = []
-    for a, b in pos.tolist():
-        if a == 0 and b == 0:
-            dL = centre["dL"]
-        else:
-            off = (a * spacing) * right + (b * spacing) * up
-            dL = render(gaussians, camera.translated(off), **kw)["dL"]
-        dL = dL.clone()
-        dL[..., :3] = dL[..., :3] * D  # spatial derivatives scaled by the median depth (sec. 3.2)
-        dLs.append(dL)
-    dLs_t = torch.stack(dLs)
+    right, up = cam.c2w[:3, 0], cam.c2w[:3, 1]
+    K = pos.shape[0]
+    others = [cam.translated((a * spacing) * right + (b * spacing) * up)
+              for k, (a, b) in enumerate(pos.tolist()) if k != K // 2]
+    dL_others = render_array_derivatives(gaussians, others, cfg) if others else centre["dL"][:0]
+    dLs_t = torch.cat([dL_others[:K // 2], centre["dL"][None], dL_others[K // 2:]])
+    scale = torch.ones(5, dtype=dLs_t.dtype, device=dLs_t.device)
+    scale = torch.cat([D.to(dLs_t.dtype).expand(3), scale[3:]])
+    dLs_t = dLs_t * scale  # spatial derivatives scaled by the median depth (sec. 3.2)
     M = structure_tensor(dLs_t, pos, cfg)
     ev = eigenvalues_desc(M)
     lam2 = ev[..., 2]
-    edges = canny_edges(centre["rgb"], cfg.canny_low, cfg.canny_high)
+    edges = canny_edges(centre["rgb"], cfg.canny_low, cfg.canny_high)  # host copy (OpenCV)
+    if bool(torch.isnan(D)):
+        raise ValueError("the view renders empty (alpha = 0 everywhere): no depth for the camera array")
     out = {
         "eigenvalues": ev,
         "lambda2": lam2,
@@ -213,7 +247,7 @@ def plenoci(gaussians: Gaussians, camera: Camera, config: Optional[PlenoCIConfig
         "depth": centre["depth"],
         "alpha": centre["alpha"],
         "dominant_id": centre["dominant_id"],
-        "median_depth": torch.tensor(D),
+        "median_depth": D,
     }
     if return_renders:
         out["dL"] = dLs_t

@@ -36,7 +36,7 @@ from torch import Tensor
 from .camera import Camera, tangent_basis
 from .sh import sh_colors
 from .gaussians import Gaussians
-from .intersect import ALPHA_MAX, ALPHA_THRESHOLD, T_MIN, TILE_SIZE, PreparedView, prepare_view, tile_lists
+from .intersect import ALPHA_MAX, ALPHA_THRESHOLD, T_MIN, TILE_SIZE, PreparedView, TileLists, prepare_view, tile_lists
 
 CHUNK = 4096
 
@@ -217,11 +217,26 @@ def finish_outputs(prep: PreparedView, *, rgb: Tensor, alpha: Tensor, depth_acc:
             "dominant_id": dom_id, "dominant_weight": dom_w}
 
 
+def lists_to_rows(lists: TileLists, prep: PreparedView, n_gaussians: int) -> TileLists:
+    """Tile lists over original Gaussian indices -> the same lists over ``prep``'s rows (order kept)."""
+    dev = prep.ids.device
+    row_of = torch.full((n_gaussians,), -1, dtype=torch.long, device=dev)
+    row_of[prep.ids] = torch.arange(prep.ids.shape[0], device=dev)
+    ids = lists.flatten_ids.to(device=dev, dtype=torch.long)
+    if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= n_gaussians):
+        raise ValueError(f"tile lists name Gaussians outside [0, {n_gaussians})")
+    rows = row_of[ids]
+    if bool((rows < 0).any()):
+        raise ValueError(f"{int((rows < 0).sum())} listed pairs name Gaussians that prepare_view culled (centre "
+                         "nearer than near_plane or opacity < 1/255): the lists do not belong to this scene/camera")
+    return TileLists(lists.tile_offsets.to(device=dev, dtype=torch.long), rows, lists.tiles_x, lists.tiles_y)
+
+
 def render_torch(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
                  sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: Optional[float] = None,
                  near_plane: float = 0.01, tangent: str = "camera", culling: str = "exact",
                  dirs_override: Optional[Tensor] = None, origins_override: Optional[Tensor] = None,
-                 signature: bool = False) -> Dict[str, Tensor]:
+                 signature: bool = False, lists: Optional[TileLists] = None) -> Dict[str, Tensor]:
     """Reference render of one view. See ``plenoci_ns.render.render`` for the outputs.
 
     ``dirs_override`` [H,W,3] / ``origins_override`` [H,W,3] replace the pixel rays (leaf tensors for the
@@ -229,6 +244,11 @@ def render_torch(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fa
     ``signature [H,W,4]``: per pixel, sums over the contributing pairs (count, ids, ids with alpha clamped at
     0.999, ids with a colour channel clamped at 0). L is smooth in the ray wherever it does not change; the
     finite-difference tests use it to exclude discontinuities (a pair crossing 1/255, the early stop, a clamp).
+
+    ``lists`` replaces ``culling``: given tile lists over ORIGINAL Gaussian indices, in their order (e.g. gsplat's
+    own lists from the CUDA pre-pass, ``gsplat_prepass.PreparedViews.lists_for``), so that the reference evaluates
+    exactly the pairs the CUDA kernel does. Every listed Gaussian must survive ``prepare_view``'s culling (centre
+    depth >= near_plane, opacity >= 1/255; gsplat's projection culls both).
     """
     H, W = camera.height, camera.width
     dt, dev = gaussians.dtype, gaussians.device
@@ -237,7 +257,7 @@ def render_torch(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fa
     prep = prepare_view(gaussians, cam, sh_degree=sh_degree, scale_eps=scale_eps, near_plane=near_plane,
                         with_color_grad=derivatives, features=features)
     scr = _Screen(prep)
-    lists = tile_lists(prep, cam, culling=culling)
+    lists = tile_lists(prep, cam, culling=culling) if lists is None else lists_to_rows(lists, prep, len(gaussians))
     dirs = cam.ray_directions() if dirs_override is None else dirs_override
     basis = tangent_basis(dirs.detach(), cam, tangent) if derivatives else None
     F = 0 if features is None else features.shape[1]
