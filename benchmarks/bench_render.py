@@ -4,8 +4,11 @@
 
 At 1280x720 with 200k and 1M random Gaussians, one camera: medians over repeated runs (CUDA events), both
 measured in the same process on the same GPU. Ours includes everything a call to ``render(..., derivatives=True,
-backend="cuda")`` does (SH colours and their origin derivative, culling, depth sort, tile lists, kernel). PlenoCI
-is one view: 9 renders with derivatives + smoothing + 5x5 eigenvalues + Canny.
+backend="cuda", culling="gsplat")`` does (gsplat's UT projection and tile lists, our SH colours and their origin
+derivative, the kernel); ``stages_ms`` splits it into the pre-pass (``cuda.prepare_views``) and the kernel launch on
+a prepared pre-pass. PlenoCI is one view as the diff computes it (``plenoci(...)`` with the preset: the centre
+render, the other 8 cameras of the 3x3 array in one batched pre-pass + launch, smoothing, structure tensors, 5x5
+Jacobi eigenvalues, Canny), and its ratio is against one gsplat render.
 """
 
 from __future__ import annotations
@@ -90,29 +93,29 @@ def main():
                                         packed=False, with_ut=True, with_eval3d=True)
 
         def ours():
-            return render(g, cam, derivatives=True, backend="cuda")
+            return render(g, cam, derivatives=True, backend="cuda", culling="gsplat")
 
         def ours_rgb():
-            return render(g, cam, derivatives=False, backend="cuda")
+            return render(g, cam, derivatives=False, backend="cuda", culling="gsplat")
 
         cfg = dataclasses.replace(default_config(), backend="cuda")
 
         def pl():
             return plenoci(g, cam, cfg)
 
-        from plenoci_ns.render.intersect import prepare_view, tile_lists
+        from plenoci_ns.render.cuda import prepare_views, render_cuda_batch
 
         def stage_prep():
-            return prepare_view(g, cam, with_color_grad=True)
+            return prepare_views(g, [cam], derivatives=True, culling="gsplat")
 
-        prep = stage_prep()
+        pv = stage_prep()
 
-        def stage_tiles():
-            return tile_lists(prep, cam)
+        def stage_kernel():
+            return render_cuda_batch(g, [cam], derivatives=True, views=pv)
 
         t_prep, _ = time_fn(stage_prep, args.reps)
-        t_tiles, _ = time_fn(stage_tiles, args.reps)
-        n_isects = int(stage_tiles().flatten_ids.numel())
+        t_kernel, _ = time_fn(stage_kernel, args.reps)
+        n_isects = int(pv.flatten_ids.numel())
         t_gs, _ = time_fn(gs, args.reps)
         t_ours, _ = time_fn(ours, args.reps)
         t_rgb, _ = time_fn(ours_rgb, args.reps)
@@ -121,7 +124,8 @@ def main():
         cov = float((ours_rgb()["alpha"] > 0.5).float().mean())
         row = dict(n=n, gsplat_3dgut_rgb_ms=t_gs, ours_rgb_ms=t_rgb, ours_derivatives_ms=t_ours,
                    ratio_derivatives_vs_gsplat=t_ours / t_gs, ratio_rgb_vs_gsplat=t_rgb / t_gs, plenoci_view_ms=t_pl,
-                   stages_ms=dict(prepare=t_prep, tile_lists=t_tiles), n_isects=n_isects,
+                   ratio_plenoci_vs_gsplat=t_pl / t_gs,
+                   stages_ms=dict(prepass=t_prep, kernel_derivatives=t_kernel), n_isects=n_isects,
                    gsplat_n_isects=int(gs()[2]["flatten_ids"].numel()),
                    peak_mem_mib=dict(gsplat=m_gs, ours_derivatives=m_ours, plenoci=m_pl), coverage_alpha_gt_half=cov)
         rows.append(row)
@@ -130,14 +134,15 @@ def main():
         torch.cuda.empty_cache()
     info = dict(gpu=torch.cuda.get_device_name(), torch=torch.__version__, gsplat=gsplat.__version__,
                 date=time.strftime("%Y-%m-%d"), resolution="1280x720", reps=args.reps, rows=rows)
-    print("\n| Gaussians | gsplat 3DGUT RGB (ms) | ours RGB (ms) | ours RGB+dL (ms) | ratio dL/gsplat | PlenoCI view (ms) |"
-          " peak MiB gsplat / ours / PlenoCI |")
-    print("|---|---|---|---|---|---|---|")
+    print("\n| Gaussians | gsplat 3DGUT RGB (ms) | ours RGB (ms) | ours RGB+dL (ms) | RGB+dL / gsplat | RGB / gsplat |"
+          " pre-pass / kernel (ms) | PlenoCI view (ms) | PlenoCI / gsplat | peak MiB gsplat / ours RGB+dL / PlenoCI |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        m = r["peak_mem_mib"]
+        m, st = r["peak_mem_mib"], r["stages_ms"]
         print(f"| {r['n']:,} | {r['gsplat_3dgut_rgb_ms']:.2f} | {r['ours_rgb_ms']:.2f} | {r['ours_derivatives_ms']:.2f} | "
-              f"{r['ratio_derivatives_vs_gsplat']:.2f}x | {r['plenoci_view_ms']:.1f} | "
-              f"{m['gsplat']:.0f} / {m['ours_derivatives']:.0f} / {m['plenoci']:.0f} |")
+              f"{r['ratio_derivatives_vs_gsplat']:.2f}x | {r['ratio_rgb_vs_gsplat']:.2f}x | "
+              f"{st['prepass']:.2f} / {st['kernel_derivatives']:.2f} | {r['plenoci_view_ms']:.1f} | "
+              f"{r['ratio_plenoci_vs_gsplat']:.2f}x | {m['gsplat']:.0f} / {m['ours_derivatives']:.0f} / {m['plenoci']:.0f} |")
     print(f"GPU: {info['gpu']}, torch {info['torch']}, gsplat {info['gsplat']}, {info['date']}")
     if args.out:
         args.out.write_text(json.dumps(info, indent=2))

@@ -12,7 +12,7 @@ import torch
 
 import scenes as S
 from plenoci_ns.plenoptic import default_config, plenoci
-from plenoci_ns.render import render
+from plenoci_ns.render import Gaussians, render
 from plenoci_ns.render.reference import render_torch
 
 pytestmark = pytest.mark.gpu
@@ -106,8 +106,9 @@ def test_reference_matches_gsplat_3dgut(seed):
 def test_plenoci_cuda_matches_torch():
     cam = S.plenoci_camera(dtype=torch.float32).to(DEV)
     g = S.occlusion_scene(torch.float32).to(DEV)
-    a = plenoci(g, cam, dataclasses.replace(default_config(), backend="cuda"))
-    b = plenoci(g, cam, dataclasses.replace(default_config(), backend="torch"))
+    # exact culling on both sides: the same pairs (the torch backend's "gsplat" culling is an emulation)
+    a = plenoci(g, cam, dataclasses.replace(default_config(), backend="cuda", culling="exact"))
+    b = plenoci(g, cam, dataclasses.replace(default_config(), backend="torch", culling="exact"))
     scale = float(b["eigenvalues"].abs().max())
     err = float((a["eigenvalues"] - b["eigenvalues"]).abs().max()) / scale
     agree = float((a["mask"] == b["mask"]).float().mean())
@@ -116,3 +117,137 @@ def test_plenoci_cuda_matches_torch():
     # (measured on CPU, 2026-12-14); the kernel (float32) is held to the same order
     assert err <= 1e-2
     assert agree >= 0.999
+
+
+def _hard_scene(seed, n=4000):
+    """Random Gaussians plus some just in front of the camera (depth 0.05-0.6, large) and some whose centres project
+    near or beyond the image border: where culling and tile boxes matter."""
+    cam = _cam(seed, 160, 120)
+    g = _scene(seed, n=n)
+    gen = torch.Generator().manual_seed(100 + seed)
+    o = cam.origin.cpu()
+    R = cam.rotation_cv().cpu()
+    m = 300
+    # near the camera: inside the view frustum at small depth
+    z = torch.rand(m, generator=gen) * 0.55 + 0.05
+    xy = (torch.rand(m, 2, generator=gen) * 2 - 1) * 0.5 * z[:, None]
+    near = o + torch.cat([xy, z[:, None]], -1) @ R.T
+    # near the border: centres projecting within +-12 % of the image edges, at depth 2-3.5
+    zb = torch.rand(m, generator=gen) * 1.5 + 2.0
+    u = torch.where(torch.rand(m, generator=gen) < 0.5, torch.rand(m, generator=gen) * 0.24 - 0.12,
+                    1 + torch.rand(m, generator=gen) * 0.24 - 0.12) * cam.width
+    v = torch.rand(m, generator=gen) * cam.height
+    swap = torch.rand(m, generator=gen) < 0.5
+    u, v = torch.where(swap, v / cam.height * cam.width, u), torch.where(swap, u / cam.width * cam.height, v)
+    xb = (u - cam.cx) / cam.fx * zb
+    yb = (v - cam.cy) / cam.fy * zb
+    border = o + torch.stack([xb, yb, zb], -1) @ R.T
+    extra = torch.cat([near, border]).to(DEV)
+    k = extra.shape[0]
+    scales = torch.cat([torch.rand(m, generator=gen) * 1.5 - 4.0, torch.rand(m, generator=gen) * 1.5 - 3.5])
+    add = Gaussians(means=extra, quats=torch.randn(k, 4, generator=gen).to(DEV),
+                    scales=(scales[:, None] + 0.3 * torch.randn(k, 3, generator=gen)).to(DEV),
+                    opacities=(torch.rand(k, 1, generator=gen) * 6 - 1).to(DEV),
+                    features_dc=(torch.randn(k, 3, generator=gen) * 0.8).to(DEV),
+                    features_rest=(torch.randn(k, 15, 3, generator=gen) * 0.3).to(DEV))
+    cat = lambda a, b: torch.cat([a, b])  # noqa: E731
+    return Gaussians(means=cat(g.means, add.means), quats=cat(g.quats, add.quats), scales=cat(g.scales, add.scales),
+                     opacities=cat(g.opacities, add.opacities), features_dc=cat(g.features_dc, add.features_dc),
+                     features_rest=cat(g.features_rest, add.features_rest)), cam
+
+
+def _gsplat_render(g, cam, bg):
+    from plenoci_ns.compat import require_gsplat
+
+    gsplat = require_gsplat()
+    q = g.quats / g.quats.norm(dim=-1, keepdim=True)
+    colors, alphas, _ = gsplat.rasterization(
+        g.means, q, torch.exp(g.scales), torch.sigmoid(g.opacities.reshape(-1)), g.shs(),
+        cam.viewmat()[None], cam.K()[None], cam.width, cam.height, sh_degree=g.sh_degree, near_plane=0.01,
+        backgrounds=bg[None], packed=False, with_ut=True, with_eval3d=True)
+    return colors[0], alphas[0]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cuda_gsplat_culling_matches_gsplat_3dgut(seed):
+    """Our kernel on gsplat's own pre-pass reproduces gsplat's 3DGUT render, with Gaussians at the border and next to
+    the camera."""
+    g, cam = _hard_scene(seed)
+    bg = torch.tensor([0.3, 0.1, 0.2], device=DEV)
+    ours = render(g, cam, background=bg, backend="cuda", culling="gsplat")
+    ours_d = render(g, cam, background=bg, backend="cuda", culling="gsplat", derivatives=True)
+    col, alp = _gsplat_render(g, cam, bg)
+    err = float((ours["rgb"] - col).abs().max())
+    aerr = float((ours["alpha"] - alp).abs().max())
+    derr = float((ours_d["rgb"] - col).abs().max())
+    print(f"seed {seed} ours (culling=gsplat, CUDA pre-pass) vs gsplat 3DGUT: rgb max abs {err:.2e}, alpha {aerr:.2e}, "
+          f"rgb with derivatives {derr:.2e}; mean contributors {float(ours['n_contrib'].float().mean()):.1f}")
+    assert err <= 1e-3 and aerr <= 1e-3 and derr <= 1e-3
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_cuda_on_gsplat_lists_matches_reference_on_the_same_lists(seed):
+    """Kernel vs float64 reference, both consuming gsplat's lists (the reference's lists= mode), pair for pair."""
+    from plenoci_ns.render.cuda import prepare_views
+
+    g, cam = _hard_scene(seed + 10, n=2500)
+    bg = torch.tensor([0.1, 0.2, 0.3], device=DEV)
+    pv = prepare_views(g, [cam], derivatives=True, culling="gsplat")
+    cu = render(g, cam, derivatives=True, backend="cuda", background=bg, culling="gsplat")
+    ref = render_torch(g.to(dtype=torch.float64), cam.to(dtype=torch.float64), derivatives=True, background=bg,
+                       lists=pv.lists_for(0))
+    same_set = cu["n_contrib"] == ref["n_contrib"]
+    frac = float(same_set.double().mean())
+    errs = {k: float((cu[k].double() - ref[k]).abs()[same_set].max()) for k in ("rgb", "alpha", "depth")}
+    rel = float((cu["dL"].double() - ref["dL"])[same_set].norm() / ref["dL"][same_set].norm())
+    same = float((cu["dominant_id"] == ref["dominant_id"]).double().mean())
+    print(f"seed {seed} gsplat lists: identical contributor counts {100 * frac:.3f}%, {errs}, dL rel {rel:.2e}, "
+          f"dominant ids {100 * same:.3f}%")
+    assert frac >= 0.999
+    assert all(v <= 1e-4 for v in errs.values()), errs
+    assert rel <= 1e-3
+    assert same >= 0.999
+
+
+def test_batched_cameras_equal_single_renders():
+    from plenoci_ns.render.cuda import render_cuda_batch
+
+    g = _scene(7)
+    cams = [_cam(7 + 0.3 * k) for k in range(3)]
+    for culling in ("gsplat", "exact"):
+        batch = render_cuda_batch(g, cams, derivatives=True, culling=culling)
+        for k, c in enumerate(cams):
+            one = render(g, c, derivatives=True, backend="cuda", culling=culling)
+            for key in ("rgb", "alpha", "depth", "dL", "dominant_id", "n_contrib", "tangent_basis"):
+                assert torch.allclose(batch[key][k].double(), one[key].double(), atol=1e-6, rtol=0), (culling, key)
+
+
+def test_sh_kernel_matches_torch_colours_and_origin_derivative():
+    from plenoci_ns.render.cuda import sh_colors_cuda
+    from plenoci_ns.render.sh import sh_colors
+
+    g = _scene(8, n=5000)
+    origins = torch.randn(4, 3, device=DEV) * 3
+    for deg in range(4):
+        col, dc = sh_colors_cuda(g.means, g.shs(), origins, deg, with_grad=True)
+        for c in range(4):
+            rc, rdc = sh_colors(g.shs().double(), (g.means - origins[c]).double(), deg, with_grad=True)
+            assert float((col[c] - rc).abs().max()) <= 1e-5, deg
+            assert float((dc[c] - rdc).abs().max()) <= 1e-4 * max(1.0, float(rdc.abs().max())), deg
+
+
+def test_cuda_eigenvalues_match_float64_and_torch_jacobi():
+    from plenoci_ns.plenoptic.eig import eigvalsh5_jacobi
+    from plenoci_ns.render.cuda import eigvalsh5_cuda
+
+    gen = torch.Generator().manual_seed(0)
+    X = torch.randn(200_000, 5, 7, generator=gen, dtype=torch.float64)
+    M = X @ X.transpose(-1, -2)
+    ref = torch.linalg.eigvalsh(M).flip(-1).clamp_min(0)
+    cu = eigvalsh5_cuda(M.float().to(DEV)).double().cpu()
+    tj = eigvalsh5_jacobi(M.float().to(DEV)).double().cpu()
+    scale = M.abs().amax((-1, -2))[:, None]
+    e_cu = float(((cu - ref).abs() / scale).max())
+    e_tj = float(((tj - ref).abs() / scale).max())
+    print(f"eigenvalues: CUDA Jacobi vs float64 {e_cu:.2e}, torch Jacobi on GPU vs float64 {e_tj:.2e} (of max|a|)")
+    assert e_cu <= 2e-5 and e_tj <= 2e-5

@@ -23,7 +23,7 @@ source tools/device_env.sh || exit $?
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 stage builds 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
 tail -3 "$OUT/builds.log"
-stage test_cuda 120 python3 -m pytest -q -rA -s -p no:cacheprovider tests/test_cuda.py
+stage test_cuda "${CUDA_TEST_LIMIT:-150}" python3 -m pytest -q -rA -s -p no:cacheprovider tests/test_cuda.py
 grep -E "seed|plenoci eigen|passed|failed|Error" "$OUT/test_cuda.log" | tail -14
 stage bench_render "${RENDER_LIMIT:-90}" python3 benchmarks/bench_render.py --out "$OUT/bench_render.json"
 tail -8 "$OUT/bench_render.log"
