@@ -11,10 +11,14 @@ std::vector<torch::Tensor> render_fwd(
 std::vector<torch::Tensor> sh_colors_fwd(torch::Tensor means, torch::Tensor shs, torch::Tensor origins,
                                          torch::Tensor radii, int64_t degree, bool with_grad);
 torch::Tensor eigh5_jacobi(torch::Tensor mats, int64_t sweeps, bool clamp);
+torch::Tensor blur_axis(torch::Tensor x, torch::Tensor taps, int64_t axis, bool reflect);
+torch::Tensor structure_outer(torch::Tensor g, torch::Tensor ws);
 }  // namespace plenoci
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
     m.def("render_fwd", &plenoci::render_fwd, "3DGUT eval3d render of C cameras with plenoptic derivatives");
     m.def("sh_colors_fwd", &plenoci::sh_colors_fwd, "SH colours per (camera, Gaussian) and their origin derivative");
+    m.def("blur_axis", &plenoci::blur_axis, "one separable Gaussian blur pass over a channels-last [B, H, W, C]");
+    m.def("structure_outer", &plenoci::structure_outer, "weighted Di Zenzo outer products [K, P, 15] -> [P, 5, 5]");
     m.def("eigh5_jacobi", &plenoci::eigh5_jacobi, "eigenvalues of symmetric 5x5 matrices (float32 Jacobi)");
 }

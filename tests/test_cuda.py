@@ -251,3 +251,22 @@ def test_cuda_eigenvalues_match_float64_and_torch_jacobi():
     e_tj = float(((tj - ref).abs() / scale).max())
     print(f"eigenvalues: CUDA Jacobi vs float64 {e_cu:.2e}, torch Jacobi on GPU vs float64 {e_tj:.2e} (of max|a|)")
     assert e_cu <= 2e-5 and e_tj <= 2e-5
+
+
+def test_structure_tensor_kernels_match_pytorch():
+    """Channels-last blur and fused outer products (CUDA) vs the PyTorch path (the same functions on CPU tensors)."""
+    from plenoci_ns.plenoptic.plenoci import array_offsets, blur_pixels, structure_tensor
+
+    gen = torch.Generator().manual_seed(3)
+    for shape, sigma in (((2, 50, 70, 15), 1.0), ((1, 37, 41, 25), 1.5), ((3, 4, 5, 2), 1.5)):  # last: replicate
+        x = torch.randn(*shape, generator=gen)
+        a = blur_pixels(x.to(DEV), sigma).cpu()
+        b = blur_pixels(x, sigma)
+        assert float((a - b).abs().max()) <= 1e-5 * float(b.abs().max()), shape
+    dLs = torch.randn(9, 40, 56, 3, 5, generator=gen)
+    cfg = default_config()
+    a = structure_tensor(dLs.to(DEV), array_offsets(3), cfg).cpu()
+    b = structure_tensor(dLs, array_offsets(3), cfg)
+    err = float((a - b).abs().max()) / float(b.abs().max())
+    print(f"structure tensor CUDA vs PyTorch: max abs / max {err:.2e}")
+    assert err <= 1e-5

@@ -103,15 +103,29 @@ def _gauss1d(sigma: float, device, dtype) -> Tensor:
     return k / k.sum()
 
 
+def _cuda_ops(x: Tensor):
+    """The plenoci CUDA extension's wrappers for float32 CUDA tensors when it is available, else None."""
+    if x.device.type != "cuda" or x.dtype != torch.float32:
+        return None
+    from ..render import cuda as _cuda
+
+    return _cuda if _cuda.available() else None
+
+
 def blur_pixels(x: Tensor, sigma: float) -> Tensor:
-    """Separable Gaussian blur of [..., H, W, C] over H and W (reflect padding)."""
+    """Separable Gaussian blur of [..., H, W, C] over H and W (reflect padding; replicate for images smaller than
+    the kernel). float32 CUDA tensors take the channels-last kernel (``cuda.blur_channels_last_cuda``), the same
+    taps and padding without the permutes."""
     if sigma <= 0:
         return x
     lead, (H, W, C) = x.shape[:-3], x.shape[-3:]
-    y = x.reshape(-1, H, W, C).permute(0, 3, 1, 2).reshape(-1, 1, H, W)
     k = _gauss1d(sigma, x.device, x.dtype)
     r = k.shape[0] // 2
     mode = "reflect" if (H > r and W > r) else "replicate"
+    ops = _cuda_ops(x)
+    if ops is not None:
+        return ops.blur_channels_last_cuda(x.reshape(-1, H, W, C), k, reflect=mode == "reflect").reshape(x.shape)
+    y = x.reshape(-1, H, W, C).permute(0, 3, 1, 2).reshape(-1, 1, H, W)
     y = torch.nn.functional.pad(y, (r, r, 0, 0), mode=mode)
     y = torch.nn.functional.conv2d(y, k.view(1, 1, 1, -1))
     y = torch.nn.functional.pad(y, (0, 0, r, r), mode=mode)
@@ -188,11 +202,15 @@ def structure_tensor(dLs: Tensor, pos: Tensor, config: PlenoCIConfig) -> Tensor:
     K, H, W = dLs.shape[:3]
     # omega_s over the array, omega_d over pixels: grad L*
     Ws = _array_weights(pos, config.sigma_s).to(dLs)
-    g = torch.einsum("kl,lhwcd->khwcd", Ws, dLs)
-    g = blur_pixels(g.reshape(K, H, W, 15), config.sigma_d).reshape(K, H, W, 3, 5)
+    g = (Ws @ dLs.reshape(K, -1)).reshape(K, H, W, 15)  # sum_l Ws[k,l] dL_l (one matrix product)
+    g = blur_pixels(g, config.sigma_d).reshape(K, H, W, 3, 5)
     # Di Zenzo: sum of outer products over colour channels, then w_s (centre row) and w_d
     ws = _array_weights(pos, config.window_s)[K // 2].to(dLs)  # weights of each camera seen from the centre
-    outer = torch.einsum("k,khwci,khwcj->hwij", ws, g, g)
+    ops = _cuda_ops(g)
+    if ops is not None:  # fused: one pass over g, no [K,H,W,3,5,5] intermediate
+        outer = ops.structure_outer_cuda(g, ws).reshape(H, W, 5, 5)
+    else:
+        outer = torch.einsum("k,khwci,khwcj->hwij", ws, g, g)
     return blur_pixels(outer.reshape(H, W, 25), config.window_d).reshape(H, W, 5, 5)
 
 

@@ -27,7 +27,7 @@ from .gaussians import Gaussians
 from .gsplat_prepass import PreparedViews, prepare_views_exact, prepare_views_gsplat
 
 KERNEL_DIR = Path(__file__).resolve().parents[2] / "kernels"
-_SOURCES = ["ext.cpp", "plenoptic_render_fwd.cu", "sh_colors_fwd.cu", "eigh5_jacobi.cu"]
+_SOURCES = ["ext.cpp", "plenoptic_render_fwd.cu", "sh_colors_fwd.cu", "eigh5_jacobi.cu", "structure_tensor.cu"]
 MAX_FDIM = 16
 TANGENTS = {"camera": 0, "angular": 1}
 
@@ -72,6 +72,23 @@ def eigvalsh5_cuda(M: Tensor, sweeps: int = 6, clamp: bool = True) -> Tensor:
     """[...,5] eigenvalues (descending; clamped at 0 if ``clamp``) of symmetric float32 CUDA [...,5,5]: fixed-sweep
     Jacobi, one thread per matrix (``kernels/eigh5_jacobi.cu``; twin: ``plenoptic.eig.eigvalsh5_jacobi``)."""
     return _extension().eigh5_jacobi(M.to(torch.float32).contiguous(), int(sweeps), bool(clamp))
+
+
+def blur_channels_last_cuda(x: Tensor, taps: Tensor, reflect: bool = True) -> Tensor:
+    """Separable blur of a float32 CUDA [B,H,W,C] with 1D ``taps`` [2r+1] along W then H, reflect (else replicate)
+    padding (``kernels/structure_tensor.cu``; twin: ``plenoptic.plenoci.blur_pixels``)."""
+    ext = _extension()
+    t = taps.to(device=x.device, dtype=torch.float32).contiguous()
+    y = ext.blur_axis(x.to(torch.float32).contiguous(), t, 0, bool(reflect))
+    return ext.blur_axis(y, t, 1, bool(reflect))
+
+
+def structure_outer_cuda(g: Tensor, ws: Tensor) -> Tensor:
+    """[P,5,5] ``sum_k ws_k sum_c g[k,p,c] g[k,p,c]^T`` of float32 CUDA g [K,P,3,5] (Di Zenzo + array window, eq. 8;
+    ``kernels/structure_tensor.cu``; twin: the einsum in ``plenoptic.plenoci.structure_tensor``)."""
+    K = g.shape[0]
+    return _extension().structure_outer(g.reshape(K, -1, 15).to(torch.float32).contiguous(),
+                                        ws.to(device=g.device, dtype=torch.float32).contiguous())
 
 
 def prepare_views(gaussians: Gaussians, cameras: Sequence[Camera], *, derivatives: bool = False,
