@@ -1,8 +1,10 @@
-"""Per-view preparation shared by the torch and CUDA renderers: activations, depth order, tile lists.
+"""Per-view preparation of the reference renderer (and of the CUDA backend's ``culling="exact"``): activations,
+depth order, tile lists. (The CUDA backend's ``culling="gsplat"`` takes gsplat's own CUDA pre-pass instead,
+``gsplat_prepass.py``; the reference can consume those lists, ``render_torch(lists=...)``.)
 
-Both backends evaluate exactly the same (pixel, Gaussian) pairs in exactly the same order, so they can be
-compared pair for pair. The order is gsplat's: Gaussians sorted by the camera-space depth of their centres
-(front to back), centres nearer than ``near_plane`` culled.
+With the same culling both backends evaluate exactly the same (pixel, Gaussian) pairs in exactly the same order, so
+they can be compared pair for pair. The order is gsplat's: Gaussians sorted by the camera-space depth of their
+centres (front to back), centres nearer than ``near_plane`` culled.
 
 Tile lists are conservative and exact: a Gaussian is listed for a 16x16 tile when the tile's pixel rays can
 meet the ellipsoid ``{x : |S^-1 R^T (x - mu)| <= k}`` with ``k^2 = 2 ln(255 * opacity)``, i.e. where the
