@@ -49,3 +49,29 @@ def test_random_scene_differences_are_confined_to_culled_pairs():
     # a compact scene well inside the view: gsplat's tile boxes lose at most a few pairs near alpha = 1/255
     assert float((a["rgb"] - b["rgb"]).abs().max()) < 2e-2
     assert float((a["alpha"] - b["alpha"]).abs().mean()) < 1e-4
+
+
+def test_reference_consumes_lists_given_by_gaussian_id():
+    """render_torch(lists=...) (the mode that takes gsplat's CUDA lists) reproduces its own culling's render when
+    handed the same lists over original Gaussian indices, and refuses lists naming Gaussians it culled."""
+    import pytest
+
+    from plenoci_ns.render.intersect import TileLists, tile_lists
+    from plenoci_ns.render.reference import render_torch
+
+    g = S.random_scene(400, seed=3, dtype=torch.float64)
+    g.means[0] = torch.tensor([3.0 * torch.cos(torch.tensor(0.5)), 3.0 * torch.sin(torch.tensor(0.5)), 0.8]) * 1.5
+    cam = S.orbit_camera(0.5, width=40, height_px=30)
+    prep = prepare_view(g, cam, with_color_grad=True)
+    lists = tile_lists(prep, cam, culling="gsplat")
+    by_id = TileLists(lists.tile_offsets, prep.ids[lists.flatten_ids], lists.tiles_x, lists.tiles_y)
+    ref = render_torch(g, cam, culling="gsplat", derivatives=True)
+    out = render_torch(g, cam, lists=by_id, derivatives=True)
+    for k in ("rgb", "alpha", "depth", "dL", "dominant_id", "n_contrib"):
+        assert torch.equal(out[k], ref[k]), k
+    culled = sorted(set(range(len(g))) - set(prep.ids.tolist()))
+    assert 0 in culled  # behind the camera
+    bad = TileLists(by_id.tile_offsets, by_id.flatten_ids.clone(), by_id.tiles_x, by_id.tiles_y)
+    bad.flatten_ids[0] = culled[0]
+    with pytest.raises(ValueError, match="culled"):
+        render_torch(g, cam, lists=bad)
