@@ -16,7 +16,8 @@ import glob
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+import zlib
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -41,6 +42,10 @@ _GL_TO_MI = np.diag([-1.0, 1.0, -1.0, 1.0])  # to_world = c2w_opengl @ diag(-1, 
 
 class MitsubaUnavailable(RuntimeError):
     pass
+
+
+class InvisibleChange(RuntimeError):
+    """A changed object is seen in no test view of after/ (raised from ray casts, before anything is rendered)."""
 
 
 def _find_libllvm19() -> str | None:
@@ -135,6 +140,7 @@ class SceneRenderer:
         self.scene = mi.load_dict(scene_dict)
         self.params = mi.traverse(self.scene)
         names = {"light": -1, "ground": S.GROUND_ID}
+        names.update({sp.name: sp.instance_id for sp in state.supports()})
         names.update({o.name: o.instance_id for o in state.objects})
         self._shape_ids = []
         for sh in self.scene.shapes():
@@ -164,35 +170,44 @@ class SceneRenderer:
             return {"type": "plastic", "diffuse_reflectance": refl}
         if m.kind == "roughconductor":
             return {"type": "roughconductor", "material": m.metal, "distribution": "ggx", "alpha": m.alpha}
+        if m.kind == "dielectric":  # transparent (glass-like); the colour tints the transmission
+            return {"type": "dielectric", "int_ior": m.ior, "ext_ior": 1.000277, "specular_transmittance": {"type": "rgb", "value": list(m.color)}}
         raise ValueError(m.kind)
 
     def _object_shapes(self, o: S.SceneObject) -> dict:
         T = self.mi.ScalarTransform4f
         x, y = o.position
+        z0 = o.base_z
         rot = T().rotate([0, 0, 1], o.yaw_deg)
         bsdf = self._bsdf(o.material)
         if o.shape == "box":
             sx, sy, sz = o.size
-            return {o.name: {"type": "cube", "to_world": T().translate([x, y, sz / 2]) @ rot @ T().scale([sx / 2, sy / 2, sz / 2]), "bsdf": bsdf}}
+            return {o.name: {"type": "cube", "to_world": T().translate([x, y, z0 + sz / 2]) @ rot @ T().scale([sx / 2, sy / 2, sz / 2]), "bsdf": bsdf}}
         if o.shape == "sphere":
             r = o.size[0]
-            return {o.name: {"type": "sphere", "to_world": T().translate([x, y, r]) @ rot @ T().scale(r), "bsdf": bsdf}}
+            return {o.name: {"type": "sphere", "to_world": T().translate([x, y, z0 + r]) @ rot @ T().scale(r), "bsdf": bsdf}}
         if o.shape == "cylinder":
             r, _, h = o.size
             return {
-                o.name: {"type": "cylinder", "to_world": T().translate([x, y, 0]) @ rot @ T().scale([r, r, h]), "bsdf": bsdf},
-                f"{o.name}__cap": {"type": "disk", "to_world": T().translate([x, y, h]) @ rot @ T().scale(r), "bsdf": bsdf},
+                o.name: {"type": "cylinder", "to_world": T().translate([x, y, z0]) @ rot @ T().scale([r, r, h]), "bsdf": bsdf},
+                f"{o.name}__cap": {"type": "disk", "to_world": T().translate([x, y, z0 + h]) @ rot @ T().scale(r), "bsdf": bsdf},
             }
         if o.shape == "rod":
             r, _, h = o.size
             br, bh = S.ROD_BASE_RADIUS, 0.015
             return {
-                o.name: {"type": "cylinder", "to_world": T().translate([x, y, bh]) @ T().scale([r, r, h]), "bsdf": bsdf},
-                f"{o.name}__cap": {"type": "disk", "to_world": T().translate([x, y, bh + h]) @ T().scale(r), "bsdf": bsdf},
-                f"{o.name}__base": {"type": "cylinder", "to_world": T().translate([x, y, 0]) @ T().scale([br, br, bh]), "bsdf": bsdf},
-                f"{o.name}__basecap": {"type": "disk", "to_world": T().translate([x, y, bh]) @ T().scale(br), "bsdf": bsdf},
+                o.name: {"type": "cylinder", "to_world": T().translate([x, y, z0 + bh]) @ T().scale([r, r, h]), "bsdf": bsdf},
+                f"{o.name}__cap": {"type": "disk", "to_world": T().translate([x, y, z0 + bh + h]) @ T().scale(r), "bsdf": bsdf},
+                f"{o.name}__base": {"type": "cylinder", "to_world": T().translate([x, y, z0]) @ T().scale([br, br, bh]), "bsdf": bsdf},
+                f"{o.name}__basecap": {"type": "disk", "to_world": T().translate([x, y, z0 + bh]) @ T().scale(br), "bsdf": bsdf},
             }
         raise ValueError(o.shape)
+
+    def _support_shapes(self, sp: S.Support) -> dict:
+        T = self.mi.ScalarTransform4f
+        sx, sy, sz = sp.size
+        return {sp.name: {"type": "cube", "bsdf": self._bsdf(sp.material),
+                          "to_world": T().translate([sp.center[0], sp.center[1], sz / 2]) @ T().rotate([0, 0, 1], sp.yaw_deg) @ T().scale([sx / 2, sy / 2, sz / 2])}}
 
     def _scene_dict(self, fov_x_deg: float) -> dict:
         mi, st, L = self.mi, self.settings, self.state.lighting
@@ -226,6 +241,8 @@ class SceneRenderer:
                 "bsdf": {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": self._tex("ground", self.state.ground_seed, S.GROUND_TEXTURE_SIZE), "filter_type": "bilinear"}},
             },
         }
+        for sp in self.state.supports():
+            d.update(self._support_shapes(sp))
         for o in self.state.objects:
             d.update(self._object_shapes(o))
         return d
@@ -344,7 +361,8 @@ def _backproject(renderer: "SceneRenderer", c2w: np.ndarray, z: np.ndarray, rgb8
 
 
 def _view_seed(pair_seed: int, pair_name: str, capture: int, i: int) -> int:
-    return (pair_seed * 1_000_003 + S.PAIR_NAMES.index(pair_name) * 10_007 + capture * 100_003 + i * 7 + 1) % (2**31)
+    k = S.PAIR_NAMES.index(pair_name) if pair_name in S.PAIR_NAMES else zlib.crc32(pair_name.encode()) % 10_007
+    return (pair_seed * 1_000_003 + k * 10_007 + capture * 100_003 + i * 7 + 1) % (2**31)
 
 
 def _write_rgb(path: Path, rgb8: np.ndarray) -> None:
@@ -388,29 +406,59 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
     tick = progress or (lambda n: None)
     t0 = time.time()
     rb = SceneRenderer(spec.before, settings)
-    ra = rb if spec.after == spec.before else SceneRenderer(spec.after, settings)
+    same_scene = replace(spec.after, exposure=spec.before.exposure) == spec.before
+    ra = rb if same_scene else SceneRenderer(spec.after, settings)
+    # Ground truth compares the after view with the before scene seen from the same view under the *after* lighting
+    # (and exposure), so that relighting is not mistaken for a shadow or reflection of a changed object.
+    rgt = rb
+    if spec.changes and (spec.before.lighting != spec.after.lighting or spec.before.room != spec.after.room):
+        rgt = SceneRenderer(replace(spec.before, lighting=spec.after.lighting, room=spec.after.room), settings)
     t_load = time.time() - t0
-    poses = {"before": S.BEFORE_ORBIT.poses(settings.n_before, seed=spec.seed * 31 + 1),
-             "after": S.AFTER_ORBIT.poses(settings.n_after, seed=spec.seed * 31 + 2)}
+    orbits = spec.orbits or (S.BEFORE_ORBIT, S.AFTER_ORBIT)
+    poses = {"before": orbits[0].poses(settings.n_before, seed=spec.seed * 31 + 1),
+             "after": orbits[1].poses(settings.n_after, seed=spec.seed * 31 + 2)}
     stems = {k: [f"frame_{i:04d}" for i in range(len(v))] for k, v in poses.items()}
     _, test_paths = default_split([f"images/{s}.png" for s in stems["after"]])
     test_stems = {Path(p).stem for p in test_paths}
-    frames: dict[str, list[dict]] = {"before": [], "after": []}
+
+    # Geometry first (ray casts only, milliseconds): fail before any rendering if a view sees the light or a changed
+    # object is never visible in a test view.
+    casts = {cap: [r.raycast(c2w) for c2w in poses[cap]] for cap, r in (("before", rb), ("after", ra))}
+    for cap in ("before", "after"):
+        for stem, (_, inst) in zip(stems[cap], casts[cap]):
+            if (inst == -1).any():
+                raise RuntimeError(f"{spec.name}/{cap}/{stem}: the area light is in view; camera path or light placement is wrong")
+    inst_before_at = {}
     visible: dict[int, int] = {}
+    if spec.changes:
+        for stem, c2w, (_, inst) in zip(stems["after"], poses["after"], casts["after"]):
+            if stem not in test_stems:
+                continue
+            inst_b = rb.raycast(c2w)[1]
+            inst_before_at[stem] = inst_b
+            m = change_mask(inst, inst_b, spec.changes, None, None, settings.band, settings.ignore_threshold)
+            for c in spec.changes:
+                seen = (inst == c.instance_id) | (inst_b == c.instance_id)
+                if np.isin(m[seen], (GEOMETRIC, APPEARANCE)).any():
+                    visible[c.instance_id] = visible.get(c.instance_id, 0) + 1
+        hidden = [c.object for c in spec.changes if not visible.get(c.instance_id)]
+        if hidden:
+            raise InvisibleChange(f"{spec.name}: changed object(s) {hidden} not visible in any test view of after/; use more after views")
+
+    frames: dict[str, list[dict]] = {"before": [], "after": []}
     change_stats: dict[str, dict] = {}
     preview = None
     t_render = {"before": 0.0, "after": 0.0, "gt": 0.0}
     cloud: dict[str, list] = {"before": [], "after": []}
     for ci, (cap, renderer) in enumerate((("before", rb), ("after", ra))):
         cdir = out / cap
+        exposure = spec.before.exposure if cap == "before" else spec.after.exposure
         for i, (stem, c2w) in enumerate(zip(stems[cap], poses[cap])):
             seed = _view_seed(spec.seed, spec.name, ci, i)
             t = time.time()
-            rgb = renderer.render(c2w, seed)
-            z, inst = renderer.raycast(c2w)
+            rgb = renderer.render(c2w, seed) * np.float32(exposure)
+            z, inst = casts[cap][i]
             t_render[cap] += time.time() - t
-            if (inst == -1).any():
-                raise RuntimeError(f"{spec.name}/{cap}/{stem}: the area light is in view; camera path or light placement is wrong")
             rgb8 = _srgb8(rgb)
             _write_rgb(cdir / "images" / f"{stem}.png", rgb8)
             _write_u16(cdir / "depth" / f"{stem}.png", _depth_mm(z))
@@ -422,9 +470,8 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
             if cap == "after" and stem in test_stems:
                 t = time.time()
                 if spec.changes:
-                    rgb_b = rb.render(c2w, seed)
-                    _, inst_b = rb.raycast(c2w)
-                    mask = change_mask(inst, inst_b, spec.changes, rgb, rgb_b, settings.band, settings.ignore_threshold)
+                    rgb_b = rgt.render(c2w, seed) * np.float32(spec.after.exposure)
+                    mask = change_mask(inst, inst_before_at[stem], spec.changes, rgb, rgb_b, settings.band, settings.ignore_threshold)
                     tick(1)
                 else:
                     rgb_b = None
@@ -439,17 +486,9 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
                     "ignore_px": int((mask == IGNORE).sum()),
                     "changed_fraction": round(n_changed / mask.size, 5),
                 }
-                for c in spec.changes:
-                    seen = (inst == c.instance_id) | (inst_b == c.instance_id)
-                    if np.isin(mask[seen], (GEOMETRIC, APPEARANCE)).any():
-                        visible[c.instance_id] = visible.get(c.instance_id, 0) + 1
                 if preview is None or n_changed > preview[0]:
                     preview = (n_changed, stem, c2w, seed, rgb8, rgb_b, mask)
             frames[cap].append(fr)
-    for c in spec.changes:
-        if not visible.get(c.instance_id):
-            raise RuntimeError(f"{spec.name}: changed object '{c.object}' is not visible in any test view of after/; use more after views")
-
     K = dict(S.intrinsics(settings.width, settings.height), camera_model="OPENCV", k1=0.0, k2=0.0, p1=0.0, p2=0.0)
     extra: dict = {}
     if settings.points > 0:
@@ -469,7 +508,7 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
     # preview: before scene from the chosen after test view | after | after with the mask overlaid
     assert preview is not None
     _, pstem, pc2w, pseed, prgb8, prgb_b, pmask = preview
-    before_view = _srgb8(prgb_b if prgb_b is not None else rb.render(pc2w, pseed))
+    before_view = _srgb8(prgb_b if prgb_b is not None else rb.render(pc2w, pseed) * np.float32(spec.before.exposure))
     panel = np.concatenate([before_view, prgb8, overlay(prgb8, pmask)], axis=1)
     scale = max(1, int(math.ceil(360 / settings.width)))
     panel = cv2.resize(panel, (panel.shape[1] * scale, panel.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
@@ -486,7 +525,14 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
             "after": [_obj_json(o) for o in spec.after.objects],
         },
         "lighting": {"before": asdict(spec.before.lighting), "after": asdict(spec.after.lighting)},
+        "exposure": {"before": spec.before.exposure, "after": spec.after.exposure},
+        "room": {"before": asdict(spec.before.room) if spec.before.room else None, "after": asdict(spec.after.room) if spec.after.room else None},
+        "trajectories": {k: asdict(o) for k, o in zip(("before", "after"), orbits)},
+        "change_type": spec.change_type or spec.kind,
+        "nuisances": list(spec.nuisances),
         "instances": {str(k): v for k, v in sorted({**spec.before.instance_names(), **spec.after.instance_names()}.items())},
+        "instance_record": instance_record(spec),
+        "instance_stats": _instance_stats(casts, stems, test_stems),
         "classes": {"0": "unchanged", "1": "geometric change", "2": "appearance change", "255": "ignore"},
         "world": {
             "units": "metres",
@@ -520,6 +566,53 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
     }
     write_pair_json(out, info)
     return info
+
+
+def instance_record(spec: S.PairSpec) -> dict:
+    """Which instance ids are objects and which are background/support surfaces, and which objects changed how.
+
+    Written to ``pair.json["instance_record"]`` (read it with :func:`plenoci_ns.data.suite.load_instance_record`).
+    Ids are the values of the ``instance_path`` maps; an object keeps its id in both captures.
+    """
+    roles: dict[int, dict] = {0: {"name": "environment (no surface)", "role": "environment"},
+                              S.GROUND_ID: {"name": "ground", "role": "background"}}
+    for st in (spec.before, spec.after):
+        for sp in st.supports():
+            roles[sp.instance_id] = {"name": sp.name, "role": "background" if sp.role == "wall" else "support"}
+    ids_b = {o.instance_id for o in spec.before.objects}
+    ids_a = {o.instance_id for o in spec.after.objects}
+    for o in [*spec.before.objects, *spec.after.objects]:
+        roles[o.instance_id] = {"name": o.name, "role": "object", "shape": o.shape, "category": o.category,
+                                "material": o.material.kind, "in_before": o.instance_id in ids_b, "in_after": o.instance_id in ids_a,
+                                "changes": []}
+    for c in spec.changes:
+        roles[c.instance_id]["changes"].append({"kind": c.kind, "op": c.op})
+    objs = sorted(ids_b | ids_a)
+    return {
+        "format": "instance_path maps: uint8 PNG, these ids at pixel centres; 0 = environment (no surface)",
+        "environment_id": 0,
+        "background_ids": sorted(k for k, v in roles.items() if v["role"] == "background"),
+        "support_ids": sorted(k for k, v in roles.items() if v["role"] == "support"),
+        "object_ids": objs,
+        "changed_ids": sorted({c.instance_id for c in spec.changes}),
+        "unchanged_object_ids": [i for i in objs if not roles[i]["changes"]],
+        "instances": {str(k): v for k, v in sorted(roles.items())},
+    }
+
+
+def _instance_stats(casts: dict, stems: dict, test_stems: set) -> dict:
+    """Per capture and instance id: in how many views it is seen and its image fraction (median over the views it
+    is seen in, and max), from the ground-truth instance maps."""
+    out: dict[str, dict] = {}
+    for cap, cl in casts.items():
+        fr: dict[int, list[float]] = {}
+        for _, inst in cl:
+            ids, n = np.unique(inst, return_counts=True)
+            for i, k in zip(ids.tolist(), n.tolist()):
+                fr.setdefault(int(i), []).append(k / inst.size)
+        out[cap] = {str(i): {"views": len(v), "median_fraction": round(float(np.median(v)), 5), "max_fraction": round(float(max(v)), 5)}
+                    for i, v in sorted(fr.items())}
+    return out
 
 
 def _obj_json(o: S.SceneObject) -> dict:

@@ -20,7 +20,7 @@ import numpy as np
 # Scene description
 # --------------------------------------------------------------------------------------------------------------
 
-MaterialKind = Literal["diffuse", "roughplastic", "plastic", "roughconductor"]
+MaterialKind = Literal["diffuse", "roughplastic", "plastic", "roughconductor", "dielectric"]
 ShapeKind = Literal["box", "sphere", "cylinder", "rod"]
 
 
@@ -34,6 +34,7 @@ class Material:
     texture_seed: int = 0
     alpha: float = 0.1  # GGX roughness (roughplastic / roughconductor)
     metal: str = "Cu"  # roughconductor: Mitsuba's built-in conductor name
+    ior: float = 1.5  # dielectric (transparent): interior index of refraction; ``color`` tints the transmission
 
 
 @dataclass
@@ -49,6 +50,7 @@ class SceneObject:
     material: Material
     yaw_deg: float = 0.0
     category: str = ""  # 'diffuse textured', 'glossy', 'specular', 'metal', 'thin' (documentation only)
+    base_z: float = 0.0  # height of the surface it stands on (0: the floor; a platform's top otherwise)
 
     @property
     def footprint_radius(self) -> float:
@@ -73,9 +75,41 @@ class Lighting:
 
 
 GROUND_ID = 1
+#: Instance ids of a :class:`Room`'s support/background surfaces (the floor is ``GROUND_ID``).
+WALL_IDS = (2, 3, 4, 5)
+RUG_ID = 6
+PLATFORM_ID = 7
+#: First instance id of objects in suite scenes (ids below are environment, floor and support surfaces).
+FIRST_OBJECT_ID = 10
 ROD_BASE_RADIUS = 0.06  # a rod stands on a small disk base
 GROUND_HALF_SIZE = 3.0  # the ground is a 6 m x 6 m square with one (untiled) texture: repeats confuse SfM
 GROUND_TEXTURE_SIZE = 1536  # ~4 mm per texel
+
+
+@dataclass
+class Support:
+    """A support or background surface of a room (never labelled as change): a box from ``z = 0`` to ``size[2]``
+    centred at ``center`` (x, y) and turned by ``yaw_deg``."""
+
+    name: str
+    instance_id: int
+    role: Literal["wall", "rug", "platform"]
+    center: tuple[float, float]
+    size: tuple[float, float, float]
+    material: Material
+    yaw_deg: float = 0.0
+
+
+@dataclass
+class Room:
+    """Walls (thin boxes of ``wall_height`` at +-half_x, +-half_y; a wall may be left out), an optional rug and an
+    optional platform (a low box objects can stand on). The floor is the ground plane (``GROUND_ID``); the ceiling is
+    open (the environment map shows above the walls)."""
+
+    supports: list[Support]
+
+    def platform(self) -> Support | None:
+        return next((s for s in self.supports if s.role == "platform"), None)
 
 
 @dataclass
@@ -83,6 +117,8 @@ class SceneState:
     objects: list[SceneObject]
     lighting: Lighting
     ground_seed: int = 0
+    room: Room | None = None  # None: the open table-top of the six fixed pairs
+    exposure: float = 1.0  # camera exposure: linear radiance is multiplied by it before the sRGB conversion
 
     def by_name(self, name: str) -> SceneObject:
         for o in self.objects:
@@ -90,8 +126,12 @@ class SceneState:
                 return o
         raise KeyError(name)
 
+    def supports(self) -> list[Support]:
+        return list(self.room.supports) if self.room is not None else []
+
     def instance_names(self) -> dict[int, str]:
         out = {0: "environment (no surface)", GROUND_ID: "ground"}
+        out.update({s.instance_id: s.name for s in self.supports()})
         out.update({o.instance_id: o.name for o in self.objects})
         return out
 
@@ -116,6 +156,9 @@ class PairSpec:
     after: SceneState
     changes: list[Change]
     seed: int
+    orbits: tuple["Orbit", "Orbit"] | None = None  # (before, after) trajectories; None: BEFORE_ORBIT, AFTER_ORBIT
+    change_type: str = ""  # suite pairs: move/add/remove/repaint/retexture/multi/none/relit (see synth_suite)
+    nuisances: list[str] = field(default_factory=list)  # suite pairs: relight, exposure, trajectory
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -185,6 +228,21 @@ def make_texture(name: str, seed: int, size: int = 512) -> np.ndarray:
             x0, y0 = rng.integers(0, size, 2)
             w, h = rng.integers(size // 20, size // 4, 2)
             cv2.rectangle(img, (int(x0), int(y0)), (int(x0 + w), int(y0 + h // 3)), c, -1)
+    elif name == "checker":
+        n = int(rng.integers(4, 11))
+        c0, c1 = (rng.random((2, 3)) * 0.8 + 0.1).astype(np.float32)
+        yy, xx = np.mgrid[0:size, 0:size] * n // size
+        img = np.where(((yy + xx) % 2 == 0)[..., None], c0, c1) * (0.85 + 0.15 * _value_noise(rng, size, 8)[..., None])
+    elif name == "wall":
+        # painted plaster: a muted base colour, low-frequency mottling and a few "posters"
+        base = (rng.random(3).astype(np.float32) * 0.35 + 0.45)
+        img = np.ones((size, size, 3), np.float32) * base
+        img *= (0.8 + 0.35 * _value_noise(rng, size, 12))[..., None]
+        for _ in range(int(rng.integers(2, 6))):
+            c = (rng.random(3) * 0.7 + 0.1).tolist()
+            x0, y0 = rng.integers(0, size, 2)
+            w, h = rng.integers(size // 12, size // 4, 2)
+            cv2.rectangle(img, (int(x0), int(y0)), (int(x0 + w), int(y0 + h)), c, -1)
     else:
         raise ValueError(f"unknown texture {name!r}")
     return np.clip(img, 0.02, 0.95).astype(np.float32)
@@ -363,6 +421,7 @@ class Orbit:
     radius_cycles: int
     height_cycles: int
     target_jitter: float = 0.04
+    target_z: float = 0.08  # height of the look-at point above the floor
 
     def poses(self, n: int, seed: int) -> list[np.ndarray]:
         rng = np.random.default_rng(seed)
@@ -373,7 +432,7 @@ class Orbit:
             r = self.radius * (1 + self.radius_wobble * math.sin(2 * math.pi * self.radius_cycles * t))
             h = self.height + self.height_wobble * math.cos(2 * math.pi * self.height_cycles * t)
             eye = np.array([r * math.cos(ang), r * math.sin(ang), h])
-            target = np.array([0.0, 0.0, 0.08]) + rng.uniform(-self.target_jitter, self.target_jitter, 3)
+            target = np.array([0.0, 0.0, self.target_z]) + rng.uniform(-self.target_jitter, self.target_jitter, 3)
             out.append(look_at(eye, target))
         return out
 
