@@ -44,7 +44,11 @@ class MitsubaUnavailable(RuntimeError):
     pass
 
 
-class InvisibleChange(RuntimeError):
+class SceneRejected(RuntimeError):
+    """The ray-cast pre-check rejected a scene before anything was rendered (the area light in view)."""
+
+
+class InvisibleChange(SceneRejected):
     """A changed object is seen in no test view of after/ (raised from ray casts, before anything is rendered)."""
 
 
@@ -427,7 +431,7 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
     for cap in ("before", "after"):
         for stem, (_, inst) in zip(stems[cap], casts[cap]):
             if (inst == -1).any():
-                raise RuntimeError(f"{spec.name}/{cap}/{stem}: the area light is in view; camera path or light placement is wrong")
+                raise SceneRejected(f"{spec.name}/{cap}/{stem}: the area light is in view; camera path or light placement is wrong")
     inst_before_at = {}
     visible: dict[int, int] = {}
     if spec.changes:

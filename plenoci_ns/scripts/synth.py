@@ -16,15 +16,28 @@ from plenoci_ns.data.scene_pair import AtomicOutputDir, check_output_dir
 
 @dataclass
 class SynthConfig:
-    """Render procedural table-top scene pairs with ground truth (class masks, instance ids, depth).
+    """Render procedural scene pairs with ground truth (class masks, instance ids, depth).
 
-    Each pair is written to OUTPUT_DIR/<pair>/ (before/, after/, pair.json, preview.png). Existing pair folders are
-    never replaced unless --overwrite is given; each pair is written to a temporary folder and moved into place
-    only when complete.
+    Default: the six fixed table-top pairs, each written to OUTPUT_DIR/<pair>/ (before/, after/, pair.json,
+    preview.png). With --suite: a randomized benchmark of room pairs from --seed in two fixed disjoint splits,
+    OUTPUT_DIR/calib/<pair>/ and OUTPUT_DIR/test/<pair>/, plus OUTPUT_DIR/suite.json (the manifest: seed, splits,
+    per pair its change types, nuisances and objects); default preset 96x72, 64 spp, 32 + 30 views, 12 + 12 pairs.
+    Existing outputs are never replaced unless --overwrite is given; each pair is written to a temporary folder and
+    moved into place only when complete.
     """
 
-    output_dir: Path = Path("data/synth")
-    """Folder that receives one sub-folder per pair."""
+    output_dir: Optional[Path] = None
+    """Folder that receives one sub-folder per pair (default data/synth; with --suite, data/suite)."""
+    suite: bool = False
+    """Render the randomized benchmark suite (see above) instead of the six fixed pairs. Pair i of a split draws
+    from SeedSequence(entropy=seed, spawn_key=(split, i, attempt)): calib and test are disjoint by construction and
+    fixed for a seed; the project's suite uses --seed 2026 (the default with --suite)."""
+    n_calib: int = 12
+    """--suite: number of pairs of the calib split (the only data thresholds may be fitted on)."""
+    n_test: int = 12
+    """--suite: number of pairs of the test split (reported, never tuned on)."""
+    resume: bool = False
+    """--suite: finish an interrupted suite in OUTPUT_DIR (keeps its finished pairs, renders the rest)."""
     pairs: tuple[str, ...] = S.PAIR_NAMES
     """Pairs to render (any of: geometric_move, geometric_add_remove, appearance_recolor, mixed_move_recolor,
     lighting_relit, nochange)."""
@@ -53,16 +66,17 @@ class SynthConfig:
     """If > 0, write before/ and after/sparse_pc.ply (nerfstudio's ply_file_path) with this many coloured points
     back-projected from the depth of the train views: ground-truth geometry standing in for SfM points, e.g. to
     initialise Gaussians. Off by default (stock nerfstudio loads PLY files through Open3D, see docs/data.md)."""
-    seed: int = 0
+    seed: Optional[int] = None
     """Seed of layouts, textures, trajectories and render noise (same seed, same output up to Mitsuba's ~1/255
-    non-determinism)."""
+    non-determinism). Default 0; with --suite 2026."""
     overwrite: bool = False
     """Replace existing pair folders."""
 
     def settings(self):
         from plenoci_ns.data.synth import RenderSettings
+        from plenoci_ns.data.synth_suite import suite_settings
 
-        st = RenderSettings.small() if self.small else RenderSettings()
+        st = suite_settings() if self.suite else RenderSettings.small() if self.small else RenderSettings()
         st.points = self.points
         for k in ("width", "height", "spp", "max_depth", "n_before", "n_after", "ignore_px"):
             v = getattr(self, k)
@@ -72,11 +86,56 @@ class SynthConfig:
         return st
 
 
+def main_suite(cfg: SynthConfig) -> Path:
+    from tqdm import tqdm
+
+    from plenoci_ns.data import synth_suite as U
+    from plenoci_ns.data.synth import count_renders
+
+    if cfg.pairs != S.PAIR_NAMES:
+        raise SystemExit("--pairs names the six fixed pairs and does not apply with --suite")
+    if cfg.small:
+        raise SystemExit("--small is the fixed pairs' preset; --suite has its own (96x72); set --width/--height etc. instead")
+    if cfg.n_calib < 0 or cfg.n_test < 0 or cfg.n_calib + cfg.n_test == 0:
+        raise SystemExit("--n-calib and --n-test must be >= 0 and not both 0")
+    if cfg.overwrite and cfg.resume:
+        raise SystemExit("--overwrite and --resume exclude each other")
+    out = cfg.output_dir or Path("data/suite")
+    seed = U.DEFAULT_SUITE_SEED if cfg.seed is None else cfg.seed
+    st = cfg.settings()
+    try:
+        st.validate()
+    except ValueError as e:
+        raise SystemExit(f"bad render settings: {e}") from e
+    counts = {"calib": cfg.n_calib, "test": cfg.n_test}
+    total = sum(count_renders(U.suite_pair(seed, sp, i), st) for sp, n in counts.items() for i in range(n))
+    print(f"Rendering suite seed {seed}: {cfg.n_calib} calib + {cfg.n_test} test pairs at {st.width}x{st.height}, {st.spp} spp, "
+          f"{st.n_before}+{st.n_after} views -> {out}")
+    t = time.time()
+    with tqdm(total=total, unit="render", desc="suite", file=sys.stderr) as bar:
+        try:
+            U.generate_suite(out, seed, counts, st, overwrite=cfg.overwrite, resume=cfg.resume, progress=bar.update,
+                             log=lambda m: tqdm.write(m, file=sys.stderr))
+        except FileExistsError as e:
+            raise SystemExit(str(e)) from e
+    from plenoci_ns.data.suite import validate_suite
+
+    validate_suite(out)
+    print(f"Suite written to {out} ({time.time() - t:.0f} s); manifest {out / U.MANIFEST}")
+    return out
+
+
 def main(cfg: SynthConfig) -> list[Path]:
     from tqdm import tqdm
 
     from plenoci_ns.data.synth import count_renders, generate_pair, require_mitsuba
 
+    if cfg.suite:
+        return [main_suite(cfg)]
+    if cfg.resume:
+        raise SystemExit("--resume applies to --suite only")
+    cfg.output_dir = cfg.output_dir or Path("data/synth")
+    cfg.seed = 0 if cfg.seed is None else cfg.seed
     # validate everything before rendering anything
     unknown = [p for p in cfg.pairs if p not in S.PAIR_NAMES]
     if unknown:
