@@ -1,6 +1,14 @@
-"""Score ns-plenoci-diff and the two baselines on every scene pair of a folder, with the field's protocol.
+"""Score ns-plenoci-diff and the two baselines on every scene pair of a folder or a suite, with the field's protocol.
 
     python benchmarks/score_pairs.py --pairs data/synth --out /tmp/score --report $OUT [--steps 3000]
+    python benchmarks/score_pairs.py --suite data/suite --split both --out /tmp/score --report $OUT [--steps 400]
+
+Suite mode (what ``ns-plenoci-synth --suite`` writes): the whole suite is validated first (``validate_suite``:
+every listed pair present, ground truth present, resolutions and frames as in suite.json; one-line error naming the
+pair), before any training. Then every pair of the chosen split(s) is trained, diffed and scored as below, and the
+report has one table per change type with the calib and test splits side by side (PlenoCI, pairwise2d and primitive
+from the same run): mean binary mIoU on change pairs, mean FPR (% of scored pixels) on no-change and relit pairs,
+mean geo/app balanced accuracy; plus a per-pair table. Only the calib figures may be used to fit anything.
 
 For each ``<pairs>/<name>/`` in the scene-pair layout (``../shared/spec/scene-pair-format.md``; e.g. what
 ``ns-plenoci-synth`` writes): trains plenoci-splat on ``before/`` and ``after/`` (classical masks, no ground truth:
@@ -23,10 +31,10 @@ from pathlib import Path
 from _report import publish, stamp
 
 
-def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse: bool = False) -> Path:
+def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse: bool = False, name: str | None = None) -> Path:
     from plenoci_ns.splat.config import tiny_trainer_config, train as run
 
-    name = f"{capture.parent.name}_{capture.name}"
+    name = name or f"{capture.parent.name}_{capture.name}"
     if reuse:
         done = sorted((out / name / "plenoci-splat").glob("*/config.yml"))
         if done:
@@ -38,73 +46,167 @@ def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse
     return run(cfg)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--pairs", type=Path, required=True, help="folder of scene pairs (<name>/before, <name>/after)")
-    ap.add_argument("--out", type=Path, default=Path("outputs/score_pairs"))
-    ap.add_argument("--report", type=Path, default=None)
-    ap.add_argument("--steps", type=int, default=3000)
-    ap.add_argument("--cap-max", type=int, default=50_000)
-    ap.add_argument("--only", nargs="*", default=None, help="pair names to score (default: all)")
-    ap.add_argument("--reuse-runs", action="store_true",
-                    help="use the trainings already in --out/runs (the latest of each capture) instead of training")
-    args = ap.parse_args(argv)
-    os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
-    import torch
+METHODS = ("plenoci", "pairwise2d", "primitive")
+METHOD_LABEL = {"plenoci": "PlenoCI", "pairwise2d": "2D", "primitive": "primitive"}
 
+
+def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
+    """Train both captures of one pair, diff with each method, score against after/change."""
     from plenoci_ns.change.features import FeatureConfig
     from plenoci_ns.change.run import DiffCommandConfig, run_diff
     from plenoci_ns.eval.metrics import evaluate_scene
 
+    t = time.time()
+    runs = {s: train(pair / s, args.out / "runs", args.steps, args.cap_max, dev, args.reuse_runs, name=f"{run_name}_{s}")
+            for s in ("before", "after")}
+    row = {"pair": run_name, "train_s": round(time.time() - t, 1)}
+    for method in METHODS:
+        out = args.out / ("diff_reused" if args.reuse_runs else "diff") / f"{run_name}_{method}"
+        run_diff(DiffCommandConfig(before=runs["before"], after=runs["after"], output=out, overwrite=True,
+                                   device=dev, method=method, features=FeatureConfig(backend="fallback")))
+        ev = evaluate_scene(out, pair / "after" / "change")
+        rep = json.loads((out / "report.json").read_text())
+        r = {"kind": ev["kind"], "seconds": rep["seconds"].get("total")}
+        if ev["kind"] == "change":
+            r["mIoU"] = ev["binary"]["headline"]["mIoU"]
+            r["F1"] = ev["binary"]["headline"]["F1"]
+            r["balanced_accuracy"] = ev["classification"].get("balanced_accuracy")
+        else:
+            r["fpr_pct"] = ev["false_positive_rate"]["binary_pct"]
+        row[method] = r
+        print(f"[score_pairs] {run_name} {method}: {r}", flush=True)
+    return row
+
+
+def _f(x, d=3):
+    return "-" if x is None else f"{x:.{d}f}"
+
+
+def _mean(xs):
+    xs = [x for x in xs if x is not None]
+    return (sum(xs) / len(xs), len(xs)) if xs else (None, 0)
+
+
+def suite_tables(rows: list[dict], splits: list[str]) -> tuple[str, dict]:
+    """Per change type, both splits side by side: mean mIoU (change pairs) or FPR % (no-change/relit), mean geo/app
+    balanced accuracy; returns (markdown, summary dict)."""
+    from plenoci_ns.data.synth_suite import CHANGE_TYPES
+
+    summary: dict = {}
+    hdr = "| change type | metric | " + " | ".join(f"{sp} n | " + " | ".join(f"{sp} {METHOD_LABEL[m]}" for m in METHODS) for sp in splits) + " |"
+    sep = "|---|---|" + "|".join(["---"] * (len(splits) * (1 + len(METHODS)))) + "|"
+    lines = ["Means per change type (binary mIoU on change pairs; false-positive rate, % of scored pixels, on pairs "
+             "without change; the calib split is the only one thresholds may be fitted on):", "", hdr, sep]
+    bal_lines = ["", "Geo/app balanced accuracy (mean over the change pairs where it is defined):", "", hdr, sep]
+    groups = [(ct, [ct]) for ct in CHANGE_TYPES] + [("all change pairs", [c for c in CHANGE_TYPES if c not in ("none", "relit")]),
+                                                    ("all pairs without change", ["none", "relit"])]
+    for label, cts in groups:
+        nochange = all(c in ("none", "relit") for c in cts)
+        key = "fpr_pct" if nochange else "mIoU"
+        cells, bal_cells, any_rows = [], [], False
+        for sp in splits:
+            sel = [r for r in rows if r["split"] == sp and r["change_type"] in cts]
+            any_rows |= bool(sel)
+            cells.append(str(len(sel)))
+            bal_cells.append(str(len(sel)))
+            for m in METHODS:
+                v, _ = _mean(r[m].get(key) for r in sel)
+                b, nb = _mean(r[m].get("balanced_accuracy") for r in sel)
+                cells.append(_f(v, 3 if key == "mIoU" else 4))
+                bal_cells.append("-" if nochange else _f(b))
+                summary.setdefault(label, {}).setdefault(sp, {})[m] = {key: v, "balanced_accuracy": None if nochange else b, "n": len(sel), "n_balanced": nb}
+        if not any_rows:
+            continue
+        metric = "FPR %" if nochange else "mIoU"
+        lines.append(f"| {label} | {metric} | " + " | ".join(cells) + " |")
+        if not nochange:
+            bal_lines.append(f"| {label} | bal. acc. | " + " | ".join(bal_cells) + " |")
+    per = ["", "Per pair:", "", "| split | pair | change type | nuisances | changes | PlenoCI | 2D | primitive | train s |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        key, d = ("mIoU", 3) if r["plenoci"]["kind"] == "change" else ("fpr_pct", 4)
+        per.append(f"| {r['split']} | {r['pair']} | {r['change_type']} | {', '.join(r['nuisances']) or '-'} | {'; '.join(r['changes']) or '-'} | "
+                   + " | ".join(f"{_f(r[m].get(key), d)}{' (FPR %)' if key == 'fpr_pct' and m == 'plenoci' else ''}" for m in METHODS)
+                   + f" | {r['train_s']} |")
+    return "\n".join(lines + bal_lines + per), summary
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--pairs", type=Path, help="folder of scene pairs (<name>/before, <name>/after)")
+    src.add_argument("--suite", type=Path, help="a suite folder written by ns-plenoci-synth --suite (validated first)")
+    ap.add_argument("--split", choices=("calib", "test", "both"), default="both", help="suite mode: which split(s) to score")
+    ap.add_argument("--out", type=Path, default=Path("outputs/score_pairs"))
+    ap.add_argument("--report", type=Path, default=None)
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--cap-max", type=int, default=50_000)
+    ap.add_argument("--only", nargs="*", default=None, help="pair names to score (default: all; suite mode: names or split/name)")
+    ap.add_argument("--max-pairs", type=int, default=None, help="suite mode: score at most this many pairs per split (the first ones)")
+    ap.add_argument("--reuse-runs", action="store_true",
+                    help="use the trainings already in --out/runs (the latest of each capture) instead of training")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+
+    if args.suite is not None:
+        from plenoci_ns.data.suite import SuiteError, pair_summary, validate_suite
+
+        splits = ["calib", "test"] if args.split == "both" else [args.split]
+        try:
+            suite = validate_suite(args.suite, splits)  # before any training
+        except SuiteError as e:
+            raise SystemExit(f"[score_pairs] {e}") from e
+        todo = []
+        for sp in splits:
+            ps = suite.pairs(sp)
+            if args.only:
+                ps = [p for p in ps if p.name in args.only or f"{sp}/{p.name}" in args.only]
+            if args.max_pairs is not None:
+                ps = ps[: args.max_pairs]
+            todo += ps
+        if not todo:
+            raise SystemExit(f"[score_pairs] no pair of {args.suite} ({', '.join(splits)}) matches --only/--max-pairs")
+        print(f"[score_pairs] suite {args.suite} (seed {suite.manifest['seed']}) validated; scoring {len(todo)} pair(s)", flush=True)
+    elif args.split != "both" or args.max_pairs is not None:
+        raise SystemExit("--split and --max-pairs apply to --suite only")
+    import torch
+
     dev = "cuda" if torch.cuda.is_available() else "cpu"
-    names = sorted(p.name for p in args.pairs.iterdir() if (p / "before").is_dir() and (p / "after").is_dir())
-    if args.only:
-        names = [n for n in names if n in args.only]
-    if not names:
-        raise SystemExit(f"no scene pairs (<name>/before and <name>/after) in {args.pairs}")
     rows = []
-    for name in names:
-        pair = args.pairs / name
-        t = time.time()
-        runs = {s: train(pair / s, args.out / "runs", args.steps, args.cap_max, dev, args.reuse_runs)
-                for s in ("before", "after")}
-        t_train = time.time() - t
-        row = {"pair": name, "train_s": t_train}
-        for method in ("plenoci", "pairwise2d", "primitive"):
-            out = args.out / ("diff_reused" if args.reuse_runs else "diff") / f"{name}_{method}"
-            run_diff(DiffCommandConfig(before=runs["before"], after=runs["after"], output=out, overwrite=True,
-                                       device=dev, method=method, features=FeatureConfig(backend="fallback")))
-            ev = evaluate_scene(out, pair / "after" / "change")
-            rep = json.loads((out / "report.json").read_text())
-            r = {"kind": ev["kind"], "seconds": rep["seconds"].get("total")}
-            if ev["kind"] == "change":
-                r["mIoU"] = ev["binary"]["headline"]["mIoU"]
-                r["F1"] = ev["binary"]["headline"]["F1"]
-                r["balanced_accuracy"] = ev["classification"].get("balanced_accuracy")
-            else:
-                r["fpr_pct"] = ev["false_positive_rate"]["binary_pct"]
-            row[method] = r
-            print(f"[score_pairs] {name} {method}: {r}", flush=True)
-        rows.append(row)
+    if args.suite is not None:
+        for sp in todo:
+            row = score_pair(sp.path, sp.name, args, dev)
+            row.update({k: v for k, v in pair_summary(sp).items() if k != "pair"})
+            rows.append(row)
+    else:
+        names = sorted(p.name for p in args.pairs.iterdir() if (p / "before").is_dir() and (p / "after").is_dir())
+        if args.only:
+            names = [n for n in names if n in args.only]
+        if not names:
+            raise SystemExit(f"no scene pairs (<name>/before and <name>/after) in {args.pairs}")
+        for name in names:
+            rows.append(score_pair(args.pairs / name, name, args, dev))
     gpu, date, cmd = stamp(argv, dev == "cuda")
     from plenoci_ns.change.features import FALLBACK_NAME
 
-    lines = [f"device: {gpu}; date: {date}; {args.steps} training steps per capture; global preset; fallback "
-             f"features ({FALLBACK_NAME}, no DINOv2 weights here); command: `{cmd}`", "",
-             "| pair | PlenoCI mIoU | F1 | balanced acc. | FPR % | pairwise2d mIoU / FPR % | primitive mIoU / FPR % | diff s |",
-             "|---|---|---|---|---|---|---|---|"]
-
-    def f(x, d=3):
-        return "-" if x is None else f"{x:.{d}f}"
-
+    head = [f"device: {gpu}; date: {date}; {args.steps} training steps per capture, cap {args.cap_max} Gaussians; global preset; "
+            f"fallback features ({FALLBACK_NAME}, no DINOv2 weights here); command: `{cmd}`", ""]
+    if args.suite is not None:
+        table, summary = suite_tables(rows, splits)
+        head[0] += f"; suite {args.suite} (seed {suite.manifest['seed']})"
+        publish("\n".join(head) + table, args.report, "score_suite.md", "score_suite.json",
+                {"rows": rows, "summary": summary, "suite": str(args.suite), "seed": suite.manifest["seed"], "splits": splits,
+                 "steps": args.steps, "cap_max": args.cap_max, "device": gpu, "date": date, "command": cmd})
+        return 0
+    lines = head + ["| pair | PlenoCI mIoU | F1 | balanced acc. | FPR % | pairwise2d mIoU / FPR % | primitive mIoU / FPR % | diff s |",
+                    "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         p, a, b = r["plenoci"], r["pairwise2d"], r["primitive"]
         if p["kind"] == "change":
-            lines.append(f"| {r['pair']} | {f(p['mIoU'])} | {f(p['F1'])} | {f(p['balanced_accuracy'])} | - | "
-                         f"{f(a['mIoU'])} | {f(b['mIoU'])} | {f(p['seconds'], 1)} |")
+            lines.append(f"| {r['pair']} | {_f(p['mIoU'])} | {_f(p['F1'])} | {_f(p['balanced_accuracy'])} | - | "
+                         f"{_f(a['mIoU'])} | {_f(b['mIoU'])} | {_f(p['seconds'], 1)} |")
         else:
-            lines.append(f"| {r['pair']} (no change) | - | - | - | {f(p['fpr_pct'])} | {f(a['fpr_pct'])} | "
-                         f"{f(b['fpr_pct'])} | {f(p['seconds'], 1)} |")
+            lines.append(f"| {r['pair']} (no change) | - | - | - | {_f(p['fpr_pct'])} | {_f(a['fpr_pct'])} | "
+                         f"{_f(b['fpr_pct'])} | {_f(p['seconds'], 1)} |")
     publish("\n".join(lines), args.report, "score_pairs.md", "score_pairs.json",
             {"rows": rows, "device": gpu, "date": date, "command": cmd})
     return 0

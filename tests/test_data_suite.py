@@ -1,0 +1,361 @@
+"""The randomized benchmark suite (ns-plenoci-synth --suite): spec determinism, disjoint splits, coverage, rendering
+tiny pairs into the layout with ground truth, and the suite validation's errors."""
+
+import json
+import math
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plenoci_ns.data import synth_scenes as S
+from plenoci_ns.data import synth_suite as U
+from plenoci_ns.data.scene_pair import make_transforms, write_change_mask, write_transforms
+from plenoci_ns.data.suite import SuiteError, load_instance_record, validate_suite
+
+SEED = U.DEFAULT_SUITE_SEED
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Specs (no rendering)
+# --------------------------------------------------------------------------------------------------------------
+
+
+def test_specs_are_deterministic_for_a_seed():
+    a = [U.spec_json(s) for sp in U.SPLITS for s in U.split_specs(SEED, sp, 12)]
+    b = [U.spec_json(s) for sp in U.SPLITS for s in U.split_specs(SEED, sp, 12)]
+    assert a == b
+    # a pair does not depend on how many pairs the suite has
+    assert [U.spec_json(s) for s in U.split_specs(SEED, "test", 3)] == b[12:15]
+    # another seed gives other scenes (every pair differs)
+    c = [U.spec_json(s) for sp in U.SPLITS for s in U.split_specs(SEED + 1, sp, 12)]
+    assert all(x != y for x, y in zip(a, c))
+    # a rejected scene's resample differs from attempt 0
+    assert U.spec_json(U.suite_pair(SEED, "calib", 0, attempt=1)) != a[0]
+
+
+def _layout_key(state: S.SceneState) -> tuple:
+    return tuple(sorted((o.shape, o.position, o.size) for o in state.objects))
+
+
+def test_splits_are_disjoint_by_construction():
+    cal, tst = U.split_specs(SEED, "calib", 12), U.split_specs(SEED, "test", 12)
+    assert not {s.name for s in cal} & {s.name for s in tst}
+    assert not {s.seed for s in cal} & {s.seed for s in tst}  # pair seeds: textures, sky, render noise
+    assert not {_layout_key(s.before) for s in cal} & {_layout_key(s.before) for s in tst}
+    # the streams themselves: same entropy, different spawn keys -> different states
+    st = {tuple(U.stream(SEED, sp, i).generate_state(4)) for sp in U.SPLITS for i in range(12)}
+    assert len(st) == 24
+    with pytest.raises(ValueError, match="unknown split"):
+        U.stream(SEED, "train", 0)
+
+
+def _overlap(a: S.SceneObject, b: S.SceneObject) -> bool:
+    return a.base_z == b.base_z and math.dist(a.position, b.position) < a.footprint_radius + b.footprint_radius
+
+
+@pytest.mark.parametrize("split", U.SPLITS)
+def test_a_split_covers_every_change_type_nuisance_material_and_shape(split):
+    specs = U.split_specs(SEED, split, 12)
+    assert {s.change_type for s in specs} == set(U.CHANGE_TYPES)
+    assert {n for s in specs for n in s.nuisances} == set(U.NUISANCES)
+    objs = [o for s in specs for o in s.before.objects]
+    assert {o.category.split(", ")[1] for o in objs} == set(U.MATERIALS)
+    assert {o.category.split(", ")[0] for o in objs} == set(U.SHAPES)
+    assert {o.material.kind for o in objs} >= {"diffuse", "roughplastic", "plastic", "roughconductor", "dielectric"}
+    assert any(o.material.texture for o in objs)
+    assert any(s.before.room.platform() is not None for s in specs)
+    assert any(o.base_z > 0 for o in objs)  # some objects stand on a platform
+    for s in specs:
+        assert len(s.before.objects) >= 4
+        assert any(("thin" in o.category) or ("flat" in o.category) for o in s.before.objects)
+        for st in (s.before, s.after):
+            ids = [o.instance_id for o in st.objects]
+            assert len(set(ids)) == len(ids) and min(ids) >= S.FIRST_OBJECT_ID
+            for i, a in enumerate(st.objects):
+                for b in st.objects[i + 1:]:
+                    assert not _overlap(a, b), (s.name, a.name, b.name)
+
+
+def test_changes_are_what_the_labels_say():
+    for sp in U.SPLITS:
+        for s in U.split_specs(SEED, sp, 12):
+            b = {o.instance_id: o for o in s.before.objects}
+            a = {o.instance_id: o for o in s.after.objects}
+            changed = {c.instance_id for c in s.changes}
+            for iid in set(b) & set(a) - changed:  # unchanged objects are identical
+                assert b[iid] == a[iid]
+            for c in s.changes:
+                if c.op == "move":
+                    assert math.dist(b[c.instance_id].position, a[c.instance_id].position) >= 0.15
+                    assert b[c.instance_id].material == a[c.instance_id].material
+                elif c.op == "add":
+                    assert c.instance_id in a and c.instance_id not in b
+                elif c.op == "remove":
+                    assert c.instance_id in b and c.instance_id not in a
+                else:
+                    assert c.kind == "appearance" and b[c.instance_id].material != a[c.instance_id].material
+                    assert replace(b[c.instance_id], material=a[c.instance_id].material) == a[c.instance_id]
+            if s.change_type in ("none", "relit"):
+                assert not s.changes and s.before.objects == s.after.objects
+            elif s.change_type == "multi":
+                assert len(s.changes) >= 2 and {c.kind for c in s.changes} == {"geometric", "appearance"}
+            else:
+                assert [c.op for c in s.changes] == [s.change_type]
+            assert (s.before.lighting != s.after.lighting) == ("relight" in s.nuisances)
+            assert (s.after.exposure != 1.0) == ("exposure" in s.nuisances)
+            ob, oa = s.orbits
+            assert ob != oa
+            if "trajectory" in s.nuisances:
+                assert abs(oa.height - ob.height) >= 0.25 or not 0.8 <= oa.radius / ob.radius <= 1.25
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Validation (a hand-made suite: no Mitsuba needed)
+# --------------------------------------------------------------------------------------------------------------
+
+W, H, NB, NA = 16, 12, 3, 5
+
+
+def _fake_pair(root: Path, change: bool) -> None:
+    import cv2
+
+    K = {"fl_x": 14.0, "fl_y": 14.0, "cx": W / 2, "cy": H / 2, "w": W, "h": H}
+    for cap, n in (("before", NB), ("after", NA)):
+        frames = []
+        for i in range(n):
+            stem = f"frame_{i:04d}"
+            (root / cap / "images").mkdir(parents=True, exist_ok=True)
+            (root / cap / "instance").mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(root / cap / "images" / f"{stem}.png"), np.full((H, W, 3), 100, np.uint8))
+            cv2.imwrite(str(root / cap / "instance" / f"{stem}.png"), np.ones((H, W), np.uint8))
+            c2w = np.eye(4)
+            c2w[:3, 3] = [i, 0, 1]
+            frames.append({"file_path": f"images/{stem}.png", "transform_matrix": c2w, "instance_path": f"instance/{stem}.png"})
+        test = ["images/frame_0004.png"] if cap == "after" else None
+        train = [f["file_path"] for f in frames if f["file_path"] not in (test or [])] if cap == "after" else None
+        write_transforms(root / cap / "transforms.json", make_transforms(K, frames, train, test))
+    m = np.zeros((H, W), np.uint8)
+    if change:
+        m[2:5, 2:5] = 1
+    write_change_mask(root / "after" / "change" / "frame_0004.png", m)
+    rec = {"environment_id": 0, "background_ids": [1], "support_ids": [], "object_ids": [10], "changed_ids": [10] if change else [],
+           "unchanged_object_ids": [] if change else [10],
+           "instances": {"0": {"name": "env", "role": "environment"}, "1": {"name": "ground", "role": "background"},
+                         "10": {"name": "box", "role": "object", "in_before": True, "in_after": True,
+                                "changes": [{"kind": "geometric", "op": "move"}] if change else []}}}
+    (root / "pair.json").write_text(json.dumps({"name": root.name, "instance_record": rec}))
+
+
+@pytest.fixture()
+def fake_suite(tmp_path):
+    root = tmp_path / "suite"
+    entries = {}
+    for sp in U.SPLITS:
+        entries[sp] = []
+        for name, change in ((f"{sp}_00_move", True), (f"{sp}_01_none", False)):
+            _fake_pair(root / sp / name, change)
+            entries[sp].append({"name": name, "change_type": "move" if change else "none", "nuisances": [],
+                                "changes": [{"object": "box", "instance_id": 10, "kind": "geometric", "op": "move"}] if change else [],
+                                "test_views": ["frame_0004"]})
+    man = {"format": U.SUITE_FORMAT, "seed": 1, "render": {"width": W, "height": H, "n_before": NB, "n_after": NA},
+           "splits": {sp: {"pairs": e} for sp, e in entries.items()}}
+    (root / "suite.json").write_text(json.dumps(man))
+    return root
+
+
+def test_valid_suite_passes_and_lists_pairs(fake_suite):
+    s = validate_suite(fake_suite)
+    assert [p.name for p in s.pairs("test")] == ["test_00_move", "test_01_none"]
+    assert [p.change_type for p in s.pairs()] == ["move", "none", "move", "none"]
+    validate_suite(fake_suite, "calib")
+    rec = load_instance_record(fake_suite / "calib" / "calib_00_move")
+    assert rec.object_ids == (10,) and rec.changes == {10: (("geometric", "move"),)} and rec.non_object_ids == (0, 1)
+
+
+def test_missing_pair_is_named(fake_suite):
+    shutil.rmtree(fake_suite / "test" / "test_01_none")
+    with pytest.raises(SuiteError, match=r"pair test/test_01_none: missing"):
+        validate_suite(fake_suite)
+    validate_suite(fake_suite, "calib")  # the other split is still fine
+
+
+def test_pair_without_ground_truth_is_named(fake_suite):
+    (fake_suite / "calib" / "calib_00_move" / "after" / "change" / "frame_0004.png").unlink()
+    with pytest.raises(SuiteError, match=r"pair calib/calib_00_move: no ground truth: change mask after/change/frame_0004.png"):
+        validate_suite(fake_suite)
+
+
+def test_missing_instance_maps_and_record_are_named(fake_suite):
+    (fake_suite / "test" / "test_00_move" / "before" / "instance" / "frame_0001.png").unlink()
+    with pytest.raises(SuiteError, match=r"pair test/test_00_move: before/instance/frame_0001.png not found"):
+        validate_suite(fake_suite)
+    pj = fake_suite / "calib" / "calib_01_none" / "pair.json"
+    pj.write_text(json.dumps({"name": "calib_01_none"}))
+    with pytest.raises(SuiteError, match=r"pair calib/calib_01_none: pair.json has no 'instance_record'"):
+        validate_suite(fake_suite, "calib")
+
+
+def test_mismatched_resolution_is_named(fake_suite):
+    import cv2
+
+    cv2.imwrite(str(fake_suite / "test" / "test_01_none" / "before" / "images" / "frame_0002.png"), np.zeros((H, W + 4, 3), np.uint8))
+    with pytest.raises(SuiteError, match=r"pair test/test_01_none: mismatched resolution: before/images/frame_0002.png is 20x12"):
+        validate_suite(fake_suite)
+    t = fake_suite / "calib" / "calib_00_move" / "after" / "transforms.json"
+    meta = json.loads(t.read_text())
+    meta["w"] = W * 2
+    t.write_text(json.dumps(meta))
+    with pytest.raises(SuiteError, match=r"pair calib/calib_00_move: mismatched resolution: after/transforms.json says 32x12"):
+        validate_suite(fake_suite, "calib")
+    write_change_mask(fake_suite / "test" / "test_00_move" / "after" / "change" / "frame_0004.png", np.zeros((H + 1, W), np.uint8))
+    with pytest.raises(SuiteError, match=r"pair test/test_00_move: mismatched resolution: change mask"):
+        validate_suite(fake_suite, "test")
+
+
+def test_mismatched_frames_are_named(fake_suite):
+    t = fake_suite / "test" / "test_00_move" / "before" / "transforms.json"
+    meta = json.loads(t.read_text())
+    meta["frames"] = meta["frames"][:-1]
+    t.write_text(json.dumps(meta))
+    with pytest.raises(SuiteError, match=r"pair test/test_00_move: mismatched frames: before/transforms.json has 2 frames, suite.json says 3"):
+        validate_suite(fake_suite)
+    t = fake_suite / "calib" / "calib_01_none" / "after" / "transforms.json"
+    meta = json.loads(t.read_text())
+    meta["test_filenames"] = ["images/frame_0003.png"]
+    meta["train_filenames"] = [f["file_path"] for f in meta["frames"] if f["file_path"] != "images/frame_0003.png"]
+    t.write_text(json.dumps(meta))
+    with pytest.raises(SuiteError, match=r"pair calib/calib_01_none: mismatched frames: after/ test views"):
+        validate_suite(fake_suite, "calib")
+    (fake_suite / "calib" / "calib_00_move" / "before" / "images" / "frame_0000.png").unlink()
+    with pytest.raises(SuiteError, match=r"pair calib/calib_00_move: .*frame image images/frame_0000.png not found"):
+        validate_suite(fake_suite, "calib")
+
+
+def test_manifest_problems(fake_suite, tmp_path):
+    shutil.copytree(fake_suite / "calib" / "calib_00_move", fake_suite / "calib" / "calib_07_stray")
+    with pytest.raises(SuiteError, match=r"pair calib/calib_07_stray: folder not listed in suite.json"):
+        validate_suite(fake_suite)
+    with pytest.raises(SuiteError, match=r"no suite.json .*--resume"):
+        validate_suite(tmp_path)
+    with pytest.raises(SuiteError, match="unknown split 'train'"):
+        validate_suite(fake_suite, "train")
+
+
+def test_score_pairs_validates_before_training(fake_suite, tmp_path, monkeypatch):
+    """The benchmark's suite mode stops with the validation's one-line error before it trains anything."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import score_pairs
+
+    trained = []
+    monkeypatch.setattr(score_pairs, "train", lambda *a, **k: trained.append(a))
+    shutil.rmtree(fake_suite / "test" / "test_00_move" / "after" / "change")
+    with pytest.raises(SystemExit, match=r"pair test/test_00_move: no ground truth"):
+        score_pairs.main(["--suite", str(fake_suite), "--split", "both", "--out", str(tmp_path / "o")])
+    assert trained == []
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Rendering tiny pairs (Mitsuba)
+# --------------------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tiny_suite(tmp_path_factory):
+    synth = pytest.importorskip("plenoci_ns.data.synth")
+    try:
+        synth.require_mitsuba()
+    except synth.MitsubaUnavailable as e:
+        pytest.skip(f"Mitsuba unavailable: {e}")
+    root = tmp_path_factory.mktemp("suite") / "s"
+    st = synth.RenderSettings(width=32, height=24, spp=4, max_depth=3, n_before=4, n_after=10)
+    man = U.generate_suite(root, SEED, {"calib": 2, "test": 1}, st, log=lambda m: None)
+    return root, man, st
+
+
+def test_tiny_suite_renders_into_the_layout_with_ground_truth(tiny_suite):
+    import cv2
+
+    from plenoci_ns.data.scene_pair import read_change_mask
+    from plenoci_ns.data.suite import instance_maps
+
+    root, man, st = tiny_suite
+    suite = validate_suite(root)
+    assert [p.name for p in suite.pairs()] == ["calib_00_move", "calib_01_add", "test_00_move"]
+    assert man["seed"] == SEED and man["splits"]["calib"]["n_pairs"] == 2
+    for p in suite.pairs():
+        e = p.entry
+        spec = U.suite_pair(SEED, p.split, e["index"], e["attempt"])
+        assert e["spec_digest"] == U.spec_digest(spec)  # the manifest records the spec that was rendered
+        assert e["objects"] and all(o["id"] >= S.FIRST_OBJECT_ID for o in e["objects"])
+        rec = load_instance_record(p.path)
+        allowed = {"before": set(rec.non_object_ids) | rec.in_before, "after": set(rec.non_object_ids) | rec.in_after}
+        seen = {"before": set(), "after": set()}
+        for cap in ("before", "after"):
+            for stem, c2w, m in instance_maps(p.path, cap):
+                assert m.shape == (st.height, st.width)
+                seen[cap] |= set(np.unique(m).tolist())
+        for cap in seen:
+            assert seen[cap] <= allowed[cap], (p.name, cap, seen[cap] - allowed[cap])
+            assert S.GROUND_ID in seen[cap] and seen[cap] & set(rec.object_ids)
+        # objects keep their ids: an unchanged object is seen in both captures under the same id
+        unchanged = set(rec.object_ids) - set(rec.changes)
+        assert unchanged & seen["before"] & seen["after"]
+        changed_px = 0
+        for stem in e["test_views"]:
+            gt = read_change_mask(p.path / "after" / "change" / f"{stem}.png")
+            inst = cv2.imread(str(p.path / "after" / "instance" / f"{stem}.png"), cv2.IMREAD_UNCHANGED)
+            assert gt.shape == (st.height, st.width)
+            changed_px += int(np.isin(gt, (1, 2)).sum())
+            # labelled geometric pixels are the changed object now, or what is now where it was
+            cid = [c["instance_id"] for c in e["changes"]]
+            if e["change_type"] == "add":
+                assert (np.isin(inst[gt == 1], cid)).all()
+        assert changed_px > 0
+        info = json.loads((p.path / "pair.json").read_text())
+        assert info["suite"]["split"] == p.split and info["change_type"] == e["change_type"]
+
+
+def test_tiny_suite_refuses_overwrite_and_resumes(tiny_suite, tmp_path):
+    synth = pytest.importorskip("plenoci_ns.data.synth")
+    root, man, st = tiny_suite
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        U.generate_suite(root, SEED, {"calib": 2, "test": 1}, st)
+    copy = tmp_path / "s"
+    shutil.copytree(root, copy)
+    (copy / "suite.json").unlink()  # as if interrupted after the calib pairs
+    shutil.rmtree(copy / "test")
+    kept = (copy / "calib" / "calib_00_move" / "after" / "images" / "frame_0000.png").stat().st_mtime_ns
+    man2 = U.generate_suite(copy, SEED, {"calib": 2, "test": 1}, st, resume=True, log=lambda m: None)
+    assert (copy / "calib" / "calib_00_move" / "after" / "images" / "frame_0000.png").stat().st_mtime_ns == kept
+    assert [e["spec_digest"] for sp in U.SPLITS for e in man2["splits"][sp]["pairs"]] == \
+        [e["spec_digest"] for sp in U.SPLITS for e in man["splits"][sp]["pairs"]]
+    validate_suite(copy)
+    # same seed, re-rendered: same files up to Mitsuba's ~1/255 non-determinism
+    import cv2
+
+    a = cv2.imread(str(root / "test" / "test_00_move" / "after" / "images" / "frame_0003.png")).astype(int)
+    b = cv2.imread(str(copy / "test" / "test_00_move" / "after" / "images" / "frame_0003.png")).astype(int)
+    assert np.abs(a - b).max() <= 3 and np.abs(a - b).mean() < 0.1
+    for name in ("change/frame_0004.png", "instance/frame_0004.png"):
+        assert (cv2.imread(str(root / "test" / "test_00_move" / "after" / name), cv2.IMREAD_UNCHANGED)
+                == cv2.imread(str(copy / "test" / "test_00_move" / "after" / name), cv2.IMREAD_UNCHANGED)).all()
+    assert synth is not None
+
+
+def test_cli_suite_options_are_checked(tmp_path):
+    import tyro
+
+    from plenoci_ns.scripts.synth import SynthConfig, main
+
+    with pytest.raises(SystemExit, match="does not apply with --suite"):
+        main(tyro.cli(SynthConfig, args=["--suite", "--output-dir", str(tmp_path / "x"), "--pairs", "nochange"]))
+    with pytest.raises(SystemExit, match="not both 0"):
+        main(tyro.cli(SynthConfig, args=["--suite", "--output-dir", str(tmp_path / "x"), "--n-calib", "0", "--n-test", "0"]))
+    with pytest.raises(SystemExit, match="--resume applies to --suite only"):
+        main(tyro.cli(SynthConfig, args=["--output-dir", str(tmp_path / "x"), "--resume"]))
+    assert not (tmp_path / "x").exists()
