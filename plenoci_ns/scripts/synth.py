@@ -45,18 +45,18 @@ class SynthConfig:
     """Preset for CPU tests and CI: 96x72, 64 spp, path depth 6, 32 before and 30 after views. Explicit options
     below override it."""
     width: Optional[int] = None
-    """Image width in pixels (default 256, small 96)."""
+    """Image width in pixels (default 256, small 96, suite 96)."""
     height: Optional[int] = None
-    """Image height in pixels (default 192, small 72)."""
+    """Image height in pixels (default 192, small 72, suite 72)."""
     spp: Optional[int] = None
-    """Samples per pixel of Mitsuba's path tracer, a square number (multi-jittered sampler; default 64, small 64)."""
+    """Samples per pixel of Mitsuba's path tracer, a square number (multi-jittered sampler; default 64, small 64, suite 64)."""
     max_depth: Optional[int] = None
     """Maximum path depth (default 6, small 6)."""
     n_before: Optional[int] = None
-    """Number of views of the before capture (default 40, small 32)."""
+    """Number of views of the before capture (default 40, small 32, suite 32)."""
     n_after: Optional[int] = None
     """Number of views of the after capture; every 5th (sorted, starting with the 5th) is a held-out test view
-    with ground truth (default 40, small 30)."""
+    with ground truth (default 40, small 30, suite 30)."""
     ignore_px: Optional[int] = None
     """Half-width in pixels of the ignore band (255) at change boundaries (default max(1, round(width/160)))."""
     ignore_threshold: float = 0.05
