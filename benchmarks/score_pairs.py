@@ -98,14 +98,22 @@ def suite_tables(rows: list[dict], splits: list[str]) -> tuple[str, dict]:
     lines = ["Means per change type (binary mIoU on change pairs; false-positive rate, % of scored pixels, on pairs "
              "without change; the calib split is the only one thresholds may be fitted on):", "", hdr, sep]
     bal_lines = ["", "Geo/app balanced accuracy (mean over the change pairs where it is defined):", "", hdr, sep]
-    groups = [(ct, [ct]) for ct in CHANGE_TYPES] + [("all change pairs", [c for c in CHANGE_TYPES if c not in ("none", "relit")]),
-                                                    ("all pairs without change", ["none", "relit"])]
-    for label, cts in groups:
-        nochange = all(c in ("none", "relit") for c in cts)
+    from plenoci_ns.data.synth_suite import NUISANCES
+
+    NO = ("none", "relit")
+    groups = [(ct, ct in NO, lambda r, ct=ct: r["change_type"] == ct) for ct in CHANGE_TYPES]
+    groups += [("all change pairs", False, lambda r: r["change_type"] not in NO),
+               ("all pairs without change", True, lambda r: r["change_type"] in NO)]
+    for nu in NUISANCES:  # the same pairs again, by nuisance
+        groups += [(f"change pairs with {nu}", False, lambda r, nu=nu: r["change_type"] not in NO and nu in r["nuisances"]),
+                   (f"no-change pairs with {nu}", True, lambda r, nu=nu: r["change_type"] in NO and nu in r["nuisances"])]
+    groups += [("change pairs without nuisance", False, lambda r: r["change_type"] not in NO and not r["nuisances"]),
+               ("no-change pairs without nuisance", True, lambda r: r["change_type"] in NO and not r["nuisances"])]
+    for label, nochange, pred in groups:
         key = "fpr_pct" if nochange else "mIoU"
         cells, bal_cells, any_rows = [], [], False
         for sp in splits:
-            sel = [r for r in rows if r["split"] == sp and r["change_type"] in cts]
+            sel = [r for r in rows if r["split"] == sp and pred(r)]
             any_rows |= bool(sel)
             cells.append(str(len(sel)))
             bal_cells.append(str(len(sel)))

@@ -359,3 +359,27 @@ def test_cli_suite_options_are_checked(tmp_path):
     with pytest.raises(SystemExit, match="--resume applies to --suite only"):
         main(tyro.cli(SynthConfig, args=["--output-dir", str(tmp_path / "x"), "--resume"]))
     assert not (tmp_path / "x").exists()
+
+
+def test_score_pairs_suite_tables_put_splits_side_by_side():
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import score_pairs
+
+    def row(sp, name, ct, nu, p, a, b, key):
+        kind = "no-change" if key == "fpr_pct" else "change"
+        return {"split": sp, "pair": name, "change_type": ct, "nuisances": nu, "changes": [], "train_s": 1.0,
+                "plenoci": {"kind": kind, key: p, "balanced_accuracy": 1.0 if kind == "change" else None},
+                "pairwise2d": {"kind": kind, key: a}, "primitive": {"kind": kind, key: b}}
+
+    rows = [row("calib", "c0", "move", [], 0.6, 0.4, 0.2, "mIoU"), row("calib", "c1", "move", ["relight"], 0.8, 0.2, 0.0, "mIoU"),
+            row("test", "t0", "move", [], 0.5, 0.5, 0.5, "mIoU"), row("test", "t1", "none", ["exposure"], 0.02, 1.5, 0.3, "fpr_pct")]
+    md, summ = score_pairs.suite_tables(rows, ["calib", "test"])
+    assert summ["move"]["calib"]["plenoci"]["mIoU"] == pytest.approx(0.7) and summ["move"]["calib"]["plenoci"]["n"] == 2
+    assert summ["move"]["test"]["pairwise2d"]["mIoU"] == pytest.approx(0.5)
+    assert summ["none"]["test"]["primitive"]["fpr_pct"] == pytest.approx(0.3) and summ["none"]["calib"]["plenoci"]["n"] == 0
+    assert summ["change pairs with relight"]["calib"]["plenoci"]["mIoU"] == pytest.approx(0.8)
+    assert "| move | mIoU | 2 | 0.700 | 0.300 | 0.100 | 1 | 0.500 | 0.500 | 0.500 |" in md
+    assert "| none | FPR % | 0 | - | - | - | 1 | 0.0200 | 1.5000 | 0.3000 |" in md
+    assert "| repaint |" not in md  # no pair of that type in either split: no row
