@@ -356,7 +356,7 @@ def test_cli_suite_options_are_checked(tmp_path):
         main(tyro.cli(SynthConfig, args=["--suite", "--output-dir", str(tmp_path / "x"), "--pairs", "nochange"]))
     with pytest.raises(SystemExit, match="not both 0"):
         main(tyro.cli(SynthConfig, args=["--suite", "--output-dir", str(tmp_path / "x"), "--n-calib", "0", "--n-test", "0"]))
-    with pytest.raises(SystemExit, match="--resume applies to --suite only"):
+    with pytest.raises(SystemExit, match="--resume and --add-points apply to --suite only"):
         main(tyro.cli(SynthConfig, args=["--output-dir", str(tmp_path / "x"), "--resume"]))
     assert not (tmp_path / "x").exists()
 
@@ -383,3 +383,24 @@ def test_score_pairs_suite_tables_put_splits_side_by_side():
     assert "| move | mIoU | 2 | 0.700 | 0.300 | 0.100 | 1 | 0.500 | 0.500 | 0.500 |" in md
     assert "| none | FPR % | 0 | - | - | - | 1 | 0.0200 | 1.5000 | 0.3000 |" in md
     assert "| repaint |" not in md  # no pair of that type in either split: no row
+
+
+def test_points_added_afterwards_lie_on_the_scene(tiny_suite, tmp_path):
+    from plenoci_ns.data.colmap_utils import read_ply_xyz
+    from plenoci_ns.data.scene_pair import load_transforms
+
+    root, man, st = tiny_suite
+    copy = tmp_path / "s"
+    shutil.copytree(root, copy)
+    man2 = U.add_suite_points(copy, 300, log=lambda m: None)
+    assert man2["render"]["points"] == 300 and "added after rendering" in man2["points"]
+    validate_suite(copy)
+    for p in validate_suite(copy).pairs():
+        for cap in ("before", "after"):
+            meta = load_transforms(p.path / cap)
+            xyz = read_ply_xyz(p.path / cap / meta["ply_file_path"])
+            assert len(xyz) == 300
+            assert (xyz[:, 2] > -2e-3).all() and np.abs(xyz[:, :2]).max() <= S.GROUND_HALF_SIZE + 1e-3  # on the scene, above the floor
+            assert (np.abs(xyz[:, 2]) < 2e-3).mean() > 0.2  # many on the floor (z = 0)
+    with pytest.raises(FileExistsError, match="already has ply_file_path"):
+        U.add_suite_points(copy, 300, log=lambda m: None)

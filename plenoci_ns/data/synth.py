@@ -634,3 +634,62 @@ def _mitsuba_version() -> str:
 def count_renders(spec: S.PairSpec, settings: RenderSettings) -> int:
     n_test = len(default_split([f"{i:04d}" for i in range(settings.n_after)])[1])
     return settings.n_before + settings.n_after + (n_test if spec.changes else 0)
+
+
+def add_points_from_depth(pair_dir: Path, n: int, seed: int = 0, overwrite: bool = False) -> dict[str, int]:
+    """Give an already rendered pair ``sparse_pc.ply`` per capture (nerfstudio's ``ply_file_path``) afterwards.
+
+    Same meaning as ``--points`` at render time: ``n`` coloured points back-projected from the ground-truth depth of
+    the train views (after/'s test views excluded), a stand-in for SfM points. Here the depth is read back from the
+    uint16 millimetre PNGs (<= 0.5 mm quantisation) instead of the renderer's float depth. Updates transforms.json
+    (``ply_file_path``) and pair.json (``points``). Returns the number of points written per capture.
+    """
+    import json
+
+    import cv2
+
+    from plenoci_ns.data.colmap_utils import write_ply
+    from plenoci_ns.data.scene_pair import load_transforms, split_of
+
+    pair_dir = Path(pair_dir)
+    if n <= 0:
+        raise ValueError("n must be > 0")
+    rng = np.random.default_rng(seed)
+    written = {}
+    for cap in ("before", "after"):
+        cdir = pair_dir / cap
+        meta = load_transforms(cdir / "transforms.json")
+        if "ply_file_path" in meta and not overwrite:
+            raise FileExistsError(f"{cdir / 'transforms.json'} already has ply_file_path; pass overwrite=True to replace it")
+        _, test = split_of(meta, cdir) if cap == "after" else ([], [])
+        K = meta
+        xyz_all, rgb_all = [], []
+        for fr in meta["frames"]:
+            if fr["file_path"] in test:
+                continue
+            d = cv2.imread(str(cdir / fr["depth_file_path"]), cv2.IMREAD_UNCHANGED)
+            img = cv2.imread(str(cdir / fr["file_path"]), cv2.IMREAD_COLOR)
+            if d is None or img is None:
+                raise FileNotFoundError(f"{cdir}: cannot read {fr['depth_file_path']} or {fr['file_path']}")
+            h, w = d.shape
+            u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+            z = d.astype(np.float64) / 1000.0
+            hit = d > 0
+            cam = np.stack([(u - K["cx"]) / K["fl_x"] * z, -(v - K["cy"]) / K["fl_y"] * z, -z], -1)[hit]  # OpenGL camera
+            c2w = np.asarray(fr["transform_matrix"], np.float64)
+            xyz_all.append((cam @ c2w[:3, :3].T + c2w[:3, 3]).astype(np.float32))
+            rgb_all.append(img[..., ::-1][hit])
+        xyz, rgb = np.concatenate(xyz_all), np.concatenate(rgb_all)
+        keep = rng.choice(len(xyz), size=min(n, len(xyz)), replace=False)
+        write_ply(cdir / "sparse_pc.ply", xyz[keep], rgb[keep])
+        raw = json.loads((cdir / "transforms.json").read_text())
+        raw["ply_file_path"] = "sparse_pc.ply"
+        (cdir / "transforms.json").write_text(json.dumps(raw, indent=2) + "\n")
+        written[cap] = int(len(keep))
+    pj = pair_dir / "pair.json"
+    if pj.is_file():
+        info = json.loads(pj.read_text())
+        info["points"] = (f"sparse_pc.ply per capture: {n} points back-projected from the depth PNGs of the train views "
+                          "(ground-truth geometry, a stand-in for SfM points; added after rendering)")
+        pj.write_text(json.dumps(info, indent=2) + "\n")
+    return written

@@ -505,3 +505,24 @@ def generate_suite(out, seed: int = DEFAULT_SUITE_SEED, counts: dict[str, int] |
     }
     (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest
+
+
+def add_suite_points(out, n: int, overwrite: bool = False, log=print) -> dict:
+    """Give every pair of a finished suite ``sparse_pc.ply`` point clouds afterwards (see
+    :func:`plenoci_ns.data.synth.add_points_from_depth`; seeded by each pair's seed) and record it in the manifest."""
+    from pathlib import Path
+
+    from plenoci_ns.data.suite import validate_suite
+    from plenoci_ns.data.synth import add_points_from_depth
+
+    out = Path(out)
+    suite = validate_suite(out, list(json.loads((out / MANIFEST).read_text())["splits"]))
+    for sp in suite.pairs(list(suite.manifest["splits"])):
+        add_points_from_depth(sp.path, n, seed=int(sp.entry["pair_seed"]), overwrite=overwrite)
+        log(f"  {sp.split}/{sp.name}: {n} points")
+    man = dict(suite.manifest)
+    man["render"] = dict(man["render"], points=n)
+    man["points"] = (f"sparse_pc.ply per capture: {n} points back-projected from the depth PNGs of the train views "
+                     "(ground truth standing in for SfM points), added after rendering with --add-points")
+    (out / MANIFEST).write_text(json.dumps(man, indent=2) + "\n")
+    return man

@@ -38,6 +38,10 @@ class SynthConfig:
     """--suite: number of pairs of the test split (reported, never tuned on)."""
     resume: bool = False
     """--suite: finish an interrupted suite in OUTPUT_DIR (keeps its finished pairs, renders the rest)."""
+    add_points: int = 0
+    """--suite: do not render; give every pair of the finished suite in OUTPUT_DIR sparse_pc.ply point clouds of
+    this many points per capture, back-projected from the depth PNGs of the train views (what --points does at render
+    time; with --overwrite existing clouds are replaced)."""
     pairs: tuple[str, ...] = S.PAIR_NAMES
     """Pairs to render (any of: geometric_move, geometric_add_remove, appearance_recolor, mixed_move_recolor,
     lighting_relit, nochange)."""
@@ -101,6 +105,17 @@ def main_suite(cfg: SynthConfig) -> Path:
     if cfg.overwrite and cfg.resume:
         raise SystemExit("--overwrite and --resume exclude each other")
     out = cfg.output_dir or Path("data/suite")
+    if cfg.add_points:
+        if cfg.add_points < 0:
+            raise SystemExit("--add-points must be > 0")
+        from plenoci_ns.data.suite import SuiteError
+
+        try:
+            U.add_suite_points(out, cfg.add_points, overwrite=cfg.overwrite)
+        except (SuiteError, FileExistsError) as e:
+            raise SystemExit(str(e)) from e
+        print(f"Added {cfg.add_points} points per capture to every pair of {out}")
+        return out
     seed = U.DEFAULT_SUITE_SEED if cfg.seed is None else cfg.seed
     st = cfg.settings()
     try:
@@ -132,8 +147,8 @@ def main(cfg: SynthConfig) -> list[Path]:
 
     if cfg.suite:
         return [main_suite(cfg)]
-    if cfg.resume:
-        raise SystemExit("--resume applies to --suite only")
+    if cfg.resume or cfg.add_points:
+        raise SystemExit("--resume and --add-points apply to --suite only")
     cfg.output_dir = cfg.output_dir or Path("data/synth")
     cfg.seed = 0 if cfg.seed is None else cfg.seed
     # validate everything before rendering anything
