@@ -42,6 +42,10 @@ def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse
             return done[-1]
     cfg = tiny_trainer_config(capture, out, steps, device=device, renderer="auto")
     cfg.pipeline.model.cap_max = cap_max
+    if "ply_file_path" not in json.loads((capture / "transforms.json").read_text()):
+        print(f"[score_pairs] WARNING {capture} has no point cloud (ply_file_path): the model starts from "
+              f"{cfg.pipeline.model.num_random} random Gaussians, not --cap-max {cap_max}; add one with "
+              "`ns-plenoci-synth --suite --add-points N` (suites) or `--points N` (fixed pairs)", flush=True)
     cfg.experiment_name = name
     return run(cfg)
 
