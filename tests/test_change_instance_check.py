@@ -2,7 +2,7 @@
 
 import torch
 
-from plenoci_ns.change.instance_check import InstanceCheckConfig, gating_ids, instance_stats
+from plenoci_ns.change.instance_check import InstanceCheckConfig, gating_ids, instance_stats, use_pairwise2d
 from plenoci_ns.render import Gaussians
 from plenoci_ns.splat.instance import spatial_superpoints
 from scenes import change_scene
@@ -14,13 +14,20 @@ def test_good_ids_are_kept_and_collapsed_ids_split_into_superpoints():
     assert info["path"] == "instances" and torch.equal(ids, g.instance_ids)
     collapsed = Gaussians(g.means, g.quats, g.scales, g.opacities, g.features_dc, g.features_rest,
                           instance_ids=torch.zeros(len(g), dtype=torch.long))
-    ids, info = gating_ids(collapsed, InstanceCheckConfig())
-    assert info["path"] == "superpoints" and "collapsed" in info["reason"] and info["largest_share"] == 1.0
+    ids, info = gating_ids(g, InstanceCheckConfig())
+    assert not use_pairwise2d([info])
+    ids, info = gating_ids(collapsed, InstanceCheckConfig())  # default fallback: the pairwise 2D baseline
+    assert info["path"] == "pairwise2d" and info["collapsed"] and "collapsed" in info["reason"]
+    assert info["largest_share"] == 1.0 and use_pairwise2d([{"path": "instances"}, info])
+    ids, info = gating_ids(collapsed, InstanceCheckConfig(collapsed_fallback="superpoints"))
+    assert info["path"] == "superpoints" and info["collapsed"]
     assert instance_stats(ids, collapsed.opacity())["largest_share"] < 0.05
-    ids2, _ = gating_ids(collapsed, InstanceCheckConfig())
+    ids2, _ = gating_ids(collapsed, InstanceCheckConfig(collapsed_fallback="superpoints"))
     assert torch.equal(ids, ids2)  # deterministic
+    _, info = gating_ids(collapsed, InstanceCheckConfig(path="instances"))
+    assert info["path"] == "instances"  # the paper's rule when asked for, collapsed or not
     forced, info = gating_ids(g, InstanceCheckConfig(path="superpoints"))
-    assert info["path"] == "superpoints"
+    assert info["path"] == "superpoints" and not info["collapsed"]
     # superpoints never straddle two instances
     for sp in forced.unique():
         assert g.instance_ids[forced == sp].unique().numel() == 1

@@ -3,11 +3,19 @@
 The gating marks whole instances changed: it needs instances that follow objects. When one id holds most of a
 model (issue 10: one id held 93-98 % of the Gaussians of GPU-trained rooms, with colour-segmentation masks on
 textured floors), the instance score and the occupancy psi of that id can only flag everything or nothing, whatever
-the thresholds. Such a model is gated on **spatial superpoints** instead (ours, not the paper's): every instance is
-split into compact groups of about ``points_per_superpoint`` Gaussians (farthest-point centres on the positions,
-nearest-centre assignment), and the same gating (``tau_inst``, ``tau_anc``, the geometric gates) runs on those
-groups. A superpoint never straddles two instances, so good instances keep their boundaries. The path that ran is
-recorded per model (``instance_path`` in the diff's report: ``instances`` or ``superpoints``, with the reason).
+the thresholds. What runs instead (ours, not the paper's) is ``collapsed_fallback``:
+
+- ``pairwise2d`` (default): the diff's masks come from the pairwise 2D baseline on the two models' renders of each
+  evaluation view (``change.baselines.pairwise_2d``, eq. 10 per pixel), so a model whose instances failed is no
+  worse than that baseline. Measured on CPU models of the Mitsuba ``mixed_move_recolor`` pair whose ids had
+  collapsed (97 % / 96 % in one id): superpoint gating found no change (mIoU 0.000), the 2D baseline 0.421. It gives
+  binary masks only (every change is reported as geometric, class 1) and no changes.json entries.
+- ``superpoints``: every instance is split into compact groups of about ``points_per_superpoint`` Gaussians
+  (farthest-point centres on the positions, nearest-centre assignment), and the same gating (``tau_inst``,
+  ``tau_anc``, the geometric gates) runs on those groups. A superpoint never straddles two instances.
+
+The path that ran is recorded per model (``instance_path`` in the diff's report: ``instances``, ``superpoints`` or
+``pairwise2d``, with the reason).
 """
 
 from __future__ import annotations
@@ -28,8 +36,10 @@ class InstanceCheckConfig:
     """When the gating uses the models' instance ids, and what it uses instead."""
 
     path: Literal["auto", "instances", "superpoints"] = "auto"
-    """'instances' (the paper), 'superpoints' (always split into spatial superpoints) or 'auto' (superpoints when the
-    instance ids look collapsed: see max_largest_share)."""
+    """'instances' (the paper, always), 'superpoints' (always gate on spatial superpoints) or 'auto' (the instances,
+    unless they look collapsed, see max_largest_share; then collapsed_fallback)."""
+    collapsed_fallback: Literal["pairwise2d", "superpoints"] = "pairwise2d"
+    """auto, collapsed ids: 'pairwise2d' (the 2D baseline's masks) or 'superpoints' (gate on spatial superpoints)."""
     max_largest_share: float = 0.9
     """auto: the ids count as collapsed when one id holds more than this share of the (opaque) Gaussians (the
     collapsed GPU-trained rooms of issue 10 had 93-98.5 %; a room's floor and walls alone may hold 80 %+; not yet
@@ -66,6 +76,13 @@ def gating_ids(g: Gaussians, cfg: InstanceCheckConfig, seed: int = 0) -> Tuple[T
     else:
         return g.instance_ids, {"path": "instances", "reason": (
             f"largest instance {100 * st['largest_share']:.1f} % <= {100 * cfg.max_largest_share:.0f} %"), **st}
+    collapsed = cfg.path == "auto"
     ids = spatial_superpoints(g.means, g.instance_ids, cfg.points_per_superpoint, seed=seed)
     n_sp = int(ids.max()) + 1 if ids.numel() else 0
-    return ids, {"path": "superpoints", "reason": reason, "num_superpoints": n_sp, **st}
+    path = cfg.collapsed_fallback if collapsed else "superpoints"
+    return ids, {"path": path, "reason": reason, "collapsed": collapsed, "num_superpoints": n_sp, **st}
+
+
+def use_pairwise2d(infos) -> bool:
+    """True when either model's check chose the pairwise 2D fallback (the diff then renders the 2D baseline)."""
+    return any(i.get("path") == "pairwise2d" for i in infos)

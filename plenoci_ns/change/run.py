@@ -52,7 +52,7 @@ from .evidence import EvidenceConfig
 from .features import FeatureConfig, FeatureExtractor
 from .gating import Thresholds, indicators
 from .grid import grid_search
-from .instance_check import InstanceCheckConfig
+from .instance_check import InstanceCheckConfig, gating_ids, use_pairwise2d
 from .masks import render_change_masks, render_change_ids
 from .overlay import enlargement, overlay
 
@@ -414,7 +414,14 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
         f"evaluation views, features {extractor.name}, device {dev}")
     pcfg = default_config()
     ecams = {k: c.to(device=dev) for k, c in v.eval_cams.items()}
-    if cfg.method == "plenoci":
+    infos, use_2d = None, False
+    if cfg.method == "plenoci":  # instances that cannot carry the gating: the 2D fallback (change.instance_check)
+        infos = [dict(gating_ids(g, cfg.instance_check)[1], model=n) for g, n in ((g0, "before"), (g1, "after"))]
+        use_2d = use_pairwise2d(infos)
+        if use_2d:
+            log("ns-plenoci-diff: " + "; ".join(f"{i['model']}: {i['reason']}" for i in infos if i.get("collapsed"))
+                + " -> masks from the pairwise 2D baseline (--instance-check.collapsed-fallback pairwise2d)")
+    if cfg.method == "plenoci" and not use_2d:
         with Progress() as prog:
             tasks: Dict[str, Any] = {}
 
@@ -447,13 +454,13 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
             res.seconds["masks_without_fragments"] = time.time() - t0
     else:
         t0 = time.time()
-        masks = pairwise_2d(g0, g1, ecams, extractor, cfg.baseline) if cfg.method == "pairwise2d" else \
+        masks = pairwise_2d(g0, g1, ecams, extractor, cfg.baseline) if cfg.method == "pairwise2d" or use_2d else \
             primitive_space(g0, g1, ecams, cfg.baseline)
         n0, n1 = len(g0), len(g1)
         z = torch.zeros
         res = DiffResult(evidence=None, thresholds=th, changed=(z(n0, dtype=torch.bool), z(n1, dtype=torch.bool)),
                          geometric=(z(n0, dtype=torch.bool), z(n1, dtype=torch.bool)), decisions=[], masks=masks,
-                         seconds={"masks": time.time() - t0})
+                         seconds={"masks": time.time() - t0}, instance_paths=infos or [])
         changes, ids, dropped = [], (np.full(n0, -1), np.full(n1, -1)), []
     return Computed(res, g0, g1, extractor, pcfg, th, th_source, grid_rows, changes, ids, dropped)
 
