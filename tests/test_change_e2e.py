@@ -77,7 +77,7 @@ def test_diff_detects_and_classifies(pair):
     seconds = time.time() - t0
     for sub in ("binary", "geometric", "appearance", "classes"):
         assert len(list((out / "masks" / sub).glob("*.png"))) == 4
-    assert len(list((out / "overlays").glob("*.jpg"))) == 4
+    assert len(list((out / "overlays").glob("*.png"))) == 4
     report = json.loads((out / "report.json").read_text())
     assert report["thresholds_source"] == "global preset"
     assert report["feature_backend"]["name"].startswith("fallback:")
