@@ -1,4 +1,6 @@
 # Global threshold preset of ns-plenoci-diff (paper sec. 4.1-4.2), used on every scene unless --grid-search is given.
+# The only copy: plenoci_ns.change.gating.Thresholds reads its defaults from this file. ns-plenoci-calibrate writes
+# files of this layout (thresholds:, optional plenoci: {tau2, temperature}, provenance:).
 # Definitions of anchors, psi and the scores: plenoci_ns/change/gating.py.
 # Calibrated once, then fixed: on the in-memory scenes of tests/test_change_core.py and on the trained box pair of
 # tests/test_change_e2e.py (CPU, 64x48, classical masks). Measured mean w_geo over an instance's PlenoCI rays:
@@ -16,3 +18,23 @@ thresholds:
   tau_wgeo: 0.5       # mean w_geo over the instance's PlenoCI rays (our addition, gating.py; 0 = paper's rule)
   tau_mask: 0.5       # rendered change masks threshold (the paper's value)
   min_opacity: 0.05   # primitives below this opacity are not counted in psi's denominator
+provenance:
+  fitted_by: hand (before ns-plenoci-calibrate existed)
+  split: "none: the scenes of tests/test_change_core.py, tests/test_change_e2e.py and the six ns-plenoci-synth --small
+    pairs of BENCHMARKS.md -- the same cases the tests and figures report, i.e. not a held-out calibration split"
+  seed: 0
+  model_settings: "CPU plenoci-splat, 400 steps, 3000 Gaussians (cap_max), classical masks, 64x48 and 96x72"
+  date: 2026-12-15
+  score: "box pair mIoU 0.909, balanced accuracy 0.996 (tests/test_change_e2e.py); Mitsuba small pairs: BENCHMARKS.md"
+  evidence: "EvidenceConfig defaults: rgb_error channel_mean, w_rgb = w_feat = 0.5; PlenoCI preset configs/plenoci.yaml"
+# Departures from the paper in the evidence and gating this preset goes with (each switchable):
+# - tau_wgeo (above): our gate; 0 is the paper's rule (sec. 4.2 has only tau_inst_geo, tau_anc, tau_geo). Kept at
+#   0.5 because with the paper's rule the repainted box of tests/test_change_e2e.py comes out geometric (its w_geo
+#   mass comes from the many PlenoCI rays on its unmoved outline); no calibration-split figures exist yet --
+#   ns-plenoci-calibrate searches 0 among its values and will settle it on the calib split.
+# - delta_rgb (EvidenceConfig.rgb_error, eq. 10): 'channel_mean' (ours, default) vs 'l1' (the paper's L1 error =
+#   3 x channel_mean). The two differ only in the relative weight of RGB vs features; every threshold here was
+#   fitted on channel_mean, so switching it alone would mis-scale them. ns-plenoci-calibrate reports the calib score
+#   of both (the ray tables let it re-pool without rendering again).
+# - PlenoCI rays R_0 u R_1 are a set (one ray per displaced pixel, as edge rays); before 2026-12-15 pixels in both
+#   models' masks were counted twice in the mass and mean w_geo. A bug fix, not a switch.

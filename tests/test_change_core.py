@@ -94,9 +94,20 @@ def test_preset_loads():
     assert th.tau_geo == 1.0 and th.tau_mask == 0.5
 
 
-def test_threshold_defaults_are_the_global_preset():
-    # the dataclass defaults (Python API) and configs/change.yaml (the CLI's preset) hold the same numbers twice;
-    # this keeps a change to one from leaving the other behind
-    from plenoci_ns.change.gating import Thresholds
+def test_thresholds_are_read_from_the_one_preset(tmp_path):
+    # Thresholds() takes its defaults from configs/change.yaml at import (no second copy to keep in sync); a preset
+    # file that omits keys falls back to those, unknown keys are refused
+    import yaml
 
-    assert load_threshold_preset() == Thresholds()
+    from plenoci_ns.change.gating import PRESET_PATH, Thresholds
+
+    data = yaml.safe_load(PRESET_PATH.read_text())
+    assert Thresholds().to_dict() == {k: float(v) for k, v in data["thresholds"].items()}
+    assert "provenance" in data and data["provenance"]["date"]
+    p = tmp_path / "p.yaml"
+    p.write_text("thresholds:\n  tau_inst: 0.77\n")
+    th = load_threshold_preset(p)
+    assert th.tau_inst == 0.77 and th.tau_anc == Thresholds().tau_anc
+    p.write_text("thresholds:\n  tau_nope: 1\n")
+    with pytest.raises(ValueError, match="unknown threshold keys"):
+        load_threshold_preset(p)

@@ -17,24 +17,55 @@ from torch import Tensor
 from ..plenoptic import PlenoCIConfig, default_config
 from ..render import Camera, Gaussians
 from .evidence import Evidence, EvidenceConfig, gather_evidence
-from .gating import InstanceDecision, Thresholds, gate_model, indicators
+from .gating import PRESET_PATH, InstanceDecision, Thresholds, gate_model, indicators
 from .masks import render_change_masks
 
-DEFAULT_THRESHOLDS_PATH = Path(__file__).resolve().parents[2] / "configs" / "change.yaml"
+DEFAULT_THRESHOLDS_PATH = PRESET_PATH
+PRESET_PLENOCI_KEYS = ("tau2", "temperature")
+"""PlenoCI settings a threshold preset may carry (they only change the PlenoCI rays' w_geo and mask, sec. 4.2)."""
+
+
+def _read_preset_yaml(path: Path) -> dict:
+    import yaml
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: threshold preset not found")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ValueError(f"{path}: not valid YAML ({e})") from e
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a threshold preset is a YAML mapping with 'thresholds:' (see configs/change.yaml)")
+    return data
 
 
 def load_threshold_preset(path: Path = DEFAULT_THRESHOLDS_PATH) -> Thresholds:
-    """The global threshold preset (one for every scene)."""
-    import yaml
-
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: threshold preset not found")
-    data = (yaml.safe_load(path.read_text()) or {}).get("thresholds", {})
+    """A threshold preset (default: the global one, for every scene). Keys it omits take the global preset's."""
+    data = _read_preset_yaml(path).get("thresholds", {}) or {}
     known = set(Thresholds.__dataclass_fields__)
     unknown = sorted(set(data) - known)
     if unknown:
         raise ValueError(f"{path}: unknown threshold keys {unknown}; valid: {sorted(known)}")
     return Thresholds(**data)
+
+
+def preset_plenoci_config(path: Path, base: PlenoCIConfig) -> PlenoCIConfig:
+    """``base`` with the preset's optional ``plenoci:`` overrides (only tau2 and temperature; written by
+    ns-plenoci-calibrate when it fits them). The global preset carries none: configs/plenoci.yaml holds them."""
+    import dataclasses
+
+    data = _read_preset_yaml(path).get("plenoci") or {}
+    unknown = sorted(set(data) - set(PRESET_PLENOCI_KEYS))
+    if unknown:
+        raise ValueError(f"{path}: a threshold preset may set only {list(PRESET_PLENOCI_KEYS)} under 'plenoci:', "
+                         f"got {unknown} (the other PlenoCI settings live in configs/plenoci.yaml)")
+    return dataclasses.replace(base, **{k: float(v) for k, v in data.items()})
+
+
+def preset_provenance(path: Path) -> Optional[dict]:
+    """The preset's ``provenance:`` mapping (how and on what it was fitted), or None."""
+    return _read_preset_yaml(path).get("provenance")
 
 
 def farthest_point_sampling(points: Tensor, k: int, start: int = 0) -> List[int]:
@@ -62,14 +93,14 @@ class DiffResult:
     seconds: Dict[str, float] = field(default_factory=dict)
 
 
-def gate(g0: Gaussians, g1: Gaussians, evidence: Evidence, th: Thresholds):
+def gate(g0: Gaussians, g1: Gaussians, evidence: Evidence, th: Thresholds, all_instances: bool = False):
     """Instance gating of both models (cheap: reuse ``evidence`` for threshold searches)."""
     out_c, out_g, dec = [], [], []
     for t, (g, ev) in enumerate(zip((g0, g1), evidence.models)):
         if g.instance_ids is None:
             raise ValueError(f"model {'before' if t == 0 else 'after'} has no instance ids: train it with "
                              "`ns-train plenoci-splat` (instance features are clustered into ids after training)")
-        c, geo, d = gate_model(ev, g.instance_ids, g.opacity(), th, t)
+        c, geo, d = gate_model(ev, g.instance_ids, g.opacity(), th, t, all_instances)
         out_c.append(c)
         out_g.append(geo)
         dec.extend(d)

@@ -1,30 +1,45 @@
 """Change evidence between two instance-aware 3DGS models (paper sec. 4.1-4.2), accumulated per primitive.
 
 For every sample view k both models are rendered with PlenoCI (which renders the view itself with derivatives and a
-3x3 camera array around it). Two ray sets are scored with eq. 10 (eqn:generalising_ray_change; "eq. 8" in the issues), ``delta = w_rgb delta_rgb + w_feat delta_feat``:
+3x3 camera array around it). Two ray sets are scored with eq. 10 (eqn:generalising_ray_change; "eq. 8" in the
+issues), ``delta = w_rgb delta_rgb + w_feat delta_feat``:
 
 - edge rays R^e (detection): Canny edges of each model's render, each edge pixel displaced ``displacement_px``
   pixels towards the foreground, i.e. against the rendered depth gradient (``p' = p - s * grad D / |grad D|``,
   computed with the depth of the model whose edge it is; no displacement where |grad D| is below
   ``min_depth_grad`` of the median depth per pixel, i.e. on texture edges of one surface). The displacement puts the
   ray on the occluding (front) side of a depth edge, where both the colour and the DINOv2 patch are the
-  foreground object's rather than a blend of the two sides;
+  foreground object's rather than a blend of the two sides. R^e_0 u R^e_1 is a set: a displaced pixel reached
+  from both models' edges is one ray;
 - PlenoCI rays R (classification): pixels where either model's PlenoCI mask is set, weighted by
-  ``w_geo = |e_0 - e_1|`` (sec. 4.2), with the same displacement.
+  ``w_geo = |e_0 - e_1|`` (sec. 4.2, eq. 12) at the mask pixel, with the same displacement. R_0 u R_1 is a set in
+  the same way (one ray per displaced pixel; where several mask pixels land on one, its w_geo is their maximum).
+  Until 2026-12-15 a pixel in both models' masks was counted twice in the mass sum w_geo and in mean w_geo.
 
-``delta_rgb`` is the mean over channels of |rgb_0 - rgb_1| at the displaced pixel (in [0, 1]); ``delta_feat`` the
-cosine dissimilarity of the two renders' features there (``plenoci_ns.change.features``). Each ray's delta is
-pooled into the frontmost of the two models' dominant primitives (argmax alpha_i T_i) at that pixel: the one whose
-centre has the smaller camera depth (sec. 4.1). The result per model is, for every primitive, the number of edge
-rays and the sum of their delta, and the sum of w_geo and of w_geo * delta over PlenoCI rays. Gating into
-instances is separate (``gating.py``), so thresholds can be searched without rendering again.
+``delta_rgb`` (``EvidenceConfig.rgb_error``): ``"channel_mean"`` (ours, the default: the mean over channels of
+|rgb_0 - rgb_1|, in [0, 1]) or ``"l1"`` (the paper's "L1 error" read as the L1 norm over the three channels,
+= 3 x channel_mean, in [0, 3]). The two differ only by the factor 3 on the RGB term, i.e. the relative weight of
+RGB vs features; the threshold preset was fitted with channel_mean, which is why it stays the default (see
+configs/change.yaml). ``delta_feat`` is the cosine dissimilarity of the two renders' features there
+(``plenoci_ns.change.features``). Each ray's delta is pooled into the frontmost of the two models' dominant
+primitives (argmax alpha_i T_i) at that pixel: the one whose centre has the smaller camera depth (sec. 4.1).
+
+Two steps, so that thresholds can be searched without rendering again:
+
+1. :func:`collect_rays` renders one view and returns a :class:`RayTable`: every Canny-edge pixel of either model
+   with its displaced pixel, both models' lambda2 there, delta_rgb and delta_feat at the displaced pixel and the
+   primitive it pools into. Nothing in it depends on tau2, T, rgb_error or the gating thresholds.
+2. :func:`pool_evidence` turns the tables into per-primitive sums (:class:`ModelEvidence`) for given tau2, T and
+   rgb_error. ``gather_evidence`` is these two steps; ``ns-plenoci-diff`` saves the tables as ``evidence.pt``
+   (:func:`save_evidence`), which ``ns-plenoci-eval --diagnose`` and ``ns-plenoci-calibrate`` read.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence, Tuple
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import torch
 from torch import Tensor
@@ -33,15 +48,21 @@ from ..plenoptic import PlenoCIConfig, default_config, plenoci
 from ..plenoptic.plenoci import canny_edges
 from ..render import Camera, Gaussians
 
+EVIDENCE_FILE_VERSION = 1
+RGB_ERRORS = ("channel_mean", "l1")
+
 
 @dataclass
 class EvidenceConfig:
     """How change evidence is gathered (sec. 4.1-4.2). Defaults follow the paper where it states a value."""
 
     w_rgb: float = 0.5
-    """Weight of the RGB L1 term in eq. 10."""
+    """Weight of the RGB term in eq. 10 (the paper: 0.5)."""
     w_feat: float = 0.5
-    """Weight of the feature cosine-dissimilarity term in eq. 10."""
+    """Weight of the feature cosine-dissimilarity term in eq. 10 (the paper: 0.5)."""
+    rgb_error: str = "channel_mean"
+    """delta_rgb: 'channel_mean' (ours: mean over channels of |delta rgb|, in [0,1]) or 'l1' (the paper's L1 error
+    over the three channels, = 3 x channel_mean). Why channel_mean is the default: configs/change.yaml."""
     displacement_px: float = 2.0
     """Edge pixels move this many pixels towards the foreground (against the rendered depth gradient)."""
     min_depth_grad: float = 0.01
@@ -52,6 +73,17 @@ class EvidenceConfig:
     """Canny upper threshold for the edge rays R^e."""
     use_plenoci: bool = True
     """Also gather PlenoCI-weighted evidence for classification (sec. 4.2)."""
+
+    def __post_init__(self):
+        if self.rgb_error not in RGB_ERRORS:
+            raise ValueError(f"rgb_error must be one of {RGB_ERRORS}, got {self.rgb_error!r}")
+
+
+def rgb_scale(rgb_error: str) -> float:
+    """Factor from the stored channel-mean |delta rgb| to the configured delta_rgb."""
+    if rgb_error not in RGB_ERRORS:
+        raise ValueError(f"rgb_error must be one of {RGB_ERRORS}, got {rgb_error!r}")
+    return 3.0 if rgb_error == "l1" else 1.0
 
 
 @dataclass
@@ -71,12 +103,88 @@ class ModelEvidence:
 
 
 @dataclass
+class RayTable:
+    """Candidate rays of one sample view: one row per Canny-edge pixel of each model's render (a pixel on both
+    models' edges has two rows). Row order: model 0's edge pixels, then model 1's, each in raster order."""
+
+    height: int
+    width: int
+    src: Tensor  # [Q,2] int64 (y, x) edge pixel
+    model: Tensor  # [Q] int64: whose render the edge is on (0 before, 1 after)
+    flags: Tensor  # [Q] int64 bit 0: edge ray (EvidenceConfig's Canny); bit 1: PlenoCI edge (PlenoCIConfig's Canny)
+    pix: Tensor  # [Q,2] int64 (y, x) displaced pixel (where the ray is scored)
+    lam2: Tensor  # [Q,2] float32 lambda2 of model 0 and model 1 at src (NaN without PlenoCI)
+    d_rgb: Tensor  # [Q] float32 channel mean of |rgb_0 - rgb_1| at pix
+    d_feat: Tensor  # [Q] float32 cosine dissimilarity of the features at pix
+    target_model: Tensor  # [Q] int64: model of the frontmost dominant primitive at pix (-1: none)
+    target_id: Tensor  # [Q] int64: that primitive (-1: none)
+
+    FIELDS = ("src", "model", "flags", "pix", "lam2", "d_rgb", "d_feat", "target_model", "target_id")
+
+    def to_compact(self) -> Dict[str, Any]:
+        """Small dtypes for saving (pixel indices int16, ids int32, values float32)."""
+        return {"height": self.height, "width": self.width, "src": self.src.to(torch.int16),
+                "model": self.model.to(torch.int8), "flags": self.flags.to(torch.int8), "pix": self.pix.to(torch.int16),
+                "lam2": self.lam2.float(), "d_rgb": self.d_rgb.float(), "d_feat": self.d_feat.float(),
+                "target_model": self.target_model.to(torch.int8), "target_id": self.target_id.to(torch.int32)}
+
+    @classmethod
+    def from_compact(cls, d: Dict[str, Any]) -> "RayTable":
+        def i(t):
+            return t.long()
+
+        return cls(int(d["height"]), int(d["width"]), i(d["src"]), i(d["model"]), i(d["flags"]), i(d["pix"]),
+                   d["lam2"].float(), d["d_rgb"].float(), d["d_feat"].float(), i(d["target_model"]),
+                   i(d["target_id"]))
+
+    def delta(self, w_rgb: float, w_feat: float, rgb_error: str) -> Tensor:
+        """Per-row delta of eq. 10 (float64)."""
+        return w_rgb * rgb_scale(rgb_error) * self.d_rgb.double() + w_feat * self.d_feat.double()
+
+    def edge_rays(self) -> Tensor:
+        """Row indices of the edge rays R^e_0 u R^e_1: one row per distinct displaced pixel (the first)."""
+        return _first_per_pixel(torch.nonzero(self.flags & 1).reshape(-1), self.pix, self.width)
+
+    def plenoci_rays(self, tau2: float, temperature: float) -> Tuple[Tensor, Tensor]:
+        """PlenoCI rays R_0 u R_1 for (tau2, T): rows on model t's PlenoCI edges with lambda2_t >= tau2 (the mask of
+        model t), one per distinct displaced pixel; returns (row indices, w_geo) with w_geo = |e_0 - e_1| at the
+        mask pixel, the maximum over the mask pixels that land on the same displaced pixel (eq. 12)."""
+        lam_own = self.lam2.gather(1, self.model.clamp(0, 1)[:, None])[:, 0]
+        cand = torch.nonzero(((self.flags & 2) > 0) & (lam_own >= tau2)).reshape(-1)
+        if cand.numel() == 0:
+            return cand, torch.zeros(0, dtype=torch.float64)
+        e = torch.sigmoid((self.lam2[cand].double() - tau2) / temperature)
+        w = (e[:, 0] - e[:, 1]).abs()
+        lin = self.pix[cand, 0] * self.width + self.pix[cand, 1]
+        uniq, inv = torch.unique(lin, return_inverse=True)
+        wmax = torch.zeros(uniq.shape[0], dtype=torch.float64).scatter_reduce_(0, inv, w, reduce="amax",
+                                                                             include_self=False)
+        first = torch.full((uniq.shape[0],), cand.numel(), dtype=torch.long).scatter_reduce_(
+            0, inv, torch.arange(cand.numel()), reduce="amin", include_self=True)
+        return cand[first], wmax
+
+
+def _first_per_pixel(rows: Tensor, pix: Tensor, width: int) -> Tensor:
+    if rows.numel() == 0:
+        return rows
+    lin = pix[rows, 0] * width + pix[rows, 1]
+    uniq, inv = torch.unique(lin, return_inverse=True)
+    first = torch.full((uniq.shape[0],), rows.numel(), dtype=torch.long).scatter_reduce_(
+        0, inv, torch.arange(rows.numel()), reduce="amin", include_self=True)
+    return rows[first]
+
+
+@dataclass
 class Evidence:
     models: Tuple[ModelEvidence, ModelEvidence]
     n_edge_rays: int = 0
     n_plenoci_rays: int = 0
     per_view: List[Dict] = field(default_factory=list)
     seconds: Dict[str, float] = field(default_factory=dict)
+    rays: List[RayTable] = field(default_factory=list)
+    """Per sample view, the tables the sums were pooled from (saved as evidence.pt by ns-plenoci-diff)."""
+    settings: Dict[str, Any] = field(default_factory=dict)
+    """tau2, temperature, w_rgb, w_feat, rgb_error the sums were pooled with."""
 
 
 def displace_towards_foreground(pix_yx: Tensor, depth: Tensor, alpha: Tensor, dist_px: float,
@@ -109,48 +217,129 @@ def _camera_z(g: Gaussians, cam: Camera, ids: Tensor) -> Tensor:
     return torch.where(ids >= 0, z, torch.full_like(z, float("inf")))
 
 
-def _pool(ev0: ModelEvidence, ev1: ModelEvidence, g0: Gaussians, g1: Gaussians, cam: Camera, pix: Tensor,
-          delta: Tensor, dom0: Tensor, dom1: Tensor, weight: Optional[Tensor]) -> None:
-    """Pool per-ray delta into the frontmost of the two dominant primitives (sec. 4.1)."""
+def frontmost_dominant(g0: Gaussians, g1: Gaussians, cam: Camera, pix: Tensor, dom0: Tensor,
+                       dom1: Tensor) -> Tuple[Tensor, Tensor]:
+    """(model, id) of the frontmost of the two models' dominant primitives at pixels ``pix`` [Q,2] (sec. 4.1);
+    (-1, -1) where neither model covers the pixel."""
     y, x = pix[:, 0], pix[:, 1]
     i0, i1 = dom0[y, x], dom1[y, x]
     z0, z1 = _camera_z(g0, cam, i0), _camera_z(g1, cam, i1)
     to0 = (z0 <= z1) & (i0 >= 0)
     to1 = (~to0) & (i1 >= 0)
-    for ev, sel, ids in ((ev0, to0, i0), (ev1, to1, i1)):
+    model = torch.where(to0, torch.zeros_like(i0), torch.where(to1, torch.ones_like(i0), torch.full_like(i0, -1)))
+    ids = torch.where(to0, i0, torch.where(to1, i1, torch.full_like(i0, -1)))
+    return model.long(), ids.long()
+
+
+def render_pair(g0: Gaussians, g1: Gaussians, cam: Camera, cfg: EvidenceConfig, pcfg: PlenoCIConfig) -> List[Dict]:
+    """Both models at one view: PlenoCI outputs (or plain renders when cfg.use_plenoci is off)."""
+    cam = cam.to(device=g0.device, dtype=g0.dtype)
+    if cfg.use_plenoci:
+        return [plenoci(g, cam, pcfg) for g in (g0, g1)]
+    from ..render import render
+
+    return [render(g, cam, backend=pcfg.backend) for g in (g0, g1)]
+
+
+def edge_pixels(p: Sequence[Dict], cfg: EvidenceConfig) -> List[Tuple[Tensor, Tensor]]:
+    """Per model: (edge pixels [Q_t,2] in raster order, flags [Q_t]) -- the source pixels of RayTable."""
+    out = []
+    for q in p:
+        e = canny_edges(q["rgb"], cfg.canny_low, cfg.canny_high)
+        pe = q["edges"] if ("edges" in q and cfg.use_plenoci) else torch.zeros_like(e)
+        u = e | pe
+        yx = torch.nonzero(u)
+        flags = e[yx[:, 0], yx[:, 1]].long() | (2 * pe[yx[:, 0], yx[:, 1]].long())
+        out.append((yx, flags))
+    return out
+
+
+def collect_rays(g0: Gaussians, g1: Gaussians, cam: Camera, p: Sequence[Dict], feats: Sequence[Tensor], extractor,
+                 cfg: EvidenceConfig) -> RayTable:
+    """The RayTable of one view from both models' renders ``p`` and dense features ``feats``."""
+    from .features import cosine_dissimilarity
+
+    cam = cam.to(device=g0.device, dtype=g0.dtype)
+    H, W = cam.height, cam.width
+    src_l, model_l, flag_l, pix_l = [], [], [], []
+    for t, ((yx, flags), q) in enumerate(zip(edge_pixels(p, cfg), p)):
+        src_l.append(yx)
+        model_l.append(torch.full((yx.shape[0],), t, dtype=torch.long, device=yx.device))
+        flag_l.append(flags)
+        pix_l.append(displace_towards_foreground(yx, q["depth"][..., 0], q["alpha"][..., 0], cfg.displacement_px,
+                                                 cfg.min_depth_grad))
+    src, model, flags, pix = (torch.cat(v) for v in (src_l, model_l, flag_l, pix_l))
+    y, x = pix[:, 0], pix[:, 1]
+    if cfg.use_plenoci:
+        lam2 = torch.stack([p[0]["lambda2"][src[:, 0], src[:, 1]], p[1]["lambda2"][src[:, 0], src[:, 1]]], -1)
+    else:
+        lam2 = torch.full((src.shape[0], 2), float("nan"))
+    d_rgb = (p[0]["rgb"][y, x] - p[1]["rgb"][y, x]).abs().mean(-1)
+    xy = torch.stack([x, y], -1).to(torch.float32) + 0.5
+    a = extractor.sample(feats[0], xy, (H, W))
+    b = extractor.sample(feats[1], xy, (H, W))
+    d_feat = cosine_dissimilarity(a, b).to(d_rgb)
+    tm, ti = frontmost_dominant(g0, g1, cam, pix, p[0]["dominant_id"], p[1]["dominant_id"])
+    cpu = lambda v: v.detach().cpu()  # noqa: E731
+    return RayTable(H, W, cpu(src).long(), cpu(model), cpu(flags).long(), cpu(pix).long(), cpu(lam2).float(),
+                    cpu(d_rgb).float(), cpu(d_feat).float(), cpu(tm), cpu(ti))
+
+
+def _add(ev: Sequence[ModelEvidence], tm: Tensor, ti: Tensor, delta: Tensor, weight: Optional[Tensor]) -> None:
+    for t in (0, 1):
+        sel = tm == t
         if not bool(sel.any()):
             continue
-        idx = ids[sel].cpu()
-        dd = delta[sel].double().cpu()
+        idx, dd = ti[sel], delta[sel]
         if weight is None:
-            ev.count.index_add_(0, idx, torch.ones_like(dd))
-            ev.delta_sum.index_add_(0, idx, dd)
+            ev[t].count.index_add_(0, idx, torch.ones_like(dd))
+            ev[t].delta_sum.index_add_(0, idx, dd)
         else:
-            w = weight[sel].double().cpu()
-            ev.plenoci_count.index_add_(0, idx, torch.ones_like(w))
-            ev.wgeo_sum.index_add_(0, idx, w)
-            ev.wgeo_delta_sum.index_add_(0, idx, w * dd)
+            w = weight[sel]
+            ev[t].plenoci_count.index_add_(0, idx, torch.ones_like(w))
+            ev[t].wgeo_sum.index_add_(0, idx, w)
+            ev[t].wgeo_delta_sum.index_add_(0, idx, w * dd)
+
+
+def pool_evidence(tables: Sequence[RayTable], n0: int, n1: int, cfg: Optional[EvidenceConfig] = None,
+                  tau2: Optional[float] = None, temperature: Optional[float] = None) -> Evidence:
+    """Per-primitive sums from ray tables (module docstring): edge rays into count / delta_sum, PlenoCI rays for
+    (tau2, T) into plenoci_count / wgeo_sum / wgeo_delta_sum. tau2 and T default to the PlenoCI preset."""
+    cfg = cfg or EvidenceConfig()
+    if tau2 is None or temperature is None:
+        pc = default_config()
+        tau2 = pc.tau2 if tau2 is None else tau2
+        temperature = pc.temperature if temperature is None else temperature
+    ev = Evidence((ModelEvidence.zeros(n0), ModelEvidence.zeros(n1)))
+    ev.settings = {"tau2": float(tau2), "temperature": float(temperature), "w_rgb": cfg.w_rgb, "w_feat": cfg.w_feat,
+                   "rgb_error": cfg.rgb_error}
+    for k, tab in enumerate(tables):
+        delta = tab.delta(cfg.w_rgb, cfg.w_feat, cfg.rgb_error)
+        er = tab.edge_rays()
+        _add(ev.models, tab.target_model[er], tab.target_id[er], delta[er], None)
+        ev.n_edge_rays += int(er.numel())
+        view = {"view": k, "edge_rays": int(er.numel()), "mean_delta": float(delta[er].mean()) if er.numel() else 0.0}
+        if cfg.use_plenoci:
+            pr, w = tab.plenoci_rays(tau2, temperature)
+            _add(ev.models, tab.target_model[pr], tab.target_id[pr], delta[pr], w)
+            ev.n_plenoci_rays += int(pr.numel())
+            view["plenoci_rays"] = int(pr.numel())
+        ev.per_view.append(view)
+    ev.rays = list(tables)
+    return ev
 
 
 def gather_evidence(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], extractor,
                     cfg: Optional[EvidenceConfig] = None, plenoci_cfg: Optional[PlenoCIConfig] = None,
                     progress=None) -> Evidence:
-    """Render both models at every sample view and accumulate per-primitive evidence (module docstring)."""
-    from .features import cosine_dissimilarity
-
+    """Render both models at every sample view, collect the rays and pool them (module docstring)."""
     cfg = cfg or EvidenceConfig()
     pcfg = plenoci_cfg or default_config()
-    ev = Evidence((ModelEvidence.zeros(len(g0)), ModelEvidence.zeros(len(g1))))
+    tables: List[RayTable] = []
     t_render = t_feat = t_score = 0.0
     for k, cam in enumerate(sample_cams):
         t = time.time()
-        cam = cam.to(device=g0.device, dtype=g0.dtype)
-        if cfg.use_plenoci:
-            p = [plenoci(g, cam, pcfg) for g in (g0, g1)]
-        else:
-            from ..render import render
-
-            p = [render(g, cam, backend=pcfg.backend) for g in (g0, g1)]
+        p = render_pair(g0, g1, cam, cfg, pcfg)
         if g0.device.type == "cuda":
             torch.cuda.synchronize()
         t_render += time.time() - t
@@ -158,50 +347,60 @@ def gather_evidence(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera],
         f = [extractor.dense(q["rgb"]) for q in p]
         t_feat += time.time() - t
         t = time.time()
-        H, W = cam.height, cam.width
-        alpha = [q["alpha"][..., 0] for q in p]
-        dom = [q["dominant_id"] for q in p]
-
-        def ray_delta(pix):
-            c0 = p[0]["rgb"][pix[:, 0], pix[:, 1]]
-            c1 = p[1]["rgb"][pix[:, 0], pix[:, 1]]
-            d_rgb = (c0 - c1).abs().mean(-1)
-            xy = torch.stack([pix[:, 1], pix[:, 0]], -1).to(torch.float32) + 0.5
-            a = extractor.sample(f[0], xy, (H, W))
-            b = extractor.sample(f[1], xy, (H, W))
-            d_feat = cosine_dissimilarity(a, b).to(d_rgb)
-            return cfg.w_rgb * d_rgb + cfg.w_feat * d_feat
-
-        # edge rays R^e (detection)
-        pix_l = []
-        for q, a in zip(p, alpha):
-            e = canny_edges(q["rgb"], cfg.canny_low, cfg.canny_high)
-            yx = torch.nonzero(e)
-            pix_l.append(displace_towards_foreground(yx, q["depth"][..., 0], a, cfg.displacement_px,
-                                                     cfg.min_depth_grad))
-        pix = torch.unique(torch.cat(pix_l), dim=0)
-        delta = ray_delta(pix)
-        _pool(ev.models[0], ev.models[1], g0, g1, cam, pix, delta, dom[0], dom[1], None)
-        ev.n_edge_rays += int(pix.shape[0])
-        view = {"view": k, "edge_rays": int(pix.shape[0]), "mean_delta": float(delta.mean()) if delta.numel() else 0.0}
-        # PlenoCI rays R (classification), weighted by w_geo = |e_0 - e_1|
-        if cfg.use_plenoci:
-            w_geo_img = (p[0]["e"] - p[1]["e"]).abs()
-            pl_l, w_l = [], []
-            for q, a in zip(p, alpha):
-                yx = torch.nonzero(q["mask"])
-                pl_l.append(displace_towards_foreground(yx, q["depth"][..., 0], a, cfg.displacement_px,
-                                                        cfg.min_depth_grad))
-                w_l.append(w_geo_img[yx[:, 0], yx[:, 1]])
-            ppix = torch.cat(pl_l)
-            if ppix.shape[0]:
-                _pool(ev.models[0], ev.models[1], g0, g1, cam, ppix, ray_delta(ppix), dom[0], dom[1], torch.cat(w_l))
-            ev.n_plenoci_rays += int(ppix.shape[0])
-            view["plenoci_rays"] = int(ppix.shape[0])
-        ev.per_view.append(view)
+        tables.append(collect_rays(g0, g1, cam, p, f, extractor, cfg))
         t_score += time.time() - t
         if progress is not None:
             progress(k + 1, len(sample_cams))
-    ev.seconds = {"render_and_plenoci": t_render, "features": t_feat, "scoring": t_score}
+    t = time.time()
+    ev = pool_evidence(tables, len(g0), len(g1), cfg, pcfg.tau2, pcfg.temperature)
+    ev.seconds = {"render_and_plenoci": t_render, "features": t_feat, "scoring": t_score + time.time() - t}
     return ev
 
+
+def save_evidence(path: Path, ev: Evidence, g0: Gaussians, g1: Gaussians, cfg: EvidenceConfig,
+                  pcfg: PlenoCIConfig, sample_views: Sequence[str] = ()) -> None:
+    """Write the ray tables and what gating needs (instance ids, opacities) to ``path`` (torch.save; a few MB)."""
+    torch.save({
+        "version": EVIDENCE_FILE_VERSION,
+        "rays": [t.to_compact() for t in ev.rays],
+        "sample_views": list(sample_views),
+        "n_gaussians": [len(g0), len(g1)],
+        "instance_ids": [None if g.instance_ids is None else g.instance_ids.detach().cpu().to(torch.int32)
+                         for g in (g0, g1)],
+        "opacity": [g.opacity().detach().cpu().reshape(-1).float() for g in (g0, g1)],
+        "evidence_config": asdict(cfg),
+        "plenoci_config": pcfg.to_dict(),
+    }, path)
+
+
+@dataclass
+class SavedEvidence:
+    """What :func:`save_evidence` wrote, read back."""
+
+    tables: List[RayTable]
+    sample_views: List[str]
+    n_gaussians: Tuple[int, int]
+    instance_ids: Tuple[Tensor, Tensor]
+    opacity: Tuple[Tensor, Tensor]
+    evidence_config: EvidenceConfig
+    plenoci_config: Dict[str, Any]
+
+    def pool(self, tau2: Optional[float] = None, temperature: Optional[float] = None,
+             cfg: Optional[EvidenceConfig] = None) -> Evidence:
+        """Per-primitive evidence for (tau2, T) -- defaults: the values the diff ran with."""
+        return pool_evidence(self.tables, *self.n_gaussians, cfg or self.evidence_config,
+                             self.plenoci_config["tau2"] if tau2 is None else tau2,
+                             self.plenoci_config["temperature"] if temperature is None else temperature)
+
+
+def load_evidence(path: Path) -> SavedEvidence:
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no evidence file. It is written by ns-plenoci-diff (--method plenoci) since "
+                                "2026-12-15; re-run the diff to get it.")
+    d = torch.load(p, map_location="cpu", weights_only=False)
+    if not isinstance(d, dict) or d.get("version") != EVIDENCE_FILE_VERSION:
+        raise ValueError(f"{p}: not an evidence file of version {EVIDENCE_FILE_VERSION} (re-run ns-plenoci-diff)")
+    return SavedEvidence([RayTable.from_compact(t) for t in d["rays"]], list(d["sample_views"]),
+                         tuple(d["n_gaussians"]), tuple(None if i is None else i.long() for i in d["instance_ids"]),
+                         tuple(d["opacity"]), EvidenceConfig(**d["evidence_config"]), dict(d["plenoci_config"]))

@@ -28,6 +28,7 @@ Primitives without an instance (id < 0) are never marked.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Dict, List
 
 import torch
@@ -36,23 +37,47 @@ from torch import Tensor
 from .evidence import ModelEvidence
 
 
+PRESET_PATH = Path(__file__).resolve().parents[2] / "configs" / "change.yaml"
+"""The global preset: the only place its values are written (``Thresholds`` reads its defaults from it)."""
+
+
+def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
+    import yaml
+
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: the global threshold preset is missing (it ships in configs/; restore it "
+                                "with git, or write one with ns-plenoci-calibrate)")
+    data = (yaml.safe_load(path.read_text()) or {}).get("thresholds")
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: no 'thresholds:' mapping")
+    return data
+
+
+_PRESET = _read_preset()
+_FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_geo", "tau_wgeo", "tau_mask", "min_opacity")
+_missing = [k for k in _FIELDS if k not in _PRESET]
+if _missing:
+    raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
+
+
 @dataclass
 class Thresholds:
-    """Instance gating thresholds (sec. 4.1-4.2); the global preset lives in ``configs/change.yaml``."""
+    """Instance gating thresholds (sec. 4.1-4.2). Defaults: the global preset ``configs/change.yaml`` (read at
+    import; its provenance is written there)."""
 
-    tau_inst: float = 0.25
+    tau_inst: float = float(_PRESET["tau_inst"])
     """Mean per-anchor change an instance needs to be marked changed."""
-    tau_inst_geo: float = 0.1
+    tau_inst_geo: float = float(_PRESET["tau_inst_geo"])
     """Mean PlenoCI-weighted change an instance needs to be marked geometric."""
-    tau_anc: float = 0.02
+    tau_anc: float = float(_PRESET["tau_anc"])
     """Occupancy gate psi: minimum fraction of an instance's primitives that are anchors."""
-    tau_geo: float = 1.0
+    tau_geo: float = float(_PRESET["tau_geo"])
     """Minimum geometric mass sum w_geo over the instance (the paper's tau_geo = 1)."""
-    tau_wgeo: float = 0.5
+    tau_wgeo: float = float(_PRESET["tau_wgeo"])
     """Mean w_geo over the instance's PlenoCI rays needed for geometric (our addition; 0 = the paper's rule)."""
-    tau_mask: float = 0.5
+    tau_mask: float = float(_PRESET["tau_mask"])
     """Rendered change masks are thresholded at this value (the paper's 0.5)."""
-    min_opacity: float = 0.05
+    min_opacity: float = float(_PRESET["min_opacity"])
     """Primitives below this opacity do not count in |G^m| for psi."""
 
     def to_dict(self) -> Dict[str, float]:
@@ -79,10 +104,36 @@ class InstanceDecision:
     def cls(self) -> str:
         return "geometric" if self.geometric else "appearance"
 
+    def failed_gates(self, th: "Thresholds") -> List[str]:
+        """Names of the detection gates (sec. 4.1) this instance fails; empty when it is changed."""
+        out = []
+        if self.n_anchors == 0:
+            out.append("no anchors")
+        if self.score < th.tau_inst:
+            out.append("score < tau_inst")
+        if self.psi < th.tau_anc:
+            out.append("psi < tau_anc")
+        return out
 
-def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds, model: int):
+    def failed_geo_gates(self, th: "Thresholds") -> List[str]:
+        """Names of the geometric gates (sec. 4.2) this instance fails; empty when it is geometric."""
+        out = [] if self.changed else ["not changed"]
+        if self.geo_score < th.tau_inst_geo:
+            out.append("geo score < tau_inst_geo")
+        if self.geo_psi < th.tau_anc:
+            out.append("geo psi < tau_anc")
+        if self.geo_mass < th.tau_geo:
+            out.append("mass < tau_geo")
+        if self.mean_wgeo < th.tau_wgeo:
+            out.append("mean w_geo < tau_wgeo")
+        return out
+
+
+def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds, model: int,
+               all_instances: bool = False):
     """Decide changed / geometric per instance of one model. Returns (changed[N] bool, geometric[N] bool,
-    decisions for every instance that has at least one anchor)."""
+    decisions for every instance that has at least one anchor -- or for every instance id present, with
+    ``all_instances``)."""
     ids = instance_ids.cpu().long()
     N = ids.shape[0]
     valid = ids >= 0
@@ -116,7 +167,9 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     changed = valid & changed_inst[idv]
     geometric = valid & geo_inst[idv]
     decisions: List[InstanceDecision] = []
-    for m in torch.nonzero(n_anc > 0).reshape(-1).tolist():
+    present = torch.zeros(n_inst, dtype=torch.bool)
+    present[idv[valid]] = True
+    for m in torch.nonzero(present if all_instances else (n_anc > 0)).reshape(-1).tolist():
         decisions.append(InstanceDecision(
             model=model, instance=m, n_primitives=int((ids == m).sum()), n_anchors=int(n_anc[m]),
             score=float(score[m]), psi=float(psi[m]), changed=bool(changed_inst[m]), geo_score=float(geo_score[m]),

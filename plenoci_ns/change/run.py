@@ -3,7 +3,8 @@
 Outputs in ``<output>/``:
   masks/binary|geometric|appearance/<stem>.png (0/255, PASLCD convention), masks/classes/<stem>.png (0/1/2),
   overlays/<stem>.jpg, changes.json, changed_gaussians.ply, change_channels.pt (per-Gaussian channels of both models,
-  for ns-plenoci-view), report.json, report.md
+  for ns-plenoci-view), evidence.pt (the per-view ray tables the evidence was pooled from, for
+  ns-plenoci-eval --diagnose and ns-plenoci-calibrate; plenoci method only), report.json, report.md
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ import torch
 from ..plenoptic import default_config
 from ..render import Camera, Gaussians, render
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
-from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, load_threshold_preset
+from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, load_threshold_preset, \
+    preset_plenoci_config, preset_provenance
 from .evidence import EvidenceConfig
 from .features import FeatureConfig, FeatureExtractor
 from .baselines import BaselineConfig, pairwise_2d, primitive_space
@@ -305,7 +307,7 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
         f"evaluation views, features {extractor.name}, device {dev}")
     if extractor.fallback_reason:
         log(f"ns-plenoci-diff: WARNING feature fallback in use ({extractor.name}): {extractor.fallback_reason}")
-    pcfg = default_config()
+    pcfg = preset_plenoci_config(Path(cfg.thresholds), default_config())  # a calibrated preset may set tau2, T
     from rich.progress import Progress
 
     ecams = {k: c.to(device=dev) for k, c in eval_cams.items()}
@@ -356,6 +358,12 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
         torch.save({"before": indicators(res.changed[0], res.geometric[0]).cpu(),
                     "after": indicators(res.changed[1], res.geometric[1]).cpu(),
                     "channels": ["changed", "geometric", "appearance"]}, tmp / "change_channels.pt")
+        # diagnostics / calibration hook: the ray tables the evidence was pooled from (ns-plenoci-eval --diagnose,
+        # ns-plenoci-calibrate); see plenoci_ns/change/evidence.py
+        if res.evidence is not None:
+            from .evidence import save_evidence
+
+            save_evidence(tmp / "evidence.pt", res.evidence, g0, g1, cfg.evidence, pcfg, sample_names)
         cls0 = np.where(res.changed[0].cpu().numpy(), np.where(res.geometric[0].cpu().numpy(), 1, 2), 0)
         cls1 = np.where(res.changed[1].cpu().numpy(), np.where(res.geometric[1].cpu().numpy(), 1, 2), 0)
         sel0, sel1 = cls0 > 0, cls1 > 0
@@ -374,6 +382,7 @@ def run_diff(cfg: DiffCommandConfig, log=print) -> Path:
             "method": cfg.method, "grid_search": grid_rows,
             "thresholds": th.to_dict() if cfg.method == "plenoci" else dataclasses.asdict(cfg.baseline),
             "thresholds_source": th_source if cfg.method == "plenoci" else "baseline defaults (BaselineConfig)",
+            "thresholds_provenance": preset_provenance(Path(cfg.thresholds)) if cfg.method == "plenoci" else None,
             "plenoci": pcfg.to_dict(), "evidence": dataclasses.asdict(cfg.evidence),
             "feature_backend": extractor.describe(),
             "mask_source": {"before": m0.meta.get("masks"), "after": m1.meta.get("masks")},

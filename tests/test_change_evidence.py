@@ -1,0 +1,101 @@
+"""Evidence as ray tables (plenoci_ns.change.evidence): PlenoCI rays are a set, offline pooling equals the online
+one, evidence.pt round-trips, the RGB-term switch (channel mean vs the paper's L1)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+import scenes as S
+from plenoci_ns.change.evidence import (EvidenceConfig, displace_towards_foreground, gather_evidence,
+                                        load_evidence, pool_evidence, save_evidence)
+from plenoci_ns.change.features import FeatureConfig, FeatureExtractor
+from plenoci_ns.plenoptic import default_config, plenoci
+
+
+@pytest.fixture(scope="module")
+def setup():
+    torch.set_num_threads(1)
+    g0 = S.change_scene(n_plane=40, jitter=0.0, seed=0)
+    g1 = S.change_scene(box_a=(-0.3, -0.6, 0.2), color_b=(0.15, 0.25, 0.85), n_plane=44, jitter=0.15, seed=1)
+    cams = S.ring_cameras(3, radius=2.2, height=1.6, phase=0.2)
+    pcfg = dataclasses.replace(default_config(), backend="torch")
+    ext = FeatureExtractor(FeatureConfig(backend="fallback"))
+    ev = gather_evidence(g0, g1, cams, ext, EvidenceConfig(), pcfg)
+    return g0, g1, cams, pcfg, ext, ev
+
+
+def _direct_plenoci_pixels(g0, g1, cam, pcfg, cfg):
+    """R_0 u R_1 straight from plenoci(): every model's mask pixel, displaced with its own depth, as a set."""
+    out = set()
+    for g in (g0, g1):
+        q = plenoci(g, cam, pcfg)
+        yx = torch.nonzero(q["mask"])
+        pix = displace_towards_foreground(yx, q["depth"][..., 0], q["alpha"][..., 0], cfg.displacement_px,
+                                          cfg.min_depth_grad)
+        out |= {tuple(p) for p in pix.tolist()}
+    return out
+
+
+def test_plenoci_rays_are_a_set(setup):
+    g0, g1, cams, pcfg, ext, ev = setup
+    direct = [_direct_plenoci_pixels(g0, g1, c, pcfg, EvidenceConfig()) for c in cams]
+    assert sum(len(d) for d in direct) > 20
+    assert ev.n_plenoci_rays == sum(len(d) for d in direct)
+    pooled = sum(float(m.plenoci_count.sum()) for m in ev.models)
+    assert pooled <= ev.n_plenoci_rays  # every ray pools into at most one primitive
+
+
+def test_same_model_twice_counts_each_plenoci_pixel_once(setup):
+    g0, _, cams, pcfg, ext, _ = setup
+    ev = gather_evidence(g0, g0, cams[:1], ext, EvidenceConfig(), pcfg)
+    one = _direct_plenoci_pixels(g0, g0, cams[0], pcfg, EvidenceConfig())
+    assert len(one) > 10 and ev.n_plenoci_rays == len(one)  # both masks hold every pixel: one ray each, not two
+    assert float(ev.models[0].plenoci_count.sum()) == len(one) and float(ev.models[1].plenoci_count.sum()) == 0
+
+
+def test_edge_rays_are_the_distinct_displaced_canny_pixels(setup):
+    from plenoci_ns.plenoptic.plenoci import canny_edges
+
+    g0, g1, cams, pcfg, ext, ev = setup
+    cfg = EvidenceConfig()
+    n = 0
+    for c in cams:
+        s = set()
+        for g in (g0, g1):
+            q = plenoci(g, c, pcfg)
+            yx = torch.nonzero(canny_edges(q["rgb"], cfg.canny_low, cfg.canny_high))
+            s |= {tuple(p) for p in displace_towards_foreground(yx, q["depth"][..., 0], q["alpha"][..., 0],
+                                                                 cfg.displacement_px, cfg.min_depth_grad).tolist()}
+        n += len(s)
+    assert ev.n_edge_rays == n
+
+
+def test_saved_evidence_pools_to_the_same_sums(setup, tmp_path):
+    g0, g1, cams, pcfg, ext, ev = setup
+    save_evidence(tmp_path / "evidence.pt", ev, g0, g1, EvidenceConfig(), pcfg, ["a", "b", "c"])
+    saved = load_evidence(tmp_path / "evidence.pt")
+    assert saved.sample_views == ["a", "b", "c"] and saved.n_gaussians == (len(g0), len(g1))
+    assert torch.equal(saved.instance_ids[1], g1.instance_ids.long())
+    again = saved.pool()
+    for a, b in zip(ev.models, again.models):
+        for f in dataclasses.fields(a):
+            assert torch.allclose(getattr(a, f.name), getattr(b, f.name), rtol=1e-6, atol=1e-6), f.name
+    # a higher tau2 keeps a subset of the PlenoCI rays
+    hi = saved.pool(tau2=pcfg.tau2 * 4)
+    assert hi.n_plenoci_rays < again.n_plenoci_rays and hi.n_edge_rays == again.n_edge_rays
+
+
+def test_rgb_error_l1_is_three_times_the_channel_mean(setup):
+    _, _, _, _, _, ev = setup
+    n0, n1 = (m.count.numel() for m in ev.models)
+    only_rgb = dict(w_rgb=0.5, w_feat=0.0)
+    mean = pool_evidence(ev.rays, n0, n1, EvidenceConfig(**only_rgb))
+    l1 = pool_evidence(ev.rays, n0, n1, EvidenceConfig(rgb_error="l1", **only_rgb))
+    for a, b in zip(mean.models, l1.models):
+        assert float(a.delta_sum.sum()) > 0
+        assert torch.allclose(b.delta_sum, 3 * a.delta_sum) and torch.equal(a.count, b.count)
+    with pytest.raises(ValueError, match="rgb_error"):
+        EvidenceConfig(rgb_error="l2")
