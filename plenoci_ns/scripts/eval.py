@@ -44,6 +44,15 @@ class EvalConfig:
     target pixel's centre; PIL NEAREST) or floor (OpenCV INTER_NEAREST). Identical for integer upscaling."""
     per_image: bool = False
     """Also print the per-image table."""
+    diagnose: bool = False
+    """Also write stage diagnostics per scene (plenoci method outputs; loads the two checkpoints report.json names):
+    where each miss and false alarm comes from -- edge rays on the ground-truth changes, evidence and gates per
+    instance, instances against the ground-truth instance maps, rendered masks -- as diagnosis.md / .json and PNGs
+    (plenoci_ns/eval/diagnose.py)."""
+    diagnose_dir: Optional[Path] = None
+    """Where --diagnose writes: default <pred>/diagnosis for each scene; with several scenes, <dir>/<scene name>."""
+    overwrite_diagnosis: bool = False
+    """Replace existing diagnosis folders."""
 
 
 def _split_pair(s: str, where: str) -> tuple[Path, Path]:
@@ -210,7 +219,22 @@ def main(cfg: EvalConfig) -> dict:
         con.print(f"wrote {out}", highlight=False)
     else:
         con.print("(pass --out FILE.json to save the report)", highlight=False)
+    if cfg.diagnose:
+        _run_diagnose(cfg, pairs, result, err)
     return result
+
+
+def _run_diagnose(cfg: EvalConfig, pairs, result, err) -> None:
+    from plenoci_ns.eval.diagnose import diagnose
+
+    for (pred, gt), s in zip(pairs, result["scenes"]):
+        d = (Path(pred) / "diagnosis" if cfg.diagnose_dir is None else
+             (cfg.diagnose_dir if len(pairs) == 1 else cfg.diagnose_dir / s["name"].replace("/", "_")))
+        try:
+            diagnose(Path(pred), Path(gt), d, overwrite=cfg.overwrite_diagnosis)
+        except (EvalError, FileExistsError) as e:
+            err.print(f"[red]error:[/red] --diagnose {pred}: {e}", markup=True, highlight=False, soft_wrap=True)
+            raise SystemExit(1) from e
 
 
 def entrypoint() -> None:
