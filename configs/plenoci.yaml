@@ -4,9 +4,20 @@
 #   plane over a textured plane: lambda2 >= 0.5 on 86 % of the occluding edge's Canny pixels (max ~10)
 #   high-degree SH highlight: lambda2 up to ~2.3; a uniform Lambertian plane stays below 0.02
 # Units: derivatives per radian, spatial ones scaled by the median depth; windows in pixels / array steps.
+# Departures from the paper (switchable, documented as ours):
+# - array_spacing: median_depth (ours) spaces the 3x3 array by baseline_px pixels of disparity at each view's median
+#   depth; the paper uses one fixed spacing and gives no value. Kept as the default because a world-unit spacing
+#   means a different disparity in every view and scene (each pair is normalised on its own scale), tau2 above was
+#   set with median_depth, and there are no calibration-split figures for 'fixed' yet (re-rendering is needed, so
+#   ns-plenoci-calibrate cannot re-pool it; compare by diffing the calib split with each setting).
+# - tau2 / temperature were set on the synthetic cases of tests/test_plenoci.py, i.e. on what the tests assert.
+#   ns-plenoci-calibrate re-fits both on the calibration split (they only change w_geo of the PlenoCI rays) and
+#   writes them into its preset's plenoci: section, which ns-plenoci-diff --thresholds applies over this file.
 plenoci:
   array_size: 3        # 3x3 camera array (local light field)
   baseline_px: 1.0     # array spacing: 1 px of disparity at the median rendered depth
+  array_spacing: median_depth  # ours; 'fixed' = the paper's fixed spacing (sec. 3.2), `spacing` world units
+  spacing: 0.02        # used only with array_spacing: fixed (the paper gives no value)
   sigma_s: 1.0         # omega_s, array steps
   sigma_d: 1.0         # omega_d, pixels
   window_s: 1.0        # w_s, array steps

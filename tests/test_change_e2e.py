@@ -200,3 +200,126 @@ def test_baselines_run_in_the_same_harness(pair):
     print("\nbaselines (mIoU, no-change FPR %):", rows)
     for miou, fpr in rows.values():
         assert 0.0 <= miou <= 1.0 and 0.0 <= fpr <= 100.0
+
+
+# --- ns-plenoci-calibrate and ns-plenoci-eval --diagnose on the same trained models ---------------------------
+
+
+@pytest.fixture(scope="module")
+def calibrated(pair):
+    """The box pair and the no-change pair as a two-pair calibration split, runs laid out as score_pairs writes
+    them (<runs>/<pair>_<capture>/plenoci-splat/<ts>/config.yml); calibrated once."""
+    from plenoci_ns.scripts.calibrate import CalibrateConfig, main
+
+    root, runs = pair
+    split = root / "calib_split"
+    split.mkdir()
+    (split / "box").symlink_to(root / "pair", target_is_directory=True)
+    (split / "same").symlink_to(root / "same", target_is_directory=True)
+    rdir = root / "calib_runs"
+    for name, cap, run in (("box", "before", runs["before"]), ("box", "after", runs["after"]),
+                           ("same", "before", runs["before"]), ("same", "after", runs["same_after"])):
+        d = rdir / f"{name}_{cap}" / "plenoci-splat"
+        d.mkdir(parents=True)
+        (d / run.parent.name).symlink_to(run.parent, target_is_directory=True)
+    from plenoci_ns.change.features import FeatureConfig
+
+    cfg = CalibrateConfig(pairs=split, runs=rdir, output=root / "calib" / "preset.yaml", work=root / "calib" / "work",
+                          n_sample_views=8, device="cpu", features=FeatureConfig(backend="fallback", device="cpu"))
+    t0 = time.time()
+    out = main(cfg)
+    print(f"\ncalibrate (2 pairs, 2 diffs + grid): {time.time() - t0:.1f} s")
+    return root, runs, cfg, out
+
+
+def test_calibrate_writes_a_preset_the_diff_loads(calibrated):
+    import yaml
+
+    from plenoci_ns.change.detect import load_threshold_preset
+    from plenoci_ns.scripts.calibrate import CalibrateError, main
+
+    root, runs, cfg, out = calibrated
+    doc = yaml.safe_load(out.read_text())
+    prov = doc["provenance"]
+    for k in ("split", "pairs", "seed", "model_settings", "date", "score", "global_preset_score", "departures"):
+        assert prov.get(k) is not None, k
+    assert prov["pairs"] == ["box", "same"] and prov["model_settings"]["box"]["before"]["steps"] == STEPS
+    assert set(doc["plenoci"]) == {"tau2", "temperature"}
+    th = load_threshold_preset(out)
+    assert th.to_dict() == doc["thresholds"]
+    s, g = prov["score"], prov["global_preset_score"]
+    print(f"\ncalibrated {doc['thresholds']} {doc['plenoci']}: {s}; global preset {g}")
+    # the global preset's values are on the grid: the fit cannot score below it (same objective)
+    if g["fpr_pct"] is not None and g["fpr_pct"] <= cfg.max_fpr_pct:
+        assert s["miou"] >= g["miou"] - 1e-9
+    # the diff loads it: thresholds, PlenoCI overrides and provenance land in report.json
+    d = _diff(runs["before"], runs["after"], root / "diff_calibrated", thresholds=out, n_sample_views=8)
+    rep = json.loads((d / "report.json").read_text())
+    assert rep["thresholds"] == doc["thresholds"]
+    assert rep["plenoci"]["tau2"] == doc["plenoci"]["tau2"]
+    assert rep["plenoci"]["temperature"] == doc["plenoci"]["temperature"]
+    assert rep["thresholds_provenance"]["pairs"] == ["box", "same"]
+    assert (d / "evidence.pt").is_file()
+    with pytest.raises(CalibrateError, match="--overwrite"):
+        main(cfg)
+    # bad input fails before any work and names the pair
+    import dataclasses
+
+    with pytest.raises(CalibrateError, match="pair box"):
+        main(dataclasses.replace(cfg, runs=root / "nowhere", output=root / "calib" / "other.yaml"))
+    assert not (root / "calib" / "other.yaml").exists()
+
+
+def test_diagnose_numbers_are_consistent(calibrated):
+    """The diagnosis's counts agree with ns-plenoci-eval's and with a direct computation of the edge rays."""
+    from plenoci_ns.change.evidence import EvidenceConfig, displace_towards_foreground
+    from plenoci_ns.change.run import eval_and_sample_cameras, load_model
+    from plenoci_ns.eval.diagnose import diagnose
+    from plenoci_ns.eval.metrics import evaluate_scene
+    from plenoci_ns.plenoptic.plenoci import canny_edges
+    from plenoci_ns.render import render
+    from plenoci_ns.scripts.eval import EvalConfig, main as eval_main
+
+    root, runs, cfg, _ = calibrated
+    diff = cfg.work / "diffs" / "box_plenoci"
+    gt = root / "pair" / "after" / "change"
+    t0 = time.time()
+    eval_main(EvalConfig(pred=[diff], gt=[gt], diagnose=True))  # the CLI path: <pred>/diagnosis
+    print(f"\ndiagnose: {time.time() - t0:.1f} s")
+    out = diff / "diagnosis"
+    r = json.loads((out / "diagnosis.json").read_text())
+    assert (out / "diagnosis.md").is_file() and len(list((out / "views").glob("*.png"))) == 4
+    assert len(list((out / "sample_views").glob("*.png"))) == 4
+    with pytest.raises(Exception, match="exists"):
+        diagnose(diff, gt, out)
+    ev = evaluate_scene(diff, gt)
+    by_stem = {row["stem"]: row for row in ev["images"]}
+    m1 = load_model(runs["after"], "after")
+    m0 = load_model(runs["before"], "before")
+    cams, _, _ = eval_and_sample_cameras(m1, 1)
+    ecfg = EvidenceConfig()
+    for v in r["views"]:
+        e = by_stem[v["stem"]]
+        assert (v["hit_px"], v["miss_px"], v["false_alarm_px"]) == (e["tp"], e["fn"], e["fp"])
+        assert v["hit_px"] + v["miss_px"] == v["gt_changed_px"]
+        assert sum(v["miss_causes"].values()) == v["miss_px"]
+        assert sum(x["px"] for x in v["false_alarms_by_instance"]) + v["false_alarm_px_unattributed"] == \
+            v["false_alarm_px"]
+        assert v["rerendered_mask_disagreement_px"] <= 0.01 * v["scored_px"]
+        # edge rays straight from the renders: Canny of each model, displaced towards the foreground, as a set
+        rays = set()
+        for m in (m0, m1):
+            q = render(m.gaussians, cams[v["stem"]])
+            yx = torch.nonzero(canny_edges(q["rgb"], ecfg.canny_low, ecfg.canny_high))
+            rays |= {tuple(p) for p in displace_towards_foreground(yx, q["depth"][..., 0], q["alpha"][..., 0],
+                                                                    ecfg.displacement_px, ecfg.min_depth_grad).tolist()}
+        g = cv2.imread(str(gt / f"{v['stem']}.png"), cv2.IMREAD_UNCHANGED)
+        direct = sum(1 for y, x in rays if g[y, x] in (1, 2))
+        assert v["edge_rays"] == len(rays) and v["gt_changed_px_on_edge_rays"] == direct
+    t = r["totals"]
+    assert t["hit_px"] + t["miss_px"] == t["gt_changed_px"] > 0
+    # the moved box (GT instance map id 2 = box 1 + 1) is reached by edge rays and dominated by one instance
+    moved = {o["object"]: o for o in r["objects"]}[2]
+    assert moved["gt_changed_px"] > 0 and moved["edge_rays"] > 0 and moved["dominant_instance"] is not None
+    assert r["instance_verdicts"] and all(x["failed_gates"] == [] for x in r["instances"] if x["changed"])
+    print("diagnosis:", {k: r[k] for k in ("totals", "miss_causes", "edge_ray_coverage_of_gt", "instance_verdicts")})

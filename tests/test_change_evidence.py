@@ -99,3 +99,21 @@ def test_rgb_error_l1_is_three_times_the_channel_mean(setup):
         assert torch.allclose(b.delta_sum, 3 * a.delta_sum) and torch.equal(a.count, b.count)
     with pytest.raises(ValueError, match="rgb_error"):
         EvidenceConfig(rgb_error="l2")
+
+
+def test_fixed_array_spacing_switch():
+    # 'fixed' with the spacing 'median_depth' would pick gives the same eigenvalues; another spacing differs
+    from plenoci_ns.plenoptic.plenoci import median_depth
+    from plenoci_ns.render import render
+
+    g = S.occlusion_scene(dtype=torch.float32)
+    cam = S.plenoci_camera(32, 24, dtype=torch.float32)
+    cfg = dataclasses.replace(default_config(), backend="torch")
+    D = median_depth(render(g, cam, backend="torch"), cfg.min_alpha)
+    ref = plenoci(g, cam, cfg)["eigenvalues"]
+    same = plenoci(g, cam, dataclasses.replace(cfg, array_spacing="fixed", spacing=cfg.baseline_px * D / cam.fx))
+    assert torch.allclose(same["eigenvalues"], ref, rtol=1e-4, atol=1e-5)
+    other = plenoci(g, cam, dataclasses.replace(cfg, array_spacing="fixed", spacing=4 * cfg.baseline_px * D / cam.fx))
+    assert not torch.allclose(other["eigenvalues"], ref, rtol=1e-3, atol=1e-4)
+    with pytest.raises(ValueError, match="array_spacing"):
+        plenoci(g, cam, dataclasses.replace(cfg, array_spacing="nope"))

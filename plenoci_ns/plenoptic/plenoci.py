@@ -44,6 +44,12 @@ class PlenoCIConfig:
     """Cameras per side of the local light-field array (3 -> 3x3, as the paper)."""
     baseline_px: float = 1.0
     """Array spacing as pixels of disparity at the median rendered depth (spacing = baseline_px * D / fx)."""
+    array_spacing: str = "median_depth"
+    """'median_depth' (ours, default: the spacing above, per view) or 'fixed' (the paper, sec. 3.2: "a 3x3 camera
+    array with fixed spacing" -- ``spacing`` world units for every view). Why ours is the default:
+    configs/plenoci.yaml."""
+    spacing: float = 0.02
+    """Array spacing in world units with array_spacing = 'fixed' (the paper gives no value)."""
     sigma_s: float = 1.0
     """omega_s: std of the Gaussian smoothing of the derivatives over the array, in array steps."""
     sigma_d: float = 1.0
@@ -186,7 +192,9 @@ def plenoci(gaussians: Gaussians, camera: Camera, config: Optional[PlenoCIConfig
     centre = render(gaussians, camera, **kw)
     D = median_depth(centre, cfg.min_alpha)
     pos = array_offsets(cfg.array_size)
-    spacing = cfg.baseline_px * D / camera.fx
+    if cfg.array_spacing not in ("median_depth", "fixed"):
+        raise ValueError(f"array_spacing must be 'median_depth' or 'fixed', got {cfg.array_spacing!r}")
+    spacing = cfg.baseline_px * D / camera.fx if cfg.array_spacing == "median_depth" else cfg.spacing
     right, up = camera.c2w[:3, 0], camera.c2w[:3, 1]
     dLs: List[Tensor] = []
     for a, b in pos.tolist():

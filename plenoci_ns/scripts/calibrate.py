@@ -1,0 +1,297 @@
+"""ns-plenoci-calibrate: fit the whole threshold preset on a calibration split, write it with its provenance."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+import tyro
+
+from plenoci_ns.change.features import FeatureConfig
+
+
+@dataclass
+class CalibrateConfig:
+    """Fit every threshold of configs/change.yaml (and PlenoCI's tau2, T, which only change the PlenoCI rays' w_geo)
+    on the pairs of a calibration split ALONE, by a grid search over each pair's saved evidence.
+
+    Each pair's evidence is gathered once (one ns-plenoci-diff per pair, which saves its ray tables as evidence.pt)
+    and re-gated off-line for every setting (plenoci_ns/change/grid.py: calibrate_offline): first tau_inst, tau_anc,
+    tau_mask, min_opacity for the mean binary mIoU over change pairs under a false-positive budget on no-change
+    pairs, then tau2, T, tau_inst_geo, tau_geo, tau_wgeo for the mean geometric/appearance balanced accuracy.
+    Models come from --diffs (ns-plenoci-diff outputs), --runs (trained plenoci-splat runs, e.g. what
+    benchmarks/score_pairs.py writes and reuses with --reuse-runs), or are trained here (--train-steps, --cap-max).
+    Writes the preset YAML (load it with ns-plenoci-diff --thresholds FILE) with its provenance: split, pairs, seed,
+    model settings, date, scores. Never fit on the split you report.
+    """
+
+    pairs: Path
+    """Calibration split: a folder of scene pairs <pairs>/<name>/{before,after}, e.g. <suite>/calib from
+    ns-plenoci-synth --suite. Pairs without after/change (or with all-zero masks) are no-change pairs."""
+    output: Path = Path("outputs/calibrate/change.yaml")
+    """Preset YAML to write (refused if it exists, unless --overwrite). To make it the global preset, copy it over
+    configs/change.yaml after checking it."""
+    runs: Optional[Path] = None
+    """Folder of trained runs: <runs>/<pair>_before/plenoci-splat/<timestamp>/config.yml and <pair>_after/... (the
+    latest timestamp is used), as benchmarks/score_pairs.py --out X writes under X/runs."""
+    diffs: Optional[Path] = None
+    """Folder of ns-plenoci-diff outputs (--method plenoci, with evidence.pt): <diffs>/<pair>_plenoci/ (score_pairs
+    layout) or <diffs>/<pair>/. Takes precedence over --runs."""
+    work: Path = Path("outputs/calibrate/work")
+    """Where trainings and diffs made by this command go (<work>/runs, <work>/diffs); existing diffs of the same
+    runs are reused."""
+    train_steps: int = 400
+    """Training steps per capture when neither --runs nor --diffs is given (CPU: the reference renderer)."""
+    cap_max: int = 3000
+    """Gaussian cap (MCMC) when training here."""
+    n_sample_views: int = 20
+    """Sample views per diff (the paper: 20)."""
+    max_fpr_pct: float = 0.05
+    """False-positive budget (mean % of pixels over no-change pairs) the detection thresholds must meet."""
+    device: str = "auto"
+    """'auto', 'cuda' or 'cpu' for diffs and coverage renders."""
+    seed: int = 0
+    """Seed of the diffs (and trainings) run here; recorded in the provenance."""
+    features: FeatureConfig = field(default_factory=lambda: FeatureConfig(backend="fallback"))
+    """Feature backend of the diffs run here (default the weight-free fallback; no DINOv2 weights are shipped)."""
+    overwrite: bool = False
+    """Replace an existing --output."""
+
+
+class CalibrateError(ValueError):
+    """Bad input to ns-plenoci-calibrate; the message names the pair or file and the fix. Raised before work."""
+
+
+def _pair_names(root: Path) -> List[str]:
+    if not root.is_dir():
+        raise CalibrateError(f"--pairs {root}: no such folder (a calibration split: <pairs>/<name>/before, after)")
+    names = sorted(p.name for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
+    if not names:
+        raise CalibrateError(f"--pairs {root}: no pair folders in it")
+    for n in names:
+        for cap in ("before", "after"):
+            if not (root / n / cap / "transforms.json").is_file():
+                raise CalibrateError(f"pair {n}: {root / n / cap / 'transforms.json'} missing; every pair needs "
+                                     "before/ and after/ in the scene-pair layout (shared/spec/scene-pair-format.md)")
+    return names
+
+
+def _latest_run(runs: Path, name: str, cap: str) -> Path:
+    found = sorted((runs / f"{name}_{cap}" / "plenoci-splat").glob("*/config.yml"))
+    if not found:
+        raise CalibrateError(f"pair {name}: no trained run {runs / f'{name}_{cap}'}/plenoci-splat/<timestamp>/config.yml "
+                             f"for its {cap} capture; train it (benchmarks/score_pairs.py --out {runs.parent}) or "
+                             "leave out --runs to train here")
+    return found[-1]
+
+
+def _diff_dir(diffs: Path, name: str) -> Path:
+    for d in (diffs / f"{name}_plenoci", diffs / name):
+        if (d / "evidence.pt").is_file() and (d / "report.json").is_file():
+            return d
+    raise CalibrateError(f"pair {name}: no ns-plenoci-diff output with evidence.pt in {diffs / (name + '_plenoci')} "
+                         f"or {diffs / name}; re-run the diff (it writes evidence.pt since 2026-12-15) or pass --runs")
+
+
+def _model_settings(tcfg) -> Dict[str, Any]:
+    m = tcfg.pipeline.model
+    dm = tcfg.pipeline.datamanager
+    return {"steps": getattr(tcfg, "max_num_iterations", None), "cap_max": getattr(m, "cap_max", None),
+            "renderer": getattr(m, "renderer", None), "sh_degree": getattr(m, "sh_degree", None),
+            "masks": getattr(getattr(dm, "masks", None), "source", None), "device": tcfg.machine.device_type}
+
+
+def prepare(cfg: CalibrateConfig, names: List[str], log=print) -> Dict[str, Path]:
+    """One ns-plenoci-diff output (with evidence.pt) per pair: given, made from given runs, or trained and made here."""
+    import torch
+
+    from plenoci_ns.change.run import DiffCommandConfig, run_diff
+
+    if cfg.diffs is not None:
+        return {n: _diff_dir(cfg.diffs, n) for n in names}
+    runs: Dict[str, Dict[str, Path]] = {}
+    if cfg.runs is not None:
+        runs = {n: {c: _latest_run(cfg.runs, n, c) for c in ("before", "after")} for n in names}  # all checked first
+    else:
+        from plenoci_ns.splat.config import tiny_trainer_config, train
+
+        dev = "cuda" if (cfg.device in ("auto", "cuda") and torch.cuda.is_available()) else "cpu"
+        for n in names:
+            runs[n] = {}
+            for c in ("before", "after"):
+                try:
+                    runs[n][c] = _latest_run(cfg.work / "runs", n, c)
+                    log(f"calibrate: reusing {runs[n][c]}")
+                    continue
+                except CalibrateError:
+                    pass
+                tc = tiny_trainer_config(cfg.pairs / n / c, cfg.work / "runs", cfg.train_steps, device=dev,
+                                         renderer="auto")
+                tc.pipeline.model.cap_max = cfg.cap_max
+                tc.experiment_name = f"{n}_{c}"
+                tc.machine.seed = cfg.seed
+                log(f"calibrate: training {n}/{c} ({cfg.train_steps} steps, cap {cfg.cap_max}, {dev})")
+                runs[n][c] = train(tc)
+    out = {}
+    for n in names:
+        d = cfg.work / "diffs" / f"{n}_plenoci"
+        if (d / "evidence.pt").is_file() and (d / "report.json").is_file():
+            rep = json.loads((d / "report.json").read_text())
+            if rep.get("before") == str(runs[n]["before"]) and rep.get("after") == str(runs[n]["after"]):
+                log(f"calibrate: reusing the diff {d}")
+                out[n] = d
+                continue
+        log(f"calibrate: gathering evidence for {n} (ns-plenoci-diff -> {d})")
+        run_diff(DiffCommandConfig(before=runs[n]["before"], after=runs[n]["after"], output=d, overwrite=True,
+                                   n_sample_views=cfg.n_sample_views, device=cfg.device, seed=cfg.seed,
+                                   features=cfg.features), log=log)
+        out[n] = d
+    return out
+
+
+def load_pair(name: str, pair_dir: Path, diff_dir: Path, device: str):
+    """A grid.PairData from one diff output and the pair's ground truth; also the model settings and the diff report."""
+    import numpy as np
+    import torch
+
+    from plenoci_ns.change.evidence import load_evidence
+    from plenoci_ns.change.grid import PairData
+    from plenoci_ns.change.run import eval_and_sample_cameras, load_model
+    from plenoci_ns.data.scene_pair import read_change_mask
+    from plenoci_ns.eval.metrics import _resolve_gt
+
+    rep = json.loads((diff_dir / "report.json").read_text())
+    if rep.get("method") != "plenoci":
+        raise CalibrateError(f"pair {name}: {diff_dir} is a --method {rep.get('method')} output; calibrate needs plenoci")
+    saved = load_evidence(diff_dir / "evidence.pt")
+    m0, m1 = load_model(Path(rep["before"]), "before"), load_model(Path(rep["after"]), "after")
+    dev = torch.device("cuda" if (device == "auto" and torch.cuda.is_available()) else
+                       ("cpu" if device == "auto" else device))
+    eval_cams, _, _ = eval_and_sample_cameras(m1, 1)
+    src = _resolve_gt(pair_dir)
+    gt = {s: (read_change_mask(p) if p is not None else np.zeros(src.size_of[s], np.uint8)) for s, p in src.paths.items()}
+    missing = [s for s in gt if s not in eval_cams]
+    if missing:
+        raise CalibrateError(f"pair {name}: ground-truth views {missing[:5]} are not test views of {m1.config_path}")
+    g0, g1 = m0.gaussians.to(dev), m1.gaussians.to(dev)
+    pd = PairData(name, g0, g1, saved, {k: c.to(device=dev) for k, c in eval_cams.items()}, gt)
+    return pd, {"before": _model_settings(m0.trainer_config), "after": _model_settings(m1.trainer_config),
+                "resolution": rep.get("resolution"), "n_gaussians": rep.get("n_gaussians")}, rep
+
+
+def _fmt(x):
+    return None if x is None else round(float(x), 4)
+
+
+def main(cfg: CalibrateConfig, log=print) -> Path:
+    import yaml
+    from rich.progress import Progress
+
+    from plenoci_ns.change.detect import preset_plenoci_config
+    from plenoci_ns.change.gating import PRESET_PATH, Thresholds
+    from plenoci_ns.change.grid import calibrate_offline
+    from plenoci_ns.plenoptic import default_config
+
+    t0 = time.time()
+    out = Path(cfg.output)
+    if out.exists() and not cfg.overwrite:
+        raise CalibrateError(f"{out} exists: pass --overwrite to replace it (nothing was done)")
+    names = _pair_names(Path(cfg.pairs))
+    diffs = prepare(cfg, names, log)
+    data, settings, reports = [], {}, {}
+    for n in names:
+        pd, st, rep = load_pair(n, Path(cfg.pairs) / n, diffs[n], cfg.device)
+        data.append(pd)
+        settings[n] = st
+        reports[n] = rep
+        log(f"calibrate: {n}: {pd.kind} pair, {len(pd.stems)} evaluation views, Gaussians {st['n_gaussians']}")
+    if not any(p.kind == "change" for p in data):
+        raise CalibrateError(f"--pairs {cfg.pairs}: no pair has changed ground-truth pixels; nothing to fit on")
+    base = Thresholds()
+    pc = default_config()
+    ecfg_name = data[0].saved.evidence_config.rgb_error
+    results = {}
+    with Progress() as prog:
+        tasks: Dict[str, Any] = {}
+
+        for rgb_error in (ecfg_name, "l1" if ecfg_name == "channel_mean" else "channel_mean"):
+            def progress(stage, i, k, rgb_error=rgb_error):
+                key = f"{rgb_error}: {stage}"
+                if key not in tasks:
+                    tasks[key] = prog.add_task(key, total=k)
+                prog.update(tasks[key], completed=i)
+
+            results[rgb_error] = calibrate_offline(data, base, pc.tau2, pc.temperature, rgb_error,
+                                                   max_fpr_pct=cfg.max_fpr_pct, progress=progress)
+    best = results[ecfg_name]
+    # the global preset scored the same way, for comparison
+    global_scores = {p.name: p.evaluate(base, pc.tau2, pc.temperature, ecfg_name) for p in data}
+    from plenoci_ns.change.grid import aggregate
+
+    th: Thresholds = best["thresholds"]
+    prov = {
+        "fitted_by": "ns-plenoci-calibrate (grid search over each pair's saved evidence, plenoci_ns/change/grid.py)",
+        "command": " ".join(["ns-plenoci-calibrate"] + sys.argv[1:]) if sys.argv and "calibrate" in sys.argv[0] else None,
+        "split": str(Path(cfg.pairs).resolve()), "pairs": names, "seed": cfg.seed,
+        "model_settings": {n: settings[n] for n in names},
+        "features": sorted({str((r.get("feature_backend") or {}).get("name")) for r in reports.values()}),
+        "evidence": {"rgb_error": ecfg_name, "w_rgb": data[0].saved.evidence_config.w_rgb,
+                     "w_feat": data[0].saved.evidence_config.w_feat},
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"), "host": platform.node(),
+        "objective": f"detection: max mean binary mIoU over change pairs s.t. mean no-change FPR <= {cfg.max_fpr_pct} %; "
+                     "classification: max mean balanced accuracy",
+        "score": {k: _fmt(v) if isinstance(v, float) else v for k, v in best["score"].items()},
+        "score_per_pair": {n: {k: (_fmt(v) if isinstance(v, float) else v) for k, v in s.items()}
+                           for n, s in best["per_pair"].items()},
+        "global_preset_score": {k: _fmt(v) if isinstance(v, float) else v
+                                for k, v in aggregate(list(global_scores.values())).items()},
+        "departures": {
+            "rgb_error": {e: {k: _fmt(v) if isinstance(v, float) else v for k, v in r["score"].items()}
+                          for e, r in results.items()},
+            "best_balanced_accuracy_with_tau_wgeo_0 (paper's rule)": _fmt(best["best_balanced_accuracy_with_tau_wgeo_0"]),
+        },
+        "seconds": round(time.time() - t0, 1),
+    }
+    doc = {"thresholds": {k: float(v) for k, v in th.to_dict().items()},
+           "plenoci": {"tau2": float(best["tau2"]), "temperature": float(best["temperature"])},
+           "provenance": prov}
+    header = (f"# Threshold preset fitted by ns-plenoci-calibrate on {cfg.pairs} ({len(names)} pairs) -- see provenance.\n"
+              f"# Layout of {PRESET_PATH.name}; use with ns-plenoci-diff --thresholds {out}. The plenoci: values override\n"
+              "# configs/plenoci.yaml's tau2 and temperature for this preset's diffs.\n")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(header + yaml.safe_dump(doc, sort_keys=False, width=110))
+    # it must load as a preset (thresholds and PlenoCI overrides) before it replaces anything
+    from plenoci_ns.change.detect import load_threshold_preset
+
+    load_threshold_preset(tmp)
+    preset_plenoci_config(tmp, pc)
+    tmp.replace(out)
+    rows = out.with_suffix(".grid.json")
+    rows.write_text(json.dumps({e: {"detection": r["rows_detection"], "classification": r["rows_classification"]}
+                                for e, r in results.items()}, default=str))
+    s = best["score"]
+    log(f"calibrate: wrote {out} (grid rows: {rows}); calib mIoU {s['miou']}, balanced accuracy "
+        f"{s['balanced_accuracy']}, no-change FPR {s['fpr_pct']} %; global preset: {prov['global_preset_score']}")
+    return out
+
+
+def entrypoint() -> None:
+    from rich.console import Console
+
+    cfg = tyro.cli(CalibrateConfig)
+    try:
+        main(cfg)
+    except CalibrateError as e:
+        Console(stderr=True).print(f"[red]error:[/red] {e}", markup=True, highlight=False, soft_wrap=True)
+        raise SystemExit(1) from e
+
+
+if __name__ == "__main__":
+    entrypoint()
