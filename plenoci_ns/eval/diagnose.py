@@ -154,6 +154,11 @@ def load_inputs(pred: Path, gt: Path, device: str = "auto") -> DiagnoseInputs:
                 names[int(k)] = str(v)
             except ValueError:
                 pass
+        for c in info.get("changes") or []:
+            if isinstance(c, dict) and c.get("instance_id") is not None:
+                i = int(c["instance_id"])
+                tag = f"{c.get('kind')}/{c.get('op')}"
+                names[i] = f"{names.get(i, c.get('object', i))} [{tag}]"
     missing = [s for s in src.stems if s not in eval_cams]
     if missing:
         raise DiagnoseError(f"evaluation views {missing[:5]} of {src.change_dir} are not test views of the after "
@@ -348,37 +353,26 @@ def view_diagnosis(inp: DiagnoseInputs, stem: str, gating, extractor) -> Tuple[D
 
 
 def gaussian_instance_quality(inp: DiagnoseInputs) -> Dict[str, Any]:
-    """Per model: per ground-truth object, purity / recall of its Gaussians and the largest instance's share, from
-    ``plenoci_ns.eval.instances`` (per-Gaussian labels voted from the capture's instance maps)."""
+    """Per model: per ground-truth object, purity / recall of its Gaussians and the largest instance's share
+    (``plenoci_ns.eval.instances.evaluate_run_instances``: per-Gaussian labels voted from the model's own capture's
+    instance maps over its training views). The labels are returned under ``_labels`` for the evidence table."""
     try:
-        from .instances import gaussian_gt_labels, instance_report  # noqa: F401
+        from .instances import evaluate_run_instances
     except ImportError as e:
         return {"available": False, "reason": f"plenoci_ns.eval.instances not importable here ({e})"}
     out: Dict[str, Any] = {"available": True}
-    for t, m in enumerate(inp.models):
-        capture = Path(m.meta.get("data") or "") if m.meta.get("data") else None
-        capture = _capture_dir(m) if capture is None or not capture.is_dir() else capture
-        if capture is None or not _instance_maps(capture):
-            out[m.name] = {"available": False, "reason": f"no instance_path maps in the capture of {m.config_path}"}
+    for m in inp.models:
+        try:
+            rep = evaluate_run_instances(m.config_path, gaussians=m.gaussians)
+        except (FileNotFoundError, ValueError, KeyError) as e:
+            out[m.name] = {"available": False, "reason": f"{m.config_path}: {type(e).__name__}: {e}"}
             continue
-        labels = _gt_labels(m, capture)
-        out[m.name] = {"available": True, "capture": str(capture), **_jsonable(instance_report(
-            m.gaussians.instance_ids.detach().cpu(), labels))}
-        out[m.name]["_labels"] = labels
+        labels = rep.pop("gt_labels")
+        if not rep.get("views", "").split()[0] not in ("0",) and int(rep["views"].split()[0]) == 0:
+            out[m.name] = {"available": False, "reason": f"no instance_path maps in {rep.get('capture')}"}
+            continue
+        out[m.name] = {"available": True, **_jsonable(rep), "_labels": labels}
     return out
-
-
-def _capture_dir(m) -> Optional[Path]:
-    dm = m.trainer_config.pipeline.datamanager
-    d = getattr(dm, "data", None) or getattr(dm.dataparser, "data", None)
-    return Path(d) if d is not None else None
-
-
-def _gt_labels(m, capture: Path):
-    """Plug point for ``gaussian_gt_labels`` (signature of plenoci_ns.eval.instances)."""
-    from .instances import gaussian_gt_labels
-
-    return gaussian_gt_labels(m.gaussians, capture)
 
 
 def _jsonable(x):
@@ -542,7 +536,8 @@ def diagnose(pred: Path, gt: Path, out: Path, device: str = "auto", overwrite: b
         inp.warnings.append(f"re-gating the saved evidence with report.json's thresholds marks {mismatch} Gaussians "
                             "differently from change_channels.pt")
     extractor = _extractor(inp.report, inp.device)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent if out.parent.exists() else None))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
         views, inst_px = [], defaultdict(lambda: {"px": 0, "gt_changed_px": 0})
         for stem in inp.stems:
