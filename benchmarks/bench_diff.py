@@ -35,7 +35,7 @@ from _report import publish, stamp
 
 
 def make_pair(root: Path, views: int, width: int, height: int, device: str) -> None:
-    from plenoci_ns.scripts.demo import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
+    from plenoci_ns.splat.synthetic import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
     from plenoci_ns.splat.synthetic import write_box_capture
 
     kw = dict(n_views=views, width=width, height=height, plane_cells=60, box_cells=14, device=device)
@@ -52,7 +52,6 @@ def train(capture: Path, out: Path, steps: int, cap_max: int, device: str) -> Pa
     cfg.pipeline.model.cap_max = cap_max
     cfg.pipeline.model.refine_every = 100
     cfg.pipeline.model.refine_start_iter = 500
-    cfg.pipeline.model.clustering.num_seeds = 128
     return run(cfg)
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import torch
 
-from plenoci_ns.scripts.demo import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
+from plenoci_ns.splat.synthetic import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
 
 pytestmark = pytest.mark.slow
 
@@ -82,6 +82,9 @@ def test_diff_detects_and_classifies(pair):
     assert report["thresholds_source"] == "global preset"
     assert report["feature_backend"]["name"].startswith("fallback:")
     assert report["oracle"] is False
+    # the renderer that ran is recorded, not only the "auto" that was asked for (on CPU: the compiled backend)
+    assert report["render_backend"]["requested"] == "auto"
+    assert set(report["render_backend"]["used"]) == {"cpu"} and report["render_backend"]["build_failures"] == {}
     ev = evaluate_scene(out, root / "pair" / "after" / "change")
     miou = ev["binary"]["headline"]["mIoU"]
     cls = ev["classification"]
@@ -93,7 +96,7 @@ def test_diff_detects_and_classifies(pair):
     # over the pixels changed in both ground truth and prediction
     assert cls["geo_recall"] >= 0.8 and cls["app_recall"] >= 0.8, cls
     assert cls["balanced_accuracy"] >= 0.8
-    changes = json.loads((out / "changes.json").read_text())
+    changes = json.loads((out / "changes.json").read_text())["changes"]
     assert {c["class"] for c in changes} == {"geometric", "appearance"}, changes
     ply = (out / "changed_gaussians.ply").read_bytes()
     assert ply.startswith(b"ply\nformat binary_little_endian 1.0\n") and b"property uchar change_class" in ply
@@ -273,7 +276,7 @@ def test_calibrate_writes_a_preset_the_diff_loads(calibrated):
 def test_diagnose_numbers_are_consistent(calibrated):
     """The diagnosis's counts agree with ns-plenoci-eval's and with a direct computation of the edge rays."""
     from plenoci_ns.change.evidence import EvidenceConfig, displace_towards_foreground
-    from plenoci_ns.change.run import eval_and_sample_cameras, load_model
+    from plenoci_ns.change.run import _run_ref, eval_and_sample_cameras, load_model
     from plenoci_ns.eval.diagnose import diagnose
     from plenoci_ns.eval.metrics import evaluate_scene
     from plenoci_ns.plenoptic.plenoci import canny_edges
@@ -294,9 +297,9 @@ def test_diagnose_numbers_are_consistent(calibrated):
         diagnose(diff, gt, out)
     ev = evaluate_scene(diff, gt)
     by_stem = {row["stem"]: row for row in ev["images"]}
-    m1 = load_model(runs["after"], "after")
-    m0 = load_model(runs["before"], "before")
-    cams, _, _ = eval_and_sample_cameras(m1, 1)
+    m1 = load_model(_run_ref(runs["after"], "after"))
+    m0 = load_model(_run_ref(runs["before"], "before"))
+    cams = eval_and_sample_cameras(m1, 1).eval_cams
     ecfg = EvidenceConfig()
     for v in r["views"]:
         e = by_stem[v["stem"]]

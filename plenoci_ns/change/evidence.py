@@ -358,15 +358,19 @@ def gather_evidence(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera],
 
 
 def save_evidence(path: Path, ev: Evidence, g0: Gaussians, g1: Gaussians, cfg: EvidenceConfig,
-                  pcfg: PlenoCIConfig, sample_views: Sequence[str] = ()) -> None:
-    """Write the ray tables and what gating needs (instance ids, opacities) to ``path`` (torch.save; a few MB)."""
+                  pcfg: PlenoCIConfig, sample_views: Sequence[str] = (), gating_ids=None) -> None:
+    """Write the ray tables and what gating needs (the ids gated on -- ``gating_ids`` when given, e.g. superpoints
+    where the instance ids had collapsed, else the models' instance ids -- and opacities) to ``path``."""
+    ids = [gating_ids[t] if gating_ids is not None and gating_ids[t] is not None else g.instance_ids
+           for t, g in enumerate((g0, g1))]
     torch.save({
         "version": EVIDENCE_FILE_VERSION,
         "rays": [t.to_compact() for t in ev.rays],
         "sample_views": list(sample_views),
         "n_gaussians": [len(g0), len(g1)],
-        "instance_ids": [None if g.instance_ids is None else g.instance_ids.detach().cpu().to(torch.int32)
-                         for g in (g0, g1)],
+        "instance_ids": [None if i is None else i.detach().cpu().to(torch.int32) for i in ids],
+        "instance_ids_are_model_ids": [g.instance_ids is not None and i is not None and i.shape == g.instance_ids.shape
+                                       and bool((i.cpu() == g.instance_ids.cpu()).all()) for i, g in zip(ids, (g0, g1))],
         "opacity": [g.opacity().detach().cpu().reshape(-1).float() for g in (g0, g1)],
         "evidence_config": asdict(cfg),
         "plenoci_config": pcfg.to_dict(),

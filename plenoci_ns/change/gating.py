@@ -34,10 +34,11 @@ from typing import Dict, List
 import torch
 from torch import Tensor
 
+from ..resources import data_dir
 from .evidence import ModelEvidence
 
 
-PRESET_PATH = Path(__file__).resolve().parents[2] / "configs" / "change.yaml"
+PRESET_PATH = data_dir("configs") / "change.yaml"
 """The global preset: the only place its values are written (``Thresholds`` reads its defaults from it)."""
 
 

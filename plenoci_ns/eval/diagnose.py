@@ -54,6 +54,7 @@ MISS_COLOURS = {  # BGR for OpenCV
     "score < tau_inst": (0, 128, 255),
     "psi < tau_anc": (255, 160, 0),
     "score < tau_inst, psi < tau_anc": (180, 105, 255),
+    "dropped as a fragment (grouping)": (255, 255, 255),
 }
 MIN_COVER = 0.05
 """Rendered weight below which a pixel counts as showing no instance."""
@@ -106,7 +107,7 @@ def load_inputs(pred: Path, gt: Path, device: str = "auto") -> DiagnoseInputs:
     """Read everything the diagnosis needs and check it belongs together (fails before any rendering)."""
     from ..change.evidence import load_evidence
     from ..change.gating import Thresholds
-    from ..change.run import DiffInputError, eval_and_sample_cameras, load_model
+    from ..change.run import DiffInputError, _run_ref, eval_and_sample_cameras, load_model
 
     pred, gt = Path(pred), Path(gt)
     rp = pred / "report.json"
@@ -122,14 +123,15 @@ def load_inputs(pred: Path, gt: Path, device: str = "auto") -> DiagnoseInputs:
                             "(same checkpoints and settings) to get it")
     try:
         saved = load_evidence(ev_path)
-        models = (load_model(Path(report["before"]), "before"), load_model(Path(report["after"]), "after"))
+        models = (load_model(_run_ref(Path(report["before"]), "before")), load_model(_run_ref(Path(report["after"]), "after")))
     except (DiffInputError, ValueError, FileNotFoundError) as e:
         raise DiagnoseError(f"{pred}: {e}") from e
     for t, m in enumerate(models):
         if len(m.gaussians) != saved.n_gaussians[t]:
             raise DiagnoseError(f"{m.ckpt_path} has {len(m.gaussians)} Gaussians but {ev_path} was written for "
                                 f"{saved.n_gaussians[t]}: the checkpoint changed since the diff; re-run the diff")
-    eval_cams, sample_cams, sample_names = eval_and_sample_cameras(models[1], len(saved.sample_views))
+    views = eval_and_sample_cameras(models[1], len(saved.sample_views))
+    eval_cams, sample_cams, sample_names = views.eval_cams, views.sample_cams, views.sample_names
     warnings = []
     if sample_names != saved.sample_views:
         warnings.append(f"sample views chosen now {sample_names[:4]}... differ from the diff's "
@@ -205,13 +207,13 @@ def _cause(d, th) -> str:
     return ", ".join(g) if g else "changed instance below tau_mask"
 
 
-def view_diagnosis(inp: DiagnoseInputs, stem: str, gating, extractor) -> Tuple[Dict[str, Any], Dict[str, np.ndarray]]:
-    """Numbers and picture layers of one evaluation view (module docstring, stages 1, 3-5)."""
+def view_diagnosis(inp: DiagnoseInputs, g0, g1, stem: str, gating, extractor) -> Tuple[Dict[str, Any], Dict[str, Any]]:
+    """Numbers and picture layers of one evaluation view (module docstring, stages 1, 3-5). ``gating[t]`` is
+    (marked [N] bool, geometric [N] bool, {instance: InstanceDecision})."""
     from ..change.evidence import EvidenceConfig, collect_rays, render_pair
     from ..change.grid import instance_coverage
     from ..plenoptic import default_config
 
-    g0, g1 = (m.gaussians for m in inp.models)
     cam = inp.eval_cams[stem].to(device=inp.device)
     gtm = inp.gt_masks[stem]
     H, W = gtm.shape
@@ -244,12 +246,11 @@ def view_diagnosis(inp: DiagnoseInputs, stem: str, gating, extractor) -> Tuple[D
     dom_model = (arg >= n_inst[0]).long()
     dom_inst = torch.where(dom_model == 1, arg - n_inst[0], arg)
     ch_vec = []
-    for t in (0, 1):
-        c, _, dec = gating[t]
+    for t, g in enumerate((g0, g1)):
+        ids = g.instance_ids.cpu().long()
+        sel = (ids >= 0) & gating[t][0].cpu()
         v = torch.zeros(n_inst[t])
-        for m, d in dec.items():
-            if m < n_inst[t] and d.changed:
-                v[m] = 1.0
+        v[ids[sel].unique()] = 1.0  # an instance is marked when the diff marked its Gaussians
         ch_vec.append(v)
     soft_t = [cov[t] * ch_vec[t] for t in (0, 1)]  # [h,w,n] weight of changed instances
     soft = torch.maximum(soft_t[0].sum(-1), soft_t[1].sum(-1))
@@ -278,7 +279,8 @@ def view_diagnosis(inp: DiagnoseInputs, stem: str, gating, extractor) -> Tuple[D
         else:
             t, m = int(dm_g[y, x]), int(di_g[y, x])
             d = gating[t][2].get(m)
-            c = "no anchors" if d is None else _cause(d, inp.thresholds)
+            c = "no anchors" if d is None else ("dropped as a fragment (grouping)" if d.changed else
+                                                _cause(d, inp.thresholds))
             miss_by_inst[(t, m)] += 1
         causes[c] += 1
         cause_img[y, x] = c
@@ -368,7 +370,7 @@ def gaussian_instance_quality(inp: DiagnoseInputs) -> Dict[str, Any]:
             out[m.name] = {"available": False, "reason": f"{m.config_path}: {type(e).__name__}: {e}"}
             continue
         labels = rep.pop("gt_labels")
-        if not rep.get("views", "").split()[0] not in ("0",) and int(rep["views"].split()[0]) == 0:
+        if int(str(rep.get("views", "0")).split()[0]) == 0:
             out[m.name] = {"available": False, "reason": f"no instance_path maps in {rep.get('capture')}"}
             continue
         out[m.name] = {"available": True, **_jsonable(rep), "_labels": labels}
@@ -524,24 +526,27 @@ def diagnose(pred: Path, gt: Path, out: Path, device: str = "auto", overwrite: b
         raise DiagnoseError(f"{out} exists: pass --overwrite-diagnosis to replace it (nothing was written)")
     t0 = time.time()
     inp = load_inputs(pred, gt, device)
-    g0, g1 = (m.gaussians.to(inp.device) for m in inp.models)
-    for m, g in zip(inp.models, (g0, g1)):
-        m.gaussians = g
+    # the ids the diff gated on (instance ids, or superpoints where they had collapsed): coverage renders use them
+    g0, g1 = (dataclasses.replace(m.gaussians, instance_ids=inp.saved.instance_ids[t].to(m.gaussians.means.device))
+              .to(inp.device) for t, m in enumerate(inp.models))
     th = inp.thresholds
     ev, gating = _gate(inp)
-    # the decisions must reproduce what the diff wrote (same evidence, same thresholds)
+    # what the diff finally marked (change_channels.pt: after grouping drops fragments) vs re-gating the evidence
     cc = torch.load(inp.pred / "change_channels.pt", map_location="cpu", weights_only=False)
-    mismatch = [int((cc[k][:, 0].bool() != gating[t][0]).sum()) for t, k in enumerate(("before", "after"))]
+    marked = [cc[k][:, 0] > 0.5 for k in ("before", "after")]
+    mismatch = [int((marked[t] != gating[t][0]).sum()) for t in (0, 1)]
     if any(mismatch):
-        inp.warnings.append(f"re-gating the saved evidence with report.json's thresholds marks {mismatch} Gaussians "
-                            "differently from change_channels.pt")
+        inp.warnings.append(f"{mismatch} Gaussians (before, after) are marked differently in change_channels.pt than by "
+                            "re-gating the saved evidence (the diff's grouping drops fragments below min_primitives); "
+                            "masks are attributed with what the diff marked")
+    gating = [(marked[t], gating[t][1], gating[t][2]) for t in (0, 1)]
     extractor = _extractor(inp.report, inp.device)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
         views, inst_px = [], defaultdict(lambda: {"px": 0, "gt_changed_px": 0})
         for stem in inp.stems:
-            row, extra = view_diagnosis(inp, stem, gating, extractor)
+            row, extra = view_diagnosis(inp, g0, g1, stem, gating, extractor)
             views.append(row)
             for k, v in extra["inst_px"].items():
                 inst_px[k]["px"] += v["px"]

@@ -12,18 +12,18 @@ from __future__ import annotations
 
 import os
 from functools import lru_cache
-from pathlib import Path
 from typing import Dict, Optional
 
 import torch
 from torch import Tensor
 
+from ..resources import data_dir
 from .camera import Camera, tangent_basis
 from .gaussians import Gaussians
 from .intersect import prepare_view, tile_lists
 from .reference import finish_outputs
 
-KERNEL_DIR = Path(__file__).resolve().parents[2] / "kernels"
+KERNEL_DIR = data_dir("kernels")
 _SOURCES = ["plenoptic_render_fwd.cu"]
 MAX_FDIM = 16
 
@@ -34,21 +34,33 @@ def _extension():
 
     missing = [s for s in _SOURCES if not (KERNEL_DIR / s).exists()]
     if missing:
-        raise RuntimeError(f"CUDA sources {missing} not found in {KERNEL_DIR}: install plenoci-ns in editable mode "
-                           "(`pip install -e .`) from a checkout that has kernels/.")
+        raise RuntimeError(f"CUDA sources {missing} not found in {KERNEL_DIR}: the installation lacks plenoci_ns/kernels "
+                           "(reinstall plenoci-ns: `pip install .` or the wheel carries them).")
     return load(name="plenoci_kernels", sources=[str(KERNEL_DIR / s) for s in _SOURCES],
                 extra_cuda_cflags=["-O3", "-lineinfo"], verbose=bool(os.environ.get("PLENOCI_VERBOSE_BUILD")))
 
 
+FIX = ("check the CUDA toolkit (nvcc on PATH or CUDA_HOME, matching torch.version.cuda) and a C++ compiler "
+       "(`sudo apt-get install g++`); on the H100/H200 machine set TORCH_CUDA_ARCH_LIST=9.0; or pass backend='torch'. "
+       "PLENOCI_VERBOSE_BUILD=1 shows the full build log.")
+
+
 def available() -> bool:
-    """True when CUDA is usable and the kernel builds (the build is attempted once and cached)."""
+    """True when CUDA is usable and the kernel builds (the build is attempted once and cached). A failed build is
+    not swallowed: `build_error()` returns it and ``render(backend="auto")`` reports it once (``_build``)."""
+    return torch.cuda.is_available() and build_error() is None
+
+
+@lru_cache(maxsize=1)
+def build_error() -> Optional[BaseException]:
+    """None when CUDA is unusable or the kernel builds; else the exception the build raised (attempted once)."""
     if not torch.cuda.is_available():
-        return False
+        return None
     try:
         _extension()
-    except Exception:  # noqa: BLE001 - reported by render_cuda when asked for explicitly
-        return False
-    return True
+    except Exception as e:  # noqa: BLE001 - handed to the caller, who reports (auto) or raises (backend='cuda')
+        return e
+    return None
 
 
 def render_cuda(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,

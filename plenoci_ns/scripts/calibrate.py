@@ -162,7 +162,7 @@ def load_pair(name: str, pair_dir: Path, diff_dir: Path, device: str):
 
     from plenoci_ns.change.evidence import load_evidence
     from plenoci_ns.change.grid import PairData
-    from plenoci_ns.change.run import eval_and_sample_cameras, load_model
+    from plenoci_ns.change.run import _run_ref, eval_and_sample_cameras, load_model
     from plenoci_ns.data.scene_pair import read_change_mask
     from plenoci_ns.eval.metrics import _resolve_gt
 
@@ -170,16 +170,17 @@ def load_pair(name: str, pair_dir: Path, diff_dir: Path, device: str):
     if rep.get("method") != "plenoci":
         raise CalibrateError(f"pair {name}: {diff_dir} is a --method {rep.get('method')} output; calibrate needs plenoci")
     saved = load_evidence(diff_dir / "evidence.pt")
-    m0, m1 = load_model(Path(rep["before"]), "before"), load_model(Path(rep["after"]), "after")
+    m0, m1 = load_model(_run_ref(Path(rep["before"]), "before")), load_model(_run_ref(Path(rep["after"]), "after"))
     dev = torch.device("cuda" if (device == "auto" and torch.cuda.is_available()) else
                        ("cpu" if device == "auto" else device))
-    eval_cams, _, _ = eval_and_sample_cameras(m1, 1)
+    eval_cams = eval_and_sample_cameras(m1, 1).eval_cams
     src = _resolve_gt(pair_dir)
     gt = {s: (read_change_mask(p) if p is not None else np.zeros(src.size_of[s], np.uint8)) for s, p in src.paths.items()}
     missing = [s for s in gt if s not in eval_cams]
     if missing:
         raise CalibrateError(f"pair {name}: ground-truth views {missing[:5]} are not test views of {m1.config_path}")
-    g0, g1 = m0.gaussians.to(dev), m1.gaussians.to(dev)
+    # the ids the diff gated on (instance ids, or superpoints where they had collapsed)
+    g0, g1 = (dataclasses.replace(m.gaussians, instance_ids=saved.instance_ids[t]).to(dev) for t, m in enumerate((m0, m1)))
     pd = PairData(name, g0, g1, saved, {k: c.to(device=dev) for k, c in eval_cams.items()}, gt)
     return pd, {"before": _model_settings(m0.trainer_config), "after": _model_settings(m1.trainer_config),
                 "resolution": rep.get("resolution"), "n_gaussians": rep.get("n_gaussians")}, rep

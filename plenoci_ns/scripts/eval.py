@@ -9,6 +9,9 @@ from typing import Any, List, Literal, Mapping, Optional, Sequence
 
 import tyro
 
+from plenoci_ns.scripts._cli import run
+
+from plenoci_ns.eval.figures import write_report
 from plenoci_ns.eval.metrics import CONVENTIONS, HEADLINE_CONVENTION, THRESHOLD, EvalError, evaluate
 
 
@@ -39,11 +42,17 @@ class EvalConfig:
     """JSON report to write. Default: <pred>/eval.json for one scene; for several, nothing unless given."""
     threshold: int = THRESHOLD
     """Prediction masks are binarised as value > threshold (field.md protocol: 127)."""
-    resize: Literal["centre", "floor"] = "centre"
+    resize: bool = False
+    """Also score predictions whose aspect ratio differs from the ground truth's (e.g. transposed), stretching them to
+    the GT size with a warning. Without it they are refused (same aspect ratio, other size: always resized)."""
+    resize_mode: Literal["centre", "floor"] = "centre"
     """Nearest-neighbour convention for resizing predictions to the GT size: centre (source pixel containing the
     target pixel's centre; PIL NEAREST) or floor (OpenCV INTER_NEAREST). Identical for integer upscaling."""
     per_image: bool = False
     """Also print the per-image table."""
+    figures: bool = True
+    """Write <out>.md with, per scene, a montage (after | prediction | ground truth), per-view IoU and the class
+    confusion (<out>_figures/); needs an --out (default for one scene: <pred>/eval.json)."""
     diagnose: bool = False
     """Also write stage diagnostics per scene (plenoci method outputs; loads the two checkpoints report.json names):
     where each miss and false alarm comes from -- edge rays on the ground-truth changes, evidence and gates per
@@ -195,7 +204,7 @@ def main(cfg: EvalConfig) -> dict:
     err = Console(stderr=True)
     try:
         pairs = collect_pairs(cfg)
-        result = evaluate(pairs, threshold=cfg.threshold, resize=cfg.resize)
+        result = evaluate(pairs, threshold=cfg.threshold, resize=cfg.resize_mode, allow_aspect_change=cfg.resize)
     except (EvalError, FileExistsError) as e:
         err.print(f"[red]error:[/red] {e}", markup=True, highlight=False, soft_wrap=True)
         raise SystemExit(1) from e
@@ -217,6 +226,10 @@ def main(cfg: EvalConfig) -> dict:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=2) + "\n")
         con.print(f"wrote {out}", highlight=False)
+        if cfg.figures:
+            rep = write_report(result, out)
+            con.print(f"wrote {rep['markdown']} (montage, per-view IoU, class confusion in "
+                      f"{out.with_name(out.stem + '_figures')}/)", highlight=False)
     else:
         con.print("(pass --out FILE.json to save the report)", highlight=False)
     if cfg.diagnose:
@@ -238,7 +251,7 @@ def _run_diagnose(cfg: EvalConfig, pairs, result, err) -> None:
 
 
 def entrypoint() -> None:
-    main(tyro.cli(EvalConfig))
+    run("ns-plenoci-eval", main, tyro.cli(EvalConfig))
 
 
 if __name__ == "__main__":
