@@ -32,14 +32,15 @@ GRID = {
 }
 
 
-def instance_coverage(g: Gaussians, cams: Dict[str, Camera]) -> Dict[str, torch.Tensor]:
+def instance_coverage(g: Gaussians, cams: Dict[str, Camera], backend: str = "auto") -> Dict[str, torch.Tensor]:
     """Per view [H,W,n_inst] rendered weight of each instance (ids < 0 get no channel)."""
     ids = g.instance_ids
     n = int(ids.max()) + 1 if ids.numel() and int(ids.max()) >= 0 else 0
     onehot = torch.zeros(len(g), max(n, 1), device=g.device, dtype=g.dtype)
     valid = ids >= 0
     onehot[valid.nonzero().reshape(-1), ids[valid]] = 1
-    return {k: render(g, c.to(device=g.device, dtype=g.dtype), features=onehot)["features"] for k, c in cams.items()}
+    return {k: render(g, c.to(device=g.device, dtype=g.dtype), features=onehot, backend=backend)["features"]
+            for k, c in cams.items()}
 
 
 def _inst_vec(per_gauss: torch.Tensor, ids: torch.Tensor, n: int) -> torch.Tensor:

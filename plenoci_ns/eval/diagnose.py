@@ -81,6 +81,7 @@ class DiagnoseInputs:
     object_names: Dict[int, str]
     pair_dir: Optional[Path]
     device: torch.device
+    backend: str = "auto"
     warnings: List[str] = field(default_factory=list)
 
 
@@ -218,7 +219,7 @@ def view_diagnosis(inp: DiagnoseInputs, g0, g1, stem: str, gating, extractor) ->
     gtm = inp.gt_masks[stem]
     H, W = gtm.shape
     ecfg = dataclasses.replace(inp.saved.evidence_config, use_plenoci=False)
-    pcfg = default_config()
+    pcfg = dataclasses.replace(default_config(), backend=inp.backend)
     p = render_pair(g0, g1, cam, ecfg, pcfg)
     feats = [extractor.dense(q["rgb"]) for q in p]
     tab = collect_rays(g0, g1, cam, p, feats, extractor, ecfg)
@@ -239,7 +240,7 @@ def view_diagnosis(inp: DiagnoseInputs, g0, g1, stem: str, gating, extractor) ->
     pb = resize_nearest(read_binary_prediction(bfile), (H, W)) if bfile.is_file() else np.zeros((H, W), bool)
     pc = resize_nearest(read_class_prediction(cfile), (H, W)) if cfile.is_file() else pb.astype(np.uint8)
     # per-instance rendered weight of both models -> dominant instance, changed soft mask
-    cov = [instance_coverage(g, {stem: cam})[stem].float().cpu() for g in (g0, g1)]
+    cov = [instance_coverage(g, {stem: cam}, inp.backend)[stem].float().cpu() for g in (g0, g1)]
     n_inst = [c.shape[-1] for c in cov]
     allc = torch.cat(cov, -1)
     vmax, arg = allc.max(-1)
@@ -354,26 +355,45 @@ def view_diagnosis(inp: DiagnoseInputs, g0, g1, stem: str, gating, extractor) ->
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def gaussian_instance_quality(inp: DiagnoseInputs) -> Dict[str, Any]:
-    """Per model: per ground-truth object, purity / recall of its Gaussians and the largest instance's share
-    (``plenoci_ns.eval.instances.evaluate_run_instances``: per-Gaussian labels voted from the model's own capture's
-    instance maps over its training views). The labels are returned under ``_labels`` for the evidence table."""
+def _train_views(m) -> Tuple[Path, Dict[str, Any]]:
+    """(capture folder, stem -> camera in the model's frame) of a loaded run's training views, through its own
+    dataparser (the normalisation training applied)."""
+    from ..render import Camera
+
+    dm_cfg = m.trainer_config.pipeline.datamanager
+    dp_cfg = dm_cfg.dataparser
+    if getattr(dm_cfg, "data", None) is not None:
+        dp_cfg.data = dm_cfg.data
+    outs = dp_cfg.setup().get_dataparser_outputs(split="train")
+    return Path(dp_cfg.data), {Path(f).stem: Camera.from_nerfstudio(outs.cameras, i)
+                               for i, f in enumerate(outs.image_filenames)}
+
+
+def gaussian_instance_quality(inp: DiagnoseInputs, gaussians: Sequence[Any]) -> Dict[str, Any]:
+    """Per model: per ground-truth object, purity / recall of its Gaussians and the largest instance's share, with
+    ``plenoci_ns.eval.instances`` (per-Gaussian labels voted from the model's own capture's instance maps over its
+    training views; background ids from pair.json). Scored on the ids the diff gated on. The labels are returned
+    under ``_labels`` for the evidence table."""
     try:
-        from .instances import evaluate_run_instances
+        from .instances import background_ids_of_pair, gaussian_gt_labels, instance_report, load_instance_views
     except ImportError as e:
         return {"available": False, "reason": f"plenoci_ns.eval.instances not importable here ({e})"}
     out: Dict[str, Any] = {"available": True}
-    for m in inp.models:
+    for m, g in zip(inp.models, gaussians):
+        capture, cams = _train_views(m)
         try:
-            rep = evaluate_run_instances(m.config_path, gaussians=m.gaussians)
-        except (FileNotFoundError, ValueError, KeyError) as e:
-            out[m.name] = {"available": False, "reason": f"{m.config_path}: {type(e).__name__}: {e}"}
+            views = load_instance_views(capture, cams)
+        except (FileNotFoundError, ValueError) as e:
+            out[m.name] = {"available": False, "reason": str(e)}
             continue
-        labels = rep.pop("gt_labels")
-        if int(str(rep.get("views", "0")).split()[0]) == 0:
-            out[m.name] = {"available": False, "reason": f"no instance_path maps in {rep.get('capture')}"}
+        if not views:
+            out[m.name] = {"available": False, "reason": f"no instance_path maps in {capture}/transforms.json"}
             continue
-        out[m.name] = {"available": True, **_jsonable(rep), "_labels": labels}
+        labels, _ = gaussian_gt_labels(g, views, backend=inp.backend)
+        bg, names = (background_ids_of_pair(capture.parent) if (capture.parent / "pair.json").is_file() else ([0], {}))
+        rep = instance_report(g.instance_ids, labels, bg, names=names)
+        out[m.name] = {"available": True, "capture": str(capture), "views": f"{len(views)} train views",
+                       "background_ids": list(bg), **_jsonable(rep), "_labels": labels}
     return out
 
 
@@ -491,13 +511,13 @@ def view_picture(path: Path, row: Dict[str, Any], L: Dict[str, np.ndarray]) -> N
     cv2.imwrite(str(path), np.concatenate(rows, 0))
 
 
-def sample_view_picture(path: Path, g1, cam, table, ecfg, tau2: float, temperature: float) -> None:
+def sample_view_picture(path: Path, g1, cam, table, ecfg, tau2: float, temperature: float, backend: str = "auto") -> None:
     """After render at a sample view with the diff's saved edge rays (delta) and PlenoCI rays (w_geo)."""
     import cv2
 
     from ..render import render
 
-    rgb = (render(g1, cam)["rgb"].clamp(0, 1).cpu().numpy()[..., ::-1] * 255).astype(np.uint8)
+    rgb = (render(g1, cam, backend=backend)["rgb"].clamp(0, 1).cpu().numpy()[..., ::-1] * 255).astype(np.uint8)
     H, W = rgb.shape[:2]
     er = table.edge_rays()
     d = np.full((H, W), np.nan)
@@ -519,13 +539,15 @@ def sample_view_picture(path: Path, g1, cam, table, ecfg, tau2: float, temperatu
 
 
 def diagnose(pred: Path, gt: Path, out: Path, device: str = "auto", overwrite: bool = False,
-             n_sample_pictures: int = 4, log=print) -> Dict[str, Any]:
-    """Diagnose one scored pair into ``out`` (refused if it exists, unless ``overwrite``); returns the JSON dict."""
+             n_sample_pictures: int = 4, backend: str = "auto", log=print) -> Dict[str, Any]:
+    """Diagnose one scored pair into ``out`` (refused if it exists, unless ``overwrite``); returns the JSON dict.
+    ``backend``: renderer of the diagnosis's own renders (see plenoci_ns.render.render)."""
     out = Path(out)
     if out.exists() and not overwrite:
         raise DiagnoseError(f"{out} exists: pass --overwrite-diagnosis to replace it (nothing was written)")
     t0 = time.time()
     inp = load_inputs(pred, gt, device)
+    inp.backend = backend
     # the ids the diff gated on (instance ids, or superpoints where they had collapsed): coverage renders use them
     g0, g1 = (dataclasses.replace(m.gaussians, instance_ids=inp.saved.instance_ids[t].to(m.gaussians.means.device))
               .to(inp.device) for t, m in enumerate(inp.models))
@@ -560,7 +582,7 @@ def diagnose(pred: Path, gt: Path, out: Path, device: str = "auto", overwrite: b
             if name in inp.sample_names:
                 cam = inp.sample_cams[inp.sample_names.index(name)].to(device=inp.device)
                 sample_view_picture(tmp / "sample_views" / f"{name}.png", g1, cam, inp.saved.tables[k], ecfg,
-                                    pc["tau2"], pc["temperature"])
+                                    pc["tau2"], pc["temperature"], inp.backend)
         # per-instance table against the truth
         instances = []
         for t in (0, 1):
@@ -574,7 +596,7 @@ def diagnose(pred: Path, gt: Path, out: Path, device: str = "auto", overwrite: b
                 r.update({"model": ("before", "after")[t], "eval_px": px["px"], "eval_gt_changed_px": px["gt_changed_px"],
                           "gt_changed_share": share, "truth_changed": truth, "verdict": verdict})
                 instances.append(r)
-        gq = gaussian_instance_quality(inp)
+        gq = gaussian_instance_quality(inp, (g0, g1))
         labels = [gq.get(n, {}).pop("_labels", None) if isinstance(gq.get(n), dict) else None
                   for n in ("before", "after")]
         by_object = evidence_by_object(inp, ev, labels)
