@@ -135,13 +135,13 @@ class PairData:
     evaluation views), the saved ray tables and the ground truth of the evaluation views."""
 
     def __init__(self, name: str, g0: Gaussians, g1: Gaussians, saved, eval_cams: Dict[str, Camera],
-                 gt: Dict[str, np.ndarray]):
+                 gt: Dict[str, np.ndarray], backend: str = "auto"):
         self.name, self.g0, self.g1, self.saved = name, g0, g1, saved
         self.stems = [s for s in eval_cams if s in gt]
         self.gt = {s: gt[s] for s in self.stems}
         self.kind = "change" if any(((g == 1) | (g == 2)).any() for g in self.gt.values()) else "no-change"
         cams = {s: eval_cams[s] for s in self.stems}
-        self.cov = (instance_coverage(g0, cams), instance_coverage(g1, cams))
+        self.cov = (instance_coverage(g0, cams, backend), instance_coverage(g1, cams, backend))
         self._pooled: Dict[tuple, Evidence] = {}
 
     def evidence(self, tau2: float, temperature: float, rgb_error: str) -> Evidence:

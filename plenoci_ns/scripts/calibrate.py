@@ -56,6 +56,8 @@ class CalibrateConfig:
     """False-positive budget (mean % of pixels over no-change pairs) the detection thresholds must meet."""
     device: str = "auto"
     """'auto', 'cuda' or 'cpu' for diffs and coverage renders."""
+    backend: str = "auto"
+    """Renderer of the coverage renders ('auto', 'torch', 'cpu', 'cuda'; see plenoci_ns.render.render)."""
     seed: int = 0
     """Seed of the diffs (and trainings) run here; recorded in the provenance."""
     features: FeatureConfig = field(default_factory=lambda: FeatureConfig(backend="fallback"))
@@ -155,7 +157,7 @@ def prepare(cfg: CalibrateConfig, names: List[str], log=print) -> Dict[str, Path
     return out
 
 
-def load_pair(name: str, pair_dir: Path, diff_dir: Path, device: str):
+def load_pair(name: str, pair_dir: Path, diff_dir: Path, device: str, backend: str = "auto"):
     """A grid.PairData from one diff output and the pair's ground truth; also the model settings and the diff report."""
     import numpy as np
     import torch
@@ -181,7 +183,7 @@ def load_pair(name: str, pair_dir: Path, diff_dir: Path, device: str):
         raise CalibrateError(f"pair {name}: ground-truth views {missing[:5]} are not test views of {m1.config_path}")
     # the ids the diff gated on (instance ids, or superpoints where they had collapsed)
     g0, g1 = (dataclasses.replace(m.gaussians, instance_ids=saved.instance_ids[t]).to(dev) for t, m in enumerate((m0, m1)))
-    pd = PairData(name, g0, g1, saved, {k: c.to(device=dev) for k, c in eval_cams.items()}, gt)
+    pd = PairData(name, g0, g1, saved, {k: c.to(device=dev) for k, c in eval_cams.items()}, gt, backend)
     return pd, {"before": _model_settings(m0.trainer_config), "after": _model_settings(m1.trainer_config),
                 "resolution": rep.get("resolution"), "n_gaussians": rep.get("n_gaussians")}, rep
 
@@ -207,7 +209,7 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
     diffs = prepare(cfg, names, log)
     data, settings, reports = [], {}, {}
     for n in names:
-        pd, st, rep = load_pair(n, Path(cfg.pairs) / n, diffs[n], cfg.device)
+        pd, st, rep = load_pair(n, Path(cfg.pairs) / n, diffs[n], cfg.device, cfg.backend)
         data.append(pd)
         settings[n] = st
         reports[n] = rep
