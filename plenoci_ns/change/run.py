@@ -13,7 +13,9 @@ Outputs in ``<output>/`` (paths in report.json are absolute):
   masks/binary|geometric|appearance/<stem>.png (0/255, PASLCD convention), masks/classes/<stem>.png (0/1/2),
   overlays/<stem>.png (the after photo at the capture's resolution, class hatching/outlines, change ids, legend),
   changes.json (one entry per physical change, world frame), changed_gaussians.ply (with change_class, model,
-  change_id), change_channels.pt (per-Gaussian channels of both models, for ns-plenoci-view), report.json, report.md
+  change_id), change_channels.pt (per-Gaussian channels of both models, for ns-plenoci-view), evidence.pt (the
+  per-view ray tables the evidence was pooled from and the ids gated on, for ns-plenoci-eval --diagnose and
+  ns-plenoci-calibrate; plenoci method only), report.json, report.md
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ from ..splat.runs import RunConfigError, capture_of, load_run_config
 from .baselines import BaselineConfig, pairwise_2d, primitive_space
 from .changes import GroupingConfig, geometric_ids, group_changes, kept_masks
 from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, gate, \
-    load_threshold_preset
+    load_threshold_preset, preset_plenoci_config, preset_provenance
 from .evidence import EvidenceConfig
 from .features import FeatureConfig, FeatureExtractor
 from .gating import Thresholds, indicators
@@ -412,7 +414,7 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
     v = inp.views
     log(f"ns-plenoci-diff: {len(g0)} / {len(g1)} Gaussians, {len(v.sample_cams)} sample views, {len(v.eval_cams)} "
         f"evaluation views, features {extractor.name}, device {dev}")
-    pcfg = default_config()
+    pcfg = preset_plenoci_config(Path(cfg.thresholds), default_config())  # a calibrated preset may set tau2, T
     ecams = {k: c.to(device=dev) for k, c in v.eval_cams.items()}
     infos, use_2d = None, False
     if cfg.method == "plenoci":  # instances that cannot carry the gating: the 2D fallback (change.instance_check)
@@ -557,6 +559,7 @@ def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out
         "method": cfg.method, "grid_search": comp.grid_rows,
         "thresholds": comp.thresholds.to_dict() if cfg.method == "plenoci" else dataclasses.asdict(cfg.baseline),
         "thresholds_source": comp.thresholds_source if cfg.method == "plenoci" else "baseline defaults (BaselineConfig)",
+        "thresholds_provenance": preset_provenance(Path(cfg.thresholds)) if cfg.method == "plenoci" else None,
         "plenoci": comp.pcfg.to_dict(), "evidence": dataclasses.asdict(cfg.evidence),
         # what rendered (pcfg's "backend" is what was asked for, e.g. "auto"): renders per backend in this run
         "render_backend": render_backend,
@@ -609,6 +612,13 @@ def write(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, t_sta
                     "after": indicators(res.changed[1], res.geometric[1]).cpu(),
                     "channels": ["changed", "geometric", "appearance"],
                     "change_ids": [torch.as_tensor(i) for i in comp.change_ids]}, tmp / "change_channels.pt")
+        # diagnostics / calibration hook (ns-plenoci-eval --diagnose, ns-plenoci-calibrate): the ray tables the
+        # evidence was pooled from and the ids the gating used; plenoci_ns/change/evidence.py
+        if res.evidence is not None:
+            from .evidence import save_evidence
+
+            save_evidence(tmp / "evidence.pt", res.evidence, g0, g1, cfg.evidence, comp.pcfg,
+                          inp.views.sample_names, gating_ids=res.gating_ids)
         cls0 = np.where(res.changed[0].cpu().numpy(), np.where(res.geometric[0].cpu().numpy(), 1, 2), 0)
         cls1 = np.where(res.changed[1].cpu().numpy(), np.where(res.geometric[1].cpu().numpy(), 1, 2), 0)
         sel0, sel1 = cls0 > 0, cls1 > 0

@@ -46,6 +46,12 @@ class PlenoCIConfig:
     """Cameras per side of the local light-field array (3 -> 3x3, as the paper)."""
     baseline_px: float = 1.0
     """Array spacing as pixels of disparity at the median rendered depth (spacing = baseline_px * D / fx)."""
+    array_spacing: str = "median_depth"
+    """'median_depth' (ours, default: the spacing above, per view) or 'fixed' (the paper, sec. 3.2: "a 3x3 camera
+    array with fixed spacing" -- ``spacing`` world units for every view). Why ours is the default:
+    configs/plenoci.yaml."""
+    spacing: float = 0.02
+    """Array spacing in world units with array_spacing = 'fixed' (the paper gives no value)."""
     sigma_s: float = 1.0
     """omega_s: std of the Gaussian smoothing of the derivatives over the array, in array steps."""
     sigma_d: float = 1.0
@@ -239,8 +245,10 @@ def plenoci(gaussians: Gaussians, camera: Camera, config: Optional[PlenoCIConfig
                     culling=cfg.culling)
     D = median_depth_tensor(centre, cfg.min_alpha)  # stays on the device: no host sync before the array renders
     pos = array_offsets(cfg.array_size)
+    if cfg.array_spacing not in ("median_depth", "fixed"):
+        raise ValueError(f"array_spacing must be 'median_depth' or 'fixed', got {cfg.array_spacing!r}")
     cam = camera.to(device=D.device)
-    spacing = cfg.baseline_px * D / camera.fx
+    spacing = cfg.baseline_px * D / camera.fx if cfg.array_spacing == "median_depth" else cfg.spacing
     right, up = cam.c2w[:3, 0], cam.c2w[:3, 1]
     K = pos.shape[0]
     others = [cam.translated((a * spacing) * right + (b * spacing) * up)
