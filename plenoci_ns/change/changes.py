@@ -101,9 +101,15 @@ class _Inst:  # one changed instance of one model
 
 
 def group_changes(decisions: Sequence[Any], g0: Gaussians, g1: Gaussians, record: Mapping[str, Any],
-                  cfg: Optional[GroupingConfig] = None
+                  cfg: Optional[GroupingConfig] = None, tau_wgeo: Optional[float] = None
                   ) -> Tuple[List[Dict[str, Any]], Tuple[np.ndarray, np.ndarray], List[Dict[str, Any]]]:
     """Physical changes from the gating decisions (module docstring).
+
+    A change seen in the same place by both models whose two sides were gated differently (one geometric, one
+    appearance) is classified once, from the PlenoCI evidence of both sides pooled (ours): geometric when the mean
+    w_geo over the two instances' PlenoCI rays reaches ``tau_wgeo`` (the gate of sec. 4.2's geometric rule as
+    ``change.gating`` applies it per instance), appearance otherwise. ``tau_wgeo=None`` keeps "geometric if either
+    side is" (both sides are then made geometric in every output).
 
     Returns ``(changes, (id0, id1), dropped)``: the ``changes.json`` entries (``id`` 0..K-1), the change id of each
     Gaussian of the before / after model (``[N_t]`` int64, -1 = unchanged or dropped), and the dropped fragments.
@@ -147,8 +153,12 @@ def group_changes(decisions: Sequence[Any], g0: Gaussians, g1: Gaussians, record
                    default=(None, 0.0))
         if best[0] is not None and best[1] >= cfg.same_place_iou:
             used_a.add(id(best[0]))
-            geo = "geometric" in (b.cls, best[0].cls)
-            groups.append(("geometric" if geo else "appearance", b, best[0]))
+            a = best[0]
+            geo = "geometric" in (b.cls, a.cls)
+            if geo and b.cls != a.cls and tau_wgeo is not None:  # the two sides disagree: pool their evidence
+                n_pl = b.decision.n_plenoci_rays + a.decision.n_plenoci_rays
+                geo = (b.decision.geo_mass + a.decision.geo_mass) / max(n_pl, 1) >= tau_wgeo
+            groups.append(("geometric" if geo else "appearance", b, a))
         else:
             groups.append(("", b, None))
     left_b = [gi for gi, g in enumerate(groups) if g[0] == ""]
@@ -205,6 +215,13 @@ def group_changes(decisions: Sequence[Any], g0: Gaussians, g1: Gaussians, record
         e.update(frame)
         out.append(e)
     return out, (change_id[0], change_id[1]), dropped
+
+
+def appearance_ids(changes: Sequence[Mapping[str, Any]]) -> List[int]:
+    """Ids of the changes whose class is appearance although a side was gated geometric (the pooled decision of
+    a same-place change): their Gaussians are appearance in every output."""
+    return [c["id"] for c in changes if c["class"] == "appearance"
+            and any(c.get(s, {}).get("instance_class") == "geometric" for s in ("before", "after"))]
 
 
 def geometric_ids(changes: Sequence[Mapping[str, Any]]) -> List[int]:

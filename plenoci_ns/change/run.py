@@ -47,7 +47,7 @@ from ..render.api import backends_used
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
 from ..splat.runs import RunConfigError, capture_of, load_run_config
 from .baselines import BaselineConfig, pairwise_2d, primitive_space
-from .changes import GroupingConfig, geometric_ids, group_changes, kept_masks
+from .changes import GroupingConfig, appearance_ids, geometric_ids, group_changes, kept_masks
 from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, gate, \
     load_threshold_preset, preset_plenoci_config, preset_provenance
 from .evidence import EvidenceConfig
@@ -444,12 +444,13 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
             res = dataclasses.replace(res, thresholds=th, changed=changed, geometric=geometric, decisions=decisions,
                                       masks=_masks_for(g0, g1, changed, geometric, ecams, th.tau_mask))
             res.seconds["grid_search"] = time.time() - t0
-        changes, ids, dropped = group_changes(res.decisions, gg0, gg1, inp.frame, cfg.grouping)
-        regeo = geometric_ids(changes)
-        if dropped or regeo:  # every output agrees with changes.json: fragments unmarked, moves geometric
-            t0 = time.time()
+        changes, ids, dropped = group_changes(res.decisions, gg0, gg1, inp.frame, cfg.grouping, tau_wgeo=th.tau_wgeo)
+        regeo, reapp = geometric_ids(changes), appearance_ids(changes)
+        if dropped or regeo or reapp:  # every output agrees with changes.json: fragments unmarked, moves geometric,
+            t0 = time.time()        # same-place changes with the class decided from both sides
             changed = kept_masks(ids, res.changed)
-            geometric = tuple((gm | torch.as_tensor(np.isin(i, regeo), device=gm.device)) & c
+            geometric = tuple((gm | torch.as_tensor(np.isin(i, regeo), device=gm.device))
+                              & ~torch.as_tensor(np.isin(i, reapp), device=gm.device) & c
                               for gm, c, i in zip(res.geometric, changed, ids))
             res = dataclasses.replace(res, changed=changed, geometric=geometric,
                                       masks=_masks_for(g0, g1, changed, geometric, ecams, th.tau_mask))
