@@ -112,13 +112,15 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
                 extractor, thresholds: Optional[Thresholds] = None, evidence_cfg: Optional[EvidenceConfig] = None,
                 plenoci_cfg: Optional[PlenoCIConfig] = None, backend: str = "auto",
                 progress: Optional[Callable[[str, int, int], None]] = None,
-                instance_check: Optional[InstanceCheckConfig] = None) -> DiffResult:
+                instance_check: Optional[InstanceCheckConfig] = None,
+                gating: Optional[Sequence[Tuple[Tensor, Dict]]] = None) -> DiffResult:
     """Detect and classify changes between ``g0`` (before) and ``g1`` (after), both in one world frame.
 
     ``sample_cams`` are the views where evidence is gathered (the paper: 20 after-capture training views by
     farthest point sampling), ``eval_cams`` the views where masks are rendered (name -> camera).
     ``instance_check`` says when the gating uses spatial superpoints instead of collapsed instance ids
-    (``change.instance_check``); the path taken is in ``DiffResult.instance_paths``.
+    (``change.instance_check``); the path taken is in ``DiffResult.instance_paths``. ``gating`` passes the
+    (ids, record) that ``gating_ids`` already returned for both models, so they are not computed again.
     """
     th = thresholds or load_threshold_preset()
     pcfg = plenoci_cfg or default_config()
@@ -127,7 +129,7 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
                          progress=None if progress is None else (lambda i, n: progress("evidence", i, n)))
     t1 = time.time()
     chk = instance_check or InstanceCheckConfig()
-    picked = [gating_ids(g, chk) for g in (g0, g1)]
+    picked = list(gating) if gating is not None else [gating_ids(g, chk) for g in (g0, g1)]
     ids = (picked[0][0], picked[1][0])
     changed, geometric, decisions = gate(g0, g1, ev, th, ids=ids)
     t2 = time.time()

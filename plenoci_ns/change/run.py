@@ -416,9 +416,10 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
         f"evaluation views, features {extractor.name}, device {dev}")
     pcfg = preset_plenoci_config(Path(cfg.thresholds), default_config())  # a calibrated preset may set tau2, T
     ecams = {k: c.to(device=dev) for k, c in v.eval_cams.items()}
-    infos, use_2d = None, False
+    infos, picked, use_2d = None, None, False
     if cfg.method == "plenoci":  # instances that cannot carry the gating: the 2D fallback (change.instance_check)
-        infos = [dict(gating_ids(g, cfg.instance_check)[1], model=n) for g, n in ((g0, "before"), (g1, "after"))]
+        picked = [gating_ids(g, cfg.instance_check) for g in (g0, g1)]
+        infos = [dict(info, model=n) for (_, info), n in zip(picked, ("before", "after"))]
         use_2d = use_pairwise2d(infos)
         if use_2d:
             log("ns-plenoci-diff: " + "; ".join(f"{i['model']}: {i['reason']}" for i in infos if i.get("collapsed"))
@@ -433,7 +434,7 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
                 prog.update(tasks[stage], completed=i)
 
             res = diff_models(g0, g1, [c.to(device=dev) for c in v.sample_cams], ecams, extractor, th, cfg.evidence,
-                              pcfg, progress=progress, instance_check=cfg.instance_check)
+                              pcfg, progress=progress, instance_check=cfg.instance_check, gating=picked)
         # the ids the gating used (instance ids, or superpoints where they had collapsed): decisions refer to them
         gg0, gg1 = (dataclasses.replace(g, instance_ids=i) for g, i in zip((g0, g1), res.gating_ids))
         if cfg.grid_search:

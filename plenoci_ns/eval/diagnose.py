@@ -42,6 +42,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 import torch
 
+from .instances import trainer_views
 from .metrics import (APPEARANCE, GEOMETRIC, IGNORE, EvalError, _resolve_gt, read_binary_prediction,
                       read_class_prediction, resize_nearest)
 
@@ -356,17 +357,8 @@ def view_diagnosis(inp: DiagnoseInputs, g0, g1, stem: str, gating, extractor) ->
 
 
 def _train_views(m) -> Tuple[Path, Dict[str, Any]]:
-    """(capture folder, stem -> camera in the model's frame) of a loaded run's training views, through its own
-    dataparser (the normalisation training applied)."""
-    from ..render import Camera
-
-    dm_cfg = m.trainer_config.pipeline.datamanager
-    dp_cfg = dm_cfg.dataparser
-    if getattr(dm_cfg, "data", None) is not None:
-        dp_cfg.data = dm_cfg.data
-    outs = dp_cfg.setup().get_dataparser_outputs(split="train")
-    return Path(dp_cfg.data), {Path(f).stem: Camera.from_nerfstudio(outs.cameras, i)
-                               for i, f in enumerate(outs.image_filenames)}
+    """(capture folder, stem -> camera in the model's frame) of a loaded run's training views."""
+    return trainer_views(m.trainer_config, "train")
 
 
 def gaussian_instance_quality(inp: DiagnoseInputs, gaussians: Sequence[Any]) -> Dict[str, Any]:

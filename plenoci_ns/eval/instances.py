@@ -29,6 +29,7 @@ import torch
 from torch import Tensor
 
 from ..render import Camera, Gaussians, render
+from ..splat.runs import load_run_config
 
 
 @dataclass
@@ -205,19 +206,21 @@ def background_ids_of_pair(pair_dir: Path) -> Tuple[List[int], Dict[int, str]]:
     return sorted(i for i, nm in names.items() if any(w in nm.lower() for w in BACKGROUND_NAME_WORDS)), names
 
 
-def run_views(config_path: Path, split: str = "train") -> Tuple[Path, Dict[str, Camera]]:
-    """(capture folder, stem -> camera in the model's frame) of a trained plenoci-splat run's ``split`` views,
-    through the run's own dataparser (the normalisation training applied)."""
-    from ..change.run import open_run
-
-    m = open_run(Path(config_path))
-    dm_cfg = m.trainer_config.pipeline.datamanager
+def trainer_views(trainer_config, split: str = "train") -> Tuple[Path, Dict[str, Camera]]:
+    """(capture folder, stem -> camera in the model's frame) of a run's ``split`` views, through the run's own
+    dataparser (the normalisation training applied). ``trainer_config`` is the run's loaded config.yml."""
+    dm_cfg = trainer_config.pipeline.datamanager
     dp_cfg = dm_cfg.dataparser
-    if getattr(dm_cfg, "data", None) is not None:
+    if getattr(dm_cfg, "data", None) is not None:  # nerfstudio's datamanager hands its data to the dataparser
         dp_cfg.data = dm_cfg.data
     outs = dp_cfg.setup().get_dataparser_outputs(split=split)
     cams = {Path(f).stem: Camera.from_nerfstudio(outs.cameras, i) for i, f in enumerate(outs.image_filenames)}
     return Path(dp_cfg.data), cams
+
+
+def run_views(config_path: Path, split: str = "train") -> Tuple[Path, Dict[str, Camera]]:
+    """:func:`trainer_views` of a trained run given by its config.yml (or folder); reads no checkpoint."""
+    return trainer_views(load_run_config(Path(config_path))[1], split)
 
 
 def evaluate_run_instances(config_path: Path, *, split: str = "train", pred_ids: Optional[Tensor] = None,
