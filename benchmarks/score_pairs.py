@@ -82,6 +82,33 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
     return row
 
 
+def _score_job(pair: Path, name: str, extra: dict, args, dev: str) -> dict:
+    row = score_pair(pair, name, args, dev)
+    row.update(extra)
+    return row
+
+
+def _score_all(jobs: list, args, dev: str) -> tuple[list[dict], list[str]]:
+    """Score every (pair, name, extra) job, ``args.jobs`` at a time; returns (rows in job order, failures)."""
+    if args.jobs <= 1:
+        return [_score_job(*j, args, dev) for j in jobs], []
+    import multiprocessing as mp
+    import traceback
+    from concurrent.futures import ProcessPoolExecutor
+
+    rows: dict = {}
+    failed: list[str] = []
+    with ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn")) as ex:
+        futs = {ex.submit(_score_job, *j, args, dev): j[1] for j in jobs}
+        for fut, name in futs.items():
+            try:
+                rows[name] = fut.result()
+            except Exception as e:  # noqa: BLE001 - one bad pair must not lose the others' scores; reported below
+                failed.append(f"{name}: {type(e).__name__}: {e}")
+                print(f"[score_pairs] {name} FAILED:\n{''.join(traceback.format_exception(e))}", flush=True)
+    return [rows[j[1]] for j in jobs if j[1] in rows], failed
+
+
 def _f(x, d=3):
     return "-" if x is None else f"{x:.{d}f}"
 
@@ -156,6 +183,10 @@ def main(argv=None) -> int:
     ap.add_argument("--max-pairs", type=int, default=None, help="suite mode: score at most this many pairs per split (the first ones)")
     ap.add_argument("--reuse-runs", action="store_true",
                     help="use the trainings already in --out/runs (the latest of each capture) instead of training")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="pairs scored at once, each in its own process (GPU machine: small captures leave the GPU "
+                         "mostly idle, so 4-6 jobs share it well; on 2 CPU cores keep 1). A pair that fails is "
+                         "reported with its error and the others go on")
     args = ap.parse_args(argv)
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
 
@@ -183,32 +214,31 @@ def main(argv=None) -> int:
     import torch
 
     dev = "cuda" if torch.cuda.is_available() else "cpu"
-    rows = []
     if args.suite is not None:
-        for sp in todo:
-            row = score_pair(sp.path, sp.name, args, dev)
-            row.update({k: v for k, v in pair_summary(sp).items() if k != "pair"})
-            rows.append(row)
+        jobs = [(sp.path, sp.name, {k: v for k, v in pair_summary(sp).items() if k != "pair"}) for sp in todo]
     else:
         names = sorted(p.name for p in args.pairs.iterdir() if (p / "before").is_dir() and (p / "after").is_dir())
         if args.only:
             names = [n for n in names if n in args.only]
         if not names:
             raise SystemExit(f"no scene pairs (<name>/before and <name>/after) in {args.pairs}")
-        for name in names:
-            rows.append(score_pair(args.pairs / name, name, args, dev))
+        jobs = [(args.pairs / name, name, {}) for name in names]
+    rows, failed = _score_all(jobs, args, dev)
     gpu, date, cmd = stamp(argv, dev == "cuda")
     from plenoci_ns.change.features import FALLBACK_NAME
 
     head = [f"device: {gpu}; date: {date}; {args.steps} training steps per capture, cap {args.cap_max} Gaussians; global preset; "
             f"fallback features ({FALLBACK_NAME}, no DINOv2 weights here); command: `{cmd}`", ""]
+    if failed:
+        head += [f"**{len(failed)} pair(s) failed and are not in the tables:** " + "; ".join(failed), ""]
     if args.suite is not None:
         table, summary = suite_tables(rows, splits)
         head[0] += f"; suite {args.suite} (seed {suite.manifest['seed']})"
         publish("\n".join(head) + table, args.report, "score_suite.md", "score_suite.json",
                 {"rows": rows, "summary": summary, "suite": str(args.suite), "seed": suite.manifest["seed"], "splits": splits,
-                 "steps": args.steps, "cap_max": args.cap_max, "device": gpu, "date": date, "command": cmd})
-        return 0
+                 "steps": args.steps, "cap_max": args.cap_max, "device": gpu, "date": date, "command": cmd,
+                 "failed": failed})
+        return 1 if failed else 0
     lines = head + ["| pair | PlenoCI mIoU | F1 | balanced acc. | FPR % | pairwise2d mIoU / FPR % | primitive mIoU / FPR % | diff s |",
                     "|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -220,8 +250,8 @@ def main(argv=None) -> int:
             lines.append(f"| {r['pair']} (no change) | - | - | - | {_f(p['fpr_pct'])} | {_f(a['fpr_pct'])} | "
                          f"{_f(b['fpr_pct'])} | {_f(p['seconds'], 1)} |")
     publish("\n".join(lines), args.report, "score_pairs.md", "score_pairs.json",
-            {"rows": rows, "device": gpu, "date": date, "command": cmd})
-    return 0
+            {"rows": rows, "device": gpu, "date": date, "command": cmd, "failed": failed})
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

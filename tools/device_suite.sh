@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Issue 10 + 11 on the GPU machine (device tool), ONE call: the kernel builds, the render GPU tests and benchmark
+# (issue 11), then the randomized suite (ns-plenoci-synth --suite) trained on the GPU with gsplat and scored with the
+# global preset against the 2D and primitive baselines (benchmarks/score_pairs.py --jobs: several pairs share the GPU),
+# and the instance layer of those GPU models against the ground-truth instance maps (benchmarks/bench_instances.py).
+#   carry: [".whl", ".gpu_stage"]    .whl: tools/prepare_device_wheels.sh
+#   .gpu_stage/suite.tgz: tar -czf .gpu_stage/suite.tgz -C <parent of suite> <suite folder name>  (SUITE_DIR names it)
+#   .gpu_stage/prepass.patch (optional): a patch that, when the kernel build fails, is reversed and the build retried
+#   env: SPLITS="test" (or "calib test"), JOBS=6, PAIR_STEPS=2000, CAP_MAX=20000, SKIP_RENDER=1 (suite only)
+# Results packed into $OUT/results.tar.gz after every stage, so a call cut short still brings back what finished.
+set -uo pipefail
+FINAL_OUT=${OUT:-$PWD/device_out}
+mkdir -p "$FINAL_OUT"
+export OUT=/tmp/plenoci_suite
+mkdir -p "$OUT"
+pack() { tar -C "$OUT" -czf "$FINAL_OUT/results.tar.gz.tmp" . && mv "$FINAL_OUT/results.tar.gz.tmp" "$FINAL_OUT/results.tar.gz"; }
+stage() { local name=$1 limit=$2; shift 2; local t=$(date +%s)
+  echo "=== $name (limit ${limit}s) $(date -u +%H:%M:%S)"
+  timeout "$limit" "$@" > "$OUT/$name.log" 2>&1; local rc=$?
+  echo "=== $name rc=$rc in $(( $(date +%s) - t )) s"; pack; return $rc; }
+source tools/device_env.sh || exit $?
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
+if [ ! -d /tmp/suite ]; then mkdir -p /tmp/suite && tar -xzf .gpu_stage/suite.tgz -C /tmp/suite || exit 4; fi
+SUITE=/tmp/suite/${SUITE_DIR:-suite_data}
+stage builds 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
+if ! grep -q "plenoci kernel ready" "$OUT/builds.log" && [ -f .gpu_stage/prepass.patch ]; then
+  echo "kernel build failed: reversing .gpu_stage/prepass.patch and building again" | tee "$OUT/prepass_reverted.txt"
+  patch -R -p1 < .gpu_stage/prepass.patch >> "$OUT/prepass_reverted.txt" 2>&1
+  stage builds_retry 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
+fi
+tail -3 "$OUT/builds.log"
+if [ -z "${SKIP_RENDER:-}" ]; then
+  stage test_cuda "${CUDA_TEST_LIMIT:-120}" python3 -m pytest -q -rA -s -p no:cacheprovider tests/test_cuda.py
+  grep -E "passed|failed|Error" "$OUT/test_cuda.log" | tail -12
+  stage bench_render "${RENDER_LIMIT:-70}" python3 benchmarks/bench_render.py --out "$OUT/bench_render.json"
+  tail -6 "$OUT/bench_render.log"
+fi
+for sp in ${SPLITS:-test}; do
+  stage suite_$sp "${SUITE_LIMIT:-260}" python3 benchmarks/score_pairs.py --suite "$SUITE" --split $sp --jobs "${JOBS:-6}" \
+    --out /tmp/suite_runs --report "$OUT/suite_$sp" --steps "${PAIR_STEPS:-2000}" --cap-max "${CAP_MAX:-20000}"
+  grep -E "^\| (all|move|add|remove|repaint|retexture|multi|none|relit)" "$OUT/suite_$sp.log" | head -14
+  grep -E "FAILED" "$OUT/suite_$sp.log" | head -5
+done
+stage instances "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances" \
+  --runs $(ls /tmp/suite_runs/runs/*/plenoci-splat/*/config.yml)'
+grep -E "^###|largest|objects ok" "$OUT/instances.log" | head -30
+echo "all done $(date -u +%H:%M:%S)"
