@@ -18,6 +18,9 @@ thresholds:
   tau_wgeo: 0.5       # mean w_geo over the instance's PlenoCI rays (our addition, gating.py; 0 = paper's rule)
   tau_mask: 0.5       # rendered change masks threshold (the paper's value)
   min_opacity: 0.05   # primitives below this opacity are not counted in psi's denominator
+instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper's)
+  max_largest_share: 0.9  # ids count as collapsed (-> 2D fallback) when one id holds more of the opaque Gaussians
+  split_large_share: 1.0  # instances holding more are gated as spatial superpoints (1.0 = never: the paper)
 provenance:
   fitted_by: hand (before ns-plenoci-calibrate existed)
   split: "none: the scenes of tests/test_change_core.py, tests/test_change_e2e.py and the six ns-plenoci-synth --small

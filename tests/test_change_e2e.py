@@ -263,6 +263,19 @@ def test_calibrate_writes_a_preset_the_diff_loads(calibrated):
     assert rep["plenoci"]["temperature"] == doc["plenoci"]["temperature"]
     assert rep["thresholds_provenance"]["pairs"] == ["box", "same"]
     assert (d / "evidence.pt").is_file()
+    assert 0.0 < doc["instance_check"]["max_largest_share"] <= 1.0
+    assert f"{100 * doc['instance_check']['max_largest_share']:.0f} %" in rep["instance_path"][0]["reason"]
+    # the fit scores what the diff writes (gating + grouping, the same collapse check): the calibrated score of the
+    # box pair is ns-plenoci-eval's on the diff made with the calibrated preset
+    from plenoci_ns.eval.metrics import evaluate_scene
+
+    ev = evaluate_scene(d, root / "pair" / "after" / "change")
+    fit = prov["score_per_pair"]["box"]
+    print(f"calibrated box pair: fit {fit}, diff + eval mIoU {ev['binary']['headline']['mIoU']:.4f} "
+          f"bal. acc. {ev['classification'].get('balanced_accuracy')}")
+    assert abs(ev["binary"]["headline"]["mIoU"] - fit["miou"]) < 0.01
+    if fit["balanced_accuracy"] is not None:
+        assert abs(ev["classification"]["balanced_accuracy"] - fit["balanced_accuracy"]) < 0.01
     with pytest.raises(CalibrateError, match="--overwrite"):
         main(cfg)
     # bad input fails before any work and names the pair

@@ -40,3 +40,24 @@ def test_superpoints_are_compact_and_about_the_asked_size():
     assert abs(float(sizes.float().mean()) - 40) < 8
     ext = max(float((g.means[sp == k].amax(0) - g.means[sp == k].amin(0)).max()) for k in range(0, int(sp.max()) + 1, 7))
     assert ext < 0.6  # the plane is 3 m wide: a superpoint is a small patch of it
+
+
+def test_large_instances_are_split_into_superpoints_and_objects_keep_their_ids():
+    """split_large_share: the plane (75 % of the Gaussians) is gated as superpoints inside it; the boxes keep
+    their ids; 1.0 (the global preset's value) changes nothing; the preset value is what gating_ids uses."""
+    from plenoci_ns.change.instance_check import preset_instance_check, split_large
+
+    g = change_scene(dtype=torch.float32)  # plane (id 0, 3600 Gaussians) + two boxes (600 each)
+    ids, split = split_large(g.instance_ids, g.means, g.opacity(), 0.5)
+    assert split == [0]
+    box = g.instance_ids > 0
+    assert torch.equal(ids[box], g.instance_ids[box])
+    plane_sp = ids[~box].unique()
+    assert plane_sp.numel() > 50 and int(plane_sp.min()) > int(g.instance_ids.max())
+    same, none = split_large(g.instance_ids, g.means, g.opacity(), 1.0)
+    assert none == [] and torch.equal(same, g.instance_ids)
+    assert preset_instance_check()["split_large_share"] == 1.0
+    ids2, info = gating_ids(g, InstanceCheckConfig(split_large_share=0.5))
+    assert info["split_instances"] == [0] and torch.equal(ids2, ids) and "superpoints" in info["reason"]
+    _, info = gating_ids(g, InstanceCheckConfig())
+    assert info["split_instances"] == []

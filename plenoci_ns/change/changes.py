@@ -100,8 +100,27 @@ class _Inst:  # one changed instance of one model
     decision: Any
 
 
-def group_changes(decisions: Sequence[Any], g0: Gaussians, g1: Gaussians, record: Mapping[str, Any],
-                  cfg: Optional[GroupingConfig] = None, tau_wgeo: Optional[float] = None
+@dataclass
+class ModelGeometry:
+    """What the grouping reads from each model, computed once per pair (threshold searches group many times):
+    world-frame centres, mean SH-DC colour per Gaussian and the instance ids the decisions refer to."""
+
+    world: Tuple[np.ndarray, np.ndarray]
+    rgb: Tuple[np.ndarray, np.ndarray]
+    ids: Tuple[np.ndarray, np.ndarray]
+
+    @classmethod
+    def of(cls, g0: Gaussians, g1: Gaussians, record: Mapping[str, Any]) -> "ModelGeometry":
+        models = (g0, g1)
+        return cls(tuple(to_world(g.means.detach().cpu().numpy(), record) for g in models),  # type: ignore[arg-type]
+                   tuple(np.clip(g.features_dc.detach().cpu().numpy() * C0 + 0.5, 0, 1) for g in models),  # type: ignore
+                   tuple(g.instance_ids.detach().cpu().numpy() if g.instance_ids is not None  # type: ignore
+                         else np.full(len(g), -1) for g in models))
+
+
+def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optional[Gaussians],
+                  record: Optional[Mapping[str, Any]], cfg: Optional[GroupingConfig] = None,
+                  tau_wgeo: Optional[float] = None, geometry: Optional[ModelGeometry] = None
                   ) -> Tuple[List[Dict[str, Any]], Tuple[np.ndarray, np.ndarray], List[Dict[str, Any]]]:
     """Physical changes from the gating decisions (module docstring).
 
@@ -111,15 +130,14 @@ def group_changes(decisions: Sequence[Any], g0: Gaussians, g1: Gaussians, record
     ``change.gating`` applies it per instance), appearance otherwise. ``tau_wgeo=None`` keeps "geometric if either
     side is" (both sides are then made geometric in every output).
 
+    ``geometry`` (:meth:`ModelGeometry.of`) replaces ``g0, g1, record`` when the grouping runs many times.
+
     Returns ``(changes, (id0, id1), dropped)``: the ``changes.json`` entries (``id`` 0..K-1), the change id of each
     Gaussian of the before / after model (``[N_t]`` int64, -1 = unchanged or dropped), and the dropped fragments.
     """
     cfg = cfg or GroupingConfig()
-    models = (g0, g1)
-    world = [to_world(g.means.detach().cpu().numpy(), record) for g in models]
-    rgb = [np.clip(g.features_dc.detach().cpu().numpy() * C0 + 0.5, 0, 1) for g in models]
-    ids = [g.instance_ids.detach().cpu().numpy() if g.instance_ids is not None else np.full(len(g), -1)
-           for g in models]
+    geo_ = geometry if geometry is not None else ModelGeometry.of(g0, g1, record)  # type: ignore[arg-type]
+    world, rgb, ids = geo_.world, geo_.rgb, geo_.ids
     insts: List[_Inst] = []
     for d in decisions:
         if not d.changed:
@@ -184,7 +202,7 @@ def group_changes(decisions: Sequence[Any], g0: Gaussians, g1: Gaussians, record
     groups = [(k or ("removed" if b.cls == "geometric" else "appearance"), b, a) for k, b, a in groups]
     groups += [("added" if a.cls == "geometric" else "appearance", None, a) for a in after if id(a) not in used_a]
 
-    change_id = [np.full(len(g), -1, dtype=np.int64) for g in models]
+    change_id = [np.full(len(i), -1, dtype=np.int64) for i in ids]
     frame = {"frame": "world frame of the capture's transforms.json (the pair's shared frame)",
              "units": "units of the capture's camera poses (metres for a metric capture)",
              "box": "axis-aligned box of the Gaussians' centres"}
@@ -229,9 +247,3 @@ def geometric_ids(changes: Sequence[Mapping[str, Any]]) -> List[int]:
     classes): their Gaussians are geometric in every output, so masks, PLY and changes.json agree."""
     return [c["id"] for c in changes if c["class"] == "geometric"
             and any(c.get(s, {}).get("instance_class") == "appearance" for s in ("before", "after"))]
-
-
-def kept_masks(change_id: Tuple[np.ndarray, np.ndarray], changed: Tuple[torch.Tensor, torch.Tensor]
-               ) -> Tuple[torch.Tensor, torch.Tensor]:
-    """The per-Gaussian ``changed`` flags with dropped fragments unmarked (those without a change id)."""
-    return tuple(c & torch.as_tensor(i >= 0, device=c.device) for c, i in zip(changed, change_id))  # type: ignore

@@ -6,11 +6,13 @@ for masks); ``plenoci_ns.change.run`` wraps it for checkpoints and writes the ou
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
+import numpy as np
 import torch
 import yaml
 from torch import Tensor
@@ -19,7 +21,8 @@ from ..plenoptic import PlenoCIConfig, default_config
 from ..render import Camera, Gaussians
 from ..resources import data_dir
 from ..sampling import farthest_point_sampling as _fps
-from .evidence import Evidence, EvidenceConfig, gather_evidence
+from .changes import GroupingConfig, ModelGeometry, appearance_ids, geometric_ids, group_changes
+from .evidence import Evidence, EvidenceConfig, ModelEvidence, gather_evidence
 from .gating import PRESET_PATH, InstanceDecision, Thresholds, gate_model, indicators
 from .instance_check import InstanceCheckConfig, gating_ids
 from .masks import render_change_masks
@@ -87,6 +90,47 @@ class DiffResult:
     seconds: Dict[str, float] = field(default_factory=dict)
     instance_paths: List[Dict] = field(default_factory=list)  # per model: which ids the gating used, and why
     gating_ids: Tuple[Optional[Tensor], Optional[Tensor]] = (None, None)  # per model: those ids
+    changes: List[Dict[str, Any]] = field(default_factory=list)  # physical changes (changes.json entries)
+    change_ids: Tuple[Optional[np.ndarray], Optional[np.ndarray]] = (None, None)  # per Gaussian: its change id or -1
+    dropped: List[Dict[str, Any]] = field(default_factory=list)  # fragments dropped by the grouping
+
+
+@dataclass
+class Decided:
+    """The final per-Gaussian decision of both models: what every output (masks, PLY, changes.json) shows."""
+
+    changed: Tuple[Tensor, Tensor]  # per model [N_t] bool
+    geometric: Tuple[Tensor, Tensor]  # per model [N_t] bool, subset of changed
+    decisions: List[InstanceDecision]  # per instance with anchors (sec. 4.1-4.2 gates)
+    changes: List[Dict[str, Any]]
+    change_ids: Tuple[np.ndarray, np.ndarray]
+    dropped: List[Dict[str, Any]]
+
+
+def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Sequence[Tensor], th: Thresholds,
+           geometry: ModelGeometry, grouping: Optional[GroupingConfig] = None,
+           all_instances: bool = False) -> Decided:
+    """Gate every instance of both models (``gating.gate_model``: eq. 11-12 with the anchor rules) and group the
+    decisions into physical changes (``changes.group_changes``); then make every Gaussian agree with its change:
+    dropped fragments unmarked, a move paired across classes geometric on both sides, a same-place change
+    classified once from both sides' pooled PlenoCI evidence. The diff, the per-scene grid search and
+    ns-plenoci-calibrate all score exactly this. ``geometry.ids`` must be the ``ids`` gated on."""
+    changed, geometric, dec = [], [], []
+    for t in (0, 1):
+        c, g, d = gate_model(models[t], ids[t], opacities[t], th, t, all_instances)
+        changed.append(c)
+        geometric.append(g)
+        dec.extend(d)
+    changes, cid, dropped = group_changes(dec, None, None, None, grouping, tau_wgeo=th.tau_wgeo, geometry=geometry)
+    regeo, reapp = geometric_ids(changes), appearance_ids(changes)
+    out_c, out_g = [], []
+    for c, g, i in zip(changed, geometric, cid):
+        kept = c & torch.as_tensor(i >= 0, device=c.device)
+        g = (g | torch.as_tensor(np.isin(i, regeo), device=g.device)) & ~torch.as_tensor(np.isin(i, reapp),
+                                                                                          device=g.device)
+        out_c.append(kept)
+        out_g.append(g & kept)
+    return Decided((out_c[0], out_c[1]), (out_g[0], out_g[1]), dec, changes, (cid[0], cid[1]), dropped)
 
 
 def gate(g0: Gaussians, g1: Gaussians, evidence: Evidence, th: Thresholds,
@@ -113,7 +157,8 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
                 plenoci_cfg: Optional[PlenoCIConfig] = None, backend: str = "auto",
                 progress: Optional[Callable[[str, int, int], None]] = None,
                 instance_check: Optional[InstanceCheckConfig] = None,
-                gating: Optional[Sequence[Tuple[Tensor, Dict]]] = None) -> DiffResult:
+                gating: Optional[Sequence[Tuple[Tensor, Dict]]] = None,
+                record: Optional[Mapping[str, Any]] = None, grouping: Optional[GroupingConfig] = None) -> DiffResult:
     """Detect and classify changes between ``g0`` (before) and ``g1`` (after), both in one world frame.
 
     ``sample_cams`` are the views where evidence is gathered (the paper: 20 after-capture training views by
@@ -121,6 +166,8 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
     ``instance_check`` says when the gating uses spatial superpoints instead of collapsed instance ids
     (``change.instance_check``); the path taken is in ``DiffResult.instance_paths``. ``gating`` passes the
     (ids, record) that ``gating_ids`` already returned for both models, so they are not computed again.
+    ``record`` is the pair's world-frame record (``changes.json`` boxes; identity when None), ``grouping`` how
+    decisions become physical changes: the masks show the final decision (:func:`decide`).
     """
     th = thresholds or load_threshold_preset()
     pcfg = plenoci_cfg or default_config()
@@ -131,7 +178,9 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
     chk = instance_check or InstanceCheckConfig()
     picked = list(gating) if gating is not None else [gating_ids(g, chk) for g in (g0, g1)]
     ids = (picked[0][0], picked[1][0])
-    changed, geometric, decisions = gate(g0, g1, ev, th, ids=ids)
+    geometry = ModelGeometry.of(*(dataclasses.replace(g, instance_ids=i) for g, i in zip((g0, g1), ids)), record or {})
+    d = decide(ev.models, ids, (g0.opacity(), g1.opacity()), th, geometry, grouping)
+    changed, geometric = d.changed, d.geometric
     t2 = time.time()
     ind = [indicators(c, g) for c, g in zip(changed, geometric)]
     masks = {}
@@ -143,6 +192,6 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
     t3 = time.time()
     seconds = dict(ev.seconds)
     seconds.update({"evidence_total": t1 - t0, "gating": t2 - t1, "masks": t3 - t2})
-    return DiffResult(ev, th, changed, geometric, decisions, masks, seconds,
+    return DiffResult(ev, th, changed, geometric, d.decisions, masks, seconds,
                       instance_paths=[dict(p[1], model=name) for p, name in zip(picked, ("before", "after"))],
-                      gating_ids=ids)
+                      gating_ids=ids, changes=d.changes, change_ids=d.change_ids, dropped=d.dropped)

@@ -21,7 +21,8 @@ from ..data.scene_pair import read_change_mask
 from .scoring import binary_counts, classification_confusion, classification_metrics, image_metrics, \
     mean_metrics, resize_nearest
 from ..render import Camera, Gaussians, render
-from .detect import gate
+from .changes import GroupingConfig, ModelGeometry
+from .detect import decide
 from .evidence import Evidence
 from .gating import Thresholds
 
@@ -83,18 +84,26 @@ def score(classes: Dict[str, np.ndarray], gt_dir: Path, stems: Sequence[str]):
 
 
 def grid_search(g0: Gaussians, g1: Gaussians, evidence: Evidence, eval_cams: Dict[str, Camera], gt_dir: Path,
-                base: Thresholds, grid: Dict[str, List[float]] = GRID):
-    """Returns (best thresholds, table of every evaluated setting)."""
+                base: Thresholds, grid: Dict[str, List[float]] = GRID, geometry: ModelGeometry | None = None,
+                grouping: GroupingConfig | None = None):
+    """Returns (best thresholds, table of every evaluated setting). ``g0``/``g1`` carry the ids gated on; every
+    setting is scored on the final decision (``detect.decide``: gating and grouping, as the diff writes it)."""
     stems = [s for s in eval_cams if (Path(gt_dir) / f"{s}.png").exists()]
     if not stems:
         raise FileNotFoundError(f"{gt_dir}: no ground-truth masks for the evaluation views ({list(eval_cams)[:3]}...)")
+    geometry = geometry or ModelGeometry.of(g0, g1, {})
+    ids, opac = (g0.instance_ids, g1.instance_ids), (g0.opacity(), g1.opacity())
     cov0, cov1 = instance_coverage(g0, eval_cams), instance_coverage(g1, eval_cams)
+
+    def run(th):
+        d = decide(evidence.models, ids, opac, th, geometry, grouping)
+        return score(masks_from_coverage(cov0, cov1, g0, g1, d.changed, d.geometric, th.tau_mask), gt_dir, stems)
+
     rows = []
     best, best_iou = None, -1.0
     for ti, ta in itertools.product(grid["tau_inst"], grid["tau_anc"]):
         th = dataclasses.replace(base, tau_inst=ti, tau_anc=ta)
-        ch, geo, _ = gate(g0, g1, evidence, th)
-        m, _ = score(masks_from_coverage(cov0, cov1, g0, g1, ch, geo, th.tau_mask), gt_dir, stems)
+        m, _ = run(th)
         rows.append({"tau_inst": ti, "tau_anc": ta, "miou": m["iou"], "f1": m["f1"]})
         if m["iou"] is not None and m["iou"] > best_iou + 1e-12:
             best, best_iou = th, m["iou"]
@@ -102,8 +111,7 @@ def grid_search(g0: Gaussians, g1: Gaussians, evidence: Evidence, eval_cams: Dic
     chosen = best
     for tg in grid["tau_inst_geo"]:
         th = dataclasses.replace(best, tau_inst_geo=tg)
-        ch, geo, _ = gate(g0, g1, evidence, th)
-        _, cm = score(masks_from_coverage(cov0, cov1, g0, g1, ch, geo, th.tau_mask), gt_dir, stems)
+        _, cm = run(th)
         ba = cm["balanced_accuracy"]
         rows.append({"tau_inst": th.tau_inst, "tau_anc": th.tau_anc, "tau_inst_geo": tg, "balanced_accuracy": ba})
         if ba is not None and ba > best_ba + 1e-12:
@@ -126,23 +134,37 @@ CALIB_GRID = {
     "tau_inst_geo": [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4],
     "tau_geo": [0.5, 1.0, 2.0, 4.0],
     "tau_wgeo": [0.0, 0.25, 0.5, 0.75],
+    "max_largest_share": [0.8, 0.85, 0.9, 0.95, 1.0],
+    "split_large_share": [1.0, 0.5, 0.3, 0.2],
 }
-"""Values ns-plenoci-calibrate searches (tau_inst..min_opacity: detection; tau2..tau_wgeo: classification)."""
+"""Values ns-plenoci-calibrate searches (tau_inst..min_opacity and instance_check's max_largest_share, 1.0 = never
+fall back to the 2D baseline, and split_large_share, 1.0 = never split: detection; tau2..tau_wgeo:
+classification)."""
 
 
 class PairData:
-    """One calibration pair, ready for off-line re-gating: the two models (instance ids, coverage renders at the
-    evaluation views), the saved ray tables and the ground truth of the evaluation views."""
+    """One calibration pair, ready for off-line re-gating: the two models (the instance ids the evidence was gated
+    on, coverage renders at the evaluation views), the saved ray tables, the ground truth of the evaluation views,
+    and -- for the collapse check of ``change.instance_check`` -- each model's largest-instance share and the
+    pairwise 2D baseline's class masks (``masks_2d``), which the diff writes instead when the ids look collapsed."""
 
     def __init__(self, name: str, g0: Gaussians, g1: Gaussians, saved, eval_cams: Dict[str, Camera],
-                 gt: Dict[str, np.ndarray], backend: str = "auto"):
+                 gt: Dict[str, np.ndarray], backend: str = "auto", record: Dict[str, Any] | None = None,
+                 grouping: GroupingConfig | None = None, masks_2d: Dict[str, np.ndarray] | None = None,
+                 largest_share: Sequence[float] = (0.0, 0.0)):
         self.name, self.g0, self.g1, self.saved = name, g0, g1, saved
         self.stems = [s for s in eval_cams if s in gt]
         self.gt = {s: gt[s] for s in self.stems}
         self.kind = "change" if any(((g == 1) | (g == 2)).any() for g in self.gt.values()) else "no-change"
-        cams = {s: eval_cams[s] for s in self.stems}
-        self.cov = (instance_coverage(g0, cams, backend), instance_coverage(g1, cams, backend))
+        self._cams = {s: eval_cams[s] for s in self.stems}
+        self._backend, self._record = backend, record or {}
+        self._variants: Dict[float, tuple] = {}
+        self.grouping = grouping
+        self.masks_2d = masks_2d
+        self.largest_share = float(max(largest_share))
         self._pooled: Dict[tuple, Evidence] = {}
+        self._scores_2d: Dict[str, Any] | None = None
+        self._memo: Dict[tuple, Dict[str, Any]] = {}
 
     def evidence(self, tau2: float, temperature: float, rgb_error: str) -> Evidence:
         key = (tau2, temperature, rgb_error)
@@ -151,22 +173,29 @@ class PairData:
             self._pooled[key] = self.saved.pool(tau2, temperature, cfg)
         return self._pooled[key]
 
-    def evaluate(self, th: Thresholds, tau2: float, temperature: float, rgb_error: str) -> Dict[str, Any]:
-        """Scores of one setting: per-image mean IoU / F1 (change pairs), balanced accuracy, or FPR % (no-change)."""
-        from .gating import gate_model
+    def variant(self, split_large_share: float = 1.0):
+        """(ids, g0, g1, coverage, geometry) of the gating ids the diff uses with ``split_large_share``
+        (``instance_check.split_large``; 1.0: the trained ids), built once per value."""
+        from .instance_check import split_large
 
-        ev = self.evidence(tau2, temperature, rgb_error)
-        ch, geo = [], []
-        for t in (0, 1):
-            c, g, _ = gate_model(ev.models[t], self.saved.instance_ids[t], self.saved.opacity[t], th, t)
-            ch.append(c)
-            geo.append(g)
-        cls = masks_from_coverage(self.cov[0], self.cov[1], self.g0, self.g1, ch, geo, th.tau_mask)
+        key = float(split_large_share)
+        if key not in self._variants:
+            ids = tuple(split_large(g.instance_ids, g.means, g.opacity(), key)[0].to(g.device) for g in (self.g0, self.g1))
+            g0, g1 = (dataclasses.replace(g, instance_ids=i) for g, i in zip((self.g0, self.g1), ids))
+            cov = (instance_coverage(g0, self._cams, self._backend), instance_coverage(g1, self._cams, self._backend))
+            self._variants[key] = (ids, g0, g1, cov, ModelGeometry.of(g0, g1, self._record))
+        return self._variants[key]
+
+    def uses_2d(self, max_largest_share: float | None) -> bool:
+        """Would the diff (``instance_check`` auto, fallback pairwise2d) take the 2D path on this pair?"""
+        return self.masks_2d is not None and max_largest_share is not None and self.largest_share > max_largest_share
+
+    def _score(self, cls: Dict[str, np.ndarray]) -> Dict[str, Any]:
         per_img, C = [], np.zeros((2, 2), np.int64)
         pred_px = scored_px = 0
         for s in self.stems:
             gt = self.gt[s]
-            pc = resize_nearest(cls[s], gt.shape)
+            pc = resize_nearest(cls[s], gt.shape) if s in cls else np.zeros(gt.shape, np.uint8)
             per_img.append(image_metrics(binary_counts(gt, pc > 0)))
             C += classification_confusion(gt, pc)
             sc = gt != 255
@@ -177,6 +206,24 @@ class PairData:
         if self.kind == "change":
             out.update({"miou": m["iou"], "f1": m["f1"], "balanced_accuracy": classification_metrics(C)["balanced_accuracy"]})
         return out
+
+    def evaluate(self, th: Thresholds, tau2: float, temperature: float, rgb_error: str,
+                 max_largest_share: float | None = None, split_large_share: float = 1.0) -> Dict[str, Any]:
+        """Scores of one setting: per-image mean IoU / F1 (change pairs), balanced accuracy, or FPR % (no-change),
+        of what the diff would write: the 2D baseline's masks when :meth:`uses_2d`, else the final decision
+        (``detect.decide``: gating and grouping) rendered through the coverage."""
+        if self.uses_2d(max_largest_share):
+            if self._scores_2d is None:
+                self._scores_2d = {**self._score(self.masks_2d), "path": "pairwise2d"}  # type: ignore[arg-type]
+            return self._scores_2d
+        key = (tuple(th.to_dict().items()), tau2, temperature, rgb_error, float(split_large_share))
+        if key not in self._memo:
+            ev = self.evidence(tau2, temperature, rgb_error)
+            ids, g0, g1, cov, geometry = self.variant(split_large_share)
+            d = decide(ev.models, ids, self.saved.opacity, th, geometry, self.grouping)
+            cls = masks_from_coverage(cov[0], cov[1], g0, g1, d.changed, d.geometric, th.tau_mask)
+            self._memo[key] = {**self._score(cls), "path": "instances"}
+        return self._memo[key]
 
 
 def _mean(v):
@@ -197,25 +244,31 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
                       progress=None) -> Dict[str, Any]:
     """Fit the preset on ``pairs`` in two stages (binary masks do not depend on the classification thresholds):
 
-    1. detection: tau_inst x tau_anc x tau_mask x min_opacity maximise the mean binary mIoU over change pairs among
-       the settings whose mean false-positive rate over no-change pairs is <= ``max_fpr_pct`` (if none is, the
-       lowest FPR wins, then mIoU);
+    1. detection: tau_inst x tau_anc x tau_mask x min_opacity x split_large_share (which instances are gated as
+       superpoints) x max_largest_share (which pairs take the 2D fallback) maximise the mean binary mIoU over change pairs among the settings whose mean false-positive rate
+       over no-change pairs is <= ``max_fpr_pct`` (if none is, the lowest FPR wins, then mIoU);
     2. classification, with those fixed: tau2 x T (PlenoCI rays re-pooled) x tau_inst_geo x tau_geo x tau_wgeo
        maximise the mean balanced accuracy over change pairs.
-    Ties keep the first setting in grid order. Returns the chosen values, their scores and every row."""
+    Every setting is scored on what the diff would write (``PairData.evaluate``). Ties keep the first setting in
+    grid order. Returns the chosen values, their scores and every row."""
     det_keys = ("tau_inst", "tau_anc", "tau_mask", "min_opacity")
+    shares = list(grid.get("max_largest_share", [None]))
+    splits = list(grid.get("split_large_share", [1.0]))
     rows_a = []
-    best_a, best_key = None, None
-    combos = list(itertools.product(*(grid[k] for k in det_keys)))
+    best_a, best_share, best_split, best_key = None, None, 1.0, None
+    combos = list(itertools.product(*(grid[k] for k in det_keys), splits))
     for i, vals in enumerate(combos):
-        th = dataclasses.replace(base, **dict(zip(det_keys, vals)))
-        agg = aggregate([p.evaluate(th, tau2, temperature, rgb_error) for p in pairs])
-        fpr = agg["fpr_pct"] if agg["fpr_pct"] is not None else 0.0
-        miou = agg["miou"] if agg["miou"] is not None else 0.0
-        key = (fpr <= max_fpr_pct, -fpr if fpr > max_fpr_pct else 0.0, miou)
-        rows_a.append({**dict(zip(det_keys, vals)), **agg})
-        if best_key is None or key > best_key:
-            best_key, best_a = key, th
+        th = dataclasses.replace(base, **dict(zip(det_keys, vals[:-1])))
+        sp = vals[-1]
+        for sh in shares:
+            agg = aggregate([p.evaluate(th, tau2, temperature, rgb_error, sh, sp) for p in pairs])
+            fpr = agg["fpr_pct"] if agg["fpr_pct"] is not None else 0.0
+            miou = agg["miou"] if agg["miou"] is not None else 0.0
+            key = (fpr <= max_fpr_pct, -fpr if fpr > max_fpr_pct else 0.0, miou)
+            rows_a.append({**dict(zip(det_keys, vals[:-1])), "split_large_share": sp, "max_largest_share": sh, **agg,
+                           "n_pairwise2d": sum(p.uses_2d(sh) for p in pairs)})
+            if best_key is None or key > best_key:
+                best_key, best_a, best_share, best_split = key, th, sh, sp
         if progress is not None:
             progress("detection", i + 1, len(combos))
     cls_keys = ("tau2", "temperature", "tau_inst_geo", "tau_geo", "tau_wgeo")
@@ -224,16 +277,16 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
     combos = list(itertools.product(*(grid[k] for k in cls_keys)))
     for i, (t2, T, tg, tgeo, tw) in enumerate(combos):
         th = dataclasses.replace(best_a, tau_inst_geo=tg, tau_geo=tgeo, tau_wgeo=tw)
-        agg = aggregate([p.evaluate(th, t2, T, rgb_error) for p in pairs])
+        agg = aggregate([p.evaluate(th, t2, T, rgb_error, best_share, best_split) for p in pairs])
         rows_b.append({"tau2": t2, "temperature": T, "tau_inst_geo": tg, "tau_geo": tgeo, "tau_wgeo": tw, **agg})
         ba = agg["balanced_accuracy"]
         if ba is not None and ba > best_ba + 1e-12:
             best_b, best_ba, best_pl = th, ba, (t2, T)
         if progress is not None:
             progress("classification", i + 1, len(combos))
-    per_pair = {p.name: p.evaluate(best_b, best_pl[0], best_pl[1], rgb_error) for p in pairs}
+    per_pair = {p.name: p.evaluate(best_b, best_pl[0], best_pl[1], rgb_error, best_share, best_split) for p in pairs}
     paper_rule = [r for r in rows_b if r["tau_wgeo"] == 0.0 and r["balanced_accuracy"] is not None]
     return {"thresholds": best_b, "tau2": best_pl[0], "temperature": best_pl[1], "rgb_error": rgb_error,
-            "score": aggregate(list(per_pair.values())), "per_pair": per_pair,
+            "max_largest_share": best_share, "split_large_share": best_split, "score": aggregate(list(per_pair.values())), "per_pair": per_pair,
             "best_balanced_accuracy_with_tau_wgeo_0": max((r["balanced_accuracy"] for r in paper_rule), default=None),
             "rows_detection": rows_a, "rows_classification": rows_b}

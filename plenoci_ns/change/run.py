@@ -47,14 +47,15 @@ from ..render.api import backends_used
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
 from ..splat.runs import RunConfigError, capture_of, load_run_config
 from .baselines import BaselineConfig, pairwise_2d, primitive_space
-from .changes import GroupingConfig, appearance_ids, geometric_ids, group_changes, kept_masks
-from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, farthest_point_sampling, gate, \
+from .changes import GroupingConfig, ModelGeometry
+from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, decide, farthest_point_sampling, \
     load_threshold_preset, preset_plenoci_config, preset_provenance
 from .evidence import EvidenceConfig
 from .features import FeatureConfig, FeatureExtractor
 from .gating import Thresholds, indicators
 from .grid import grid_search
 from .instance_check import InstanceCheckConfig, gating_ids, use_pairwise2d
+from .instance_check import resolved as resolved_check
 from .masks import render_change_masks, render_change_ids
 from .overlay import enlargement, overlay
 
@@ -177,6 +178,13 @@ def read_thresholds(path: Path) -> Tuple[Thresholds, str]:
     for k, v in th.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise DiffInputError(f"--thresholds {path}: thresholds.{k} = {v!r} is not a number.")
+    if "instance_check" in data:
+        from .instance_check import preset_instance_check
+
+        try:
+            preset_instance_check(path)
+        except ValueError as e:
+            raise DiffInputError(f"--thresholds {e} ({fix}).") from e
     if path.resolve() == default.resolve():
         return load_threshold_preset(default), "global preset"
     base = load_threshold_preset(default)
@@ -417,8 +425,9 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
     pcfg = preset_plenoci_config(Path(cfg.thresholds), default_config())  # a calibrated preset may set tau2, T
     ecams = {k: c.to(device=dev) for k, c in v.eval_cams.items()}
     infos, picked, use_2d = None, None, False
+    chk = resolved_check(cfg.instance_check, Path(cfg.thresholds))  # a calibrated preset may set max_largest_share
     if cfg.method == "plenoci":  # instances that cannot carry the gating: the 2D fallback (change.instance_check)
-        picked = [gating_ids(g, cfg.instance_check) for g in (g0, g1)]
+        picked = [gating_ids(g, chk) for g in (g0, g1)]
         infos = [dict(info, model=n) for (_, info), n in zip(picked, ("before", "after"))]
         use_2d = use_pairwise2d(infos)
         if use_2d:
@@ -434,28 +443,23 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
                 prog.update(tasks[stage], completed=i)
 
             res = diff_models(g0, g1, [c.to(device=dev) for c in v.sample_cams], ecams, extractor, th, cfg.evidence,
-                              pcfg, progress=progress, instance_check=cfg.instance_check, gating=picked)
-        # the ids the gating used (instance ids, or superpoints where they had collapsed): decisions refer to them
-        gg0, gg1 = (dataclasses.replace(g, instance_ids=i) for g, i in zip((g0, g1), res.gating_ids))
+                              pcfg, progress=progress, instance_check=chk, gating=picked,
+                              record=inp.frame, grouping=cfg.grouping)
         if cfg.grid_search:
+            # the ids the gating used (instance ids, or superpoints where they had collapsed): decisions refer to them
+            gg0, gg1 = (dataclasses.replace(g, instance_ids=i) for g, i in zip((g0, g1), res.gating_ids))
             t0 = time.time()
-            th, grid_rows = grid_search(gg0, gg1, res.evidence, ecams, Path(cfg.gt), th)
+            geometry = ModelGeometry.of(gg0, gg1, inp.frame)
+            th, grid_rows = grid_search(gg0, gg1, res.evidence, ecams, Path(cfg.gt), th, geometry=geometry,
+                                        grouping=cfg.grouping)
             th_source = f"tuned on this scene (grid search against {Path(cfg.gt).resolve()})"
-            changed, geometric, decisions = gate(gg0, gg1, res.evidence, th)
-            res = dataclasses.replace(res, thresholds=th, changed=changed, geometric=geometric, decisions=decisions,
-                                      masks=_masks_for(g0, g1, changed, geometric, ecams, th.tau_mask))
+            d = decide(res.evidence.models, res.gating_ids, (g0.opacity(), g1.opacity()), th, geometry, cfg.grouping)
+            res = dataclasses.replace(res, thresholds=th, changed=d.changed, geometric=d.geometric,
+                                      decisions=d.decisions, changes=d.changes, change_ids=d.change_ids,
+                                      dropped=d.dropped, masks=_masks_for(g0, g1, d.changed, d.geometric, ecams,
+                                                                          th.tau_mask))
             res.seconds["grid_search"] = time.time() - t0
-        changes, ids, dropped = group_changes(res.decisions, gg0, gg1, inp.frame, cfg.grouping, tau_wgeo=th.tau_wgeo)
-        regeo, reapp = geometric_ids(changes), appearance_ids(changes)
-        if dropped or regeo or reapp:  # every output agrees with changes.json: fragments unmarked, moves geometric,
-            t0 = time.time()        # same-place changes with the class decided from both sides
-            changed = kept_masks(ids, res.changed)
-            geometric = tuple((gm | torch.as_tensor(np.isin(i, regeo), device=gm.device))
-                              & ~torch.as_tensor(np.isin(i, reapp), device=gm.device) & c
-                              for gm, c, i in zip(res.geometric, changed, ids))
-            res = dataclasses.replace(res, changed=changed, geometric=geometric,
-                                      masks=_masks_for(g0, g1, changed, geometric, ecams, th.tau_mask))
-            res.seconds["masks_without_fragments"] = time.time() - t0
+        changes, ids, dropped = res.changes, res.change_ids, res.dropped
     else:
         t0 = time.time()
         masks = pairwise_2d(g0, g1, ecams, extractor, cfg.baseline) if cfg.method == "pairwise2d" or use_2d else \

@@ -101,6 +101,20 @@ def _diff_dir(diffs: Path, name: str) -> Path:
                          f"or {diffs / name}; re-run the diff (it writes evidence.pt since 2026-12-15) or pass --runs")
 
 
+def _given_diffs(diffs: Path, name: str) -> Dict[str, Path]:
+    out = {"plenoci": _diff_dir(diffs, name)}
+    rep = json.loads((out["plenoci"] / "report.json").read_text())
+    paths = {i.get("path") for i in rep.get("instance_path") or []}
+    if paths - {"instances"}:
+        raise CalibrateError(f"pair {name}: {out['plenoci']} gated on {sorted(paths)}, not the trained instance ids; "
+                             "re-run it with --instance-check.path instances (calibration fits the collapse check "
+                             "itself), or pass --runs")
+    d2 = diffs / f"{name}_pairwise2d"
+    if (d2 / "report.json").is_file():
+        out["pairwise2d"] = d2
+    return out
+
+
 def _model_settings(tcfg) -> Dict[str, Any]:
     m = tcfg.pipeline.model
     dm = tcfg.pipeline.datamanager
@@ -109,14 +123,17 @@ def _model_settings(tcfg) -> Dict[str, Any]:
             "masks": getattr(getattr(dm, "masks", None), "source", None), "device": tcfg.machine.device_type}
 
 
-def prepare(cfg: CalibrateConfig, names: List[str], log=print) -> Dict[str, Path]:
-    """One ns-plenoci-diff output (with evidence.pt) per pair: given, made from given runs, or trained and made here."""
+def prepare(cfg: CalibrateConfig, names: List[str], log=print) -> Dict[str, Dict[str, Path]]:
+    """Per pair, the ns-plenoci-diff outputs calibration reads: ``plenoci`` (gated on the trained instance ids,
+    with evidence.pt) and, when available, ``pairwise2d`` (the collapse fallback's masks): given (--diffs), made
+    from given runs, or trained and made here."""
     import torch
 
+    from plenoci_ns.change.instance_check import InstanceCheckConfig
     from plenoci_ns.change.run import DiffCommandConfig, run_diff
 
     if cfg.diffs is not None:
-        return {n: _diff_dir(cfg.diffs, n) for n in names}
+        return {n: _given_diffs(cfg.diffs, n) for n in names}
     runs: Dict[str, Dict[str, Path]] = {}
     if cfg.runs is not None:
         runs = {n: {c: _latest_run(cfg.runs, n, c) for c in ("before", "after")} for n in names}  # all checked first
@@ -142,37 +159,48 @@ def prepare(cfg: CalibrateConfig, names: List[str], log=print) -> Dict[str, Path
                 runs[n][c] = train(tc)
     out = {}
     for n in names:
-        d = cfg.work / "diffs" / f"{n}_plenoci"
-        if (d / "evidence.pt").is_file() and (d / "report.json").is_file():
-            rep = json.loads((d / "report.json").read_text())
-            if rep.get("before") == str(runs[n]["before"]) and rep.get("after") == str(runs[n]["after"]):
-                log(f"calibrate: reusing the diff {d}")
-                out[n] = d
-                continue
-        log(f"calibrate: gathering evidence for {n} (ns-plenoci-diff -> {d})")
-        run_diff(DiffCommandConfig(before=runs[n]["before"], after=runs[n]["after"], output=d, overwrite=True,
-                                   n_sample_views=cfg.n_sample_views, device=cfg.device, seed=cfg.seed,
-                                   features=cfg.features), log=log)
-        out[n] = d
+        out[n] = {}
+        for method in ("plenoci", "pairwise2d"):
+            d = cfg.work / "diffs" / f"{n}_{method}"
+            if (d / "report.json").is_file() and (method != "plenoci" or (d / "evidence.pt").is_file()):
+                rep = json.loads((d / "report.json").read_text())
+                paths = {i.get("path") for i in rep.get("instance_path") or []}
+                if rep.get("before") == str(runs[n]["before"]) and rep.get("after") == str(runs[n]["after"]) and \
+                        (method != "plenoci" or paths == {"instances"}):
+                    log(f"calibrate: reusing the diff {d}")
+                    out[n][method] = d
+                    continue
+            log(f"calibrate: {'gathering evidence' if method == 'plenoci' else 'the 2D fallback'} for {n} "
+                f"(ns-plenoci-diff --method {method} -> {d})")
+            # evidence on the trained instance ids always (path=instances): the collapse check is fitted off-line
+            run_diff(DiffCommandConfig(before=runs[n]["before"], after=runs[n]["after"], output=d, overwrite=True,
+                                       n_sample_views=cfg.n_sample_views, device=cfg.device, seed=cfg.seed,
+                                       features=cfg.features, method=method,
+                                       instance_check=InstanceCheckConfig(path="instances")), log=log)
+            out[n][method] = d
     return out
 
 
-def load_pair(name: str, pair_dir: Path, diff_dir: Path, device: str, backend: str = "auto"):
-    """A grid.PairData from one diff output and the pair's ground truth; also the model settings and the diff report."""
+def load_pair(name: str, pair_dir: Path, diff_dirs: Dict[str, Path], device: str, backend: str = "auto",
+              grouping=None):
+    """A grid.PairData from one pair's diff outputs and its ground truth; also the model settings and the diff report."""
     import numpy as np
     import torch
 
     from plenoci_ns.change.evidence import load_evidence
     from plenoci_ns.change.grid import PairData
-    from plenoci_ns.change.run import _run_ref, eval_and_sample_cameras, load_model
+    from plenoci_ns.change.instance_check import instance_stats
+    from plenoci_ns.change.run import _run_ref, check_one_frame, eval_and_sample_cameras, load_model
     from plenoci_ns.data.scene_pair import read_change_mask
-    from plenoci_ns.eval.metrics import _resolve_gt
+    from plenoci_ns.eval.metrics import _resolve_gt, read_class_prediction
 
+    diff_dir = diff_dirs["plenoci"]
     rep = json.loads((diff_dir / "report.json").read_text())
     if rep.get("method") != "plenoci":
         raise CalibrateError(f"pair {name}: {diff_dir} is a --method {rep.get('method')} output; calibrate needs plenoci")
     saved = load_evidence(diff_dir / "evidence.pt")
     m0, m1 = load_model(_run_ref(Path(rep["before"]), "before")), load_model(_run_ref(Path(rep["after"]), "after"))
+    record = check_one_frame(m0, m1)
     dev = torch.device("cuda" if (device == "auto" and torch.cuda.is_available()) else
                        ("cpu" if device == "auto" else device))
     eval_cams = eval_and_sample_cameras(m1, 1).eval_cams
@@ -181,11 +209,19 @@ def load_pair(name: str, pair_dir: Path, diff_dir: Path, device: str, backend: s
     missing = [s for s in gt if s not in eval_cams]
     if missing:
         raise CalibrateError(f"pair {name}: ground-truth views {missing[:5]} are not test views of {m1.config_path}")
-    # the ids the diff gated on (instance ids, or superpoints where they had collapsed)
+    masks_2d = None
+    if "pairwise2d" in diff_dirs:
+        cdir = diff_dirs["pairwise2d"] / "masks" / "classes"
+        masks_2d = {s: read_class_prediction(cdir / f"{s}.png") for s in gt if (cdir / f"{s}.png").is_file()}
+    # the share the diff's collapse check reads: the trained ids, Gaussians of opacity >= its min_opacity
+    shares = [instance_stats(m.gaussians.instance_ids, m.gaussians.opacity())["largest_share"] for m in (m0, m1)]
+    # the ids the diff gated on (the trained instance ids: prepare runs it with path=instances)
     g0, g1 = (dataclasses.replace(m.gaussians, instance_ids=saved.instance_ids[t]).to(dev) for t, m in enumerate((m0, m1)))
-    pd = PairData(name, g0, g1, saved, {k: c.to(device=dev) for k, c in eval_cams.items()}, gt, backend)
+    pd = PairData(name, g0, g1, saved, {k: c.to(device=dev) for k, c in eval_cams.items()}, gt, backend,
+                  record=record, grouping=grouping, masks_2d=masks_2d, largest_share=shares)
     return pd, {"before": _model_settings(m0.trainer_config), "after": _model_settings(m1.trainer_config),
-                "resolution": rep.get("resolution"), "n_gaussians": rep.get("n_gaussians")}, rep
+                "resolution": rep.get("resolution"), "n_gaussians": rep.get("n_gaussians"),
+                "largest_share": [round(x, 4) for x in shares]}, rep
 
 
 def _fmt(x):
@@ -210,10 +246,14 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
     data, settings, reports = [], {}, {}
     for n in names:
         pd, st, rep = load_pair(n, Path(cfg.pairs) / n, diffs[n], cfg.device, cfg.backend)
+        if pd.masks_2d is None:
+            log(f"calibrate: {n}: no pairwise2d diff beside {diffs[n]['plenoci']}: this pair always takes the "
+                "instance path in the fit (its collapse fallback cannot be scored)")
         data.append(pd)
         settings[n] = st
         reports[n] = rep
-        log(f"calibrate: {n}: {pd.kind} pair, {len(pd.stems)} evaluation views, Gaussians {st['n_gaussians']}")
+        log(f"calibrate: {n}: {pd.kind} pair, {len(pd.stems)} evaluation views, Gaussians {st['n_gaussians']}, "
+            f"largest instance {st['largest_share']}")
     if not any(p.kind == "change" for p in data):
         raise CalibrateError(f"--pairs {cfg.pairs}: no pair has changed ground-truth pixels; nothing to fit on")
     base = Thresholds()
@@ -234,7 +274,11 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
                                                    max_fpr_pct=cfg.max_fpr_pct, progress=progress)
     best = results[ecfg_name]
     # the global preset scored the same way, for comparison
-    global_scores = {p.name: p.evaluate(base, pc.tau2, pc.temperature, ecfg_name) for p in data}
+    from plenoci_ns.change.instance_check import preset_instance_check
+
+    global_ic = preset_instance_check()
+    global_scores = {p.name: p.evaluate(base, pc.tau2, pc.temperature, ecfg_name, global_ic["max_largest_share"],
+                                        global_ic["split_large_share"]) for p in data}
     from plenoci_ns.change.grid import aggregate
 
     th: Thresholds = best["thresholds"]
@@ -262,6 +306,9 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
         "seconds": round(time.time() - t0, 1),
     }
     doc = {"thresholds": {k: float(v) for k, v in th.to_dict().items()},
+           "instance_check": {"max_largest_share": float(best["max_largest_share"] if best["max_largest_share"]
+                                                         is not None else global_ic["max_largest_share"]),
+                              "split_large_share": float(best["split_large_share"])},
            "plenoci": {"tau2": float(best["tau2"]), "temperature": float(best["temperature"])},
            "provenance": prov}
     header = (f"# Threshold preset fitted by ns-plenoci-calibrate on {cfg.pairs} ({len(names)} pairs) -- see provenance.\n"
@@ -275,6 +322,7 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
 
     load_threshold_preset(tmp)
     preset_plenoci_config(tmp, pc)
+    preset_instance_check(tmp)
     tmp.replace(out)
     rows = out.with_suffix(".grid.json")
     rows.write_text(json.dumps({e: {"detection": r["rows_detection"], "classification": r["rows_classification"]}
