@@ -65,9 +65,11 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
             for s in ("before", "after")}
     row = {"pair": run_name, "train_s": round(time.time() - t, 1)}
     for method in METHODS:
-        out = args.out / ("diff_reused" if args.reuse_runs else "diff") / f"{run_name}_{method}"
+        sub = ("diff_reused" if args.reuse_runs else "diff") + (f"_{args.thresholds.stem}" if args.thresholds else "")
+        out = args.out / sub / f"{run_name}_{method}"
+        extra = {"thresholds": args.thresholds} if args.thresholds is not None else {}
         run_diff(DiffCommandConfig(before=runs["before"], after=runs["after"], output=out, overwrite=True,
-                                   device=dev, method=method, features=FeatureConfig(backend="fallback")))
+                                   device=dev, method=method, features=FeatureConfig(backend="fallback"), **extra))
         ev = evaluate_scene(out, pair / "after" / "change")
         rep = json.loads((out / "report.json").read_text())
         r = {"kind": ev["kind"], "seconds": rep["seconds"].get("total")}
@@ -183,6 +185,9 @@ def main(argv=None) -> int:
     ap.add_argument("--max-pairs", type=int, default=None, help="suite mode: score at most this many pairs per split (the first ones)")
     ap.add_argument("--reuse-runs", action="store_true",
                     help="use the trainings already in --out/runs (the latest of each capture) instead of training")
+    ap.add_argument("--thresholds", type=Path, default=None,
+                    help="threshold preset for the PlenoCI diffs (e.g. what ns-plenoci-calibrate wrote from the calib "
+                         "split; default the global configs/change.yaml)")
     ap.add_argument("--jobs", type=int, default=1,
                     help="pairs scored at once, each in its own process (GPU machine: small captures leave the GPU "
                          "mostly idle, so 4-6 jobs share it well; on 2 CPU cores keep 1). A pair that fails is "
@@ -227,7 +232,10 @@ def main(argv=None) -> int:
     gpu, date, cmd = stamp(argv, dev == "cuda")
     from plenoci_ns.change.features import FALLBACK_NAME
 
-    head = [f"device: {gpu}; date: {date}; {args.steps} training steps per capture, cap {args.cap_max} Gaussians; global preset; "
+    trained = (f"trainings reused from {args.out / 'runs'} (--steps/--cap-max not applied)" if args.reuse_runs else
+               f"{args.steps} training steps per capture, cap {args.cap_max} Gaussians")
+    preset = f"preset {args.thresholds}" if args.thresholds else "global preset"
+    head = [f"device: {gpu}; date: {date}; {trained}; {preset}; "
             f"fallback features ({FALLBACK_NAME}, no DINOv2 weights here); command: `{cmd}`", ""]
     if failed:
         head += [f"**{len(failed)} pair(s) failed and are not in the tables:** " + "; ".join(failed), ""]

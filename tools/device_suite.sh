@@ -5,6 +5,7 @@
 # and the instance layer of those GPU models against the ground-truth instance maps (benchmarks/bench_instances.py).
 #   carry: [".whl", ".gpu_stage"]    .whl: tools/prepare_device_wheels.sh
 #   .gpu_stage/suite.tgz: tar -czf .gpu_stage/suite.tgz -C <parent of suite> <suite folder name>  (SUITE_DIR names it)
+#   .gpu_stage/preset.yaml (optional): a calibrated preset; the split(s) are then also scored with it (--reuse-runs)
 #   .gpu_stage/prepass.patch (optional): a patch that, when the kernel build fails, is reversed and the build retried
 #   env: SPLITS="test" (or "calib test"), JOBS=6, PAIR_STEPS=2000, CAP_MAX=20000, SKIP_RENDER=1 (suite only)
 # Results packed into $OUT/results.tar.gz after every stage, so a call cut short still brings back what finished.
@@ -41,6 +42,13 @@ for sp in ${SPLITS:-test}; do
   grep -E "^\| (all|move|add|remove|repaint|retexture|multi|none|relit)" "$OUT/suite_$sp.log" | head -14
   grep -E "FAILED" "$OUT/suite_$sp.log" | head -5
 done
+if [ -f .gpu_stage/preset.yaml ]; then  # the same models with a preset fitted on the calib split (ns-plenoci-calibrate)
+  for sp in ${SPLITS:-test}; do
+    stage suite_${sp}_calibrated "${CAL_LIMIT:-120}" python3 benchmarks/score_pairs.py --suite "$SUITE" --split $sp \
+      --jobs "${JOBS:-6}" --out /tmp/suite_runs --reuse-runs --thresholds .gpu_stage/preset.yaml --report "$OUT/suite_${sp}_calibrated"
+    grep -E "^\| (all|move|add|remove|repaint|retexture|multi|none|relit)" "$OUT/suite_${sp}_calibrated.log" | head -14
+  done
+fi
 stage instances "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances" \
   --runs $(ls /tmp/suite_runs/runs/*/plenoci-splat/*/config.yml)'
 grep -E "^###|largest|objects ok" "$OUT/instances.log" | head -30
