@@ -292,6 +292,7 @@ def test_diagnose_numbers_are_consistent(calibrated):
     from plenoci_ns.change.run import _run_ref, eval_and_sample_cameras, load_model
     from plenoci_ns.eval.diagnose import diagnose
     from plenoci_ns.eval.metrics import evaluate_scene
+    from plenoci_ns.plenoptic import default_config
     from plenoci_ns.plenoptic.plenoci import canny_edges
     from plenoci_ns.render import render
     from plenoci_ns.scripts.eval import EvalConfig, main as eval_main
@@ -326,7 +327,7 @@ def test_diagnose_numbers_are_consistent(calibrated):
         rays = set()
         for m in (m0, m1):
             q = render(m.gaussians, cams[v["stem"]])
-            yx = torch.nonzero(canny_edges(q["rgb"], ecfg.canny_low, ecfg.canny_high))
+            yx = torch.nonzero(canny_edges(q["rgb"], default_config().canny_low, default_config().canny_high))
             rays |= {tuple(p) for p in displace_towards_foreground(yx, q["depth"][..., 0], q["alpha"][..., 0],
                                                                     ecfg.displacement_px, ecfg.min_depth_grad).tolist()}
         g = cv2.imread(str(gt / f"{v['stem']}.png"), cv2.IMREAD_UNCHANGED)

@@ -66,7 +66,7 @@ def test_edge_rays_are_the_distinct_displaced_canny_pixels(setup):
         s = set()
         for g in (g0, g1):
             q = plenoci(g, c, pcfg)
-            yx = torch.nonzero(canny_edges(q["rgb"], cfg.canny_low, cfg.canny_high))
+            yx = torch.nonzero(canny_edges(q["rgb"], pcfg.canny_low, pcfg.canny_high))
             s |= {tuple(p) for p in displace_towards_foreground(yx, q["depth"][..., 0], q["alpha"][..., 0],
                                                                  cfg.displacement_px, cfg.min_depth_grad).tolist()}
         n += len(s)

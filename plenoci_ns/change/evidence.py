@@ -49,6 +49,9 @@ from ..plenoptic.plenoci import canny_edges
 from ..render import Camera, Gaussians
 
 EVIDENCE_FILE_VERSION = 1
+_RETIRED_KEYS = ("canny_low", "canny_high")
+"""EvidenceConfig fields of older evidence.pt files that no longer exist (the edge rays use PlenoCI's Canny since
+2026-12-15; the files' ray tables are unaffected)."""
 RGB_ERRORS = ("channel_mean", "l1")
 
 
@@ -67,10 +70,6 @@ class EvidenceConfig:
     """Edge pixels move this many pixels towards the foreground (against the rendered depth gradient)."""
     min_depth_grad: float = 0.01
     """No displacement where |grad depth| per pixel is below this fraction of the median depth (one surface)."""
-    canny_low: int = 50
-    """Canny lower threshold for the edge rays R^e (8-bit grey render)."""
-    canny_high: int = 120
-    """Canny upper threshold for the edge rays R^e."""
     use_plenoci: bool = True
     """Also gather PlenoCI-weighted evidence for classification (sec. 4.2)."""
 
@@ -111,7 +110,7 @@ class RayTable:
     width: int
     src: Tensor  # [Q,2] int64 (y, x) edge pixel
     model: Tensor  # [Q] int64: whose render the edge is on (0 before, 1 after)
-    flags: Tensor  # [Q] int64 bit 0: edge ray (EvidenceConfig's Canny); bit 1: PlenoCI edge (PlenoCIConfig's Canny)
+    flags: Tensor  # [Q] int64 bit 0: edge ray; bit 1: PlenoCI candidate (one Canny: PlenoCIConfig's)
     pix: Tensor  # [Q,2] int64 (y, x) displaced pixel (where the ray is scored)
     lam2: Tensor  # [Q,2] float32 lambda2 of model 0 and model 1 at src (NaN without PlenoCI)
     d_rgb: Tensor  # [Q] float32 channel mean of |rgb_0 - rgb_1| at pix
@@ -241,28 +240,33 @@ def render_pair(g0: Gaussians, g1: Gaussians, cam: Camera, cfg: EvidenceConfig, 
     return [render(g, cam, backend=pcfg.backend, culling=pcfg.culling) for g in (g0, g1)]
 
 
-def edge_pixels(p: Sequence[Dict], cfg: EvidenceConfig) -> List[Tuple[Tensor, Tensor]]:
-    """Per model: (edge pixels [Q_t,2] in raster order, flags [Q_t]) -- the source pixels of RayTable."""
+def edge_pixels(p: Sequence[Dict], cfg: EvidenceConfig, pcfg: Optional[PlenoCIConfig] = None
+                ) -> List[Tuple[Tensor, Tensor]]:
+    """Per model: (edge pixels [Q_t,2] in raster order, flags [Q_t]) -- the source pixels of RayTable. One Canny
+    for both ray sets: the edges PlenoCI masked lambda2 with (``PlenoCIConfig.canny_low/high``, configs/plenoci.yaml;
+    computed here with the same thresholds when PlenoCI is off). Every edge pixel is an edge ray (bit 0); with
+    PlenoCI on it is also a PlenoCI candidate (bit 1), kept where its own lambda2 >= tau2 (eq. 12's mask)."""
+    pcfg = pcfg or default_config()
     out = []
     for q in p:
-        e = canny_edges(q["rgb"], cfg.canny_low, cfg.canny_high)
-        pe = q["edges"] if ("edges" in q and cfg.use_plenoci) else torch.zeros_like(e)
-        u = e | pe
-        yx = torch.nonzero(u)
-        flags = e[yx[:, 0], yx[:, 1]].long() | (2 * pe[yx[:, 0], yx[:, 1]].long())
+        plen = cfg.use_plenoci and "edges" in q
+        e = q["edges"] if plen else canny_edges(q["rgb"], pcfg.canny_low, pcfg.canny_high)
+        yx = torch.nonzero(e)
+        flags = torch.full((yx.shape[0],), 3 if plen else 1, dtype=torch.long, device=yx.device)
         out.append((yx, flags))
     return out
 
 
 def collect_rays(g0: Gaussians, g1: Gaussians, cam: Camera, p: Sequence[Dict], feats: Sequence[Tensor], extractor,
-                 cfg: EvidenceConfig) -> RayTable:
-    """The RayTable of one view from both models' renders ``p`` and dense features ``feats``."""
+                 cfg: EvidenceConfig, pcfg: Optional[PlenoCIConfig] = None) -> RayTable:
+    """The RayTable of one view from both models' renders ``p`` and dense features ``feats`` (``pcfg``: the
+    PlenoCI settings whose Canny thresholds give the edges, :func:`edge_pixels`)."""
     from .features import cosine_dissimilarity
 
     cam = cam.to(device=g0.device, dtype=g0.dtype)
     H, W = cam.height, cam.width
     src_l, model_l, flag_l, pix_l = [], [], [], []
-    for t, ((yx, flags), q) in enumerate(zip(edge_pixels(p, cfg), p)):
+    for t, ((yx, flags), q) in enumerate(zip(edge_pixels(p, cfg, pcfg), p)):
         src_l.append(yx)
         model_l.append(torch.full((yx.shape[0],), t, dtype=torch.long, device=yx.device))
         flag_l.append(flags)
@@ -347,7 +351,7 @@ def gather_evidence(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera],
         f = [extractor.dense(q["rgb"]) for q in p]
         t_feat += time.time() - t
         t = time.time()
-        tables.append(collect_rays(g0, g1, cam, p, f, extractor, cfg))
+        tables.append(collect_rays(g0, g1, cam, p, f, extractor, cfg, pcfg))
         t_score += time.time() - t
         if progress is not None:
             progress(k + 1, len(sample_cams))
@@ -407,4 +411,4 @@ def load_evidence(path: Path) -> SavedEvidence:
         raise ValueError(f"{p}: not an evidence file of version {EVIDENCE_FILE_VERSION} (re-run ns-plenoci-diff)")
     return SavedEvidence([RayTable.from_compact(t) for t in d["rays"]], list(d["sample_views"]),
                          tuple(d["n_gaussians"]), tuple(None if i is None else i.long() for i in d["instance_ids"]),
-                         tuple(d["opacity"]), EvidenceConfig(**d["evidence_config"]), dict(d["plenoci_config"]))
+                         tuple(d["opacity"]), EvidenceConfig(**{k: v for k, v in d["evidence_config"].items() if k not in _RETIRED_KEYS}), dict(d["plenoci_config"]))

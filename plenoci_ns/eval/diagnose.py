@@ -223,7 +223,7 @@ def view_diagnosis(inp: DiagnoseInputs, g0, g1, stem: str, gating, extractor) ->
     pcfg = dataclasses.replace(default_config(), backend=inp.backend)
     p = render_pair(g0, g1, cam, ecfg, pcfg)
     feats = [extractor.dense(q["rgb"]) for q in p]
-    tab = collect_rays(g0, g1, cam, p, feats, extractor, ecfg)
+    tab = collect_rays(g0, g1, cam, p, feats, extractor, ecfg, pcfg)
     er = tab.edge_rays()
     delta = tab.delta(ecfg.w_rgb, ecfg.w_feat, ecfg.rgb_error)[er].numpy()
     h, w = cam.height, cam.width
