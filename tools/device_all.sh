@@ -13,13 +13,6 @@ FINAL_OUT=${OUT:-$PWD/device_out}
 mkdir -p "$FINAL_OUT"
 export OUT=/tmp/plenoci_results
 mkdir -p "$OUT"
-pack() { tar -C "$OUT" -czf "$FINAL_OUT/results.tar.gz.tmp" . && mv "$FINAL_OUT/results.tar.gz.tmp" "$FINAL_OUT/results.tar.gz"; }
-# STAGES="diff_pair score_pairs" runs only those (a second call on a warm machine; builds is always run, cached)
-stage() { local name=$1 limit=$2; shift 2; local t=$(date +%s)
-  if [ -n "${STAGES:-}" ] && [ "$name" != builds ] && [[ " $STAGES " != *" $name "* ]]; then return 0; fi
-  echo "=== $name (limit ${limit}s) $(date -u +%H:%M:%S)"
-  timeout "$limit" "$@" > "$OUT/$name.log" 2>&1; local rc=$?
-  echo "=== $name rc=$rc in $(( $(date +%s) - t )) s"; pack; }
 source tools/device_env.sh || exit $?
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 stage builds 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'

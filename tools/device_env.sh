@@ -32,3 +32,13 @@ plenoci_build_extensions() {
   wait $gs; tail -2 /tmp/gsplat_build.log
   echo "gsplat + plenoci kernel builds (in parallel): $(( $(date +%s) - t0 )) s"
 }
+
+# Stages of the tools/device_*.sh scripts: each runs under a time limit with its log in $OUT/<name>.log, and after
+# each one everything under $OUT is packed into $FINAL_OUT/results.tar.gz (the device tool returns few files; a call
+# cut short still brings back what finished). STAGES="a b" runs only those stages (plus "builds", always run, cached).
+pack() { tar -C "$OUT" -czf "$FINAL_OUT/results.tar.gz.tmp" . && mv "$FINAL_OUT/results.tar.gz.tmp" "$FINAL_OUT/results.tar.gz"; }
+stage() { local name=$1 limit=$2; shift 2; local t=$(date +%s)
+  if [ -n "${STAGES:-}" ] && [ "$name" != builds ] && [[ " $STAGES " != *" $name "* ]]; then return 0; fi
+  echo "=== $name (limit ${limit}s) $(date -u +%H:%M:%S)"
+  timeout "$limit" "$@" > "$OUT/$name.log" 2>&1; local rc=$?
+  echo "=== $name rc=$rc in $(( $(date +%s) - t )) s"; pack; return $rc; }

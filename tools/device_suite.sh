@@ -14,11 +14,6 @@ FINAL_OUT=${OUT:-$PWD/device_out}
 mkdir -p "$FINAL_OUT"
 export OUT=/tmp/plenoci_suite
 mkdir -p "$OUT"
-pack() { tar -C "$OUT" -czf "$FINAL_OUT/results.tar.gz.tmp" . && mv "$FINAL_OUT/results.tar.gz.tmp" "$FINAL_OUT/results.tar.gz"; }
-stage() { local name=$1 limit=$2; shift 2; local t=$(date +%s)
-  echo "=== $name (limit ${limit}s) $(date -u +%H:%M:%S)"
-  timeout "$limit" "$@" > "$OUT/$name.log" 2>&1; local rc=$?
-  echo "=== $name rc=$rc in $(( $(date +%s) - t )) s"; pack; return $rc; }
 source tools/device_env.sh || exit $?
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 if [ ! -d /tmp/suite ]; then mkdir -p /tmp/suite && tar -xzf .gpu_stage/suite.tgz -C /tmp/suite || exit 4; fi
