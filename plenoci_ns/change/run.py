@@ -24,10 +24,7 @@ import dataclasses
 import difflib
 import hashlib
 import json
-import os
 import platform
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +36,7 @@ import torch
 import yaml
 from rich.progress import Progress
 
+from ..data.scene_pair import AtomicOutputDir
 from ..devices import resolve_device
 from ..plenoptic import PlenoCIConfig, default_config
 from ..render import Camera, Gaussians, render
@@ -587,22 +585,13 @@ def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out
     }
 
 
-def _umask() -> int:
-    um = os.umask(0)
-    os.umask(um)
-    return um
-
-
 def write(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, t_start: float,
           render_backend: Optional[Dict[str, Any]] = None) -> Path:
     """Write every output into a temporary sibling folder, then rename it into place (replacing an existing output
     only with --overwrite, only now that the new one is complete)."""
     t_write = time.time()
     out_dir, res, g0, g1 = plan.out_dir, comp.res, comp.g0, comp.g1
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; the output is an ordinary folder
-    try:
+    with AtomicOutputDir(out_dir, cfg.overwrite) as tmp:
         overlays = _write_masks_and_overlays(tmp, comp, inp.views)
         frame = comp.changes[0] if comp.changes else {}
         doc = {"frame": frame.get("frame", "world frame of the capture's transforms.json (the pair's shared frame)"),
@@ -641,12 +630,6 @@ def write(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, t_sta
         report = _report(cfg, plan, inp, comp, out_dir, seconds, overlays, render_backend)
         (tmp / "report.json").write_text(json.dumps(report, indent=2, default=str))
         (tmp / "report.md").write_text(_report_md(report, comp.changes))
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        tmp.rename(out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out_dir
 
 

@@ -345,7 +345,8 @@ class AtomicOutputDir:
     """Write a folder atomically: work in a sibling temp folder, move it into place only when complete.
 
     ``with AtomicOutputDir(out, overwrite) as tmp: ...write into tmp...``. On an exception the temp folder is
-    removed and ``out`` is left untouched. An existing ``out`` is only replaced when ``overwrite`` is true.
+    removed and ``out`` is left untouched. An existing ``out`` is only replaced when ``overwrite`` is true. The
+    folder gets the permissions of one made with ``mkdir`` (umask), not mkdtemp's 0700.
     """
 
     def __init__(self, out: str | os.PathLike, overwrite: bool = False):
@@ -356,6 +357,9 @@ class AtomicOutputDir:
     def __enter__(self) -> Path:
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-", dir=self.out.parent))
+        um = os.umask(0)
+        os.umask(um)
+        os.chmod(self.tmp, 0o777 & ~um)  # mkdtemp makes 0700; the output is an ordinary folder
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -31,8 +31,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
-import tempfile
 import time
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
@@ -42,6 +40,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 import torch
 
+from ..data.scene_pair import AtomicOutputDir
 from .instances import trainer_views
 from .metrics import (APPEARANCE, GEOMETRIC, IGNORE, EvalError, _resolve_gt, read_binary_prediction,
                       read_class_prediction, resize_nearest)
@@ -555,9 +554,7 @@ def diagnose(pred: Path, gt: Path, out: Path, device: str = "auto", overwrite: b
                             "masks are attributed with what the diff marked")
     gating = [(marked[t], gating[t][1], gating[t][2]) for t in (0, 1)]
     extractor = _extractor(inp.report, inp.device)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    try:
+    with AtomicOutputDir(out, overwrite) as tmp:
         views, inst_px = [], defaultdict(lambda: {"px": 0, "gt_changed_px": 0})
         for stem in inp.stems:
             row, extra = view_diagnosis(inp, g0, g1, stem, gating, extractor)
@@ -596,12 +593,6 @@ def diagnose(pred: Path, gt: Path, out: Path, device: str = "auto", overwrite: b
         result["seconds"] = time.time() - t0
         (tmp / "diagnosis.json").write_text(json.dumps(_jsonable(result), indent=2, default=str) + "\n")
         (tmp / "diagnosis.md").write_text(markdown(result))
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     log(f"diagnose: wrote {out}/diagnosis.md ({time.time() - t0:.1f} s)")
     return result
 
