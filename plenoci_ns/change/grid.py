@@ -51,7 +51,8 @@ def _inst_vec(per_gauss: torch.Tensor, ids: torch.Tensor, n: int) -> torch.Tenso
     return v
 
 
-def masks_from_coverage(cov0, cov1, g0, g1, changed, geometric, tau_mask: float):
+def soft_masks_from_coverage(cov0, cov1, g0, g1, changed, geometric) -> Dict[str, tuple]:
+    """Per view (soft changed mask [H,W], geometric-wins [H,W] bool): what rendering the change channels gives."""
     n0 = int(g0.instance_ids.max()) + 1
     n1 = int(g1.instance_ids.max()) + 1
     c = [_inst_vec(changed[0], g0.instance_ids, n0), _inst_vec(changed[1], g1.instance_ids, n1)]
@@ -63,14 +64,24 @@ def masks_from_coverage(cov0, cov1, g0, g1, changed, geometric, tau_mask: float)
         soft_c = torch.maximum(a @ c[0], b @ c[1])
         soft_g = torch.maximum(a @ geo[0], b @ geo[1])
         soft_a = torch.maximum(a @ (c[0] - geo[0]), b @ (c[1] - geo[1]))
-        binary = soft_c >= tau_mask
-        cls = np.zeros(binary.shape, np.uint8)
-        gw = (soft_g >= soft_a).numpy()
-        bn = binary.numpy()
+        out[k] = (soft_c.numpy(), (soft_g >= soft_a).numpy())
+    return out
+
+
+def classes_from_soft(soft: Dict[str, tuple], tau_mask: float) -> Dict[str, np.ndarray]:
+    """Class masks (0 unchanged, 1 geometric, 2 appearance) of :func:`soft_masks_from_coverage` at ``tau_mask``."""
+    out = {}
+    for k, (soft_c, gw) in soft.items():
+        bn = soft_c >= tau_mask
+        cls = np.zeros(bn.shape, np.uint8)
         cls[bn & gw] = 1
         cls[bn & ~gw] = 2
         out[k] = cls
     return out
+
+
+def masks_from_coverage(cov0, cov1, g0, g1, changed, geometric, tau_mask: float):
+    return classes_from_soft(soft_masks_from_coverage(cov0, cov1, g0, g1, changed, geometric), tau_mask)
 
 
 def score(classes: Dict[str, np.ndarray], gt_dir: Path, stems: Sequence[str]):
@@ -126,16 +137,16 @@ def grid_search(g0: Gaussians, g1: Gaussians, evidence: Evidence, eval_cams: Dic
 
 CALIB_GRID = {
     "tau_inst": [0.05, 0.08, 0.1, 0.12, 0.15, 0.18, 0.2, 0.25, 0.3, 0.4],
-    "tau_anc": [0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2],
-    "tau_mask": [0.3, 0.4, 0.5, 0.6],
-    "min_opacity": [0.01, 0.05, 0.1],
+    "tau_anc": [0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4],
+    "tau_mask": [0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
+    "min_opacity": [0.0, 0.01, 0.05, 0.1],
     "tau2": [0.25, 0.5, 1.0, 2.0],
     "temperature": [0.05, 0.1, 0.2],
     "tau_inst_geo": [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4],
     "tau_geo": [0.5, 1.0, 2.0, 4.0],
     "tau_wgeo": [0.0, 0.25, 0.5, 0.75],
     "max_largest_share": [0.8, 0.85, 0.9, 0.95, 1.0],
-    "split_large_share": [1.0, 0.5, 0.3, 0.2],
+    "split_large_share": [1.0, 0.5, 0.25],
 }
 """Values ns-plenoci-calibrate searches (tau_inst..min_opacity and instance_check's max_largest_share, 1.0 = never
 fall back to the 2D baseline, and split_large_share, 1.0 = never split: detection; tau2..tau_wgeo:
@@ -165,6 +176,7 @@ class PairData:
         self._pooled: Dict[tuple, Evidence] = {}
         self._scores_2d: Dict[str, Any] | None = None
         self._memo: Dict[tuple, Dict[str, Any]] = {}
+        self._soft: Dict[tuple, Dict[str, tuple]] = {}
 
     def evidence(self, tau2: float, temperature: float, rgb_error: str) -> Evidence:
         key = (tau2, temperature, rgb_error)
@@ -218,10 +230,14 @@ class PairData:
             return self._scores_2d
         key = (tuple(th.to_dict().items()), tau2, temperature, rgb_error, float(split_large_share))
         if key not in self._memo:
-            ev = self.evidence(tau2, temperature, rgb_error)
-            ids, g0, g1, cov, geometry = self.variant(split_large_share)
-            d = decide(ev.models, ids, self.saved.opacity, th, geometry, self.grouping)
-            cls = masks_from_coverage(cov[0], cov[1], g0, g1, d.changed, d.geometric, th.tau_mask)
+            # the decision does not depend on tau_mask: one decide + soft masks for every tau_mask
+            skey = (tuple(dataclasses.replace(th, tau_mask=0.0).to_dict().items()),) + key[1:]
+            if skey not in self._soft:
+                ev = self.evidence(tau2, temperature, rgb_error)
+                ids, g0, g1, cov, geometry = self.variant(split_large_share)
+                d = decide(ev.models, ids, self.saved.opacity, th, geometry, self.grouping)
+                self._soft[skey] = soft_masks_from_coverage(cov[0], cov[1], g0, g1, d.changed, d.geometric)
+            cls = classes_from_soft(self._soft[skey], th.tau_mask)
             self._memo[key] = {**self._score(cls), "path": "instances"}
         return self._memo[key]
 

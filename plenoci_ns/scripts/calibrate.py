@@ -224,6 +224,17 @@ def load_pair(name: str, pair_dir: Path, diff_dirs: Dict[str, Path], device: str
                 "largest_share": [round(x, 4) for x in shares]}, rep
 
 
+def _best_by(rows, key: str, max_fpr_pct: float) -> Dict[str, Any]:
+    """Best mean mIoU over detection rows within the FPR budget, per value of ``key``."""
+    out: Dict[str, Any] = {}
+    for r in rows:
+        if (r["fpr_pct"] or 0.0) > max_fpr_pct or r["miou"] is None:
+            continue
+        k = str(r[key])
+        out[k] = max(out.get(k, 0.0), round(float(r["miou"]), 4))
+    return out
+
+
 def _fmt(x):
     return None if x is None else round(float(x), 4)
 
@@ -302,6 +313,10 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
             "rgb_error": {e: {k: _fmt(v) if isinstance(v, float) else v for k, v in r["score"].items()}
                           for e, r in results.items()},
             "best_balanced_accuracy_with_tau_wgeo_0 (paper's rule)": _fmt(best["best_balanced_accuracy_with_tau_wgeo_0"]),
+            # ours, switchable: the best calib mIoU (within the FPR budget) with each value held fixed
+            "split_large_share (1.0 = off, the paper)": _best_by(best["rows_detection"], "split_large_share", cfg.max_fpr_pct),
+            "max_largest_share (1.0 = never the 2D fallback)": _best_by(best["rows_detection"], "max_largest_share",
+                                                                         cfg.max_fpr_pct),
         },
         "seconds": round(time.time() - t0, 1),
     }

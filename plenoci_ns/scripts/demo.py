@@ -51,7 +51,8 @@ class DemoConfig:
 
     A plane with three boxes; in the after capture box 1 moved (geometric) and box 2 was repainted
     (appearance), captured on a different trajectory. Trains on CUDA when available (gsplat), else on CPU (the
-    reference renderer; ~1 min per model at the default size). Also writes the PlenoCI maps of a synthetic view.
+    compiled CPU renderer, built on first use; the torch reference when no C++ compiler is present). Also writes
+    the PlenoCI maps of a synthetic view.
     """
 
     output: Path = Path("outputs/demo")
@@ -65,7 +66,7 @@ class DemoConfig:
     views: int = 20
     """Views per capture (every 5th after view held out for evaluation)."""
     backend: str = "auto"
-    """Renderer for PlenoCI maps: auto (CUDA kernel when available), torch or cuda."""
+    """Renderer for PlenoCI maps: auto (CUDA kernel, else the compiled CPU backend, else torch), torch, cpu or cuda."""
 
 
 def _heat(x: np.ndarray) -> np.ndarray:
