@@ -20,7 +20,7 @@ def _parse(v: str):
 def require_gsplat():
     """Import gsplat and refuse releases older than 1.5.2 (nerfstudio 1.1.5 pins 1.4.0, which has no 3DGUT)."""
     try:
-        import gsplat
+        import gsplat  # local: imported when called, so a missing or old gsplat gets the fix (CPU paths never need it)
     except ImportError as e:
         raise EnvironmentError_("gsplat is not installed. Install it over nerfstudio with "
                                 "`pip install --no-deps gsplat==1.5.3` (make install does this).") from e

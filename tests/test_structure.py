@@ -1,8 +1,10 @@
 """The shape of the code (issue 13): the pipeline's arrows point one way, shared pieces exist once."""
 
 import ast
+import io
 import subprocess
 import sys
+import tokenize
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -59,3 +61,29 @@ def test_shared_pieces_have_one_definition():
     text = "\n".join(p.read_text() for p in (REPO / "plenoci_ns").rglob("*.py"))
     assert text.count("0.28209479") == 1, "the SH constant is defined in render/sh.py only"
     assert text.count("def quat_to_rotmat") == 1 and text.count("torch.cuda.is_available() else") == 1
+
+
+def _local_imports_without_a_reason(src: str):
+    """Import statements not at a module's top level (in a function, method, or a nested block) with no comment on
+    their lines, on the line above, or heading the run of consecutive local imports they belong to."""
+    comments = {t.start[0] for t in tokenize.generate_tokens(io.StringIO(src).readline) if t.type == tokenize.COMMENT}
+    tree = ast.parse(src)
+    local = sorted((n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom)) and n not in tree.body),
+                   key=lambda n: n.lineno)
+    bad, start, prev_end = [], None, None
+    for n in local:
+        start = start if prev_end is not None and n.lineno == prev_end + 1 else n.lineno  # a run of local imports
+        prev_end = n.end_lineno
+        if not any(ln in comments for ln in range(start - 1, n.end_lineno + 1)):
+            bad.append((n.lineno, ast.unparse(n)))
+    return bad
+
+
+def test_function_body_imports_say_why():
+    """An import stays inside a function only for a reason (a slow or optional dependency, an import cycle), and
+    the reason is written beside it; any other import belongs at the top of its module."""
+    example = "import os\n\n\ndef f():\n    import json\n    # why\n    import cv2\n    import yaml\n    import re  # why\n"
+    assert _local_imports_without_a_reason(example) == [(5, "import json")]
+    bad = [f"{p.relative_to(REPO)}:{ln}: {stmt}" for p in sorted((REPO / "plenoci_ns").rglob("*.py"))
+           for ln, stmt in _local_imports_without_a_reason(p.read_text())]
+    assert not bad, "local imports without a comment saying why (or move them to the top):\n" + "\n".join(bad)

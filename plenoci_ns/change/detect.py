@@ -58,8 +58,6 @@ def load_threshold_preset(path: Path = DEFAULT_THRESHOLDS_PATH) -> Thresholds:
 def preset_plenoci_config(path: Path, base: PlenoCIConfig) -> PlenoCIConfig:
     """``base`` with the preset's optional ``plenoci:`` overrides (only tau2 and temperature; written by
     ns-plenoci-calibrate when it fits them). The global preset carries none: configs/plenoci.yaml holds them."""
-    import dataclasses
-
     data = _read_preset_yaml(path).get("plenoci") or {}
     unknown = sorted(set(data) - set(PRESET_PLENOCI_KEYS))
     if unknown:

@@ -46,7 +46,8 @@ from torch import Tensor
 
 from ..plenoptic import PlenoCIConfig, default_config, plenoci
 from ..plenoptic.plenoci import canny_edges
-from ..render import Camera, Gaussians
+from ..render import Camera, Gaussians, render
+from .features import cosine_dissimilarity
 
 EVIDENCE_FILE_VERSION = 1
 _RETIRED_KEYS = ("canny_low", "canny_high")
@@ -235,8 +236,6 @@ def render_pair(g0: Gaussians, g1: Gaussians, cam: Camera, cfg: EvidenceConfig, 
     cam = cam.to(device=g0.device, dtype=g0.dtype)
     if cfg.use_plenoci:
         return [plenoci(g, cam, pcfg) for g in (g0, g1)]
-    from ..render import render
-
     return [render(g, cam, backend=pcfg.backend, culling=pcfg.culling) for g in (g0, g1)]
 
 
@@ -261,8 +260,6 @@ def collect_rays(g0: Gaussians, g1: Gaussians, cam: Camera, p: Sequence[Dict], f
                  cfg: EvidenceConfig, pcfg: Optional[PlenoCIConfig] = None) -> RayTable:
     """The RayTable of one view from both models' renders ``p`` and dense features ``feats`` (``pcfg``: the
     PlenoCI settings whose Canny thresholds give the edges, :func:`edge_pixels`)."""
-    from .features import cosine_dissimilarity
-
     cam = cam.to(device=g0.device, dtype=g0.dtype)
     H, W = cam.height, cam.width
     src_l, model_l, flag_l, pix_l = [], [], [], []

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Dict, List
 
 import torch
+import yaml
 from torch import Tensor
 
 from ..resources import data_dir
@@ -43,8 +44,6 @@ PRESET_PATH = data_dir("configs") / "change.yaml"
 
 
 def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
-    import yaml
-
     if not path.is_file():
         raise FileNotFoundError(f"{path}: the global threshold preset is missing (it ships in configs/; restore it "
                                 "with git, or write one with ns-plenoci-calibrate)")

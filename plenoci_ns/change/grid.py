@@ -25,6 +25,7 @@ from .changes import GroupingConfig, ModelGeometry
 from .detect import decide
 from .evidence import Evidence
 from .gating import Thresholds
+from .instance_check import split_large
 
 GRID = {
     "tau_inst": [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4],
@@ -176,8 +177,6 @@ class PairData:
     def variant(self, split_large_share: float = 1.0):
         """(ids, g0, g1, coverage, geometry) of the gating ids the diff uses with ``split_large_share``
         (``instance_check.split_large``; 1.0: the trained ids), built once per value."""
-        from .instance_check import split_large
-
         key = float(split_large_share)
         if key not in self._variants:
             ids = tuple(split_large(g.instance_ids, g.means, g.opacity(), key)[0].to(g.device) for g in (self.g0, self.g1))

@@ -20,16 +20,19 @@ The path that ran is recorded per model (``instance_path`` in the diff's report:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Literal, Optional, Tuple
 
 import numpy as np
 import torch
+import yaml
 from torch import Tensor
 
 from ..render import Gaussians
 from ..splat.instance import spatial_superpoints
+from .gating import PRESET_PATH
 
 
 @dataclass
@@ -64,10 +67,6 @@ PRESET_KEYS = ("max_largest_share", "split_large_share")
 def preset_instance_check(path: Optional[Path] = None) -> Dict[str, float]:
     """``instance_check:`` of a threshold preset (default the global configs/change.yaml); keys a preset leaves out
     take the global one's."""
-    import yaml
-
-    from .gating import PRESET_PATH
-
     src = Path(path) if path is not None else PRESET_PATH
     data = yaml.safe_load(src.read_text()) or {}
     sec = data.get("instance_check") or {}
@@ -86,8 +85,6 @@ def preset_instance_check(path: Optional[Path] = None) -> Dict[str, float]:
 
 def resolved(cfg: "InstanceCheckConfig", preset: Optional[Path] = None) -> "InstanceCheckConfig":
     """``cfg`` with the shares left None filled from ``preset`` (or the global preset)."""
-    import dataclasses
-
     if all(getattr(cfg, k) is not None for k in PRESET_KEYS):
         return cfg
     vals = preset_instance_check(preset)

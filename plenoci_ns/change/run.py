@@ -48,11 +48,11 @@ from .baselines import BaselineConfig, pairwise_2d, primitive_space
 from .changes import GroupingConfig, ModelGeometry
 from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, decide, farthest_point_sampling, \
     load_threshold_preset, preset_plenoci_config, preset_provenance
-from .evidence import EvidenceConfig
+from .evidence import EvidenceConfig, save_evidence
 from .features import FeatureConfig, FeatureExtractor
 from .gating import Thresholds, indicators
 from .grid import grid_search
-from .instance_check import InstanceCheckConfig, gating_ids, use_pairwise2d
+from .instance_check import InstanceCheckConfig, gating_ids, preset_instance_check, use_pairwise2d
 from .instance_check import resolved as resolved_check
 from .masks import render_change_masks, render_change_ids
 from .overlay import enlargement, overlay
@@ -177,8 +177,6 @@ def read_thresholds(path: Path) -> Tuple[Thresholds, str]:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise DiffInputError(f"--thresholds {path}: thresholds.{k} = {v!r} is not a number.")
     if "instance_check" in data:
-        from .instance_check import preset_instance_check
-
         try:
             preset_instance_check(path)
         except ValueError as e:
@@ -610,8 +608,6 @@ def write(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, t_sta
         # diagnostics / calibration hook (ns-plenoci-eval --diagnose, ns-plenoci-calibrate): the ray tables the
         # evidence was pooled from and the ids the gating used; plenoci_ns/change/evidence.py
         if res.evidence is not None:
-            from .evidence import save_evidence
-
             save_evidence(tmp / "evidence.pt", res.evidence, g0, g1, cfg.evidence, comp.pcfg,
                           inp.views.sample_names, gating_ids=res.gating_ids)
         cls0 = np.where(res.changed[0].cpu().numpy(), np.where(res.geometric[0].cpu().numpy(), 1, 2), 0)

@@ -77,7 +77,7 @@ class Undistorter:
             raise ValueError(f"{what} is {a.shape[1]}x{a.shape[0]} but its COLMAP camera is {self.K['w']}x{self.K['h']}")
 
     def image(self, img: np.ndarray, what: str = "image") -> np.ndarray:
-        import cv2
+        import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
         self._check(img, what)
         if self.identity:
@@ -85,7 +85,7 @@ class Undistorter:
         return cv2.remap(img, self.map_x, self.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
     def mask(self, m: np.ndarray, fill: int = 255, what: str = "mask") -> np.ndarray:
-        import cv2
+        import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
         self._check(m, what)
         if self.identity:
@@ -178,7 +178,7 @@ class CaptureView:
 def binary_change_mask(path: Path, size: tuple[int, int]) -> tuple[np.ndarray, bool]:
     """Read a binary mask (any 8/16-bit grey or colour image; changed where > 127 as in the PASLCD protocol) as
     uint8 0/1 of ``size`` = (w, h). Returns (mask, resized); a different aspect ratio is an error."""
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if m is None:
@@ -204,7 +204,7 @@ def write_colmap_capture(rec, views: list[CaptureView], cdir: Path, split: bool)
     for views with a ground-truth mask, and masks/<stem>.png (nerfstudio ``mask_path``: 255 observed, 0 outside
     the source image) when undistortion leaves pixels that the source image does not cover. ``split``: write the every-5th train/test split (after/).
     Returns {"masks_resized": [...]}."""
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     stems = [v.stem for v in views]
     dup = sorted({s for s in stems if stems.count(s) > 1})

@@ -34,7 +34,7 @@ _DAY = re.compile(r"^day_(\d+)_")
 
 
 def _read_model(scene: Path):
-    import pycolmap
+    import pycolmap  # deferred: pycolmap is heavy and only reading a COLMAP model needs it
 
     sparse = scene / "sparse" / "0"
     if not sparse.is_dir():

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Literal
 
+from PIL import Image
 
 from plenoci_ns.data.colmap_utils import CaptureView, write_colmap_capture
 from plenoci_ns.data.scene_pair import AtomicOutputDir, ScenePairError, check_output_dir, write_pair_json
@@ -97,8 +98,6 @@ def list_images(folder: Path, what: str) -> list[Path]:
 
 def _image_info(path: Path) -> tuple[int, int, tuple]:
     """(width, height, EXIF camera key) without decoding the whole image where possible."""
-    from PIL import Image
-
     try:
         with Image.open(path) as im:
             im.verify()
@@ -130,7 +129,7 @@ def decide_camera_mode(infos: dict[str, list[tuple[int, int, tuple]]], requested
 
 
 def _pycolmap_mode(mode: str):
-    import pycolmap
+    import pycolmap  # deferred: pycolmap is heavy (keeps ns-plenoci-register --help fast)
 
     return {"single": pycolmap.CameraMode.SINGLE, "per-capture": pycolmap.CameraMode.PER_FOLDER, "per-image": pycolmap.CameraMode.PER_IMAGE}[mode]
 
@@ -154,7 +153,7 @@ def register_pair(
     ``opts.min_registered_fraction`` of its images. ``stage(msg)`` is told each stage as it starts;
     ``image_progress(done, total)`` after each registered image during mapping.
     """
-    import pycolmap
+    import pycolmap  # deferred: as above
 
     say = stage or (lambda m: None)
     if not 0.0 < opts.min_registered_fraction <= 1.0:

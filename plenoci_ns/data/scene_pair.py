@@ -214,7 +214,7 @@ def make_transforms(
 
 def read_change_mask(path: str | os.PathLike) -> np.ndarray:
     """Read a ground-truth change mask: single-channel uint8 PNG with values in {0, 1, 2, 255}."""
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     path = Path(path)
     if not path.is_file():
@@ -237,7 +237,7 @@ def read_change_mask(path: str | os.PathLike) -> np.ndarray:
 
 def write_change_mask(path: str | os.PathLike, mask: np.ndarray) -> None:
     """Write a change mask as a single-channel uint8 PNG (validates the values)."""
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     mask = np.asarray(mask)
     if mask.ndim != 2:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import numpy as np
+from PIL import Image
 
 from plenoci_ns.data.scene_pair import ScenePair, ScenePairError, read_change_mask, split_of
 
@@ -89,8 +90,6 @@ def load_manifest(root: str | os.PathLike) -> dict:
 
 
 def _image_size(path: Path) -> tuple[int, int]:
-    from PIL import Image
-
     with Image.open(path) as im:
         return im.size  # (w, h), header only
 
@@ -230,7 +229,7 @@ def load_instance_record(pair_dir: str | os.PathLike) -> InstanceRecord:
 
 def read_instance_map(path: str | os.PathLike) -> np.ndarray:
     """A ground-truth instance map (uint8 or uint16 PNG of instance ids) as an integer array [H, W]."""
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if m is None:

@@ -13,6 +13,7 @@ Output per pair (``../shared/spec/scene-pair-format.md``)::
 from __future__ import annotations
 
 import glob
+import json
 import math
 import os
 import time
@@ -24,13 +25,16 @@ from typing import Callable
 import numpy as np
 
 from plenoci_ns.data import synth_scenes as S
+from plenoci_ns.data.colmap_utils import write_ply
 from plenoci_ns.data.scene_pair import (
     APPEARANCE,
     GEOMETRIC,
     IGNORE,
     UNCHANGED,
     default_split,
+    load_transforms,
     make_transforms,
+    split_of,
     write_change_mask,
     write_pair_json,
     write_transforms,
@@ -72,7 +76,7 @@ def require_mitsuba():
             )
         os.environ["DRJIT_LIBLLVM_PATH"] = lib
     try:
-        import mitsuba as mi
+        import mitsuba as mi  # optional (the synth extra), and only after DRJIT_LIBLLVM_PATH is set
     except ImportError as e:
         raise MitsubaUnavailable("Mitsuba 3 is not installed: `pip install -e .[synth]` (mitsuba==3.9.1)") from e
     try:
@@ -315,7 +319,7 @@ def change_mask(
     band at class boundaries and where the after render differs from the before scene rendered from this view (same
     noise seed) by more than ``threshold`` outside the change (shadows, reflections, interreflections), 0 elsewhere.
     """
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     geo_ids = [c.instance_id for c in changes if c.kind == "geometric"]
     app_ids = [c.instance_id for c in changes if c.kind == "appearance"]
@@ -370,7 +374,7 @@ def _view_seed(pair_seed: int, pair_name: str, capture: int, i: int) -> int:
 
 
 def _write_rgb(path: Path, rgb8: np.ndarray) -> None:
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), rgb8[..., ::-1]):
@@ -378,7 +382,7 @@ def _write_rgb(path: Path, rgb8: np.ndarray) -> None:
 
 
 def _write_u8(path: Path, a: np.ndarray) -> None:
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), a.astype(np.uint8)):
@@ -386,7 +390,7 @@ def _write_u8(path: Path, a: np.ndarray) -> None:
 
 
 def _write_u16(path: Path, a: np.ndarray) -> None:
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), a.astype(np.uint16)):
@@ -404,7 +408,7 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
 
     ``progress(n)`` is called after each of the :func:`count_renders` renders.
     """
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     settings.validate()
     tick = progress or (lambda n: None)
@@ -496,8 +500,6 @@ def generate_pair(spec: S.PairSpec, settings: RenderSettings, out: Path, progres
     K = dict(S.intrinsics(settings.width, settings.height), camera_model="OPENCV", k1=0.0, k2=0.0, p1=0.0, p2=0.0)
     extra: dict = {}
     if settings.points > 0:
-        from plenoci_ns.data.colmap_utils import write_ply
-
         rng = np.random.default_rng(spec.seed * 31 + 3)
         for cap in ("before", "after"):
             xyz = np.concatenate([c[0] for c in cloud[cap]])
@@ -626,7 +628,7 @@ def _obj_json(o: S.SceneObject) -> dict:
 
 
 def _mitsuba_version() -> str:
-    import mitsuba as mi
+    import mitsuba as mi  # optional (the synth extra); require_mitsuba() has loaded it
 
     return mi.__version__
 
@@ -644,12 +646,7 @@ def add_points_from_depth(pair_dir: Path, n: int, seed: int = 0, overwrite: bool
     uint16 millimetre PNGs (<= 0.5 mm quantisation) instead of the renderer's float depth. Updates transforms.json
     (``ply_file_path``) and pair.json (``points``). Returns the number of points written per capture.
     """
-    import json
-
-    import cv2
-
-    from plenoci_ns.data.colmap_utils import write_ply
-    from plenoci_ns.data.scene_pair import load_transforms, split_of
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     pair_dir = Path(pair_dir)
     if n <= 0:

@@ -168,7 +168,7 @@ class PairSpec:
 
 def _value_noise(rng: np.random.Generator, size: int, cells: int) -> np.ndarray:
     """Smooth value noise: a random grid (cells x cells, periodic) upsampled bicubically-ish (cosine)."""
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     g = rng.random((cells, cells)).astype(np.float32)
     g = np.pad(g, 1, mode="wrap")
@@ -179,7 +179,7 @@ def _value_noise(rng: np.random.Generator, size: int, cells: int) -> np.ndarray:
 
 def make_texture(name: str, seed: int, size: int = 512) -> np.ndarray:
     """A procedural texture by name. Textures have structure at several scales so that SIFT finds features."""
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     rng = np.random.default_rng(seed)
     if name == "ground":
@@ -250,7 +250,7 @@ def make_texture(name: str, seed: int, size: int = 512) -> np.ndarray:
 
 def make_envmap(lighting: Lighting, width: int = 256) -> np.ndarray:
     """Equirectangular sky (float32 HxWx3, linear radiance), in Mitsuba's envmap frame (+Y up before to_world)."""
-    import cv2
+    import cv2  # deferred: cv2 is heavy; data.* imports only numpy (fast CLI --help)
 
     h = width // 2
     rng = np.random.default_rng(lighting.env_seed)

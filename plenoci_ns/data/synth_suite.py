@@ -23,11 +23,25 @@ import copy
 import hashlib
 import json
 import math
+import shutil
+import time
 from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 
 from plenoci_ns.data import synth_scenes as S
+from plenoci_ns.data.scene_pair import AtomicOutputDir
+from plenoci_ns.data.suite import validate_suite
+from plenoci_ns.data.synth import (
+    InvisibleChange,
+    RenderSettings,
+    SceneRejected,
+    add_points_from_depth,
+    count_renders,
+    generate_pair,
+    require_mitsuba,
+)
 
 SPLITS = ("calib", "test")
 #: spawn_key[0] of each split's seed stream (fixed: changing it changes every pair of that split)
@@ -391,8 +405,6 @@ SUITE_FORMAT = "plenoci-ns synthetic suite v1"
 
 def suite_settings():
     """The suite's CPU preset: 96x72, 64 spp, path depth 6, 32 before + 30 after views (6 test views)."""
-    from plenoci_ns.data.synth import RenderSettings
-
     return RenderSettings(width=96, height=72, spp=64, max_depth=6, n_before=32, n_after=30)
 
 
@@ -432,13 +444,6 @@ def generate_suite(out, seed: int = DEFAULT_SUITE_SEED, counts: dict[str, int] |
     and render settings) and renders the rest. An existing ``out`` is refused unless ``overwrite`` (deleted first) or
     ``resume``. Returns the manifest.
     """
-    import shutil
-    import time
-    from pathlib import Path
-
-    from plenoci_ns.data.scene_pair import AtomicOutputDir
-    from plenoci_ns.data.synth import InvisibleChange, SceneRejected, count_renders, generate_pair, require_mitsuba
-
     out = Path(out)
     counts = dict(counts if counts is not None else {"calib": 12, "test": 12})
     for sp, n in counts.items():
@@ -510,11 +515,6 @@ def generate_suite(out, seed: int = DEFAULT_SUITE_SEED, counts: dict[str, int] |
 def add_suite_points(out, n: int, overwrite: bool = False, log=print) -> dict:
     """Give every pair of a finished suite ``sparse_pc.ply`` point clouds afterwards (see
     :func:`plenoci_ns.data.synth.add_points_from_depth`; seeded by each pair's seed) and record it in the manifest."""
-    from pathlib import Path
-
-    from plenoci_ns.data.suite import validate_suite
-    from plenoci_ns.data.synth import add_points_from_depth
-
     out = Path(out)
     suite = validate_suite(out, list(json.loads((out / MANIFEST).read_text())["splits"]))
     for sp in suite.pairs(list(suite.manifest["splits"])):

@@ -37,11 +37,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
+import cv2
 import numpy as np
 import torch
 
-from ..data.scene_pair import AtomicOutputDir
-from .instances import trainer_views
+from ..change.evidence import collect_rays, load_evidence, render_pair
+from ..change.features import FeatureConfig, FeatureExtractor
+from ..change.gating import Thresholds, gate_model
+from ..change.grid import instance_coverage
+from ..change.run import DiffInputError, _run_ref, eval_and_sample_cameras, load_model
+from ..data.scene_pair import AtomicOutputDir, read_change_mask
+from ..plenoptic import default_config
+from ..render import render
+from .instances import background_ids_of_pair, gaussian_gt_labels, instance_report, load_instance_views, trainer_views
 from .metrics import (APPEARANCE, GEOMETRIC, IGNORE, EvalError, _resolve_gt, read_binary_prediction,
                       read_class_prediction, resize_nearest)
 
@@ -96,8 +104,6 @@ def _instance_maps(capture: Path) -> Dict[str, Path]:
 
 
 def _read_ids(path: Path) -> np.ndarray:
-    import cv2
-
     a = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if a is None:
         raise DiagnoseError(f"{path}: cannot read the instance map")
@@ -106,10 +112,6 @@ def _read_ids(path: Path) -> np.ndarray:
 
 def load_inputs(pred: Path, gt: Path, device: str = "auto") -> DiagnoseInputs:
     """Read everything the diagnosis needs and check it belongs together (fails before any rendering)."""
-    from ..change.evidence import load_evidence
-    from ..change.gating import Thresholds
-    from ..change.run import DiffInputError, _run_ref, eval_and_sample_cameras, load_model
-
     pred, gt = Path(pred), Path(gt)
     rp = pred / "report.json"
     if not rp.is_file():
@@ -139,8 +141,6 @@ def load_inputs(pred: Path, gt: Path, device: str = "auto") -> DiagnoseInputs:
                         f"{saved.sample_views[:4]}...; sample-view pictures use the diff's order where names match")
     th = Thresholds(**report["thresholds"])
     src = _resolve_gt(gt)
-    from ..data.scene_pair import read_change_mask
-
     gt_masks = {s: (read_change_mask(p) if p is not None else np.zeros(src.size_of[s], np.uint8))
                 for s, p in src.paths.items()}
     after_dir = src.change_dir.parent
@@ -173,8 +173,6 @@ def load_inputs(pred: Path, gt: Path, device: str = "auto") -> DiagnoseInputs:
 
 
 def _extractor(report: Dict[str, Any], device: torch.device):
-    from ..change.features import FeatureConfig, FeatureExtractor
-
     fb = report.get("feature_backend") or {}
     backend = "fallback" if str(fb.get("name", "")).startswith("fallback") else (fb.get("backend") or "auto")
     kw = {k: fb[k] for k in ("long_side", "patch_size") if fb.get(k) is not None}
@@ -183,8 +181,6 @@ def _extractor(report: Dict[str, Any], device: torch.device):
 
 def _gate(inp: DiagnoseInputs):
     """Per-primitive evidence pooled as the diff pooled it, and every instance's decision."""
-    from ..change.gating import gate_model
-
     ev = inp.saved.pool()
     out = []
     for t in (0, 1):
@@ -211,10 +207,6 @@ def _cause(d, th) -> str:
 def view_diagnosis(inp: DiagnoseInputs, g0, g1, stem: str, gating, extractor) -> Tuple[Dict[str, Any], Dict[str, Any]]:
     """Numbers and picture layers of one evaluation view (module docstring, stages 1, 3-5). ``gating[t]`` is
     (marked [N] bool, geometric [N] bool, {instance: InstanceDecision})."""
-    from ..change.evidence import EvidenceConfig, collect_rays, render_pair
-    from ..change.grid import instance_coverage
-    from ..plenoptic import default_config
-
     cam = inp.eval_cams[stem].to(device=inp.device)
     gtm = inp.gt_masks[stem]
     H, W = gtm.shape
@@ -365,10 +357,6 @@ def gaussian_instance_quality(inp: DiagnoseInputs, gaussians: Sequence[Any]) -> 
     ``plenoci_ns.eval.instances`` (per-Gaussian labels voted from the model's own capture's instance maps over its
     training views; background ids from pair.json). Scored on the ids the diff gated on. The labels are returned
     under ``_labels`` for the evidence table."""
-    try:
-        from .instances import background_ids_of_pair, gaussian_gt_labels, instance_report, load_instance_views
-    except ImportError as e:
-        return {"available": False, "reason": f"plenoci_ns.eval.instances not importable here ({e})"}
     out: Dict[str, Any] = {"available": True}
     for m, g in zip(inp.models, gaussians):
         capture, cams = _train_views(m)
@@ -440,8 +428,6 @@ def _palette(n: int) -> np.ndarray:
 
 
 def _tile(img: np.ndarray, title: str, scale: int) -> np.ndarray:
-    import cv2
-
     big = cv2.resize(img, (img.shape[1] * scale, img.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
     bar = np.full((18, big.shape[1], 3), 255, np.uint8)
     cv2.putText(bar, title, (3, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
@@ -457,8 +443,6 @@ def _classes_bgr(c: np.ndarray) -> np.ndarray:
 
 
 def _heat(v: np.ndarray, base: np.ndarray) -> np.ndarray:
-    import cv2
-
     out = (base * 0.35).astype(np.uint8)
     sel = ~np.isnan(v)
     if sel.any():
@@ -469,8 +453,6 @@ def _heat(v: np.ndarray, base: np.ndarray) -> np.ndarray:
 
 
 def view_picture(path: Path, row: Dict[str, Any], L: Dict[str, np.ndarray]) -> None:
-    import cv2
-
     H, W = L["gt"].shape
     scale = max(1, 256 // W)
     rgb = (L["rgb"][..., ::-1] * 255).astype(np.uint8)
@@ -504,10 +486,6 @@ def view_picture(path: Path, row: Dict[str, Any], L: Dict[str, np.ndarray]) -> N
 
 def sample_view_picture(path: Path, g1, cam, table, ecfg, tau2: float, temperature: float, backend: str = "auto") -> None:
     """After render at a sample view with the diff's saved edge rays (delta) and PlenoCI rays (w_geo)."""
-    import cv2
-
-    from ..render import render
-
     rgb = (render(g1, cam, backend=backend)["rgb"].clamp(0, 1).cpu().numpy()[..., ::-1] * 255).astype(np.uint8)
     H, W = rgb.shape[:2]
     er = table.edge_rays()

@@ -24,10 +24,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
+import cv2
 import numpy as np
 import torch
 from torch import Tensor
 
+from ..change.run import open_run
 from ..render import Camera, Gaussians, render
 from ..splat.runs import load_run_config
 
@@ -43,8 +45,6 @@ class InstanceView:
 
 def read_instance_map(path: Path) -> np.ndarray:
     """[H, W] int64 ids of a uint8/uint16 instance PNG."""
-    import cv2
-
     im = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if im is None:
         raise FileNotFoundError(f"{path}: cannot be read as an instance map (uint8/uint16 PNG)")
@@ -66,8 +66,6 @@ def instance_paths(capture: Path) -> Dict[str, Path]:
 def load_instance_views(capture: Path, cameras: Dict[str, Camera]) -> List[InstanceView]:
     """Pair ``cameras`` (stem -> camera in the model's frame) with the capture's ground-truth instance maps.
     Maps of another size than the camera are resampled with nearest neighbour (same aspect ratio required)."""
-    import cv2
-
     paths = instance_paths(capture)
     missing = [s for s in cameras if s not in paths]
     if missing:
@@ -227,8 +225,6 @@ def evaluate_run_instances(config_path: Path, *, split: str = "train", pred_ids:
                            gaussians: Optional[Gaussians] = None, backend: str = "auto") -> Dict:
     """Instance report of a trained run against its capture's ground-truth instance maps (``split`` views).
     ``pred_ids`` overrides the checkpoint's ids (e.g. to score another clustering of the same Gaussians)."""
-    from ..change.run import open_run
-
     capture, cams = run_views(config_path, split)
     g = gaussians if gaussians is not None else open_run(Path(config_path)).gaussians
     views = load_instance_views(capture, cams)

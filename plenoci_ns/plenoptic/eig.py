@@ -18,6 +18,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..render import cuda as _cuda
+
 JACOBI_SWEEPS = 6
 _PAIRS = [(p, q) for p in range(5) for q in range(p + 1, 5)]
 
@@ -68,8 +70,6 @@ def eigvalsh5(M: Tensor, sweeps: int = JACOBI_SWEEPS, clamp: bool = True) -> Ten
     float32 CUDA tensors go through the fused Jacobi kernel when the plenoci CUDA extension is available, everything
     else through ``eigvalsh5_jacobi`` (same rotations and sweeps)."""
     if M.device.type == "cuda" and M.dtype == torch.float32:
-        from ..render import cuda as _cuda
-
         if _cuda.available():
             return _cuda.eigvalsh5_cuda(M, sweeps=sweeps, clamp=clamp)
     return eigvalsh5_jacobi(M, sweeps=sweeps, clamp=clamp)

@@ -27,11 +27,15 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Dict, List, Optional
 
+import cv2
 import numpy as np
 import torch
+import yaml
 from torch import Tensor
 
 from ..render import Camera, Gaussians, render
+from ..render import cuda as _cuda
+from ..render.cuda import render_cuda_batch
 from ..resources import data_dir
 from .eig import eigvalsh5
 
@@ -81,8 +85,6 @@ class PlenoCIConfig:
 
     @classmethod
     def from_yaml(cls, path: str | Path = DEFAULT_CONFIG_PATH) -> "PlenoCIConfig":
-        import yaml
-
         p = Path(path)
         if not p.exists():
             raise FileNotFoundError(f"{p}: PlenoCI preset not found")
@@ -114,8 +116,6 @@ def _cuda_ops(x: Tensor):
     """The plenoci CUDA extension's wrappers for float32 CUDA tensors when it is available, else None."""
     if x.device.type != "cuda" or x.dtype != torch.float32:
         return None
-    from ..render import cuda as _cuda
-
     return _cuda if _cuda.available() else None
 
 
@@ -156,8 +156,6 @@ def _array_weights(pos: Tensor, sigma: float) -> Tensor:
 
 def canny_edges(rgb: Tensor, low: int, high: int) -> Tensor:
     """[H,W] bool Canny edges (OpenCV) of an [H,W,3] render in [0,1]."""
-    import cv2
-
     img = (rgb.detach().clamp(0, 1) * 255).round().to(torch.uint8).cpu().numpy()
     gray = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2GRAY)
     e = cv2.Canny(gray, int(low), int(high))
@@ -187,8 +185,6 @@ def _uses_cuda(gaussians: Gaussians, backend: str) -> bool:
         return True
     if backend != "auto" or gaussians.device.type != "cuda" or gaussians.dtype != torch.float32:
         return False
-    from ..render import cuda as _cuda
-
     return _cuda.available()
 
 
@@ -196,8 +192,6 @@ def render_array_derivatives(gaussians: Gaussians, cameras: List[Camera], config
     """dL [K,H,W,3,5] of K cameras of one size: on CUDA one pre-pass and one kernel launch for all of them
     (``render_cuda_batch``), else one reference render each."""
     if _uses_cuda(gaussians, config.backend):
-        from ..render.cuda import render_cuda_batch
-
         return render_cuda_batch(gaussians, cameras, derivatives=True, tangent=config.tangent, culling=config.culling,
                                  return_basis=False)["dL"]
     return torch.stack([render(gaussians, c, derivatives=True, backend=config.backend, tangent=config.tangent,

@@ -7,7 +7,12 @@ from typing import Dict, Optional, Union
 import torch
 from torch import Tensor
 
+from . import cpu as _cpu
+from . import cuda as _cuda
+from ._build import report_failure
 from .camera import Camera
+from .cpu import render_cpu
+from .cuda import render_cuda
 from .gaussians import Gaussians
 from .reference import render_torch
 
@@ -35,13 +40,9 @@ def resolve_backend(gaussians: Gaussians, backend: str = "auto") -> str:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend != "auto":
         return backend
-    from ._build import report_failure
-
     if gaussians.device.type == "cuda":
         if gaussians.dtype != torch.float32:
             return "torch"
-        from . import cuda as _cuda
-
         if _cuda.available():
             return "cuda"
         err = getattr(_cuda, "build_error", lambda: None)()
@@ -49,8 +50,6 @@ def resolve_backend(gaussians: Gaussians, backend: str = "auto") -> str:
             report_failure("cuda", err, getattr(_cuda, "FIX", "see the error above, or pass backend='torch'"))
         return "torch"
     if gaussians.device.type == "cpu":
-        from . import cpu as _cpu
-
         err = _cpu.build_error()
         if err is None:
             return "cpu"
@@ -102,14 +101,10 @@ def render(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False,
     backend = resolve_backend(gaussians, backend)
     _USED[backend] = _USED.get(backend, 0) + 1
     if backend == "cpu":
-        from .cpu import render_cpu
-
         return render_cpu(gaussians, camera, derivatives=derivatives, features=features, sh_degree=sh_degree,
                           background=background, scale_eps=scale_eps, near_plane=near_plane, tangent=tangent,
                           culling=culling)
     if backend == "cuda":
-        from .cuda import render_cuda
-
         return render_cuda(gaussians, camera, derivatives=derivatives, features=features, sh_degree=sh_degree,
                            background=background, scale_eps=scale_eps, near_plane=near_plane, tangent=tangent,
                            culling=culling)

@@ -59,7 +59,7 @@ def _extension():
                          "mode (`pip install -e .`) from a checkout that has kernels/cpu/.")
     require_cxx()
     require_ninja()
-    from torch.utils.cpp_extension import load
+    from torch.utils.cpp_extension import load  # deferred: slow import, only to build or load the extension
 
     # One cache folder per checkout and source version (name + hash of the sources and their folder): two checkouts
     # sharing ~/.cache/torch_extensions would otherwise rebuild over each other on every first call of a process.

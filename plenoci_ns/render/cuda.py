@@ -35,7 +35,7 @@ TANGENTS = {"camera": 0, "angular": 1}
 
 @lru_cache(maxsize=1)
 def _extension():
-    from torch.utils.cpp_extension import load
+    from torch.utils.cpp_extension import load  # deferred: slow import, only to build or load the extension
 
     missing = [s for s in _SOURCES if not (KERNEL_DIR / s).exists()]
     if missing:

@@ -28,6 +28,7 @@ from typing import List, Optional, Sequence
 import torch
 from torch import Tensor
 
+from ..compat import require_gsplat
 from .camera import Camera
 from .gaussians import Gaussians
 from .intersect import TILE_SIZE, TileLists, prepare_view, quat_to_rotmat, tile_lists
@@ -136,9 +137,8 @@ def prepare_views_gsplat(ext, gaussians: Gaussians, cameras: Sequence[Camera], *
                          scale_eps: Optional[float], near_plane: float, with_color_grad: bool,
                          tile_size: int = TILE_SIZE) -> PreparedViews:
     """gsplat 1.5.3's UT projection + tile lists for all cameras (one launch each; module docstring)."""
-    from ..compat import require_gsplat
-
     require_gsplat()
+    # optional: gsplat (CUDA only), imported after the version check above
     from gsplat.cuda._wrapper import fully_fused_projection_with_ut, isect_offset_encode, isect_tiles
 
     g = gaussians

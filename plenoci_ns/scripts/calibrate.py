@@ -11,9 +11,30 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
+import numpy as np
+import torch
 import tyro
+import yaml
+from rich.console import Console
+from rich.progress import Progress
 
+from plenoci_ns.change.detect import load_threshold_preset, preset_plenoci_config
+from plenoci_ns.change.evidence import load_evidence
 from plenoci_ns.change.features import FeatureConfig
+from plenoci_ns.change.gating import PRESET_PATH, Thresholds
+from plenoci_ns.change.grid import PairData, aggregate, calibrate_offline
+from plenoci_ns.change.instance_check import InstanceCheckConfig, instance_stats, preset_instance_check
+from plenoci_ns.change.run import (
+    DiffCommandConfig,
+    _run_ref,
+    check_one_frame,
+    eval_and_sample_cameras,
+    load_model,
+    run_diff,
+)
+from plenoci_ns.data.scene_pair import read_change_mask
+from plenoci_ns.eval.metrics import _resolve_gt, read_class_prediction
+from plenoci_ns.plenoptic import default_config
 
 
 @dataclass
@@ -127,18 +148,13 @@ def prepare(cfg: CalibrateConfig, names: List[str], log=print) -> Dict[str, Dict
     """Per pair, the ns-plenoci-diff outputs calibration reads: ``plenoci`` (gated on the trained instance ids,
     with evidence.pt) and, when available, ``pairwise2d`` (the collapse fallback's masks): given (--diffs), made
     from given runs, or trained and made here."""
-    import torch
-
-    from plenoci_ns.change.instance_check import InstanceCheckConfig
-    from plenoci_ns.change.run import DiffCommandConfig, run_diff
-
     if cfg.diffs is not None:
         return {n: _given_diffs(cfg.diffs, n) for n in names}
     runs: Dict[str, Dict[str, Path]] = {}
     if cfg.runs is not None:
         runs = {n: {c: _latest_run(cfg.runs, n, c) for c in ("before", "after")} for n in names}  # all checked first
     else:
-        from plenoci_ns.splat.config import tiny_trainer_config, train
+        from plenoci_ns.splat.config import tiny_trainer_config, train  # deferred: nerfstudio, only to train here
 
         dev = "cuda" if (cfg.device in ("auto", "cuda") and torch.cuda.is_available()) else "cpu"
         for n in names:
@@ -184,16 +200,6 @@ def prepare(cfg: CalibrateConfig, names: List[str], log=print) -> Dict[str, Dict
 def load_pair(name: str, pair_dir: Path, diff_dirs: Dict[str, Path], device: str, backend: str = "auto",
               grouping=None):
     """A grid.PairData from one pair's diff outputs and its ground truth; also the model settings and the diff report."""
-    import numpy as np
-    import torch
-
-    from plenoci_ns.change.evidence import load_evidence
-    from plenoci_ns.change.grid import PairData
-    from plenoci_ns.change.instance_check import instance_stats
-    from plenoci_ns.change.run import _run_ref, check_one_frame, eval_and_sample_cameras, load_model
-    from plenoci_ns.data.scene_pair import read_change_mask
-    from plenoci_ns.eval.metrics import _resolve_gt, read_class_prediction
-
     diff_dir = diff_dirs["plenoci"]
     rep = json.loads((diff_dir / "report.json").read_text())
     if rep.get("method") != "plenoci":
@@ -229,14 +235,6 @@ def _fmt(x):
 
 
 def main(cfg: CalibrateConfig, log=print) -> Path:
-    import yaml
-    from rich.progress import Progress
-
-    from plenoci_ns.change.detect import preset_plenoci_config
-    from plenoci_ns.change.gating import PRESET_PATH, Thresholds
-    from plenoci_ns.change.grid import calibrate_offline
-    from plenoci_ns.plenoptic import default_config
-
     t0 = time.time()
     out = Path(cfg.output)
     if out.exists() and not cfg.overwrite:
@@ -274,13 +272,9 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
                                                    max_fpr_pct=cfg.max_fpr_pct, progress=progress)
     best = results[ecfg_name]
     # the global preset scored the same way, for comparison
-    from plenoci_ns.change.instance_check import preset_instance_check
-
     global_ic = preset_instance_check()
     global_scores = {p.name: p.evaluate(base, pc.tau2, pc.temperature, ecfg_name, global_ic["max_largest_share"],
                                         global_ic["split_large_share"]) for p in data}
-    from plenoci_ns.change.grid import aggregate
-
     th: Thresholds = best["thresholds"]
     prov = {
         "fitted_by": "ns-plenoci-calibrate (grid search over each pair's saved evidence, plenoci_ns/change/grid.py)",
@@ -318,8 +312,6 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
     tmp = out.with_name(f".{out.name}.tmp")
     tmp.write_text(header + yaml.safe_dump(doc, sort_keys=False, width=110))
     # it must load as a preset (thresholds and PlenoCI overrides) before it replaces anything
-    from plenoci_ns.change.detect import load_threshold_preset
-
     load_threshold_preset(tmp)
     preset_plenoci_config(tmp, pc)
     preset_instance_check(tmp)
@@ -334,8 +326,6 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
 
 
 def entrypoint() -> None:
-    from rich.console import Console
-
     cfg = tyro.cli(CalibrateConfig)
     try:
         main(cfg)

@@ -13,6 +13,7 @@ from rich.table import Table
 
 from plenoci_ns.scripts._cli import run
 
+from plenoci_ns.eval.diagnose import diagnose
 from plenoci_ns.eval.figures import write_report
 from plenoci_ns.eval.metrics import CONVENTIONS, HEADLINE_CONVENTION, THRESHOLD, EvalError, evaluate
 
@@ -236,8 +237,6 @@ def main(cfg: EvalConfig) -> dict:
 
 
 def _run_diagnose(cfg: EvalConfig, pairs, result, err) -> None:
-    from plenoci_ns.eval.diagnose import diagnose
-
     for (pred, gt), s in zip(pairs, result["scenes"]):
         d = (Path(pred) / "diagnosis" if cfg.diagnose_dir is None else
              (cfg.diagnose_dir if len(pairs) == 1 else cfg.diagnose_dir / s["name"].replace("/", "_")))

@@ -11,6 +11,7 @@ import tyro
 
 from plenoci_ns.scripts._cli import run
 
+from plenoci_ns.data.importers import import_clsplats, import_paslcd
 from plenoci_ns.data.scene_pair import ScenePairError
 
 
@@ -32,8 +33,6 @@ class PASLCD:
     """Replace an existing output folder."""
 
     def run(self) -> Path:
-        from plenoci_ns.data.importers import import_paslcd
-
         return import_paslcd(self.scene, self.output_dir, self.instance, self.overwrite, self.name, log=_log)
 
 
@@ -57,8 +56,6 @@ class CLSplats:
     """Replace an existing output folder."""
 
     def run(self) -> Path:
-        from plenoci_ns.data.importers import import_clsplats
-
         return import_clsplats(self.scene, self.output_dir, self.before_day, self.after_day, self.masks_dir, self.overwrite, self.name, log=_log)
 
 

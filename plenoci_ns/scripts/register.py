@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -9,11 +10,13 @@ from pathlib import Path
 from typing import Optional
 
 import tyro
+from rich.console import Console
+from tqdm import tqdm
 
 from plenoci_ns.scripts._cli import run
 from typing_extensions import Annotated
 
-from plenoci_ns.data.register import RegisterOptions
+from plenoci_ns.data.register import RegisterOptions, RegistrationError, register_pair
 from plenoci_ns.data.scene_pair import ScenePairError
 
 
@@ -42,11 +45,6 @@ class RegisterConfig:
 
 
 def main(cfg: RegisterConfig):
-    from rich.console import Console
-    from tqdm import tqdm
-
-    from plenoci_ns.data.register import RegistrationError, register_pair
-
     con = Console(stderr=True)
     t0 = time.time()
     bar: list = [None]
@@ -81,8 +79,6 @@ def main(cfg: RegisterConfig):
 
 
 def entrypoint() -> None:
-    import signal
-
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # so that a killed run removes its temporary folders
     run("ns-plenoci-register", main, tyro.cli(RegisterConfig))
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -9,11 +10,16 @@ from pathlib import Path
 from typing import Optional
 
 import tyro
+from tqdm import tqdm
 
 from plenoci_ns.scripts._cli import run
 
 from plenoci_ns.data import synth_scenes as S
+from plenoci_ns.data import synth_suite as U
 from plenoci_ns.data.scene_pair import AtomicOutputDir, check_output_dir
+from plenoci_ns.data.suite import SuiteError, validate_suite
+from plenoci_ns.data.synth import RenderSettings, count_renders, generate_pair, require_mitsuba
+from plenoci_ns.data.synth_suite import suite_settings
 
 
 @dataclass
@@ -79,9 +85,6 @@ class SynthConfig:
     """Replace existing pair folders."""
 
     def settings(self):
-        from plenoci_ns.data.synth import RenderSettings
-        from plenoci_ns.data.synth_suite import suite_settings
-
         st = suite_settings() if self.suite else RenderSettings.small() if self.small else RenderSettings()
         st.points = self.points
         for k in ("width", "height", "spp", "max_depth", "n_before", "n_after", "ignore_px"):
@@ -93,11 +96,6 @@ class SynthConfig:
 
 
 def main_suite(cfg: SynthConfig) -> Path:
-    from tqdm import tqdm
-
-    from plenoci_ns.data import synth_suite as U
-    from plenoci_ns.data.synth import count_renders
-
     if cfg.pairs != S.PAIR_NAMES:
         raise SystemExit("--pairs names the six fixed pairs and does not apply with --suite")
     if cfg.small:
@@ -110,8 +108,6 @@ def main_suite(cfg: SynthConfig) -> Path:
     if cfg.add_points:
         if cfg.add_points < 0:
             raise SystemExit("--add-points must be > 0")
-        from plenoci_ns.data.suite import SuiteError
-
         try:
             U.add_suite_points(out, cfg.add_points, overwrite=cfg.overwrite)
         except (SuiteError, FileExistsError) as e:
@@ -135,18 +131,12 @@ def main_suite(cfg: SynthConfig) -> Path:
                              log=lambda m: tqdm.write(m, file=sys.stderr))
         except FileExistsError as e:
             raise SystemExit(str(e)) from e
-    from plenoci_ns.data.suite import validate_suite
-
     validate_suite(out)
     print(f"Suite written to {out} ({time.time() - t:.0f} s); manifest {out / U.MANIFEST}")
     return out
 
 
 def main(cfg: SynthConfig) -> list[Path]:
-    from tqdm import tqdm
-
-    from plenoci_ns.data.synth import count_renders, generate_pair, require_mitsuba
-
     if cfg.suite:
         return [main_suite(cfg)]
     if cfg.resume or cfg.add_points:
@@ -186,8 +176,6 @@ def main(cfg: SynthConfig) -> list[Path]:
 
 
 def entrypoint() -> None:
-    import signal
-
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # so that a killed run removes its temporary folder
     run("ns-plenoci-synth", main, tyro.cli(SynthConfig))
 

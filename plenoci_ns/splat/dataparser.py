@@ -37,7 +37,7 @@ from nerfstudio.data.dataparsers.nerfstudio_dataparser import Nerfstudio, Nerfst
 from nerfstudio.data.scene_box import SceneBox
 from nerfstudio.utils.rich_utils import CONSOLE
 
-from plenoci_ns.data.scene_pair import ScenePairError, load_transforms, split_of
+from plenoci_ns.data.scene_pair import ScenePairError, _norm_rel, load_transforms, split_of  # _norm_rel: as split_of
 
 
 def _sha1(path: Path) -> str:
@@ -180,8 +180,6 @@ class ScenePairDataParser(Nerfstudio):
         if not wanted:
             raise ScenePairError(f"{cap / 'transforms.json'}: the {split} split is empty; list frames in "
                                  f"{'train' if split == 'train' else 'test'}_filenames")
-
-        from plenoci_ns.data.scene_pair import _norm_rel  # same normalisation as split_of
 
         frames = sorted(meta["frames"], key=lambda f: (Path(f["file_path"]).name, f["file_path"]))
         all_poses = torch.from_numpy(np.array([f["transform_matrix"] for f in frames], dtype=np.float32))

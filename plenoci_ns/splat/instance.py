@@ -13,6 +13,7 @@ superpoints are merged bottom-up by centroid linkage of their mean features (see
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass, field
 from typing import Dict, Literal, Optional, Tuple, Type
 
@@ -155,8 +156,6 @@ def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max
     """Agglomerate nodes along ``edges`` [E,2], closest group means first, while the distance of the two groups'
     mean features is below ``max_dist``; after a merge the group's mean is the size-weighted mean of its members.
     Returns each node's group root."""
-    import heapq
-
     K = size.shape[0]
     fsum, size = fsum.copy(), size.astype(np.float64).copy()
     parent = np.arange(K)
@@ -209,7 +208,7 @@ def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max
 def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
                       config: Optional[InstanceClusteringConfig] = None) -> Tensor:
     """Cluster Gaussians into instance ids (see `InstanceClusteringConfig`). Deterministic for fixed inputs/seed."""
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # deferred: scipy.spatial is slow to import (change.* imports this module)
 
     cfg = config or InstanceClusteringConfig()
     N = means.shape[0]
@@ -353,7 +352,7 @@ def spatial_superpoints(means: Tensor, groups: Tensor, points_per_superpoint: in
     """[N] int64 ids of compact spatial groups of about ``points_per_superpoint`` Gaussians, never straddling two
     ``groups`` (e.g. instance ids; -1 stays -1): farthest-point centres per group, nearest-centre assignment.
     Deterministic for fixed inputs and seed."""
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # deferred: as above
 
     pos = means.detach().double().cpu().numpy()
     grp = groups.reshape(-1).long().cpu().numpy()

@@ -30,7 +30,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Literal, Optional, Sequence, Tuple
 
+import cv2
 import numpy as np
+from PIL import Image
 
 UNLABELLED = -1
 
@@ -120,8 +122,6 @@ class MaskSet:
 
 # ------------------------------------------------------------------------------------------- helpers
 def _read_png_ids(path: Path) -> np.ndarray:
-    import cv2
-
     if not path.is_file():
         raise MaskSourceError(f"{path}: instance mask not found (one <image stem>.png per training image)")
     m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -136,8 +136,6 @@ def _read_png_ids(path: Path) -> np.ndarray:
 
 
 def _write_png_ids(path: Path, ids: np.ndarray) -> None:
-    import cv2
-
     v = ids.astype(np.int64) + 1
     if v.max(initial=0) > 65535:
         raise MaskSourceError(f"{path}: more than 65534 instances in one image")
@@ -149,8 +147,6 @@ def _write_png_ids(path: Path, ids: np.ndarray) -> None:
 
 
 def _resize_nearest(ids: np.ndarray, hw: Tuple[int, int]) -> np.ndarray:
-    import cv2
-
     if ids.shape[:2] == tuple(hw):
         return ids
     return cv2.resize(ids.astype(np.float32), (hw[1], hw[0]), interpolation=cv2.INTER_NEAREST).astype(np.int64)
@@ -185,8 +181,7 @@ def _hash(d: Dict[str, Any]) -> str:
 # ------------------------------------------------------------------------------------------- segmenters
 def segment_classical(image: np.ndarray, depth: Optional[np.ndarray], cfg: InstanceMaskConfig) -> np.ndarray:
     """Felzenszwalb graph-based segmentation of an RGB image [H,W,3] (uint8 or float in [0,1]), optional depth."""
-    import cv2
-    from skimage.segmentation import felzenszwalb
+    from skimage.segmentation import felzenszwalb  # deferred: slow import, only for this segmenter
 
     img = image.astype(np.float64)
     if img.max() > 1.0:
@@ -224,7 +219,7 @@ def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float
     the surface bends away, as across a box's edge); concave creases (an object's contact with the floor or a
     table) and depth jumps keep them apart (the convexity criterion of LCCP-style segmentation, on a depth map).
     """
-    import cv2
+    # deferred: scipy.sparse.csgraph is slow to import, only for this segmenter
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -304,8 +299,6 @@ def erode_boundaries(ids: np.ndarray, px: int) -> np.ndarray:
     """Set pixels within ``px`` pixels of a label change to unlabelled (-1)."""
     if px <= 0:
         return ids
-    import cv2
-
     ids = ids.astype(np.int64)
     k = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
     f = ids.astype(np.float32)
@@ -321,7 +314,7 @@ def find_sam_weights(cfg: InstanceMaskConfig) -> Tuple[Optional[str], str]:
             return str(p), f"local SAM weights at {p}"
         return None, f"{p}: no SAM checkpoint there (needs config.json and *.safetensors or *.bin)"
     try:
-        from huggingface_hub import try_to_load_from_cache
+        from huggingface_hub import try_to_load_from_cache  # optional: comes with transformers (SAM only)
 
         hit = try_to_load_from_cache(cfg.sam_model_id, "config.json")
         if isinstance(hit, str):
@@ -338,12 +331,13 @@ class SamSegmenter:
 
     def __init__(self, cfg: InstanceMaskConfig, model_path: Optional[str] = None, model=None, processor=None):
         try:
+            # optional and heavy (SAM only): this module imports neither torch nor transformers at the top
             import torch
             from transformers import SamModel, SamProcessor, pipeline
         except ImportError as e:
             raise MaskSourceError("source=sam needs the 'transformers' package: pip install transformers") from e
         self.cfg = cfg
-        from plenoci_ns.devices import resolve_device  # beside the lazy SAM imports above
+        from plenoci_ns.devices import resolve_device  # deferred: it imports torch (see above)
 
         device = str(resolve_device(cfg.sam_device or "auto"))
         if model is None:
@@ -353,7 +347,7 @@ class SamSegmenter:
             model = SamModel.from_pretrained(model_path, local_files_only=True)
             processor = SamProcessor.from_pretrained(model_path, local_files_only=True)
         if processor is None:
-            from transformers import SamImageProcessor
+            from transformers import SamImageProcessor  # optional: SAM only (as above)
 
             processor = SamProcessor(image_processor=SamImageProcessor())
         model = model.to(device).eval()
@@ -361,8 +355,6 @@ class SamSegmenter:
                              device=torch.device(device))
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
-        from PIL import Image
-
         img = image if image.dtype == np.uint8 else (np.clip(image, 0, 1) * 255).astype(np.uint8)
         out = self.pipe(Image.fromarray(img[..., :3]), points_per_batch=self.cfg.sam_points_per_batch,
                         points_per_crop=self.cfg.sam_points_per_side,
@@ -501,8 +493,6 @@ def compute_masks(
                 continue
         img = images(i)
         if classical_mode == "geometric":
-            import cv2
-
             d_mm = cv2.imread(str(depth_paths[i]), cv2.IMREAD_UNCHANGED)  # type: ignore[index]
             if d_mm is None or d_mm.ndim != 2:
                 raise MaskSourceError(f"{depth_paths[i]}: not a single-channel depth PNG (uint16 millimetres)")
@@ -514,8 +504,6 @@ def compute_masks(
         elif source == "classical":
             depth = None
             if depth_paths is not None and depth_paths[i] is not None and Path(depth_paths[i]).is_file():
-                import cv2
-
                 depth = cv2.imread(str(depth_paths[i]), cv2.IMREAD_UNCHANGED)
                 if depth is not None and depth.shape[:2] != img.shape[:2]:
                     depth = cv2.resize(depth.astype(np.float32), (img.shape[1], img.shape[0]),

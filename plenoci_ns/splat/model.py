@@ -19,12 +19,15 @@ from dataclasses import dataclass, field
 from typing import Any, Dict, List, Literal, Optional, Tuple, Type, Union
 
 import torch
+from gsplat.rendering import rasterization
+from pytorch_msssim import SSIM
 from torch import Tensor
 from torch.nn import Parameter
 
 from nerfstudio.cameras.cameras import Cameras
 from nerfstudio.data.scene_box import OrientedBox
 from nerfstudio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes, TrainingCallbackLocation
+from nerfstudio.model_components.lib_bilagrid import BilateralGrid
 from nerfstudio.models.splatfacto import (
     RGB2SH,
     SplatfactoModel,
@@ -35,8 +38,12 @@ from nerfstudio.models.splatfacto import (
 from nerfstudio.utils.colors import get_color
 from nerfstudio.utils.rich_utils import CONSOLE
 
+from plenoci_ns.render import Camera, Gaussians, render
+from plenoci_ns.render._build import build_failures
+from plenoci_ns.render.api import resolve_backend
 from plenoci_ns.splat.instance import (
     InstanceClusteringConfig,
+    cluster_instances,
     colorize_ids,
     contrastive_instance_loss,
     feature_projection,
@@ -46,8 +53,6 @@ from plenoci_ns.splat.strategy import PlenociMCMCStrategy
 
 def _build_failures() -> Dict[str, str]:
     """Compiled render backends that failed to build in this process (recorded in the checkpoint metadata)."""
-    from plenoci_ns.render._build import build_failures
-
     return build_failures()
 
 
@@ -181,7 +186,7 @@ class PlenociSplatModel(SplatfactoModel):
 
         self.camera_optimizer = cfg.camera_optimizer.setup(num_cameras=self.num_train_data, device="cpu")
 
-        from pytorch_msssim import SSIM
+        # deferred: torchmetrics.image takes ~3 s to import; splatfacto defers it to here too
         from torchmetrics.image import PeakSignalNoiseRatio
 
         self.psnr = PeakSignalNoiseRatio(data_range=1.0)
@@ -198,8 +203,6 @@ class PlenociSplatModel(SplatfactoModel):
         else:
             self.background_color = get_color(cfg.background_color)
         if cfg.use_bilateral_grid:
-            from nerfstudio.model_components.lib_bilagrid import BilateralGrid
-
             self.bil_grids = BilateralGrid(num=self.num_train_data, grid_X=cfg.grid_shape[0],
                                            grid_Y=cfg.grid_shape[1], grid_W=cfg.grid_shape[2])
         self.strategy = PlenociMCMCStrategy(
@@ -290,8 +293,6 @@ class PlenociSplatModel(SplatfactoModel):
         feats = self.instance_features
         if feats is None:
             return None
-        from plenoci_ns.splat.instance import cluster_instances
-
         ids = cluster_instances(self.means, feats, torch.sigmoid(self.opacities).reshape(-1), self.config.clustering)
         self.instance_ids = ids.to(self.device)
         self._ids_valid_for = self.num_points
@@ -397,8 +398,6 @@ class PlenociSplatModel(SplatfactoModel):
         return torch.exp(p["scales"]) + self.config.scale_eps
 
     def _render_gsplat(self, p, c2w, K, W, H, sh_degree, want_depth, want_feats):
-        from gsplat.rendering import rasterization
-
         viewmat = viewmat_from_c2w(c2w)
         colors = torch.cat((p["features_dc"][:, None, :], p["features_rest"]), dim=1)
         if sh_degree is None:
@@ -439,8 +438,6 @@ class PlenociSplatModel(SplatfactoModel):
         return rgb, alpha, depth, feats
 
     def _reference_gaussians(self, p, detach_geometry: bool = False):
-        from plenoci_ns.render import Gaussians
-
         g = {k: p[k] for k in ("means", "quats", "scales", "opacities", "features_dc", "features_rest")}
         if self.config.sh_degree == 0:  # splatfacto's sigmoid colours, written as an SH DC term
             g["features_dc"] = RGB2SH(torch.sigmoid(g["features_dc"]))
@@ -450,16 +447,12 @@ class PlenociSplatModel(SplatfactoModel):
         return Gaussians(**g)
 
     def _reference_camera(self, c2w, K, W, H):
-        from plenoci_ns.render import Camera
-
         return Camera(c2w=c2w[0], fx=float(K[0, 0, 0]), fy=float(K[0, 1, 1]), cx=float(K[0, 0, 2]),
                       cy=float(K[0, 1, 2]), width=W, height=H)
 
     def _render_backend(self) -> str:
         """plenoci_ns.render backend of the non-gsplat path: 'cpu' (compiled) or 'torch' (reference); logged once and
         recorded (``_renderer_used``, checkpoint metadata)."""
-        from plenoci_ns.render.api import resolve_backend
-
         r = self.config.renderer
         if r == "reference" or self.device.type != "cpu":
             backend = "torch"
@@ -469,8 +462,6 @@ class PlenociSplatModel(SplatfactoModel):
             backend = resolve_backend(self.means, "auto")
         used = "cpu-compiled" if backend == "cpu" else "reference-torch"
         if self._renderer_used != used:
-            from plenoci_ns.render._build import build_failures
-
             why = ""
             if backend == "torch" and r == "auto" and "cpu" in build_failures():
                 why = " (the compiled CPU backend failed to build, see the warning above)"
@@ -481,8 +472,6 @@ class PlenociSplatModel(SplatfactoModel):
         return backend
 
     def _render_reference(self, p, c2w, K, W, H, sh_degree, want_depth, want_feats):
-        from plenoci_ns.render import render
-
         cam = self._reference_camera(c2w, K, W, H)
         g = self._reference_gaussians(p)
         kw = dict(backend=self._render_backend(), sh_degree=sh_degree or 0,
@@ -503,8 +492,6 @@ class PlenociSplatModel(SplatfactoModel):
         ids = self.instance_ids if crop_ids is None else self.instance_ids[crop_ids]
         n_ids = int(self.instance_ids.max().item()) + 1 if self.instance_ids.numel() else 1
         if self._use_gsplat():
-            from gsplat.rendering import rasterization
-
             col = colorize_ids(ids, n_ids).to(self.device)
             out, _, _ = rasterization(
                 means=p["means"], quats=p["quats"], scales=self._scales(p),
@@ -512,8 +499,6 @@ class PlenociSplatModel(SplatfactoModel):
                 Ks=K, width=W, height=H, packed=False, near_plane=0.01, sh_degree=None, with_ut=True,
                 with_eval3d=True, render_mode="RGB")
             return out[0].clamp(0, 1)
-        from plenoci_ns.render import render
-
         out = render(self._reference_gaussians(p), self._reference_camera(c2w, K, W, H), backend=self._render_backend(),
                      scale_eps=self.config.scale_eps, sh_degree=0, culling=self.config.reference_culling)
         dom = out["dominant_id"]
