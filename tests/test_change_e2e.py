@@ -244,7 +244,8 @@ def test_calibrate_writes_a_preset_the_diff_loads(calibrated):
     root, runs, cfg, out = calibrated
     doc = yaml.safe_load(out.read_text())
     prov = doc["provenance"]
-    for k in ("split", "pairs", "seed", "model_settings", "date", "score", "global_preset_score", "departures"):
+    for k in ("split", "pairs", "seed", "model_settings", "date", "score", "global_preset_score", "departures",
+              "leave_one_pair_out"):
         assert prov.get(k) is not None, k
     assert prov["pairs"] == ["box", "same"] and prov["model_settings"]["box"]["before"]["steps"] == STEPS
     assert set(doc["plenoci"]) == {"tau2", "temperature"}

@@ -254,6 +254,38 @@ def aggregate(rows: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
             "fpr_pct": _mean([r["fpr_pct"] for r in nc]), "n_change": len(ch), "n_no_change": len(nc)}
 
 
+def _select(M: np.ndarray, F: np.ndarray, cols: np.ndarray, max_fpr_pct: float) -> int:
+    """Index of the detection setting the fit would pick from the pairs ``cols`` (same rule as calibrate_offline)."""
+    with np.errstate(invalid="ignore"):
+        miou = np.nan_to_num(np.nanmean(M[:, cols], axis=1), nan=0.0) if np.isfinite(M[:, cols]).any() else \
+            np.zeros(M.shape[0])
+        fpr = np.nan_to_num(np.nanmean(F[:, cols], axis=1), nan=0.0) if np.isfinite(F[:, cols]).any() else \
+            np.zeros(M.shape[0])
+    ok = fpr <= max_fpr_pct
+    if ok.any():
+        return int(np.flatnonzero(ok)[np.argmax(miou[ok])])
+    low = np.flatnonzero(fpr == fpr.min())
+    return int(low[np.argmax(miou[low])])
+
+
+def leave_one_out(per_setting: Sequence[tuple], names: Sequence[str], max_fpr_pct: float) -> Dict[str, Any]:
+    """The detection fit's own estimate of how it generalises: each calib pair scored with the setting fitted on
+    the other pairs (leave-one-pair-out). Mean held-out mIoU over change pairs and FPR over no-change pairs; the gap
+    to the in-sample score is the fit's overfit, measured on the calib split alone."""
+    M = np.array([[np.nan if v is None else v for v in m] for m, _ in per_setting], dtype=np.float64)
+    F = np.array([[np.nan if v is None else v for v in f] for _, f in per_setting], dtype=np.float64)
+    P = len(names)
+    out: Dict[str, Any] = {}
+    for j in range(P):
+        k = _select(M, F, np.array([c for c in range(P) if c != j], dtype=np.int64), max_fpr_pct)
+        out[names[j]] = {"miou": None if np.isnan(M[k, j]) else float(M[k, j]),
+                         "fpr_pct": None if np.isnan(F[k, j]) else float(F[k, j]), "setting": k}
+    ch = [v["miou"] for v in out.values() if v["miou"] is not None]
+    nc = [v["fpr_pct"] for v in out.values() if v["fpr_pct"] is not None]
+    return {"miou": float(np.mean(ch)) if ch else None, "fpr_pct": float(np.mean(nc)) if nc else None,
+            "per_pair": out}
+
+
 def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, temperature: float,
                       rgb_error: str, grid: Dict[str, List[float]] = CALIB_GRID, max_fpr_pct: float = 0.05,
                       progress=None) -> Dict[str, Any]:
@@ -270,13 +302,17 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
     shares = list(grid.get("max_largest_share", [None]))
     splits = list(grid.get("split_large_share", [1.0]))
     rows_a = []
+    per_setting: List[tuple] = []  # per detection setting: (mIoU per pair, FPR per no-change pair)
     best_a, best_share, best_split, best_key = None, None, 1.0, None
     combos = list(itertools.product(*(grid[k] for k in det_keys), splits))
     for i, vals in enumerate(combos):
         th = dataclasses.replace(base, **dict(zip(det_keys, vals[:-1])))
         sp = vals[-1]
         for sh in shares:
-            agg = aggregate([p.evaluate(th, tau2, temperature, rgb_error, sh, sp) for p in pairs])
+            res = [p.evaluate(th, tau2, temperature, rgb_error, sh, sp) for p in pairs]
+            per_setting.append(([r.get("miou") for r in res], [r["fpr_pct"] if r["kind"] == "no-change" else None
+                                                                for r in res]))
+            agg = aggregate(res)
             fpr = agg["fpr_pct"] if agg["fpr_pct"] is not None else 0.0
             miou = agg["miou"] if agg["miou"] is not None else 0.0
             key = (fpr <= max_fpr_pct, -fpr if fpr > max_fpr_pct else 0.0, miou)
@@ -300,8 +336,9 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
         if progress is not None:
             progress("classification", i + 1, len(combos))
     per_pair = {p.name: p.evaluate(best_b, best_pl[0], best_pl[1], rgb_error, best_share, best_split) for p in pairs}
+    loo = leave_one_out(per_setting, [p.name for p in pairs], max_fpr_pct)
     paper_rule = [r for r in rows_b if r["tau_wgeo"] == 0.0 and r["balanced_accuracy"] is not None]
     return {"thresholds": best_b, "tau2": best_pl[0], "temperature": best_pl[1], "rgb_error": rgb_error,
             "max_largest_share": best_share, "split_large_share": best_split, "score": aggregate(list(per_pair.values())), "per_pair": per_pair,
             "best_balanced_accuracy_with_tau_wgeo_0": max((r["balanced_accuracy"] for r in paper_rule), default=None),
-            "rows_detection": rows_a, "rows_classification": rows_b}
+            "leave_one_out": loo, "rows_detection": rows_a, "rows_classification": rows_b}

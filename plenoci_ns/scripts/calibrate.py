@@ -301,6 +301,12 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
         "score": {k: _fmt(v) if isinstance(v, float) else v for k, v in best["score"].items()},
         "score_per_pair": {n: {k: (_fmt(v) if isinstance(v, float) else v) for k, v in s.items()}
                            for n, s in best["per_pair"].items()},
+        "leave_one_pair_out": {"note": "each calib pair scored with the detection thresholds fitted on the other "
+                                        "pairs: an estimate, from the calib split alone, of the score on pairs the fit "
+                                        "has not seen; the gap to score.miou is the overfit",
+                               "miou": _fmt(best["leave_one_out"]["miou"]), "fpr_pct": _fmt(best["leave_one_out"]["fpr_pct"]),
+                               "per_pair": {n: {"miou": _fmt(v["miou"]), "fpr_pct": _fmt(v["fpr_pct"])}
+                                            for n, v in best["leave_one_out"]["per_pair"].items()}},
         "global_preset_score": {k: _fmt(v) if isinstance(v, float) else v
                                 for k, v in aggregate(list(global_scores.values())).items()},
         "departures": {
@@ -336,7 +342,9 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
                                 for e, r in results.items()}, default=str))
     s = best["score"]
     log(f"calibrate: wrote {out} (grid rows: {rows}); calib mIoU {s['miou']}, balanced accuracy "
-        f"{s['balanced_accuracy']}, no-change FPR {s['fpr_pct']} %; global preset: {prov['global_preset_score']}")
+        f"{s['balanced_accuracy']}, no-change FPR {s['fpr_pct']} %; leave-one-pair-out mIoU "
+        f"{prov['leave_one_pair_out']['miou']} (FPR {prov['leave_one_pair_out']['fpr_pct']} %); global preset: "
+        f"{prov['global_preset_score']}")
     return out
 
 
