@@ -61,10 +61,9 @@ __device__ __forceinline__ void sh_basis_and_grad(int degree, float x, float y, 
 }
 
 template <bool GRAD>
-__global__ void sh_colors_kernel(const int C, const int N, const int Kr, const int degree,
+__global__ void sh_colors_kernel(const int C, const int N, const int K, const int degree,
                                  const float *__restrict__ means,    // [N, 3]
-                                 const float *__restrict__ dc,       // [N, 3] degree-0 coefficients
-                                 const float *__restrict__ rest,     // [N, Kr, 3] higher coefficients
+                                 const float *__restrict__ shs,      // [N, K, 3]
                                  const float *__restrict__ origins,  // [C, 3]
                                  const int32_t *__restrict__ radii,  // [C, N, 2] or nullptr
                                  float *__restrict__ colors,         // [C, N, 3]
@@ -91,12 +90,11 @@ __global__ void sh_colors_kernel(const int C, const int N, const int Kr, const i
     float gb[GRAD ? 16 : 1][3];
     sh_basis_and_grad(degree, x, y, z, b, gb, GRAD);
     const int nb = (degree + 1) * (degree + 1);
-    const float *coef_rest = rest + g * Kr * 3 - 3;  // coefficient k >= 1 at coef_rest + 3 k
+    const float *coef = shs + g * K * 3;
     float raw[3] = {0.5f, 0.5f, 0.5f};
     float G[3][3] = {{0.f, 0.f, 0.f}, {0.f, 0.f, 0.f}, {0.f, 0.f, 0.f}};
     for (int k = 0; k < nb; ++k) {
-        const float *ck = k == 0 ? dc + g * 3 : coef_rest + k * 3;
-        const float c0 = ck[0], c1 = ck[1], c2 = ck[2];
+        const float c0 = coef[k * 3], c1 = coef[k * 3 + 1], c2 = coef[k * 3 + 2];
         raw[0] += b[k] * c0; raw[1] += b[k] * c1; raw[2] += b[k] * c2;
         if (GRAD) {
 #pragma unroll
@@ -117,15 +115,13 @@ __global__ void sh_colors_kernel(const int C, const int N, const int Kr, const i
     }
 }
 
-std::vector<torch::Tensor> sh_colors_fwd(torch::Tensor means, torch::Tensor dc, torch::Tensor rest,
-                                         torch::Tensor origins, torch::Tensor radii, int64_t degree, bool with_grad) {
+std::vector<torch::Tensor> sh_colors_fwd(torch::Tensor means, torch::Tensor shs, torch::Tensor origins,
+                                         torch::Tensor radii, int64_t degree, bool with_grad) {
     TORCH_CHECK(means.is_cuda() && means.scalar_type() == at::kFloat && means.is_contiguous(), "means: float32 CUDA");
-    TORCH_CHECK(dc.is_cuda() && dc.scalar_type() == at::kFloat && dc.is_contiguous() && dc.numel() == means.numel(),
-                "dc: contiguous float32 CUDA [N, 3]");
-    TORCH_CHECK(rest.is_cuda() && rest.scalar_type() == at::kFloat && rest.is_contiguous() && rest.dim() == 3 &&
-                    rest.size(0) == means.size(0), "rest: contiguous float32 CUDA [N, K-1, 3]");
+    TORCH_CHECK(shs.is_cuda() && shs.scalar_type() == at::kFloat && shs.is_contiguous() && shs.dim() == 3,
+                "shs: contiguous float32 CUDA [N, K, 3]");
     TORCH_CHECK(origins.is_cuda() && origins.scalar_type() == at::kFloat && origins.is_contiguous(), "origins: [C, 3]");
-    TORCH_CHECK(degree >= 0 && degree <= 3 && (degree + 1) * (degree + 1) <= rest.size(1) + 1, "bad SH degree");
+    TORCH_CHECK(degree >= 0 && degree <= 3 && (degree + 1) * (degree + 1) <= shs.size(1), "bad SH degree");
     const int64_t N = means.size(0), C = origins.size(0);
     const bool has_radii = radii.numel() > 0;
     if (has_radii) {
@@ -133,27 +129,25 @@ std::vector<torch::Tensor> sh_colors_fwd(torch::Tensor means, torch::Tensor dc, 
                         radii.numel() == C * N * 2, "radii: int32 [C, N, 2]");
     }
     auto colors = torch::empty({C, N, 3}, means.options());
-    auto dcdo = torch::empty({with_grad ? C : 1, with_grad ? N : 1, 9}, means.options());
+    auto dc = torch::empty({with_grad ? C : 1, with_grad ? N : 1, 9}, means.options());
     const int64_t total = C * N;
-    if (total == 0) return {colors, dcdo};
+    if (total == 0) return {colors, dc};
     const int threads = 256;
     const unsigned blocks = (unsigned)((total + threads - 1) / threads);
     auto stream = c10::cuda::getCurrentCUDAStream();
     if (with_grad) {
         sh_colors_kernel<true><<<blocks, threads, 0, stream>>>(
-            (int)C, (int)N, (int)rest.size(1), (int)degree, means.data_ptr<float>(), dc.data_ptr<float>(),
-            rest.data_ptr<float>(),
+            (int)C, (int)N, (int)shs.size(1), (int)degree, means.data_ptr<float>(), shs.data_ptr<float>(),
             origins.data_ptr<float>(), has_radii ? radii.data_ptr<int32_t>() : nullptr, colors.data_ptr<float>(),
-            dcdo.data_ptr<float>());
+            dc.data_ptr<float>());
     } else {
         sh_colors_kernel<false><<<blocks, threads, 0, stream>>>(
-            (int)C, (int)N, (int)rest.size(1), (int)degree, means.data_ptr<float>(), dc.data_ptr<float>(),
-            rest.data_ptr<float>(),
+            (int)C, (int)N, (int)shs.size(1), (int)degree, means.data_ptr<float>(), shs.data_ptr<float>(),
             origins.data_ptr<float>(), has_radii ? radii.data_ptr<int32_t>() : nullptr, colors.data_ptr<float>(),
             nullptr);
     }
     C10_CUDA_KERNEL_LAUNCH_CHECK();
-    return {colors, dcdo};
+    return {colors, dc};
 }
 
 }  // namespace plenoci

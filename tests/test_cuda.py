@@ -270,17 +270,3 @@ def test_structure_tensor_kernels_match_pytorch():
     err = float((a - b).abs().max()) / float(b.abs().max())
     print(f"structure tensor CUDA vs PyTorch: max abs / max {err:.2e}")
     assert err <= 1e-5
-
-
-def test_prepass_kernels_match_their_pytorch_twins():
-    from plenoci_ns.render import gsplat_prepass as gp
-    from plenoci_ns.render.cuda import _extension
-
-    ext = _extension()
-    g = _scene(9, n=3000)
-    g.scale_eps = 1e-3
-    for a, b in zip(gp._activations(g, None, ext), gp._activations(g, None)):
-        assert float((a - b).abs().max()) <= 1e-5 * max(1.0, float(b.abs().max()))
-    cams = [_cam(9 + 0.4 * k) for k in range(3)]
-    for a, b in zip(gp.camera_params(cams, DEV, ext), gp.camera_params(cams, DEV)):
-        assert float((a - b).abs().max()) <= 1e-5

@@ -27,8 +27,7 @@ from .gaussians import Gaussians
 from .gsplat_prepass import PreparedViews, prepare_views_exact, prepare_views_gsplat
 
 KERNEL_DIR = data_dir("kernels")
-_SOURCES = ["ext.cpp", "plenoptic_render_fwd.cu", "sh_colors_fwd.cu", "eigh5_jacobi.cu", "structure_tensor.cu",
-            "prepass.cu"]
+_SOURCES = ["ext.cpp", "plenoptic_render_fwd.cu", "sh_colors_fwd.cu", "eigh5_jacobi.cu", "structure_tensor.cu"]
 MAX_FDIM = 16
 TANGENTS = {"camera": 0, "angular": 1}
 
@@ -76,9 +75,7 @@ def sh_colors_cuda(means: Tensor, shs: Tensor, origins: Tensor, degree: int, *, 
     radii [C,N,2] int32 (gsplat's projection) skips culled pairs (zeros)."""
     ext = _extension()
     empty = torch.zeros(0, dtype=torch.int32, device=means.device)
-    shs = shs.to(torch.float32)
-    colors, dc = ext.sh_colors_fwd(means.contiguous(), shs[:, 0].contiguous(), shs[:, 1:].contiguous(),
-                                   origins.contiguous(),
+    colors, dc = ext.sh_colors_fwd(means.contiguous(), shs.contiguous(), origins.contiguous(),
                                    empty if radii is None else radii.contiguous(), int(degree), bool(with_grad))
     return colors, (dc.reshape(*colors.shape[:2], 3, 3) if with_grad else None)
 

@@ -84,10 +84,9 @@ class PreparedViews:
         return TileLists(offsets, flat, self.tiles_x, self.tiles_y)
 
 
-def camera_params(cameras: Sequence[Camera], device, ext=None) -> tuple:
+def camera_params(cameras: Sequence[Camera], device) -> tuple:
     """(viewmats [C,4,4], Ks [C,3,3], cams [C,16], origins [C,3]) float32 on ``device``, for cameras of one size.
-    Stays on the device (no host synchronisation: c2w may be device tensors computed from rendered depth). With the
-    extension ``ext``: one kernel (``kernels/prepass.cu``); without: the PyTorch twin."""
+    Stays on the device (no host synchronisation: c2w may be device tensors computed from rendered depth)."""
     if len(cameras) == 0:
         raise ValueError("no cameras")
     W, H = cameras[0].width, cameras[0].height
@@ -95,10 +94,6 @@ def camera_params(cameras: Sequence[Camera], device, ext=None) -> tuple:
     if bad:
         raise ValueError(f"cameras of one batch must share the image size {W}x{H}; cameras {bad} differ")
     c2w = torch.stack([c.c2w.to(device=device, dtype=torch.float32) for c in cameras])
-    if ext is not None:
-        intr = torch.tensor([[c.fx, c.fy, c.cx, c.cy] for c in cameras], dtype=torch.float32, device=device)
-        viewmats, Ks, cams = ext.camera_params(c2w.contiguous(), intr)
-        return viewmats, Ks, cams, cams[:, 9:12].contiguous()
     Rcv = c2w[:, :3, :3] * torch.tensor([1.0, -1.0, -1.0], device=device)
     o = c2w[:, :3, 3]
     viewmats = torch.zeros(len(cameras), 4, 4, device=device)
@@ -112,23 +107,18 @@ def camera_params(cameras: Sequence[Camera], device, ext=None) -> tuple:
     return viewmats, Ks, cams, o.contiguous()
 
 
-def _activations(g: Gaussians, scale_eps: Optional[float], ext=None):
-    """(q [N,4] unit wxyz, s [N,3] = exp(scales) + eps, opacity [N], M [N,9] = S^-1 R^T): one kernel with ``ext``
-    (``kernels/prepass.cu``), else the PyTorch twin below."""
-    eps = g.scale_eps if scale_eps is None else scale_eps
-    if ext is not None:
-        return tuple(ext.gaussian_activations(g.quats.contiguous(), g.scales.contiguous(),
-                                              g.opacities.reshape(-1).contiguous(), float(eps)))
+def _activations(g: Gaussians, scale_eps: Optional[float]):
     q = g.quats / g.quats.norm(dim=-1, keepdim=True)
-    s = g.scale(eps)
+    s = g.scale(g.scale_eps if scale_eps is None else scale_eps)
     M = (quat_to_rotmat(q).transpose(-1, -2) / s[:, :, None]).reshape(-1, 9).contiguous()
     return q.contiguous(), s.contiguous(), g.opacity().contiguous(), M
 
 
 def _colors(ext, g: Gaussians, origins: Tensor, deg: int, radii: Optional[Tensor], with_grad: bool):
+    shs = g.shs().contiguous()
     empty = torch.zeros(0, dtype=torch.int32, device=origins.device)
-    colors, dc = ext.sh_colors_fwd(g.means.contiguous(), g.features_dc.contiguous(), g.features_rest.contiguous(),
-                                   origins, empty if radii is None else radii.contiguous(), deg, with_grad)
+    colors, dc = ext.sh_colors_fwd(g.means.contiguous(), shs, origins, empty if radii is None else radii.contiguous(),
+                                   deg, with_grad)
     C, N = origins.shape[0], g.means.shape[0]
     return colors.reshape(C * N, 3), (dc.reshape(C * N, 9) if with_grad else None)
 
@@ -144,8 +134,8 @@ def prepare_views_gsplat(ext, gaussians: Gaussians, cameras: Sequence[Camera], *
     g = gaussians
     dev = g.device
     W, H = cameras[0].width, cameras[0].height
-    viewmats, Ks, cams, origins = camera_params(cameras, dev, ext)
-    q, s, op, M = _activations(g, scale_eps, ext)
+    viewmats, Ks, cams, origins = camera_params(cameras, dev)
+    q, s, op, M = _activations(g, scale_eps)
     C = len(cameras)
     radii, means2d, depths, _conics, _ = fully_fused_projection_with_ut(
         g.means.contiguous(), q, s, op, viewmats, Ks, W, H, eps2d=EPS2D, near_plane=near_plane,
@@ -166,8 +156,8 @@ def prepare_views_exact(ext, gaussians: Gaussians, cameras: Sequence[Camera], *,
     g = gaussians
     dev = g.device
     W, H = cameras[0].width, cameras[0].height
-    _, _, cams, origins = camera_params(cameras, dev, ext)
-    _, _, op, M = _activations(g, scale_eps, ext)
+    _, _, cams, origins = camera_params(cameras, dev)
+    _, _, op, M = _activations(g, scale_eps)
     N = g.means.shape[0]
     starts: List[Tensor] = []
     flats: List[Tensor] = []
