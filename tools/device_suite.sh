@@ -6,7 +6,8 @@
 #   carry: [".whl", ".gpu_stage"]    .whl: tools/prepare_device_wheels.sh
 #   .gpu_stage/suite.tgz: tar -czf .gpu_stage/suite.tgz -C <parent of suite> <suite folder name>  (SUITE_DIR names it)
 #   .gpu_stage/preset.yaml (optional): a calibrated preset; the split(s) are then also scored with it (--reuse-runs)
-#   .gpu_stage/prepass.patch (optional): a patch that, when the kernel build fails, is reversed and the build retried
+#   .gpu_stage/prepass.patch (optional): kernels not yet on main (git show 0021329 -- kernels plenoci_ns tests), applied
+#     here before the build; reversed and rebuilt if the build fails; tests/test_cuda.py then checks them
 #   env: SPLITS="test" (or "calib test"), JOBS=6, PAIR_STEPS=2000, CAP_MAX=20000, SKIP_RENDER=1 (suite only)
 # Results packed into $OUT/results.tar.gz after every stage, so a call cut short still brings back what finished.
 set -uo pipefail
@@ -18,9 +19,13 @@ source tools/device_env.sh || exit $?
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 if [ ! -d /tmp/suite ]; then mkdir -p /tmp/suite && tar -xzf .gpu_stage/suite.tgz -C /tmp/suite || exit 4; fi
 SUITE=/tmp/suite/${SUITE_DIR:-suite_data}
+if [ -f .gpu_stage/prepass.patch ]; then  # kernels not yet measured on a GPU: applied here only, tested by test_cuda
+  patch -p1 < .gpu_stage/prepass.patch > "$OUT/prepass_applied.txt" 2>&1 && echo "applied .gpu_stage/prepass.patch" \
+    || { echo "prepass.patch does not apply (see prepass_applied.txt): running main's kernels"; }
+fi
 stage builds 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
-if ! grep -q "plenoci kernel ready" "$OUT/builds.log" && [ -f .gpu_stage/prepass.patch ]; then
-  echo "kernel build failed: reversing .gpu_stage/prepass.patch and building again" | tee "$OUT/prepass_reverted.txt"
+if ! grep -q "plenoci kernel ready" "$OUT/builds.log" && [ -f .gpu_stage/prepass.patch ] && grep -q "^patching" "$OUT/prepass_applied.txt"; then
+  echo "kernel build failed with the patch: reversing it and building main's kernels" | tee "$OUT/prepass_reverted.txt"
   patch -R -p1 < .gpu_stage/prepass.patch >> "$OUT/prepass_reverted.txt" 2>&1
   stage builds_retry 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
 fi
