@@ -1,5 +1,5 @@
 # Threshold preset fitted by ns-plenoci-calibrate on /work/wt/suite_data/calib (12 pairs) -- see provenance.
-# Layout of change.yaml; use with ns-plenoci-diff --thresholds /tmp/s5/calib_preset_v2.yaml. The plenoci: values override
+# Layout of change.yaml; use with ns-plenoci-diff --thresholds /tmp/s5/calib_preset_v3.yaml. The plenoci: values override
 # configs/plenoci.yaml's tau2 and temperature for this preset's diffs.
 thresholds:
   tau_inst: 0.15
@@ -18,7 +18,7 @@ plenoci:
 provenance:
   fitted_by: ns-plenoci-calibrate (grid search over each pair's saved evidence, plenoci_ns/change/grid.py)
   command: ns-plenoci-calibrate --pairs /work/wt/suite_data/calib --runs /tmp/s5/calib_out/runs --work /tmp/s5/calib_work
-    --output /tmp/s5/calib_preset_v2.yaml --device cpu
+    --output /tmp/s5/calib_preset_v3.yaml --device cpu
   split: /work/wt/suite_data/calib
   pairs:
   - calib_00_move
@@ -329,7 +329,7 @@ provenance:
     rgb_error: channel_mean
     w_rgb: 0.5
     w_feat: 0.5
-  date: '2026-12-15 15:34:22'
+  date: '2026-12-15 15:59:36'
   host: vm
   objective: 'detection: max mean binary mIoU over change pairs s.t. mean no-change FPR <= 0.05 %; classification:
     max mean balanced accuracy'
@@ -415,6 +415,48 @@ provenance:
       f1: 0.7518
       balanced_accuracy: 1.0
       path: instances
+  leave_one_pair_out:
+    note: 'each calib pair scored with the detection thresholds fitted on the other pairs: an estimate, from the
+      calib split alone, of the score on pairs the fit has not seen; the gap to score.miou is the overfit'
+    miou: 0.701
+    fpr_pct: 0.0
+    per_pair:
+      calib_00_move:
+        miou: 0.0381
+        fpr_pct: null
+      calib_01_add:
+        miou: 0.9823
+        fpr_pct: null
+      calib_02_remove:
+        miou: 0.9683
+        fpr_pct: null
+      calib_03_repaint:
+        miou: 1.0
+        fpr_pct: null
+      calib_04_retexture:
+        miou: 0.9554
+        fpr_pct: null
+      calib_05_multi:
+        miou: 0.4732
+        fpr_pct: null
+      calib_06_none:
+        miou: null
+        fpr_pct: 0.0
+      calib_07_relit:
+        miou: null
+        fpr_pct: 0.0
+      calib_08_move:
+        miou: 0.989
+        fpr_pct: null
+      calib_09_multi:
+        miou: 0.2644
+        fpr_pct: null
+      calib_10_none:
+        miou: null
+        fpr_pct: 0.0
+      calib_11_remove:
+        miou: 0.6382
+        fpr_pct: null
   global_preset_score:
     miou: 0.3723
     balanced_accuracy: 1.0
@@ -445,4 +487,4 @@ provenance:
       '0.9': 0.7371
       '0.95': 0.7329
       '1.0': 0.7329
-  seconds: 567.2
+  seconds: 603.7
