@@ -59,9 +59,10 @@ class DemoConfig:
     """Folder to write (refused if it exists, unless --overwrite)."""
     overwrite: bool = False
     """Replace an existing output folder."""
-    steps: int = 400
-    """Training steps per capture."""
-    width: int = 64
+    steps: int = 800
+    """Training steps per capture. (The defaults, 160x120 and 800 steps, give binary mIoU 0.928 in about 3 min on
+    2 CPU cores; 400 steps give 0.881 in 2 min: BENCHMARKS.md.)"""
+    width: int = 160
     """Capture image width (height = 3/4 of it)."""
     views: int = 20
     """Views per capture (every 5th after view held out for evaluation)."""
