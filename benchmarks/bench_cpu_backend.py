@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import platform
 import statistics
 import sys
@@ -29,27 +28,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench_render import camera as _camera, random_scene as _random_scene  # noqa: E402  (one scene, one camera)
 from plenoci_ns.render import Camera, Gaussians, render  # noqa: E402
 
 PARAMS = ("means", "quats", "scales", "opacities", "features_dc", "features_rest")
-
-
-def random_scene(n: int, seed: int = 0) -> Gaussians:
-    """bench_render.py's scene: n Gaussians in a 4 m box, sizes so that the scene is not a solid wall."""
-    g = torch.Generator().manual_seed(seed)
-    means = (torch.rand(n, 3, generator=g) * 2 - 1) * torch.tensor([2.0, 1.2, 2.0])
-    quats = torch.randn(n, 4, generator=g)
-    base = math.log(0.02 * (200_000 / n) ** (1 / 3))
-    scales = base + torch.randn(n, 3, generator=g) * 0.3
-    opac = torch.randn(n, 1, generator=g) * 1.5
-    dc = torch.randn(n, 3, generator=g) * 0.5
-    rest = torch.randn(n, 15, 3, generator=g) * 0.1
-    return Gaussians(means, quats, scales, opac, dc, rest)
-
-
-def camera(width: int, height: int) -> Camera:
-    return Camera.look_at((0.0, -1.0, 5.5), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), width=width, height=height,
-                          fov_deg=60.0)
 
 
 def time_fn(fn, reps: int, warmup: int = 1):
@@ -96,7 +78,7 @@ def main():
         size, n = case.split(":")
         W, H = (int(v) for v in size.split("x"))
         n = int(n)
-        g, cam = random_scene(n), camera(W, H)
+        g, cam = _random_scene(n, device="cpu"), _camera("cpu", W, H)
         with torch.no_grad():
             a = render(g, cam, derivatives=True, backend="cpu")
             b = render(g, cam, derivatives=True, backend="torch")

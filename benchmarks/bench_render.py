@@ -44,8 +44,9 @@ def random_scene(n: int, seed: int = 0, device="cuda") -> Gaussians:
     return Gaussians(means, quats, scales, opac, dc, rest).to(device)
 
 
-def camera(device="cuda") -> Camera:
-    return Camera.look_at((0.0, -1.0, 5.5), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), width=1280, height=720,
+def camera(device="cuda", width: int = 1280, height: int = 720) -> Camera:
+    """The benchmark camera looking at :func:`random_scene` (also bench_cpu_backend.py's, at its sizes)."""
+    return Camera.look_at((0.0, -1.0, 5.5), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), width=width, height=height,
                           fov_deg=60.0, device=device)
 
 
