@@ -106,8 +106,7 @@ class Decided:
 
 
 def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Sequence[Tensor], th: Thresholds,
-           geometry: ModelGeometry, grouping: Optional[GroupingConfig] = None,
-           all_instances: bool = False) -> Decided:
+           geometry: ModelGeometry, grouping: Optional[GroupingConfig] = None) -> Decided:
     """Gate every instance of both models (``gating.gate_model``: eq. 11-12 with the anchor rules) and group the
     decisions into physical changes (``changes.group_changes``); then make every Gaussian agree with its change:
     dropped fragments unmarked, a move paired across classes geometric on both sides, a same-place change
@@ -115,7 +114,7 @@ def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Se
     ns-plenoci-calibrate all score exactly this. ``geometry.ids`` must be the ``ids`` gated on."""
     changed, geometric, dec = [], [], []
     for t in (0, 1):
-        c, g, d = gate_model(models[t], ids[t], opacities[t], th, t, all_instances)
+        c, g, d = gate_model(models[t], ids[t], opacities[t], th, t)
         changed.append(c)
         geometric.append(g)
         dec.extend(d)
@@ -129,25 +128,6 @@ def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Se
         out_c.append(kept)
         out_g.append(g & kept)
     return Decided((out_c[0], out_c[1]), (out_g[0], out_g[1]), dec, changes, (cid[0], cid[1]), dropped)
-
-
-def gate(g0: Gaussians, g1: Gaussians, evidence: Evidence, th: Thresholds,
-         check: Optional[InstanceCheckConfig] = None, ids: Optional[Tuple[Tensor, Tensor]] = None,
-         all_instances: bool = False):
-    """Instance gating of both models (cheap: reuse ``evidence`` for threshold searches). ``ids`` are the ids to
-    gate on (from ``gating_ids``); without them they are chosen here with ``check``. ``all_instances``: a decision
-    for every instance present, not only those with anchors (diagnostics)."""
-    out_c, out_g, dec = [], [], []
-    for t, (g, ev) in enumerate(zip((g0, g1), evidence.models)):
-        if g.instance_ids is None:
-            raise ValueError(f"model {'before' if t == 0 else 'after'} has no instance ids: train it with "
-                             "`ns-train plenoci-splat` (instance features are clustered into ids after training)")
-        gid = ids[t] if ids is not None else gating_ids(g, check or InstanceCheckConfig())[0]
-        c, geo, d = gate_model(ev, gid, g.opacity(), th, t, all_instances)
-        out_c.append(c)
-        out_g.append(geo)
-        dec.extend(d)
-    return (out_c[0], out_c[1]), (out_g[0], out_g[1]), dec
 
 
 def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eval_cams: Dict[str, Camera],

@@ -85,14 +85,19 @@ def masks_from_coverage(cov0, cov1, g0, g1, changed, geometric, tau_mask: float)
     return classes_from_soft(soft_masks_from_coverage(cov0, cov1, g0, g1, changed, geometric), tau_mask)
 
 
-def score(classes: Dict[str, np.ndarray], gt_dir: Path, stems: Sequence[str]):
+def score_views(classes: Dict[str, np.ndarray], gt: Dict[str, np.ndarray]):
+    """(per-image mean metrics, classification metrics, FPR % of the scored pixels) of predicted class masks
+    against ground-truth masks, view by view (a view without a prediction counts as empty)."""
     per_img, C = [], np.zeros((2, 2), np.int64)
-    for s in stems:
-        gt = read_change_mask(gt_dir / f"{s}.png")
-        pc = resize_nearest(classes[s], gt.shape) if s in classes else np.zeros(gt.shape, np.uint8)
-        per_img.append(image_metrics(binary_counts(gt, pc > 0)))
-        C += classification_confusion(gt, pc)
-    return mean_metrics(per_img), classification_metrics(C)
+    pred_px = scored_px = 0
+    for s, g in gt.items():
+        pc = resize_nearest(classes[s], g.shape) if s in classes else np.zeros(g.shape, np.uint8)
+        per_img.append(image_metrics(binary_counts(g, pc > 0)))
+        C += classification_confusion(g, pc)
+        sc = g != 255
+        scored_px += int(sc.sum())
+        pred_px += int(((pc > 0) & sc).sum())
+    return mean_metrics(per_img), classification_metrics(C), 100.0 * pred_px / max(scored_px, 1)
 
 
 def grid_search(g0: Gaussians, g1: Gaussians, evidence: Evidence, eval_cams: Dict[str, Camera], gt_dir: Path,
@@ -106,10 +111,12 @@ def grid_search(g0: Gaussians, g1: Gaussians, evidence: Evidence, eval_cams: Dic
     geometry = geometry or ModelGeometry.of(g0, g1, {})
     ids, opac = (g0.instance_ids, g1.instance_ids), (g0.opacity(), g1.opacity())
     cov0, cov1 = instance_coverage(g0, eval_cams), instance_coverage(g1, eval_cams)
+    gt = {s: read_change_mask(Path(gt_dir) / f"{s}.png") for s in stems}  # read once, scored for every setting
 
     def run(th):
         d = decide(evidence.models, ids, opac, th, geometry, grouping)
-        return score(masks_from_coverage(cov0, cov1, g0, g1, d.changed, d.geometric, th.tau_mask), gt_dir, stems)
+        m, cm, _ = score_views(masks_from_coverage(cov0, cov1, g0, g1, d.changed, d.geometric, th.tau_mask), gt)
+        return m, cm
 
     rows = []
     best, best_iou = None, -1.0
@@ -202,20 +209,10 @@ class PairData:
         return self.masks_2d is not None and max_largest_share is not None and self.largest_share > max_largest_share
 
     def _score(self, cls: Dict[str, np.ndarray]) -> Dict[str, Any]:
-        per_img, C = [], np.zeros((2, 2), np.int64)
-        pred_px = scored_px = 0
-        for s in self.stems:
-            gt = self.gt[s]
-            pc = resize_nearest(cls[s], gt.shape) if s in cls else np.zeros(gt.shape, np.uint8)
-            per_img.append(image_metrics(binary_counts(gt, pc > 0)))
-            C += classification_confusion(gt, pc)
-            sc = gt != 255
-            scored_px += int(sc.sum())
-            pred_px += int(((pc > 0) & sc).sum())
-        m = mean_metrics(per_img)
-        out = {"kind": self.kind, "fpr_pct": 100.0 * pred_px / max(scored_px, 1)}
+        m, cm, fpr = score_views(cls, self.gt)
+        out = {"kind": self.kind, "fpr_pct": fpr}
         if self.kind == "change":
-            out.update({"miou": m["iou"], "f1": m["f1"], "balanced_accuracy": classification_metrics(C)["balanced_accuracy"]})
+            out.update({"miou": m["iou"], "f1": m["f1"], "balanced_accuracy": cm["balanced_accuracy"]})
         return out
 
     def evaluate(self, th: Thresholds, tau2: float, temperature: float, rgb_error: str,
