@@ -9,11 +9,8 @@
 #   .pairs: .venv/bin/ns-plenoci-synth --output-dir .pairs --width 160 --height 120 --spp 36 --points 20000
 #           (~6 min on 2 CPU cores, 24 MB; ignored by git). Without it the score_pairs stage is skipped.
 set -uo pipefail
-FINAL_OUT=${OUT:-$PWD/device_out}
-mkdir -p "$FINAL_OUT"
-export OUT=/tmp/plenoci_results
-mkdir -p "$OUT"
 source tools/device_env.sh || exit $?
+plenoci_results_dir /tmp/plenoci_results
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 stage builds 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
 tail -3 "$OUT/builds.log"

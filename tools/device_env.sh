@@ -33,6 +33,10 @@ plenoci_build_extensions() {
   echo "gsplat + plenoci kernel builds (in parallel): $(( $(date +%s) - t0 )) s"
 }
 
+# plenoci_results_dir DIR: the stages below write into DIR; what finished is packed into the caller's $OUT
+# (FINAL_OUT: the device tool's folder, or ./device_out) after every stage.
+plenoci_results_dir() { FINAL_OUT=$OUT; export OUT=$1; mkdir -p "$OUT"; }
+
 # Stages of the tools/device_*.sh scripts: each runs under a time limit with its log in $OUT/<name>.log, and after
 # each one everything under $OUT is packed into $FINAL_OUT/results.tar.gz (the device tool returns few files; a call
 # cut short still brings back what finished). STAGES="a b" runs only those stages (plus "builds", always run, cached).

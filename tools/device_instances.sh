@@ -7,11 +7,8 @@
 #   .pairs: .venv/bin/ns-plenoci-synth --output-dir .pairs --width 160 --height 120 --spp 36 --points 20000 \
 #           --pairs mixed_move_recolor geometric_add_remove nochange
 set -uo pipefail
-FINAL_OUT=${OUT:-$PWD/device_out}
-mkdir -p "$FINAL_OUT"
-export OUT=/tmp/plenoci_instances
-mkdir -p "$OUT"
 source tools/device_env.sh || exit $?
+plenoci_results_dir /tmp/plenoci_instances
 [ -d .pairs ] || { echo "no .pairs/ (see the header)"; exit 2; }
 nvidia-smi --query-gpu=name,memory.total --format=csv | tee "$OUT/gpu.txt"
 stage builds 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'

@@ -11,11 +11,8 @@
 #   env: SPLITS="test" (or "calib test"), JOBS=6, PAIR_STEPS=2000, CAP_MAX=20000, SKIP_RENDER=1 (suite only)
 # Results packed into $OUT/results.tar.gz after every stage, so a call cut short still brings back what finished.
 set -uo pipefail
-FINAL_OUT=${OUT:-$PWD/device_out}
-mkdir -p "$FINAL_OUT"
-export OUT=/tmp/plenoci_suite
-mkdir -p "$OUT"
 source tools/device_env.sh || exit $?
+plenoci_results_dir /tmp/plenoci_suite
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 if [ ! -d /tmp/suite ]; then mkdir -p /tmp/suite && tar -xzf .gpu_stage/suite.tgz -C /tmp/suite || exit 4; fi
 SUITE=/tmp/suite/${SUITE_DIR:-suite_data}
