@@ -14,7 +14,6 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
-import yaml
 from torch import Tensor
 
 from ..plenoptic import PlenoCIConfig, default_config
@@ -23,7 +22,7 @@ from ..resources import data_dir
 from ..sampling import farthest_point_sampling as _fps
 from .changes import GroupingConfig, ModelGeometry, appearance_ids, geometric_ids, group_changes
 from .evidence import Evidence, EvidenceConfig, ModelEvidence, gather_evidence
-from .gating import PRESET_PATH, InstanceDecision, Thresholds, gate_model, indicators
+from .gating import PRESET_PATH, InstanceDecision, Thresholds, gate_model, indicators, read_preset_yaml
 from .instance_check import InstanceCheckConfig, gating_ids
 from .masks import render_change_masks
 
@@ -32,22 +31,9 @@ PRESET_PLENOCI_KEYS = ("tau2", "temperature")
 """PlenoCI settings a threshold preset may carry (they only change the PlenoCI rays' w_geo and mask, sec. 4.2)."""
 
 
-def _read_preset_yaml(path: Path) -> dict:
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: threshold preset not found")
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise ValueError(f"{path}: not valid YAML ({e})") from e
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: a threshold preset is a YAML mapping with 'thresholds:' (see configs/change.yaml)")
-    return data
-
-
 def load_threshold_preset(path: Path = DEFAULT_THRESHOLDS_PATH) -> Thresholds:
     """A threshold preset (default: the global one, for every scene). Keys it omits take the global preset's."""
-    data = _read_preset_yaml(path).get("thresholds", {}) or {}
+    data = read_preset_yaml(path).get("thresholds", {}) or {}
     known = set(Thresholds.__dataclass_fields__)
     unknown = sorted(set(data) - known)
     if unknown:
@@ -58,7 +44,7 @@ def load_threshold_preset(path: Path = DEFAULT_THRESHOLDS_PATH) -> Thresholds:
 def preset_plenoci_config(path: Path, base: PlenoCIConfig) -> PlenoCIConfig:
     """``base`` with the preset's optional ``plenoci:`` overrides (only tau2 and temperature; written by
     ns-plenoci-calibrate when it fits them). The global preset carries none: configs/plenoci.yaml holds them."""
-    data = _read_preset_yaml(path).get("plenoci") or {}
+    data = read_preset_yaml(path).get("plenoci") or {}
     unknown = sorted(set(data) - set(PRESET_PLENOCI_KEYS))
     if unknown:
         raise ValueError(f"{path}: a threshold preset may set only {list(PRESET_PLENOCI_KEYS)} under 'plenoci:', "
@@ -68,7 +54,7 @@ def preset_plenoci_config(path: Path, base: PlenoCIConfig) -> PlenoCIConfig:
 
 def preset_provenance(path: Path) -> Optional[dict]:
     """The preset's ``provenance:`` mapping (how and on what it was fitted), or None."""
-    return _read_preset_yaml(path).get("provenance")
+    return read_preset_yaml(path).get("provenance")
 
 
 def farthest_point_sampling(points: Tensor, k: int, start: int = 0) -> List[int]:

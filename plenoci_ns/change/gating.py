@@ -43,11 +43,26 @@ PRESET_PATH = data_dir("configs") / "change.yaml"
 """The global preset: the only place its values are written (``Thresholds`` reads its defaults from it)."""
 
 
+def read_preset_yaml(path: Path) -> dict:
+    """A threshold preset file as a mapping (thresholds:, instance_check:, plenoci:, provenance:); clear errors for
+    a missing file, bad YAML or a non-mapping. The one reader of preset files."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: threshold preset not found")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ValueError(f"{path}: not valid YAML ({e})") from e
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a threshold preset is a YAML mapping with 'thresholds:' (see configs/change.yaml)")
+    return data
+
+
 def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: the global threshold preset is missing (it ships in configs/; restore it "
                                 "with git, or write one with ns-plenoci-calibrate)")
-    data = (yaml.safe_load(path.read_text()) or {}).get("thresholds")
+    data = read_preset_yaml(path).get("thresholds")
     if not isinstance(data, dict):
         raise ValueError(f"{path}: no 'thresholds:' mapping")
     return data

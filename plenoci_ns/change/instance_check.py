@@ -27,12 +27,11 @@ from typing import Dict, Literal, Optional, Tuple
 
 import numpy as np
 import torch
-import yaml
 from torch import Tensor
 
 from ..render import Gaussians
 from ..splat.instance import spatial_superpoints
-from .gating import PRESET_PATH
+from .gating import PRESET_PATH, read_preset_yaml
 
 
 @dataclass
@@ -68,8 +67,7 @@ def preset_instance_check(path: Optional[Path] = None) -> Dict[str, float]:
     """``instance_check:`` of a threshold preset (default the global configs/change.yaml); keys a preset leaves out
     take the global one's."""
     src = Path(path) if path is not None else PRESET_PATH
-    data = yaml.safe_load(src.read_text()) or {}
-    sec = data.get("instance_check") or {}
+    sec = read_preset_yaml(src).get("instance_check") or {}
     if not isinstance(sec, dict) or set(sec) - set(PRESET_KEYS):
         raise ValueError(f"{src}: `instance_check:` may hold only {list(PRESET_KEYS)}, got {sec!r}")
     out = {} if src.resolve() == PRESET_PATH.resolve() else preset_instance_check(None)
