@@ -1,7 +1,7 @@
 # plenoci-ns: one-command set-up, tests and demo.
 #   make test   create .venv/ (first run only), install everything, run the CPU test suite
 #   make demo   same set-up, then run the main job end to end
-#   make wheel-smoke   build the wheel, install it in a fresh venv, run a smoke command from it (CI runs it too)
+#   make wheel-smoke   build the wheel, install it with its dependencies in a fresh venv, run a smoke command (CI too)
 # A second run reuses .venv/ and installs nothing (the stamp .venv/.installed tracks pyproject.toml).
 
 PYTHON ?= python3
@@ -51,9 +51,9 @@ test: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m plenoci_ns.scripts.demo
 
-# build the wheel, install it into a fresh venv (dependencies reused from .venv) and run a smoke command from it
+# build the wheel, install it with its dependencies into a fresh venv and run a smoke command from it (~5 min)
 wheel-smoke: $(STAMP)
-	PY=$(abspath $(PY)) bash tools/wheel_smoke.sh
+	PY=$(abspath $(PY)) GSPLAT_VERSION=$(GSPLAT_VERSION) bash tools/wheel_smoke.sh
 
 gpu-test:
 	bash tools/device_gpu_tests.sh

@@ -36,7 +36,9 @@ def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse
 
     name = name or f"{capture.parent.name}_{capture.name}"
     if reuse:
-        done = sorted((out / name / "plenoci-splat").glob("*/config.yml"))
+        # a run counts as done only with a checkpoint: a training cut short (a time limit) leaves config.yml alone
+        done = sorted(c for c in (out / name / "plenoci-splat").glob("*/config.yml")
+                      if any((c.parent / "nerfstudio_models").glob("*.ckpt")))
         if done:
             print(f"[score_pairs] reusing {done[-1]}", flush=True)
             return done[-1]
@@ -64,7 +66,7 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
     runs = {s: train(pair / s, args.out / "runs", args.steps, args.cap_max, dev, args.reuse_runs, name=f"{run_name}_{s}")
             for s in ("before", "after")}
     row = {"pair": run_name, "train_s": round(time.time() - t, 1)}
-    for method in METHODS:
+    for method in ("plenoci", *args.baselines):
         sub = ("diff_reused" if args.reuse_runs else "diff") + (f"_{args.thresholds.stem}" if args.thresholds else "")
         out = args.out / sub / f"{run_name}_{method}"
         extra = {"thresholds": args.thresholds} if args.thresholds is not None else {}
@@ -151,8 +153,8 @@ def suite_tables(rows: list[dict], splits: list[str]) -> tuple[str, dict]:
             cells.append(str(len(sel)))
             bal_cells.append(str(len(sel)))
             for m in METHODS:
-                v, _ = _mean(r[m].get(key) for r in sel)
-                b, nb = _mean(r[m].get("balanced_accuracy") for r in sel)
+                v, _ = _mean(r.get(m, {}).get(key) for r in sel)  # a baseline left out (--baselines): "-"
+                b, nb = _mean(r.get(m, {}).get("balanced_accuracy") for r in sel)
                 cells.append(_f(v, 3 if key == "mIoU" else 4))
                 bal_cells.append("-" if nochange else _f(b))
                 summary.setdefault(label, {}).setdefault(sp, {})[m] = {key: v, "balanced_accuracy": None if nochange else b, "n": len(sel), "n_balanced": nb}
@@ -166,7 +168,7 @@ def suite_tables(rows: list[dict], splits: list[str]) -> tuple[str, dict]:
     for r in rows:
         key, d = ("mIoU", 3) if r["plenoci"]["kind"] == "change" else ("fpr_pct", 4)
         per.append(f"| {r['split']} | {r['pair']} | {r['change_type']} | {', '.join(r['nuisances']) or '-'} | {'; '.join(r['changes']) or '-'} | "
-                   + " | ".join(f"{_f(r[m].get(key), d)}{' (FPR %)' if key == 'fpr_pct' and m == 'plenoci' else ''}" for m in METHODS)
+                   + " | ".join(f"{_f(r.get(m, {}).get(key), d)}{' (FPR %)' if key == 'fpr_pct' and m == 'plenoci' else ''}" for m in METHODS)
                    + f" | {r['train_s']} |")
     return "\n".join(lines + bal_lines + per), summary
 
@@ -188,6 +190,9 @@ def main(argv=None) -> int:
     ap.add_argument("--thresholds", type=Path, default=None,
                     help="threshold preset for the PlenoCI diffs (e.g. what ns-plenoci-calibrate wrote from the calib "
                          "split; default the global configs/change.yaml)")
+    ap.add_argument("--baselines", nargs="*", choices=METHODS[1:], default=list(METHODS[1:]),
+                    help="baselines diffed and scored beside PlenoCI (default both; `--baselines` with none rescores "
+                         "PlenoCI alone, e.g. a preset on reused runs: the baseline columns then read '-')")
     ap.add_argument("--jobs", type=int, default=1,
                     help="pairs scored at once, each in its own process (GPU machine: small captures leave the GPU "
                          "mostly idle, so 4-6 jobs share it well; on 2 CPU cores keep 1). A pair that fails is "
@@ -250,13 +255,13 @@ def main(argv=None) -> int:
     lines = head + ["| pair | PlenoCI mIoU | F1 | balanced acc. | FPR % | pairwise2d mIoU / FPR % | primitive mIoU / FPR % | diff s |",
                     "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        p, a, b = r["plenoci"], r["pairwise2d"], r["primitive"]
+        p, a, b = r["plenoci"], r.get("pairwise2d", {}), r.get("primitive", {})
         if p["kind"] == "change":
             lines.append(f"| {r['pair']} | {_f(p['mIoU'])} | {_f(p['F1'])} | {_f(p['balanced_accuracy'])} | - | "
-                         f"{_f(a['mIoU'])} | {_f(b['mIoU'])} | {_f(p['seconds'], 1)} |")
+                         f"{_f(a.get('mIoU'))} | {_f(b.get('mIoU'))} | {_f(p['seconds'], 1)} |")
         else:
-            lines.append(f"| {r['pair']} (no change) | - | - | - | {_f(p['fpr_pct'])} | {_f(a['fpr_pct'])} | "
-                         f"{_f(b['fpr_pct'])} | {_f(p['seconds'], 1)} |")
+            lines.append(f"| {r['pair']} (no change) | - | - | - | {_f(p['fpr_pct'])} | {_f(a.get('fpr_pct'))} | "
+                         f"{_f(b.get('fpr_pct'))} | {_f(p['seconds'], 1)} |")
     publish("\n".join(lines), args.report, "score_pairs.md", "score_pairs.json",
             {"rows": rows, "device": gpu, "date": date, "command": cmd, "failed": failed})
     return 1 if failed else 0

@@ -14,6 +14,7 @@ thresholds:
   tau_inst: 0.25      # mean per-anchor change of an instance
   tau_inst_geo: 0.1   # mean PlenoCI-weighted change of an instance (geometric)
   tau_anc: 0.02       # occupancy gate psi = anchors / primitives of the instance
+  tau_anc_geo: 0.02   # occupancy gate of the geometric anchors (the paper: = tau_anc; gating.py)
   tau_geo: 1.0        # minimum geometric mass sum w_geo (the paper's value)
   tau_wgeo: 0.5       # mean w_geo over the instance's PlenoCI rays (our addition, gating.py; 0 = paper's rule)
   tau_mask: 0.5       # rendered change masks threshold (the paper's value)

@@ -1,6 +1,8 @@
 """ns-plenoci-calibrate's own overfit estimate (change.grid.leave_one_out) on hand-made score tables."""
 
-from plenoci_ns.change.grid import leave_one_out
+import numpy as np
+
+from plenoci_ns.change.grid import _select, leave_one_out, neighbourhood_mean
 
 
 def test_leave_one_out_scores_each_pair_with_the_setting_fitted_on_the_others():
@@ -19,3 +21,46 @@ def test_leave_one_out_scores_each_pair_with_the_setting_fitted_on_the_others():
     # held-out quiet: no FPR evidence left, every setting is within budget -> the best mIoU, setting 2
     assert pp["quiet"]["setting"] == 2 and pp["quiet"]["fpr_pct"] == 2.0 and pp["quiet"]["miou"] is None
     assert abs(loo["miou"] - (0.2 + 0.3 + 0.1) / 3) < 1e-12 and loo["fpr_pct"] == 2.0
+
+
+def test_neighbourhood_mean_leaves_cells_outside_the_grid_out():
+    J = np.arange(6, dtype=float).reshape(2, 3)
+    S = neighbourhood_mean(J)
+    # corner (0,0): itself, (0,1), (1,0), (1,1) -> mean of 0, 1, 3, 4
+    assert abs(S[0, 0] - (0 + 1 + 3 + 4) / 4) < 1e-12
+    # (0,1): the whole 2x3 grid
+    assert abs(S[0, 1] - J.mean()) < 1e-12
+    assert np.allclose(neighbourhood_mean(np.ones((3, 1, 4))), 1.0)
+
+
+def test_smoothed_selection_prefers_a_plateau_to_a_knife_edge_optimum():
+    # one threshold axis of 7 values, two change pairs and one no-change pair; setting 6 (the grid's edge) is the
+    # best in sample, but its neighbour 5 is poor; settings 1-3 form a plateau just below it
+    m = [0.1, 0.80, 0.82, 0.80, 0.2, 0.3, 0.9]
+    per_setting = [([v, v, None], [None, None, 0.0]) for v in m]
+    M = np.array([[np.nan if x is None else x for x in a] for a, _ in per_setting])
+    F = np.array([[np.nan if x is None else x for x in b] for _, b in per_setting])
+    cols = np.arange(3)
+    assert _select(M, F, cols, 0.05, "best", [7]) == 6
+    assert _select(M, F, cols, 0.05, "smoothed", [7]) == 2
+    # a setting over the FPR budget is never chosen, and drags its neighbours' smoothed objective down
+    F[2, 2] = 1.0
+    assert _select(M, F, cols, 0.05, "smoothed", [7]) not in (1, 2, 3)
+    assert loo_selection_is_used(per_setting)
+
+
+def loo_selection_is_used(per_setting):
+    """leave_one_out applies the same selection rule as the fit."""
+    a = leave_one_out(per_setting, ["a", "b", "quiet"], 0.05, "best", [7])
+    b = leave_one_out(per_setting, ["a", "b", "quiet"], 0.05, "smoothed", [7])
+    return a["per_pair"]["a"]["setting"] == 6 and b["per_pair"]["a"]["setting"] == 2
+
+
+def test_calibrate_refuses_an_unknown_grid_key_before_any_work(tmp_path):
+    import pytest
+
+    from plenoci_ns.scripts.calibrate import CalibrateConfig, CalibrateError, main
+
+    with pytest.raises(CalibrateError, match=r"--grid: unknown key\(s\) \['tau_bogus'\]"):
+        main(CalibrateConfig(pairs=tmp_path / "nowhere", output=tmp_path / "p.yaml", grid={"tau_bogus": (1.0,)}))
+    assert not (tmp_path / "p.yaml").exists()

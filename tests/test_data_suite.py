@@ -404,3 +404,17 @@ def test_points_added_afterwards_lie_on_the_scene(tiny_suite, tmp_path):
             assert (np.abs(xyz[:, 2]) < 2e-3).mean() > 0.2  # many on the floor (z = 0)
     with pytest.raises(FileExistsError, match="already has ply_file_path"):
         U.add_suite_points(copy, 300, log=lambda m: None)
+
+
+def test_a_split_generated_empty_on_purpose_validates(fake_suite):
+    # `ns-plenoci-synth --suite --n-test 0` (extra calibration pairs only) declares the split with n_pairs 0
+    shutil.rmtree(fake_suite / "test")
+    man = json.loads((fake_suite / "suite.json").read_text())
+    man["splits"]["test"] = {"n_pairs": 0, "pairs": []}
+    (fake_suite / "suite.json").write_text(json.dumps(man))
+    assert [p.name for p in validate_suite(fake_suite).pairs()] == ["calib_00_move", "calib_01_none"]
+    # a split that should hold pairs but lists none is still an error
+    man["splits"]["test"] = {"n_pairs": 2, "pairs": []}
+    (fake_suite / "suite.json").write_text(json.dumps(man))
+    with pytest.raises(SuiteError, match="split 'test' lists no pairs"):
+        validate_suite(fake_suite)

@@ -12,6 +12,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from plenoci_ns.change.detect import DEFAULT_THRESHOLDS_PATH
 from plenoci_ns.plenoptic.plenoci import DEFAULT_CONFIG_PATH
+from plenoci_ns.render import cpu as cpu_backend
 from plenoci_ns.render.cuda import _SOURCES, KERNEL_DIR
 from plenoci_ns.resources import data_dir
 
@@ -32,3 +33,7 @@ def test_default_paths_come_from_one_locator():
     assert DEFAULT_THRESHOLDS_PATH == data_dir("configs") / "change.yaml" and DEFAULT_THRESHOLDS_PATH.is_file()
     assert DEFAULT_CONFIG_PATH == data_dir("configs") / "plenoci.yaml" and DEFAULT_CONFIG_PATH.is_file()
     assert KERNEL_DIR == data_dir("kernels") and all((KERNEL_DIR / s).is_file() for s in _SOURCES)
+    # the compiled CPU backend's sources too (in a checkout both locations agree: the wheel smoke test is what
+    # caught the CPU backend looking beside the package instead of inside it)
+    assert cpu_backend.KERNEL_DIR == data_dir("kernels") / "cpu"
+    assert all((cpu_backend.KERNEL_DIR / s).is_file() for s in cpu_backend._SOURCES + cpu_backend._HEADERS)

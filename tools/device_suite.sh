@@ -8,7 +8,8 @@
 #   .gpu_stage/preset.yaml (optional): a calibrated preset; the split(s) are then also scored with it (--reuse-runs)
 #   .gpu_stage/prepass.patch (optional): kernels not yet on main (git show 0021329 -- kernels plenoci_ns tests), applied
 #     here before the build; reversed and rebuilt if the build fails; tests/test_cuda.py then checks them
-#   env: SPLITS="test" (or "calib test"), JOBS=6, PAIR_STEPS=2000, CAP_MAX=20000, SKIP_RENDER=1 (suite only)
+#   env: SPLITS="test" (or "calib test"), JOBS=6, REUSE=1 (a second call on the warm machine: trainings that finished
+#     in the first are reused, the rest trained), PAIR_STEPS=2000, CAP_MAX=20000, SKIP_RENDER=1 (suite only)
 # Results packed into $OUT/results.tar.gz after every stage, so a call cut short still brings back what finished.
 set -uo pipefail
 source tools/device_env.sh || exit $?
@@ -35,7 +36,7 @@ if [ -z "${SKIP_RENDER:-}" ]; then
 fi
 for sp in ${SPLITS:-test}; do
   stage suite_$sp "${SUITE_LIMIT:-260}" python3 benchmarks/score_pairs.py --suite "$SUITE" --split $sp --jobs "${JOBS:-6}" \
-    --out /tmp/suite_runs --report "$OUT/suite_$sp" --steps "${PAIR_STEPS:-2000}" --cap-max "${CAP_MAX:-20000}"
+    --out /tmp/suite_runs ${REUSE:+--reuse-runs} --report "$OUT/suite_$sp" --steps "${PAIR_STEPS:-2000}" --cap-max "${CAP_MAX:-20000}"
   grep -E "^\| (all|move|add|remove|repaint|retexture|multi|none|relit)" "$OUT/suite_$sp.log" | head -14
   grep -E "FAILED" "$OUT/suite_$sp.log" | head -5
 done

@@ -14,8 +14,14 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
 - Changed primitives ``Delta G^all_t``: every primitive of a changed instance.
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
-  geometric anchors >= ``tau_inst_geo``, their occupancy >= ``tau_anc`` and its mass ``sum w_geo >= tau_geo``
+  geometric anchors >= ``tau_inst_geo``, their occupancy >= ``tau_anc_geo`` and its mass ``sum w_geo >= tau_geo``
   (= 1). ``Delta G^app_t = Delta G^all_t \\ Delta G^geo_t``.
+- The paper gates both occupancies with one ``tau_anc`` (sec. 4.2: "and anchor fraction psi >= tau_anc"); here the
+  geometric one has its own ``tau_anc_geo`` (set it equal to ``tau_anc`` for the paper's rule). PlenoCI rays are a
+  subset of the edge rays (those with lambda2 evidence), so the geometric occupancy of an object is systematically
+  lower than its detection occupancy: on the suite's calib split the changed objects' psi was 0.24-0.70 while a
+  moved box's geometric psi is 0.17 (tests/test_change_core.py), so a tau_anc high enough to reject the false
+  alarms (unchanged instances with a few high-delta anchors, psi 0.04-0.3) would also make every move appearance.
 - Added here (set ``tau_wgeo = 0`` for the paper's rule): the mean of w_geo over the PlenoCI rays pooled into the
   instance must reach ``tau_wgeo``. The weighted mean dgeo cancels the weights' scale, and the mass is an absolute
   ray count that grows with resolution and the number of views, so neither separates a recoloured object (its
@@ -69,7 +75,7 @@ def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
 
 
 _PRESET = _read_preset()
-_FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_geo", "tau_wgeo", "tau_mask", "min_opacity")
+_FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_anc_geo", "tau_geo", "tau_wgeo", "tau_mask", "min_opacity")
 _missing = [k for k in _FIELDS if k not in _PRESET]
 if _missing:
     raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
@@ -86,6 +92,8 @@ class Thresholds:
     """Mean PlenoCI-weighted change an instance needs to be marked geometric."""
     tau_anc: float = float(_PRESET["tau_anc"])
     """Occupancy gate psi: minimum fraction of an instance's primitives that are anchors."""
+    tau_anc_geo: float = float(_PRESET["tau_anc_geo"])
+    """Occupancy gate of the geometric anchors (sec. 4.2; the paper reuses tau_anc: set them equal for its rule)."""
     tau_geo: float = float(_PRESET["tau_geo"])
     """Minimum geometric mass sum w_geo over the instance (the paper's tau_geo = 1)."""
     tau_wgeo: float = float(_PRESET["tau_wgeo"])
@@ -135,8 +143,8 @@ class InstanceDecision:
         out = [] if self.changed else ["not changed"]
         if self.geo_score < th.tau_inst_geo:
             out.append("geo score < tau_inst_geo")
-        if self.geo_psi < th.tau_anc:
-            out.append("geo psi < tau_anc")
+        if self.geo_psi < th.tau_anc_geo:
+            out.append("geo psi < tau_anc_geo")
         if self.geo_mass < th.tau_geo:
             out.append("mass < tau_geo")
         if self.mean_wgeo < th.tau_wgeo:
@@ -177,7 +185,7 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     mass = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[valid], ev.wgeo_sum[valid])
     n_pl = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[valid], ev.plenoci_count[valid])
     mean_wgeo = mass / n_pl.clamp_min(1)
-    geo_inst = changed_inst & (n_ganc > 0) & (geo_score >= th.tau_inst_geo) & (geo_psi >= th.tau_anc) & \
+    geo_inst = changed_inst & (n_ganc > 0) & (geo_score >= th.tau_inst_geo) & (geo_psi >= th.tau_anc_geo) & \
         (mass >= th.tau_geo) & (mean_wgeo >= th.tau_wgeo)
     changed = valid & changed_inst[idv]
     geometric = valid & geo_inst[idv]

@@ -153,12 +153,20 @@ CALIB_GRID = {
     "tau_inst_geo": [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4],
     "tau_geo": [0.5, 1.0, 2.0, 4.0],
     "tau_wgeo": [0.0, 0.25, 0.5, 0.75],
+    "tau_anc_geo": [0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4],
     "max_largest_share": [0.8, 0.85, 0.9, 0.95, 1.0],
     "split_large_share": [1.0, 0.5, 0.25],
 }
 """Values ns-plenoci-calibrate searches (tau_inst..min_opacity and instance_check's max_largest_share, 1.0 = never
 fall back to the 2D baseline, and split_large_share, 1.0 = never split: detection; tau2..tau_wgeo:
-classification)."""
+classification; then tau_anc_geo x tau_inst_geo)."""
+
+SELECTIONS = ("smoothed", "best")
+"""How calibrate_offline picks the detection setting: ``best`` (default) -- the highest mean mIoU within the FPR
+budget (ties: first in grid order); ``smoothed`` -- the highest mean, over the setting and its grid neighbours (one
+step along each threshold axis), of the objective ``J = mIoU`` within the FPR budget and ``mIoU - 1 - FPR`` outside
+it, which prefers a plateau to a knife-edge optimum. Chosen on the seed-2026 calib split by each rule's own
+leave-one-pair-out estimate (BENCHMARKS.md, sixth session): best 0.679, smoothed 0.569."""
 
 
 class PairData:
@@ -251,30 +259,62 @@ def aggregate(rows: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
             "fpr_pct": _mean([r["fpr_pct"] for r in nc]), "n_change": len(ch), "n_no_change": len(nc)}
 
 
-def _select(M: np.ndarray, F: np.ndarray, cols: np.ndarray, max_fpr_pct: float) -> int:
-    """Index of the detection setting the fit would pick from the pairs ``cols`` (same rule as calibrate_offline)."""
+def neighbourhood_mean(J: np.ndarray) -> np.ndarray:
+    """Mean of ``J`` over each cell and its neighbours one step along each axis (a 3^d box; cells outside the grid
+    are left out of the mean, not padded)."""
+    tot, cnt = J.astype(np.float64).copy(), np.ones(J.shape)
+    for ax in range(J.ndim):
+        t, c = tot.copy(), cnt.copy()
+        n = J.shape[ax]
+        if n > 1:
+            sl = lambda a, b: tuple(slice(a, b) if i == ax else slice(None) for i in range(J.ndim))  # noqa: E731
+            t[sl(1, n)] += tot[sl(0, n - 1)]
+            t[sl(0, n - 1)] += tot[sl(1, n)]
+            c[sl(1, n)] += cnt[sl(0, n - 1)]
+            c[sl(0, n - 1)] += cnt[sl(1, n)]
+        tot, cnt = t, c
+    return tot / cnt
+
+
+def _score_arrays(per_setting: Sequence[tuple]) -> tuple:
+    """(M, F): [settings, pairs] float64 arrays of mIoU and FPR from (mIoU per pair, FPR per pair) rows, None -> NaN."""
+    M = np.array([[np.nan if v is None else v for v in m] for m, _ in per_setting], dtype=np.float64)
+    F = np.array([[np.nan if v is None else v for v in f] for _, f in per_setting], dtype=np.float64)
+    return M, F
+
+
+def _select(M: np.ndarray, F: np.ndarray, cols: np.ndarray, max_fpr_pct: float, selection: str = "best",
+            shape: Sequence[int] | None = None) -> int:
+    """Index of the detection setting the fit picks from the pairs ``cols`` (rows of M, F: settings in grid order,
+    ``shape`` the grid's; ``selection``: see SELECTIONS)."""
     with np.errstate(invalid="ignore"):
         miou = np.nan_to_num(np.nanmean(M[:, cols], axis=1), nan=0.0) if np.isfinite(M[:, cols]).any() else \
             np.zeros(M.shape[0])
         fpr = np.nan_to_num(np.nanmean(F[:, cols], axis=1), nan=0.0) if np.isfinite(F[:, cols]).any() else \
             np.zeros(M.shape[0])
     ok = fpr <= max_fpr_pct
-    if ok.any():
+    if not ok.any():
+        low = np.flatnonzero(fpr == fpr.min())
+        return int(low[np.argmax(miou[low])])
+    if selection == "best":
         return int(np.flatnonzero(ok)[np.argmax(miou[ok])])
-    low = np.flatnonzero(fpr == fpr.min())
-    return int(low[np.argmax(miou[low])])
+    if selection != "smoothed":
+        raise ValueError(f"selection {selection!r}: one of {SELECTIONS}")
+    J = np.where(ok, miou, miou - 1.0 - fpr)
+    Js = neighbourhood_mean(J.reshape(tuple(shape) if shape is not None else (-1,))).reshape(-1)
+    return int(np.flatnonzero(ok)[np.argmax(Js[ok])])
 
 
-def leave_one_out(per_setting: Sequence[tuple], names: Sequence[str], max_fpr_pct: float) -> Dict[str, Any]:
+def leave_one_out(per_setting: Sequence[tuple], names: Sequence[str], max_fpr_pct: float, selection: str = "best",
+                  shape: Sequence[int] | None = None) -> Dict[str, Any]:
     """The detection fit's own estimate of how it generalises: each calib pair scored with the setting fitted on
-    the other pairs (leave-one-pair-out). Mean held-out mIoU over change pairs and FPR over no-change pairs; the gap
-    to the in-sample score is the fit's overfit, measured on the calib split alone."""
-    M = np.array([[np.nan if v is None else v for v in m] for m, _ in per_setting], dtype=np.float64)
-    F = np.array([[np.nan if v is None else v for v in f] for _, f in per_setting], dtype=np.float64)
+    the other pairs (leave-one-pair-out, same ``selection`` rule). Mean held-out mIoU over change pairs and FPR over
+    no-change pairs; the gap to the in-sample score is the fit's overfit, measured on the calib split alone."""
+    M, F = _score_arrays(per_setting)
     P = len(names)
     out: Dict[str, Any] = {}
     for j in range(P):
-        k = _select(M, F, np.array([c for c in range(P) if c != j], dtype=np.int64), max_fpr_pct)
+        k = _select(M, F, np.array([c for c in range(P) if c != j], dtype=np.int64), max_fpr_pct, selection, shape)
         out[names[j]] = {"miou": None if np.isnan(M[k, j]) else float(M[k, j]),
                          "fpr_pct": None if np.isnan(F[k, j]) else float(F[k, j]), "setting": k}
     ch = [v["miou"] for v in out.values() if v["miou"] is not None]
@@ -285,22 +325,26 @@ def leave_one_out(per_setting: Sequence[tuple], names: Sequence[str], max_fpr_pc
 
 def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, temperature: float,
                       rgb_error: str, grid: Dict[str, List[float]] = CALIB_GRID, max_fpr_pct: float = 0.05,
-                      progress=None) -> Dict[str, Any]:
-    """Fit the preset on ``pairs`` in two stages (binary masks do not depend on the classification thresholds):
+                      progress=None, selection: str = "best") -> Dict[str, Any]:
+    """Fit the preset on ``pairs`` in three stages (binary masks do not depend on the classification thresholds):
 
     1. detection: tau_inst x tau_anc x tau_mask x min_opacity x split_large_share (which instances are gated as
-       superpoints) x max_largest_share (which pairs take the 2D fallback) maximise the mean binary mIoU over change pairs among the settings whose mean false-positive rate
-       over no-change pairs is <= ``max_fpr_pct`` (if none is, the lowest FPR wins, then mIoU);
+       superpoints) x max_largest_share (which pairs take the 2D fallback): the setting ``selection`` picks (see
+       SELECTIONS) from the mean binary mIoU over change pairs and the mean false-positive rate over no-change
+       pairs (budget ``max_fpr_pct``; if no setting meets it, the lowest FPR wins, then mIoU);
     2. classification, with those fixed: tau2 x T (PlenoCI rays re-pooled) x tau_inst_geo x tau_geo x tau_wgeo
-       maximise the mean balanced accuracy over change pairs.
+       maximise the mean balanced accuracy over change pairs;
+    3. with those fixed, tau_anc_geo x tau_inst_geo maximise it again (the geometric occupancy gate, gating.py).
     Every setting is scored on what the diff would write (``PairData.evaluate``). Ties keep the first setting in
-    grid order. Returns the chosen values, their scores and every row."""
+    grid order (stage 2 and 3: strictly better only). Returns the chosen values, their scores and every row."""
+    if selection not in SELECTIONS:
+        raise ValueError(f"selection {selection!r}: one of {SELECTIONS}")
     det_keys = ("tau_inst", "tau_anc", "tau_mask", "min_opacity")
     shares = list(grid.get("max_largest_share", [None]))
     splits = list(grid.get("split_large_share", [1.0]))
     rows_a = []
     per_setting: List[tuple] = []  # per detection setting: (mIoU per pair, FPR per no-change pair)
-    best_a, best_share, best_split, best_key = None, None, 1.0, None
+    settings: List[tuple] = []  # (thresholds, max_largest_share, split_large_share) per row, in grid order
     combos = list(itertools.product(*(grid[k] for k in det_keys), splits))
     for i, vals in enumerate(combos):
         th = dataclasses.replace(base, **dict(zip(det_keys, vals[:-1])))
@@ -309,16 +353,17 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
             res = [p.evaluate(th, tau2, temperature, rgb_error, sh, sp) for p in pairs]
             per_setting.append(([r.get("miou") for r in res], [r["fpr_pct"] if r["kind"] == "no-change" else None
                                                                 for r in res]))
-            agg = aggregate(res)
-            fpr = agg["fpr_pct"] if agg["fpr_pct"] is not None else 0.0
-            miou = agg["miou"] if agg["miou"] is not None else 0.0
-            key = (fpr <= max_fpr_pct, -fpr if fpr > max_fpr_pct else 0.0, miou)
-            rows_a.append({**dict(zip(det_keys, vals[:-1])), "split_large_share": sp, "max_largest_share": sh, **agg,
-                           "n_pairwise2d": sum(p.uses_2d(sh) for p in pairs)})
-            if best_key is None or key > best_key:
-                best_key, best_a, best_share, best_split = key, th, sh, sp
+            settings.append((th, sh, sp))
+            rows_a.append({**dict(zip(det_keys, vals[:-1])), "split_large_share": sp, "max_largest_share": sh,
+                           **aggregate(res), "n_pairwise2d": sum(p.uses_2d(sh) for p in pairs)})
         if progress is not None:
             progress("detection", i + 1, len(combos))
+    shape = [len(grid[k]) for k in det_keys] + [len(splits), len(shares)]
+    M, F = _score_arrays(per_setting)
+    every = np.arange(len(pairs), dtype=np.int64)
+    k_best = _select(M, F, every, max_fpr_pct, "best", shape)
+    k = _select(M, F, every, max_fpr_pct, selection, shape)
+    best_a, best_share, best_split = settings[k]
     cls_keys = ("tau2", "temperature", "tau_inst_geo", "tau_geo", "tau_wgeo")
     rows_b = []
     best_b, best_ba, best_pl = best_a, -1.0, (tau2, temperature)
@@ -332,10 +377,28 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
             best_b, best_ba, best_pl = th, ba, (t2, T)
         if progress is not None:
             progress("classification", i + 1, len(combos))
-    per_pair = {p.name: p.evaluate(best_b, best_pl[0], best_pl[1], rgb_error, best_share, best_split) for p in pairs}
-    loo = leave_one_out(per_setting, [p.name for p in pairs], max_fpr_pct)
+    rows_c = []
+    stage3 = list(itertools.product(grid.get("tau_anc_geo", [best_b.tau_anc_geo]), grid["tau_inst_geo"]))
+    best_c = best_b
+    for i, (tag, tg) in enumerate(stage3):
+        th = dataclasses.replace(best_b, tau_anc_geo=tag, tau_inst_geo=tg)
+        agg = aggregate([p.evaluate(th, best_pl[0], best_pl[1], rgb_error, best_share, best_split) for p in pairs])
+        rows_c.append({"tau_anc_geo": tag, "tau_inst_geo": tg, **agg})
+        ba = agg["balanced_accuracy"]
+        if ba is not None and ba > best_ba + 1e-12:
+            best_c, best_ba = th, ba
+        if progress is not None:
+            progress("geometric occupancy", i + 1, len(stage3))
+    per_pair = {p.name: p.evaluate(best_c, best_pl[0], best_pl[1], rgb_error, best_share, best_split) for p in pairs}
+    loo = leave_one_out(per_setting, [p.name for p in pairs], max_fpr_pct, selection, shape)
     paper_rule = [r for r in rows_b if r["tau_wgeo"] == 0.0 and r["balanced_accuracy"] is not None]
-    return {"thresholds": best_b, "tau2": best_pl[0], "temperature": best_pl[1], "rgb_error": rgb_error,
-            "max_largest_share": best_share, "split_large_share": best_split, "score": aggregate(list(per_pair.values())), "per_pair": per_pair,
+    paper_anc = [r for r in rows_c if r["tau_anc_geo"] == best_c.tau_anc and r["balanced_accuracy"] is not None]
+    return {"thresholds": best_c, "tau2": best_pl[0], "temperature": best_pl[1], "rgb_error": rgb_error,
+            "max_largest_share": best_share, "split_large_share": best_split, "selection": selection,
+            "score": aggregate(list(per_pair.values())), "per_pair": per_pair,
+            "best_in_sample": {**rows_a[k_best]}, "selected_detection_row": {**rows_a[k]},
             "best_balanced_accuracy_with_tau_wgeo_0": max((r["balanced_accuracy"] for r in paper_rule), default=None),
-            "leave_one_out": loo, "rows_detection": rows_a, "rows_classification": rows_b}
+            "best_balanced_accuracy_with_tau_anc_geo_eq_tau_anc": max((r["balanced_accuracy"] for r in paper_anc),
+                                                                      default=None),
+            "leave_one_out": loo, "rows_detection": rows_a, "rows_classification": rows_b,
+            "rows_geometric_occupancy": rows_c}

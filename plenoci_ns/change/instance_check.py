@@ -89,6 +89,15 @@ def resolved(cfg: "InstanceCheckConfig", preset: Optional[Path] = None) -> "Inst
     return dataclasses.replace(cfg, **{k: vals[k] for k in PRESET_KEYS if getattr(cfg, k) is None})
 
 
+def opaque_counts(ids: Tensor, opacity: Tensor, min_opacity: float = 0.05) -> Tuple[Tensor, int]:
+    """([max id + 1] number of Gaussians of opacity >= ``min_opacity`` per instance id, their total); ids < 0 are
+    left out. What both the collapse check and the large-instance split count."""
+    ids = ids.reshape(-1).long().cpu()
+    keep = (opacity.reshape(-1).detach().cpu() >= min_opacity) & (ids >= 0)
+    n = int(ids.max()) + 1 if bool((ids >= 0).any()) else 0
+    return torch.bincount(ids[keep], minlength=n), int(keep.sum())
+
+
 def split_large(ids: Tensor, means: Tensor, opacity: Tensor, share: float, points_per_superpoint: int = 40,
                 min_opacity: float = 0.05, seed: int = 0) -> Tuple[Tensor, list]:
     """([N] ids, the split instances): every instance holding more than ``share`` of the Gaussians of opacity
@@ -96,9 +105,8 @@ def split_large(ids: Tensor, means: Tensor, opacity: Tensor, share: float, point
     ids = ids.reshape(-1).long().cpu()
     if share >= 1.0 or not bool((ids >= 0).any()):
         return ids, []
-    keep = (opacity.reshape(-1).detach().cpu() >= min_opacity) & (ids >= 0)
-    cnt = torch.bincount(ids[keep], minlength=int(ids.max()) + 1).double()
-    large = torch.nonzero(cnt > share * max(float(keep.sum()), 1.0)).reshape(-1)
+    cnt, total = opaque_counts(ids, opacity, min_opacity)
+    large = torch.nonzero(cnt.double() > share * max(float(total), 1.0)).reshape(-1)
     if large.numel() == 0:
         return ids, []
     sel = torch.isin(ids, large)
@@ -110,13 +118,11 @@ def split_large(ids: Tensor, means: Tensor, opacity: Tensor, share: float, point
 
 def instance_stats(ids: Tensor, opacity: Tensor, min_opacity: float = 0.05) -> Dict[str, float]:
     """Share of the largest id and number of ids among the Gaussians of opacity >= ``min_opacity``."""
-    ids = ids.reshape(-1).long().cpu()
-    keep = (opacity.reshape(-1).detach().cpu() >= min_opacity) & (ids >= 0)
-    if not bool(keep.any()):
+    cnt, total = opaque_counts(ids, opacity, min_opacity)
+    if total == 0:
         return {"largest_share": 1.0, "num_instances": 0, "counted": 0}
-    cnt = torch.bincount(ids[keep])
-    return {"largest_share": float(cnt.max()) / float(keep.sum()), "num_instances": int((cnt > 0).sum()),
-            "counted": int(keep.sum())}
+    return {"largest_share": float(cnt.max()) / float(total), "num_instances": int((cnt > 0).sum()),
+            "counted": total}
 
 
 def gating_ids(g: Gaussians, cfg: InstanceCheckConfig, seed: int = 0) -> Tuple[Tensor, Dict]:

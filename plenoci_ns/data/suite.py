@@ -160,6 +160,8 @@ def validate_suite(root: str | os.PathLike, splits: str | Sequence[str] = SPLITS
     for sp in splits:
         pairs = suite.pairs(sp)
         if not pairs:
+            if man["splits"][sp].get("n_pairs", None) == 0:  # generated empty on purpose (--n-test 0): nothing to check
+                continue
             raise SuiteError(f"suite {root}: split '{sp}' lists no pairs")
         listed = {p.name for p in pairs}
         if len(listed) != len(pairs):

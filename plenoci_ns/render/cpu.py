@@ -35,18 +35,19 @@ from typing import Dict, Optional
 import torch
 from torch import Tensor
 
+from ..resources import data_dir
 from ._build import BuildError, require_cxx, require_ninja
 from .camera import Camera, tangent_basis
 from .gaussians import Gaussians
 from .intersect import prepare_view, tile_lists
 from .reference import finish_outputs
 
-KERNEL_DIR = Path(__file__).resolve().parents[2] / "kernels" / "cpu"
+KERNEL_DIR = data_dir("kernels") / "cpu"
 _SOURCES = ["render_fwd.cpp", "render_bwd.cpp", "ext.cpp"]
 _HEADERS = ["common.h"]
 EXTENSION_NAME = "plenoci_cpu_render"
 FIX = ("install a C++ compiler (Debian/Ubuntu: `sudo apt-get install g++`) and ninja (`pip install ninja`), "
-       "run from a checkout that has kernels/cpu/ (`pip install -e .`), or pass backend='torch' to use the reference "
+       "reinstall plenoci-ns if plenoci_ns/kernels/cpu is missing, or pass backend='torch' to use the reference "
        "on purpose. PLENOCI_VERBOSE_BUILD=1 shows the full build log.")
 
 
@@ -55,8 +56,9 @@ def _extension():
     """Build (first call, ~1 min) or load (cached) the C++ extension. Raises BuildError / RuntimeError."""
     missing = [s for s in _SOURCES + _HEADERS if not (KERNEL_DIR / s).exists()]
     if missing:
-        raise BuildError(f"CPU renderer sources {missing} not found in {KERNEL_DIR}: install plenoci-ns in editable "
-                         "mode (`pip install -e .`) from a checkout that has kernels/cpu/.")
+        raise BuildError(f"CPU renderer sources {missing} not found in {KERNEL_DIR}: the installation lacks "
+                         "plenoci_ns/kernels/cpu; reinstall plenoci-ns (`pip install .` or the wheel) or use a checkout "
+                         "that has kernels/cpu/ (`pip install -e .`).")
     require_cxx()
     require_ninja()
     from torch.utils.cpp_extension import load  # deferred: slow import, only to build or load the extension

@@ -9,7 +9,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Literal, Optional, Tuple
 
 import numpy as np
 import torch
@@ -22,7 +22,7 @@ from plenoci_ns.change.detect import load_threshold_preset, preset_plenoci_confi
 from plenoci_ns.change.evidence import load_evidence
 from plenoci_ns.change.features import FeatureConfig
 from plenoci_ns.change.gating import PRESET_PATH, Thresholds
-from plenoci_ns.change.grid import PairData, aggregate, calibrate_offline
+from plenoci_ns.change.grid import CALIB_GRID, PairData, aggregate, calibrate_offline
 from plenoci_ns.change.instance_check import InstanceCheckConfig, instance_stats, preset_instance_check
 from plenoci_ns.change.run import (
     DiffCommandConfig,
@@ -75,6 +75,17 @@ class CalibrateConfig:
     """Sample views per diff (the paper: 20)."""
     max_fpr_pct: float = 0.05
     """False-positive budget (mean % of pixels over no-change pairs) the detection thresholds must meet."""
+    grid: Dict[str, Tuple[float, ...]] = field(default_factory=dict)
+    """Replace the values searched for some keys of plenoci_ns/change/grid.py CALIB_GRID, e.g.
+    `--grid split_large_share 1.0` to hold a switch fixed (fewer settings: faster). Recorded in the provenance."""
+    compare_rgb_error: bool = True
+    """Also fit with the other delta_rgb definition (channel_mean vs the paper's l1, EvidenceConfig.rgb_error) and
+    report its score (a departure check); --no-compare-rgb-error halves the time."""
+    selection: Literal["best", "smoothed"] = "best"
+    """How the detection setting is picked: 'best' -- the best calib mIoU within the FPR budget; 'smoothed' -- the
+    best mean objective over the setting and its grid neighbours (prefers a plateau to a knife-edge optimum;
+    plenoci_ns/change/grid.py SELECTIONS). 'best' was chosen by leave-one-pair-out on the seed-2026 calib split
+    (0.679 vs 0.569). The provenance holds the selected row and the best in-sample row."""
     device: str = "auto"
     """'auto', 'cuda' or 'cpu' for diffs and coverage renders."""
     backend: str = "auto"
@@ -245,11 +256,20 @@ def _fmt(x):
     return None if x is None else round(float(x), 4)
 
 
+def _row(r: Dict[str, Any]) -> Dict[str, Any]:
+    """A grid row for the provenance: floats rounded, the rest as they are."""
+    return {k: (_fmt(v) if isinstance(v, float) else v) for k, v in r.items()}
+
+
 def main(cfg: CalibrateConfig, log=print) -> Path:
     t0 = time.time()
     out = Path(cfg.output)
     if out.exists() and not cfg.overwrite:
         raise CalibrateError(f"{out} exists: pass --overwrite to replace it (nothing was done)")
+    unknown = sorted(set(cfg.grid) - set(CALIB_GRID))
+    if unknown or any(len(v) == 0 for v in cfg.grid.values()):
+        raise CalibrateError(f"--grid: unknown key(s) {unknown} or empty value lists; keys: {sorted(CALIB_GRID)}")
+    grid = {**CALIB_GRID, **{k: [float(x) for x in v] for k, v in cfg.grid.items()}}
     names = _pair_names(Path(cfg.pairs))
     diffs = prepare(cfg, names, log)
     data, settings, reports = [], {}, {}
@@ -272,15 +292,17 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
     with Progress() as prog:
         tasks: Dict[str, Any] = {}
 
-        for rgb_error in (ecfg_name, "l1" if ecfg_name == "channel_mean" else "channel_mean"):
+        other = "l1" if ecfg_name == "channel_mean" else "channel_mean"
+        for rgb_error in (ecfg_name, other) if cfg.compare_rgb_error else (ecfg_name,):
             def progress(stage, i, k, rgb_error=rgb_error):
                 key = f"{rgb_error}: {stage}"
                 if key not in tasks:
                     tasks[key] = prog.add_task(key, total=k)
                 prog.update(tasks[key], completed=i)
 
-            results[rgb_error] = calibrate_offline(data, base, pc.tau2, pc.temperature, rgb_error,
-                                                   max_fpr_pct=cfg.max_fpr_pct, progress=progress)
+            results[rgb_error] = calibrate_offline(data, base, pc.tau2, pc.temperature, rgb_error, grid=grid,
+                                                   max_fpr_pct=cfg.max_fpr_pct, progress=progress,
+                                                   selection=cfg.selection)
     best = results[ecfg_name]
     # the global preset scored the same way, for comparison
     global_ic = preset_instance_check()
@@ -296,8 +318,11 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
         "evidence": {"rgb_error": ecfg_name, "w_rgb": data[0].saved.evidence_config.w_rgb,
                      "w_feat": data[0].saved.evidence_config.w_feat},
         "date": time.strftime("%Y-%m-%d %H:%M:%S"), "host": platform.node(),
-        "objective": f"detection: max mean binary mIoU over change pairs s.t. mean no-change FPR <= {cfg.max_fpr_pct} %; "
-                     "classification: max mean balanced accuracy",
+        "objective": f"detection: max mean binary mIoU over change pairs s.t. mean no-change FPR <= {cfg.max_fpr_pct} %"
+                     f" (selection '{cfg.selection}'); classification: max mean balanced accuracy",
+        "grid": {k: list(v) for k, v in grid.items()},
+        "selection": {"rule": cfg.selection, "selected_detection_row": _row(best["selected_detection_row"]),
+                      "best_in_sample_detection_row": _row(best["best_in_sample"])},
         "score": {k: _fmt(v) if isinstance(v, float) else v for k, v in best["score"].items()},
         "score_per_pair": {n: {k: (_fmt(v) if isinstance(v, float) else v) for k, v in s.items()}
                            for n, s in best["per_pair"].items()},
@@ -313,6 +338,8 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
             "rgb_error": {e: {k: _fmt(v) if isinstance(v, float) else v for k, v in r["score"].items()}
                           for e, r in results.items()},
             "best_balanced_accuracy_with_tau_wgeo_0 (paper's rule)": _fmt(best["best_balanced_accuracy_with_tau_wgeo_0"]),
+            "best_balanced_accuracy_with_tau_anc_geo = tau_anc (paper's rule)":
+                _fmt(best["best_balanced_accuracy_with_tau_anc_geo_eq_tau_anc"]),
             # ours, switchable: the best calib mIoU (within the FPR budget) with each value held fixed
             "split_large_share (1.0 = off, the paper)": _best_by(best["rows_detection"], "split_large_share", cfg.max_fpr_pct),
             "max_largest_share (1.0 = never the 2D fallback)": _best_by(best["rows_detection"], "max_largest_share",
@@ -338,7 +365,8 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
     preset_instance_check(tmp)
     tmp.replace(out)
     rows = out.with_suffix(".grid.json")
-    rows.write_text(json.dumps({e: {"detection": r["rows_detection"], "classification": r["rows_classification"]}
+    rows.write_text(json.dumps({e: {"detection": r["rows_detection"], "classification": r["rows_classification"],
+                                    "geometric_occupancy": r["rows_geometric_occupancy"]}
                                 for e, r in results.items()}, default=str))
     s = best["score"]
     log(f"calibrate: wrote {out} (grid rows: {rows}); calib mIoU {s['miou']}, balanced accuracy "
