@@ -4,7 +4,7 @@
 #   render GPU tests (tests/test_cuda.py), the render benchmark, diff_models at 1280x720 on random 1M/200k scenes
 #   (bench_diff.py --synthetic-sizes), splat GPU tests + plenoci-splat vs splatfacto (device_train_bench.sh),
 #   ns-plenoci-diff at 1280x720 on a trained pair (bench_diff.py), the scene pairs in .pairs/ (score_pairs.py).
-#   carry: [".whl", ".pairs"]; per-stage time limits below (seconds) keep the call inside 10 minutes.
+#   carry: [".whl", ".pairs"] (and ".gpu_stage" for .gpu_stage/prepass.patch, see device_env.sh); per-stage time limits below (seconds) keep the call inside 10 minutes.
 #   .whl:   bash tools/prepare_device_wheels.sh
 #   .pairs: .venv/bin/ns-plenoci-synth --output-dir .pairs --width 160 --height 120 --spp 36 --points 20000
 #           (~6 min on 2 CPU cores, 24 MB; ignored by git). Without it the score_pairs stage is skipped.
@@ -12,7 +12,7 @@ set -uo pipefail
 source tools/device_env.sh || exit $?
 plenoci_results_dir /tmp/plenoci_results
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
-stage builds 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
+plenoci_patch_and_build
 tail -3 "$OUT/builds.log"
 stage test_cuda "${CUDA_TEST_LIMIT:-150}" python3 -m pytest -q -rA -s -p no:cacheprovider tests/test_cuda.py
 grep -E "seed|plenoci eigen|passed|failed|Error" "$OUT/test_cuda.log" | tail -14

@@ -39,10 +39,27 @@ plenoci_results_dir() { FINAL_OUT=$OUT; export OUT=$1; mkdir -p "$OUT"; }
 
 # Stages of the tools/device_*.sh scripts: each runs under a time limit with its log in $OUT/<name>.log, and after
 # each one everything under $OUT is packed into $FINAL_OUT/results.tar.gz (the device tool returns few files; a call
-# cut short still brings back what finished). STAGES="a b" runs only those stages (plus "builds", always run, cached).
+# cut short still brings back what finished). STAGES="a b" runs only those stages (plus "builds" and "builds_retry", always run, cached).
 pack() { tar -C "$OUT" -czf "$FINAL_OUT/results.tar.gz.tmp" . && mv "$FINAL_OUT/results.tar.gz.tmp" "$FINAL_OUT/results.tar.gz"; }
 stage() { local name=$1 limit=$2; shift 2; local t=$(date +%s)
-  if [ -n "${STAGES:-}" ] && [ "$name" != builds ] && [[ " $STAGES " != *" $name "* ]]; then return 0; fi
+  if [ -n "${STAGES:-}" ] && [[ "$name" != builds* ]] && [[ " $STAGES " != *" $name "* ]]; then return 0; fi
   echo "=== $name (limit ${limit}s) $(date -u +%H:%M:%S)"
   timeout "$limit" "$@" > "$OUT/$name.log" 2>&1; local rc=$?
   echo "=== $name rc=$rc in $(( $(date +%s) - t )) s"; pack; return $rc; }
+
+# plenoci_patch_and_build: the builds stage. .gpu_stage/prepass.patch (optional: kernels not yet on main, e.g.
+# `git show 0021329 -- kernels plenoci_ns tests`) is applied first, here only; if the kernel build then fails the
+# patch is reversed and main's kernels are built, so one device call is never lost to an untested patch.
+plenoci_patch_and_build() {
+  if [ -f .gpu_stage/prepass.patch ]; then
+    patch -p1 < .gpu_stage/prepass.patch > "$OUT/prepass_applied.txt" 2>&1 && echo "applied .gpu_stage/prepass.patch" \
+      || echo "prepass.patch does not apply (see prepass_applied.txt): running main's kernels"
+  fi
+  stage builds 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
+  if ! grep -q "plenoci kernel ready" "$OUT/builds.log" && [ -f .gpu_stage/prepass.patch ] \
+      && grep -q "^patching" "$OUT/prepass_applied.txt"; then
+    echo "kernel build failed with the patch: reversing it and building main's kernels" | tee "$OUT/prepass_reverted.txt"
+    patch -R -p1 < .gpu_stage/prepass.patch >> "$OUT/prepass_reverted.txt" 2>&1
+    stage builds_retry 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
+  fi
+}

@@ -17,16 +17,7 @@ plenoci_results_dir /tmp/plenoci_suite
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 if [ ! -d /tmp/suite ]; then mkdir -p /tmp/suite && tar -xzf .gpu_stage/suite.tgz -C /tmp/suite || exit 4; fi
 SUITE=/tmp/suite/${SUITE_DIR:-suite_data}
-if [ -f .gpu_stage/prepass.patch ]; then  # kernels not yet measured on a GPU: applied here only, tested by test_cuda
-  patch -p1 < .gpu_stage/prepass.patch > "$OUT/prepass_applied.txt" 2>&1 && echo "applied .gpu_stage/prepass.patch" \
-    || { echo "prepass.patch does not apply (see prepass_applied.txt): running main's kernels"; }
-fi
-stage builds 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
-if ! grep -q "plenoci kernel ready" "$OUT/builds.log" && [ -f .gpu_stage/prepass.patch ] && grep -q "^patching" "$OUT/prepass_applied.txt"; then
-  echo "kernel build failed with the patch: reversing it and building main's kernels" | tee "$OUT/prepass_reverted.txt"
-  patch -R -p1 < .gpu_stage/prepass.patch >> "$OUT/prepass_reverted.txt" 2>&1
-  stage builds_retry 200 bash -c 'source tools/device_env.sh; plenoci_build_extensions'
-fi
+plenoci_patch_and_build
 tail -3 "$OUT/builds.log"
 if [ -z "${SKIP_RENDER:-}" ]; then
   stage test_cuda "${CUDA_TEST_LIMIT:-120}" python3 -m pytest -q -rA -s -p no:cacheprovider tests/test_cuda.py
