@@ -1,5 +1,7 @@
 // Shared parts of the CPU 3DGUT rasteriser (plenoci_ns/render/cpu.py): the float64 contributor screening and the
-// per-pair blend terms, written to reproduce plenoci_ns/render/reference.py pair for pair.
+// per-pair blend terms, written to reproduce plenoci_ns/render/reference.py pair for pair. Transmittances are running
+// float64 products of (1 - alpha) where the reference exponentiates a float64 cumulative sum of log(1 - alpha): the
+// same value to ~1e-15 relative (float64) / ~1e-7 (float32 inputs), two transcendentals fewer per pair.
 //
 // Screening (reference.py `_Screen` / `_screen_tile`, float64, decides WHICH pairs contribute):
 //   A = M^T M, b = M^T gro, c = |gro|^2 per Gaussian; per ray d: d_perp^2 = c - (b.d)^2 / (d^T A d)
@@ -20,6 +22,8 @@
 namespace plenoci_cpu {
 
 constexpr int TILE = 16;
+constexpr int BLOCK = 4;             // render_fwd.cpp screens per BLOCK x BLOCK pixel block of a tile
+constexpr int NBLK = TILE / BLOCK;
 constexpr double ALPHA_THRESHOLD = 1.0 / 255.0;
 constexpr double ALPHA_MAX = 0.999;
 constexpr double T_MIN = 1e-4;
@@ -80,9 +84,9 @@ inline void screen_ray(const Screen &s, const TilePack &tp, const double d[3], O
     constexpr int BLK = 64;
     const double dd0 = d[0] * d[0], dd1 = d[1] * d[1], dd2 = d[2] * d[2];
     const double dd3 = d[0] * d[1], dd4 = d[0] * d[2], dd5 = d[1] * d[2];
-    static const double LOG_T_MIN = std::log(T_MIN);
-    double cum = 0.0;  // sum of log(1 - alpha) over the kept pairs (float64)
-    double d2b[BLK];
+    double T = 1.0;  // transmittance over the kept pairs (float64; the reference sums log(1 - alpha) instead)
+    double d2b[BLK], numb[BLK], denb[BLK];
+    int surv[BLK];
     for (int64_t k0 = 0; k0 < tp.L; k0 += BLK) {
         const int nb = (int)std::min<int64_t>(BLK, tp.L - k0);
         // dense part (vectorised): d_perp^2 for a block of Gaussians
@@ -91,19 +95,29 @@ inline void screen_ray(const Screen &s, const TilePack &tp, const double d[3], O
             const double den = dd0 * tp.a0[k] + dd1 * tp.a1[k] + dd2 * tp.a2[k] + dd3 * tp.a3[k] + dd4 * tp.a4[k] +
                                dd5 * tp.a5[k];
             const double num = d[0] * tp.b0[k] + d[1] * tp.b1[k] + d[2] * tp.b2[k];
-            d2b[t] = tp.c[k] - num * num / den;
+            numb[t] = num;
+            denb[t] = den;
+            // d_perp^2 <= k2 without the division (den = d^T A d > 0); k2's margin covers the rounding difference
+            d2b[t] = (tp.c[k] - tp.k2[k]) * den - num * num;
         }
+        int ns = 0;  // survivors of the pre-test, compacted without branches (order kept)
         for (int t = 0; t < nb; ++t) {
+            surv[ns] = t;
+            ns += d2b[t] <= 0;
+        }
+        for (int q = 0; q < ns; ++q) {
+            const int t = surv[q];
             const int64_t k = k0 + t;
-            if (!(d2b[t] <= tp.k2[k])) continue;
             const int32_t r = tp.row[k];
-            const double d2 = d2b[t] > 0 ? d2b[t] : 0.0;
+            const double d2x = tp.c[k] - numb[t] * numb[t] / denb[t];  // as reference.py: c - (b.d)^2 / (d^T A d)
+            if (!(d2x <= tp.k2[k])) continue;
+            const double d2 = d2x > 0 ? d2x : 0.0;
             const double alpha = std::min(ALPHA_MAX, s.op[r] * std::exp(-0.5 * d2));
             if (alpha < ALPHA_THRESHOLD) continue;
-            const double l = std::log1p(-alpha);
-            // early stop (reference: exp(cum + l) <= T_MIN): this pair and every later one are dropped
-            if (cum + l <= LOG_T_MIN) return;
-            cum += l;
+            // early stop (reference: exp(cum + log1p(-alpha)) <= T_MIN): this pair and every later one are dropped
+            const double Tn = T * (1.0 - alpha);
+            if (Tn <= T_MIN) return;
+            T = Tn;
             on_pair(r);
         }
     }

@@ -60,16 +60,16 @@ std::vector<torch::Tensor> render_bwd_impl(
                     const S d[3] = {pdir[pix * 3], pdir[pix * 3 + 1], pdir[pix * 3 + 2]};
                     // forward again over the saved contributors: alpha, T, w
                     rec.resize(K);
-                    double cum = 0.0;
+                    double Tb = 1.0;  // as render_fwd.cpp: running float64 product of (1 - alpha)
                     for (int64_t q = 0; q < K; ++q) {
                         const int32_t r = rows[q];
                         Rec &R = rec[q];
                         R.p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
-                        R.T = std::exp((S)cum);
+                        R.T = (S)Tb;
                         R.w = R.p.a * R.T;
-                        cum += (double)std::log1p(-R.p.a);
+                        Tb *= 1.0 - (double)R.p.a;
                     }
-                    const S Tf = (S)std::exp(cum);
+                    const S Tf = (S)Tb;
                     const S gc[3] = {gC[pix * 3], gC[pix * 3 + 1], gC[pix * 3 + 2]};
                     const S gd = gD[pix], gz = gZ[pix];
                     const S *gf = F ? gF + pix * F : nullptr;

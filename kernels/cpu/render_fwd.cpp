@@ -5,6 +5,9 @@
 //   beta_o = -M^T perp, beta_d = (gro . grd) / |g| M^T perp, perp = gro - (gro . grd) grd
 // and at the end L += T bg, L_* -= bg T S_* (reference.py module docstring). Optionally the contributing rows of
 // every pixel are returned (pixel-major) so that the backward pass (render_bwd.cpp) does not screen again.
+// Each tile's list is split into BLOCK x BLOCK pixel blocks by the rows' pixel ranges (intersect.ellipsoid_pixel_ranges:
+// outside them a row cannot reach alpha >= 1/255), order kept, so a pixel screens only the rows that can reach it:
+// the same pairs as screening the whole tile list, about a third of the work.
 
 #include "common.h"
 
@@ -17,8 +20,8 @@ std::vector<torch::Tensor> render_fwd_impl(
     const torch::Tensor &tile_offsets, const torch::Tensor &flatten_ids, int64_t tiles_x, int64_t tiles_y, int64_t W,
     int64_t H, const torch::Tensor &M, const torch::Tensor &gro, const torch::Tensor &opacity,
     const torch::Tensor &colors, const torch::Tensor &dc_do, const torch::Tensor &zc, const torch::Tensor &feats,
-    const torch::Tensor &dirs, const torch::Tensor &basis, const torch::Tensor &bg, bool derivatives,
-    bool save_pairs) {
+    const torch::Tensor &dirs, const torch::Tensor &basis, const torch::Tensor &bg, const torch::Tensor &ranges,
+    bool derivatives, bool save_pairs) {
     using S = scalar_t;
     const int64_t n = M.size(0);
     const int64_t F = feats.dim() == 2 ? feats.size(1) : 0;
@@ -48,26 +51,46 @@ std::vector<torch::Tensor> render_fwd_impl(
 
     const int64_t n_tiles = tiles_x * tiles_y;
     std::vector<std::vector<int32_t>> tile_pairs(save_pairs ? n_tiles : 0);
+    const int32_t *prange = ranges.numel() ? ranges.data_ptr<int32_t>() : nullptr;  // [n,4] j0, j1, i0, i1
 
 #pragma omp parallel num_threads(threads())
     {
-        TilePack tp;
+        TilePack packs[NBLK * NBLK];
+        std::vector<int64_t> subs[NBLK * NBLK];
         std::vector<S> facc(F);
 #pragma omp for schedule(dynamic, 1)
         for (int64_t t = 0; t < n_tiles; ++t) {
             const int64_t ty = t / tiles_x, tx = t % tiles_x;
-            tp.load(scr, fid + toff[t], toff[t + 1] - toff[t]);
+            const int64_t *ids = fid + toff[t], L = toff[t + 1] - toff[t];
             std::vector<int32_t> *pairs = save_pairs ? &tile_pairs[t] : nullptr;
+            if (pairs) pairs->reserve(TILE * TILE * 48);
             const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
+            if (prange) {
+                // which of the tile's BLOCK x BLOCK blocks each listed row can reach (bit by * NBLK + bx), then one
+                // sub-list per block in list order
+                const int32_t ti0 = (int32_t)(ty * TILE), tj0 = (int32_t)(tx * TILE);
+                for (int b = 0; b < NBLK * NBLK; ++b) subs[b].clear();
+                for (int64_t k = 0; k < L; ++k) {
+                    const int32_t *rg = prange + ids[k] * 4;
+                    const int bx0 = std::max(0, (rg[0] - tj0) / BLOCK), bx1 = std::min(NBLK - 1, (rg[1] - tj0) >= 0 ? (rg[1] - tj0) / BLOCK : -1);
+                    const int by0 = std::max(0, (rg[2] - ti0) / BLOCK), by1 = std::min(NBLK - 1, (rg[3] - ti0) >= 0 ? (rg[3] - ti0) / BLOCK : -1);
+                    for (int by = by0; by <= by1; ++by)
+                        for (int bx = bx0; bx <= bx1; ++bx) subs[by * NBLK + bx].push_back(ids[k]);
+                }
+                for (int b = 0; b < NBLK * NBLK; ++b) packs[b].load(scr, subs[b].data(), (int64_t)subs[b].size());
+            } else {
+                packs[0].load(scr, ids, L);
+            }
             for (int64_t i = ty * TILE; i < i1; ++i) {
                 for (int64_t j = tx * TILE; j < j1; ++j) {
                     const int64_t pix = i * W + j;
+                    const TilePack &tp = packs[prange ? ((i - ty * TILE) / BLOCK) * NBLK + (j - tx * TILE) / BLOCK : 0];
                     const S d[3] = {pdir[pix * 3], pdir[pix * 3 + 1], pdir[pix * 3 + 2]};
                     const double d64[3] = {(double)d[0], (double)d[1], (double)d[2]};
                     S u[3] = {0, 0, 0}, v[3] = {0, 0, 0};
                     if (derivatives)
                         for (int k = 0; k < 3; ++k) { u[k] = pbasis[pix * 6 + k]; v[k] = pbasis[pix * 6 + 3 + k]; }
-                    double cum = 0.0;       // sum log(1 - alpha) (reference: float64 segmented cumsum)
+                    double Tb = 1.0;        // transmittance before the pair (reference: exp of a float64 cumsum of log(1 - alpha))
                     double Sx[5] = {0, 0, 0, 0, 0};  // exclusive sum of alpha beta_* / (1 - alpha) (float64 cumsum)
                     S Sf[5] = {0, 0, 0, 0, 0};        // the same sum, accumulated in the input dtype (index_add)
                     S c_rgb[3] = {0, 0, 0}, c_depth = 0, c_depthz = 0, wmax = 0, c_dL[15];
@@ -77,10 +100,9 @@ std::vector<torch::Tensor> render_fwd_impl(
                     Pair<S> p;
                     screen_ray(scr, tp, d64, [&](int32_t r) {
                         p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
-                        const S l = std::log1p(-p.a);
-                        const S T = std::exp((S)cum);
+                        const S T = (S)Tb;
                         const S w = p.a * T;
-                        cum += (double)l;
+                        Tb *= 1.0 - (double)p.a;
                         ++cnt;
                         const S *col = pcol + (int64_t)r * 3;
                         for (int c = 0; c < 3; ++c) c_rgb[c] += w * col[c];
@@ -114,7 +136,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                         }
                         if (pairs) pairs->push_back(r);
                     });
-                    const S T = (S)std::exp(cum);
+                    const S T = (S)Tb;
                     for (int c = 0; c < 3; ++c) orgb[pix * 3 + c] = c_rgb[c] + T * bgc[c];
                     oa[pix] = S(1) - T;
                     od[pix] = c_depth;
@@ -159,7 +181,10 @@ std::vector<torch::Tensor> render_fwd(torch::Tensor tile_offsets, torch::Tensor 
                                       int64_t tiles_y, int64_t W, int64_t H, torch::Tensor M, torch::Tensor gro,
                                       torch::Tensor opacity, torch::Tensor colors, torch::Tensor dc_do,
                                       torch::Tensor zc, torch::Tensor feats, torch::Tensor dirs, torch::Tensor basis,
-                                      torch::Tensor bg, bool derivatives, bool save_pairs) {
+                                      torch::Tensor bg, torch::Tensor ranges, bool derivatives, bool save_pairs) {
+    TORCH_CHECK(ranges.numel() == 0 || (ranges.scalar_type() == at::kInt && ranges.is_contiguous() &&
+                                        ranges.dim() == 2 && ranges.size(0) == M.size(0) && ranges.size(1) == 4),
+                "ranges must be empty or [n,4] int32 (j0, j1, i0, i1)");
     TORCH_CHECK(tile_offsets.scalar_type() == at::kLong && flatten_ids.scalar_type() == at::kLong,
                 "tile_offsets and flatten_ids must be int64");
     TORCH_CHECK(tile_offsets.numel() == tiles_x * tiles_y + 1, "tile_offsets must have tiles_x * tiles_y + 1 entries");
@@ -174,7 +199,7 @@ std::vector<torch::Tensor> render_fwd(torch::Tensor tile_offsets, torch::Tensor 
     std::vector<torch::Tensor> out;
     AT_DISPATCH_FLOATING_TYPES(dt, "render_fwd_cpu", [&] {
         out = render_fwd_impl<scalar_t>(tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors,
-                                        dc_do, zc, feats, dirs, basis, bg, derivatives, save_pairs);
+                                        dc_do, zc, feats, dirs, basis, bg, ranges, derivatives, save_pairs);
     });
     return out;
 }

@@ -39,7 +39,7 @@ from ..resources import data_dir
 from ._build import BuildError, require_cxx, require_ninja
 from .camera import Camera, tangent_basis
 from .gaussians import Gaussians
-from .intersect import prepare_view, tile_lists
+from .intersect import ellipsoid_pixel_ranges, prepare_view, tile_lists
 from .reference import finish_outputs
 
 KERNEL_DIR = data_dir("kernels") / "cpu"
@@ -96,10 +96,10 @@ class _Rasterize(torch.autograd.Function):
     @staticmethod
     def forward(ctx, M, gro, opacity, colors, z, feats, bg, static):
         ext = _extension()
-        lists, dirs, basis, dc_do, W, H, derivatives = static
+        lists, ranges, dirs, basis, dc_do, W, H, derivatives = static
         save = any(ctx.needs_input_grad[:7])
         out = ext.render_fwd(lists.tile_offsets, lists.flatten_ids, lists.tiles_x, lists.tiles_y, W, H, M, gro,
-                             opacity, colors, dc_do, z, feats, dirs, basis, bg, derivatives, save)
+                             opacity, colors, dc_do, z, feats, dirs, basis, bg, ranges, derivatives, save)
         rgb, alpha, depth, depthz, dom_row, dom_w, feat, dL, count, pair_rows, pix_offsets = out
         ctx.mark_non_differentiable(dom_row, dom_w, dL, count)
         ctx.dims = (lists.tiles_x, lists.tiles_y, W, H)
@@ -146,11 +146,17 @@ def render_cpu(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fals
     H, W = cam.height, cam.width
     n = prep.ids.shape[0]
     with torch.no_grad():
+        # per-row pixel ranges: each pixel screens only the rows that can reach it (render_fwd.cpp); the exact
+        # culling built its lists from them, gsplat's culling did not
+        ranges = lists.pixel_ranges
+        if ranges is None:
+            ranges = torch.stack(ellipsoid_pixel_ranges(prep, cam)[:4], -1).to(torch.int32)
+        ranges = ranges.contiguous()
         dirs = cam.ray_directions().contiguous()
         basis = tangent_basis(dirs, cam, tangent).contiguous() if derivatives else torch.zeros(0, dtype=dt)
         dc_do = prep.dc_do.detach().reshape(n, 9).contiguous() if derivatives else torch.zeros(0, dtype=dt)
     feats = prep.features if prep.features is not None else torch.zeros(n, 0, dtype=dt)
-    static = (lists, dirs, basis, dc_do, W, H, bool(derivatives))
+    static = (lists, ranges, dirs, basis, dc_do, W, H, bool(derivatives))
     rgb, alpha, depth, depthz, feat, dom_row, dom_w, dL, count = _Rasterize.apply(
         prep.M.reshape(n, 9).contiguous(), prep.gro.contiguous(), prep.opacity.contiguous(),
         prep.colors.contiguous(), prep.z.contiguous(), feats.contiguous(), bg.contiguous(), static)

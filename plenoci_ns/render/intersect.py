@@ -107,6 +107,9 @@ class TileLists:
     flatten_ids: Tensor  # [n_isects] int64
     tiles_x: int
     tiles_y: int
+    # [n,4] int32 inclusive pixel ranges (j0, j1, i0, i1) of each row's 1/255 ellipsoid (``ellipsoid_pixel_ranges``),
+    # when the lists were built from them (exact culling); the CPU rasteriser skips pixels outside them
+    pixel_ranges: Optional[Tensor] = None
 
 
 def ellipsoid_pixel_bounds(prep: PreparedView, camera: Camera, margin_px: float = 1.0):
@@ -227,6 +230,20 @@ def tile_lists(prep: PreparedView, camera: Camera, tile_size: int = TILE_SIZE, c
     if culling == "gsplat":
         tx0, tx1, ty0, ty1, onscreen = gsplat_ut_tiles(prep, camera, tile_size)
         return _expand_tiles(tx0, tx1, ty0, ty1, onscreen, tx_n, ty_n, dev)
+    j0, j1, i0, i1, onscreen = ellipsoid_pixel_ranges(prep, camera)
+    tx0, tx1 = j0 // tile_size, j1.clamp_min(0) // tile_size
+    ty0, ty1 = i0 // tile_size, i1.clamp_min(0) // tile_size
+    lists = _expand_tiles(tx0, tx1, ty0, ty1, onscreen, tx_n, ty_n, dev)
+    lists.pixel_ranges = torch.stack([j0, j1, i0, i1], -1).to(torch.int32)
+    return lists
+
+
+def ellipsoid_pixel_ranges(prep: PreparedView, camera: Camera):
+    """Inclusive pixel index ranges (j0, j1, i0, i1) [n] int64 of the pixels whose centre ray can meet each row's
+    1/255 ellipsoid (``ellipsoid_pixel_bounds``, 1 px margin; ellipsoids reaching the camera plane: the whole image),
+    clipped to the image, and ``onscreen`` [n] bool (the range is not empty). A pixel outside a row's range cannot
+    reach alpha >= 1/255 with it, whatever lists it appears in."""
+    W, H = camera.width, camera.height
     x0, x1, y0, y1, full = ellipsoid_pixel_bounds(prep, camera)
     big = float(max(W, H) * 4 + 10)
     x0 = torch.where(full, torch.full_like(x0, -big), x0).clamp(-big, big)
@@ -239,9 +256,7 @@ def tile_lists(prep: PreparedView, camera: Camera, tile_size: int = TILE_SIZE, c
     i0 = torch.ceil(y0 - 0.5).long().clamp(0, H - 1)
     i1 = torch.floor(y1 - 0.5).long().clamp(-1, H - 1)
     onscreen = (j1 >= j0) & (i1 >= i0) & (x1 >= 0.5) & (x0 <= W - 0.5) & (y1 >= 0.5) & (y0 <= H - 0.5)
-    tx0, tx1 = j0 // tile_size, j1.clamp_min(0) // tile_size
-    ty0, ty1 = i0 // tile_size, i1.clamp_min(0) // tile_size
-    return _expand_tiles(tx0, tx1, ty0, ty1, onscreen, tx_n, ty_n, dev)
+    return j0, j1, i0, i1, onscreen
 
 
 def _expand_tiles(tx0, tx1, ty0, ty1, onscreen, tx_n: int, ty_n: int, dev) -> TileLists:
