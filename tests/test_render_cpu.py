@@ -109,6 +109,34 @@ def test_forward_matches_reference_float32(seed, deg, culling):
         assert ours <= 2 * own + 1e-6, (k, ours, own)
 
 
+@pytest.mark.parametrize("deg", [0, 1, 3])
+def test_prepare_matches_reference_pre_pass(deg):
+    """The C++ pre-pass (kernels/cpu/prepare.cpp) against intersect.prepare_view, float64: same rows in the same
+    order, every output to rounding, and the gradients of a random linear function of (M, gro, opacity, colours, z)
+    w.r.t. every Gaussian parameter against autograd through the PyTorch ops."""
+    from plenoci_ns.render.intersect import prepare_view
+
+    g0, cam = _scene(deg, deg, torch.float64), _camera(deg, torch.float64)
+    ps = {k: getattr(g0, k).detach().clone().requires_grad_(True) for k in PARAMS[:6]}
+    qs = {k: v.detach().clone().requires_grad_(True) for k, v in ps.items()}
+    a = cpu_backend.prepare_view_cpu(Gaussians(**ps), cam, with_color_grad=True, scale_eps=1e-3)
+    b = prepare_view(Gaussians(**qs), cam, with_color_grad=True, scale_eps=1e-3)
+    assert torch.equal(a.ids, b.ids) and a.ids.numel() > 100
+    for k in ("means", "M", "RS", "opacity", "colors", "dc_do", "gro", "z"):
+        err = float((getattr(a, k) - getattr(b, k)).abs().max())
+        assert err <= 1e-12 * max(1.0, float(getattr(b, k).abs().max())), (k, err)
+    gen = torch.Generator().manual_seed(deg + 11)
+    w = {k: torch.randn(getattr(b, k).shape, generator=gen, dtype=torch.float64) for k in ("M", "gro", "opacity", "colors", "z")}
+    sum((getattr(a, k) * v).sum() for k, v in w.items()).backward()
+    sum((getattr(b, k) * v).sum() for k, v in w.items()).backward()
+    for k in ps:
+        if deg == 0 and k == "features_rest":
+            continue
+        ref = qs[k].grad
+        assert float(ref.norm()) > 0, k
+        assert float((ps[k].grad - ref).norm() / ref.norm()) <= 1e-10, k
+
+
 def _grads(g0: Gaussians, cam, backend, weights, culling):
     ps = {k: getattr(g0, k).detach().clone().requires_grad_(True) for k in PARAMS}
     bg = torch.tensor([0.1, 0.2, 0.3], dtype=g0.dtype, requires_grad=True)

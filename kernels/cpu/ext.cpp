@@ -14,6 +14,15 @@ std::vector<torch::Tensor> render_bwd(torch::Tensor pair_rows, torch::Tensor pix
                                       torch::Tensor feats, torch::Tensor dirs, torch::Tensor bg, torch::Tensor g_rgb,
                                       torch::Tensor g_alpha, torch::Tensor g_depth, torch::Tensor g_depthz,
                                       torch::Tensor g_feat);
+std::vector<torch::Tensor> prepare_fwd(torch::Tensor means, torch::Tensor quats, torch::Tensor log_scales,
+                                       torch::Tensor logits, torch::Tensor f_dc, torch::Tensor f_rest,
+                                       torch::Tensor ids, torch::Tensor origin, torch::Tensor rz, int64_t deg,
+                                       double eps, bool with_dc);
+std::vector<torch::Tensor> prepare_bwd(torch::Tensor means, torch::Tensor quats, torch::Tensor log_scales,
+                                       torch::Tensor logits, torch::Tensor f_dc, torch::Tensor f_rest,
+                                       torch::Tensor ids, torch::Tensor origin, torch::Tensor rz, int64_t deg,
+                                       double eps, torch::Tensor gM, torch::Tensor ggro, torch::Tensor gop,
+                                       torch::Tensor gcol, torch::Tensor gz);
 }  // namespace plenoci_cpu
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
@@ -22,4 +31,8 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
           "rows of every pixel for the backward pass");
     m.def("render_bwd", &plenoci_cpu::render_bwd,
           "backward of the blend w.r.t. M, gro, opacity, colours, z, features and background");
+    m.def("prepare_fwd", &plenoci_cpu::prepare_fwd,
+          "per-view pre-pass of the kept rows: M, RS, gro, opacity, colours, dc/do, z, means (intersect.prepare_view)");
+    m.def("prepare_bwd", &plenoci_cpu::prepare_bwd,
+          "backward of the pre-pass to means, quats, log scales, opacity logits and SH coefficients");
 }

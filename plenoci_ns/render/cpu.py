@@ -8,9 +8,10 @@ coefficients, features) through ``rgb``, ``alpha``, ``depth``, ``depth_z`` and `
 
 Split of the work:
 
-- PyTorch pre-pass shared with the reference and the CUDA backend (``intersect.prepare_view``, ``tile_lists``,
-  ``sh.sh_colors``): activation, culling, depth sort, SH colours, tile lists. It is cheap and autograd
-  differentiates it.
+- Pre-pass: culling and depth sort as the reference (``intersect.prepare_view``: the same rows in the same order),
+  then the per-row activations, ``M``, ``gro``, camera depth and SH colours (with their origin derivative) in one
+  C++ pass with its own backward (``kernels/cpu/prepare.cpp``, ``prepare_view_cpu``; the PyTorch ops of
+  ``prepare_view`` took a third of a 160x120 render), and the reference's tile lists (``tile_lists``).
 - C++ rasteriser (``kernels/cpu/``): ``render_fwd.cpp`` screens each pixel's tile list in float64 exactly as the
   reference does (``reference._screen_tile``: alpha >= 1/255, early stop at T <= 1e-4), so both evaluate the same
   pairs in the same order, then blends them in the input dtype; ``render_bwd.cpp`` is the reverse pass (back to
@@ -39,11 +40,11 @@ from ..resources import data_dir
 from ._build import BuildError, require_cxx, require_ninja
 from .camera import Camera, tangent_basis
 from .gaussians import Gaussians
-from .intersect import ellipsoid_pixel_ranges, prepare_view, tile_lists
+from .intersect import ALPHA_THRESHOLD, PreparedView, ellipsoid_pixel_ranges, tile_lists
 from .reference import finish_outputs
 
 KERNEL_DIR = data_dir("kernels") / "cpu"
-_SOURCES = ["render_fwd.cpp", "render_bwd.cpp", "ext.cpp"]
+_SOURCES = ["render_fwd.cpp", "render_bwd.cpp", "prepare.cpp", "ext.cpp"]
 _HEADERS = ["common.h"]
 EXTENSION_NAME = "plenoci_cpu_render"
 FIX = ("install a C++ compiler (Debian/Ubuntu: `sudo apt-get install g++`) and ninja (`pip install ninja`), "
@@ -123,6 +124,65 @@ class _Rasterize(torch.autograd.Function):
         return dM, dgro, dop, dcol, dz, df, dbg, None
 
 
+class _Prepare(torch.autograd.Function):
+    """C++ pre-pass of the kept rows ``ids`` (kernels/cpu/prepare.cpp). Differentiable inputs: means [N,3], quats
+    [N,4], log scales [N,3], opacity logits [N], SH DC [N,3] and rest [N,K,3]; outputs M [n,9], RS [n,9], gro [n,3],
+    opacity [n], colours [n,3], dc/do [n,9] (no gradient), z [n], the rows' means [n,3] (no gradient)."""
+
+    @staticmethod
+    def forward(ctx, means, quats, scales, logits, f_dc, f_rest, static):
+        ids, origin, rz, deg, eps, with_dc = static
+        out = _extension().prepare_fwd(means, quats, scales, logits, f_dc, f_rest, ids, origin, rz, deg, eps, with_dc)
+        ctx.mark_non_differentiable(out[1], out[5], out[7])
+        ctx.static = static
+        ctx.save_for_backward(means, quats, scales, logits, f_dc, f_rest)
+        return tuple(out)
+
+    @staticmethod
+    def backward(ctx, gM, _gRS, ggro, gop, gcol, _gdc, gz, _gmu):
+        means, quats, scales, logits, f_dc, f_rest = ctx.saved_tensors
+        ids, origin, rz, deg, eps, _ = ctx.static
+        n = ids.shape[0]
+
+        def grad(g, shape):
+            return torch.zeros(shape, dtype=means.dtype) if g is None else g.contiguous()
+
+        d = _extension().prepare_bwd(means, quats, scales, logits, f_dc, f_rest, ids, origin, rz, deg, eps,
+                                     grad(gM, (n, 9)), grad(ggro, (n, 3)), grad(gop, (n,)), grad(gcol, (n, 3)),
+                                     grad(gz, (n,)))
+        return (*d, None)
+
+
+def prepare_view_cpu(gaussians: Gaussians, camera: Camera, *, sh_degree: Optional[int] = None,
+                     scale_eps: Optional[float] = None, near_plane: float = 0.01, with_color_grad: bool = False,
+                     features: Optional[Tensor] = None) -> PreparedView:
+    """``intersect.prepare_view`` with the per-row work in C++ (same rows, same order, same values to rounding;
+    differentiable w.r.t. every Gaussian parameter). ``shs`` of the result is empty: the CPU rasteriser does not
+    evaluate colours per ray."""
+    deg = gaussians.sh_degree if sh_degree is None else int(sh_degree)
+    if deg > gaussians.sh_degree:
+        raise ValueError(f"sh_degree={deg} but the Gaussians only carry degree {gaussians.sh_degree}")
+    dt = gaussians.dtype
+    o = camera.origin.to(gaussians.means)
+    Rcv = camera.rotation_cv().to(gaussians.means)
+    with torch.no_grad():  # culling and depth order exactly as intersect.prepare_view
+        z_all = (gaussians.means - o) @ Rcv[:, 2]
+        keep = (z_all >= near_plane) & (gaussians.opacity() >= ALPHA_THRESHOLD)
+        ids = torch.nonzero(keep).squeeze(-1)
+        ids = ids[torch.argsort(z_all[ids], stable=True)].contiguous()
+    eps = float(gaussians.scale_eps if scale_eps is None else scale_eps)
+    static = (ids, o.detach().contiguous(), Rcv[:, 2].detach().contiguous(), deg, eps, bool(with_color_grad))
+    M, RS, gro, opacity, colors, dc_do, z, mu = _Prepare.apply(
+        gaussians.means.contiguous(), gaussians.quats.contiguous(), gaussians.scales.contiguous(),
+        gaussians.opacities.reshape(-1).contiguous(), gaussians.features_dc.contiguous(),
+        gaussians.features_rest.contiguous(), static)
+    n = ids.shape[0]
+    return PreparedView(ids=ids, means=mu, M=M.reshape(n, 3, 3), RS=RS.reshape(n, 3, 3), opacity=opacity,
+                        colors=colors, dc_do=dc_do.reshape(n, 3, 3) if with_color_grad else None, gro=gro, z=z,
+                        features=None if features is None else features[ids], shs=torch.zeros(n, 0, 3, dtype=dt),
+                        sh_degree=deg)
+
+
 def render_cpu(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
                sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: Optional[float] = None,
                near_plane: float = 0.01, tangent: str = "camera", culling: str = "exact") -> Dict[str, Tensor]:
@@ -140,8 +200,8 @@ def render_cpu(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fals
         raise BuildError(f"backend='cpu' is not available, its build failed: {err}\nFix: {FIX}") from err
     cam = camera.to(device="cpu", dtype=dt)
     bg = torch.zeros(3, dtype=dt) if background is None else torch.as_tensor(background).to("cpu", dt)
-    prep = prepare_view(gaussians, cam, sh_degree=sh_degree, scale_eps=scale_eps, near_plane=near_plane,
-                        with_color_grad=derivatives, features=None if features is None else features.to("cpu", dt))
+    prep = prepare_view_cpu(gaussians, cam, sh_degree=sh_degree, scale_eps=scale_eps, near_plane=near_plane,
+                            with_color_grad=derivatives, features=None if features is None else features.to("cpu", dt))
     lists = tile_lists(prep, cam, culling=culling)
     H, W = cam.height, cam.width
     n = prep.ids.shape[0]
