@@ -56,19 +56,24 @@ struct Screen {
     }
 };
 
-// One tile's list packed as structure-of-arrays, so that the screening loop runs over contiguous memory.
+// One tile's list (or a block's sub-list of it) packed as structure-of-arrays, so that the screening loop runs over
+// contiguous memory. pos[k]: the entry's position in the tile's list (what the forward saves for the backward).
 struct TilePack {
     std::vector<double> a0, a1, a2, a3, a4, a5, b0, b1, b2, c, k2;
-    std::vector<int32_t> row;
+    std::vector<int32_t> row, pos;
     int64_t L = 0;
 
-    void load(const Screen &s, const int64_t *ids, int64_t n) {
+    // entries pos[0..n) of the tile list `ids` (all of them, in order, when pos is null)
+    void load(const Screen &s, const int64_t *ids, const int32_t *sel, int64_t n) {
         L = n;
         for (auto *v : {&a0, &a1, &a2, &a3, &a4, &a5, &b0, &b1, &b2, &c, &k2}) v->resize(n);
         row.resize(n);
+        pos.resize(n);
         for (int64_t k = 0; k < n; ++k) {
-            const int64_t r = ids[k];
+            const int32_t q = sel ? sel[k] : (int32_t)k;
+            const int64_t r = ids[q];
             row[k] = (int32_t)r;
+            pos[k] = q;
             const double *a = &s.A6[r * 6];
             a0[k] = a[0]; a1[k] = a[1]; a2[k] = a[2]; a3[k] = a[3]; a4[k] = a[4]; a5[k] = a[5];
             b0[k] = s.b[r * 3]; b1[k] = s.b[r * 3 + 1]; b2[k] = s.b[r * 3 + 2];
@@ -78,7 +83,7 @@ struct TilePack {
     }
 };
 
-// Calls on_pair(row) for every contributing pair of the ray d (front to back), as reference.py `_screen_tile`.
+// Calls on_pair(row, position in the tile list) for every contributing pair of the ray d (front to back), as reference.py `_screen_tile`.
 template <typename OnPair>
 inline void screen_ray(const Screen &s, const TilePack &tp, const double d[3], OnPair &&on_pair) {
     constexpr int BLK = 64;
@@ -118,7 +123,7 @@ inline void screen_ray(const Screen &s, const TilePack &tp, const double d[3], O
             const double Tn = T * (1.0 - alpha);
             if (Tn <= T_MIN) return;
             T = Tn;
-            on_pair(r);
+            on_pair(r, tp.pos[k]);
         }
     }
 }

@@ -6,9 +6,11 @@
 //   v_i = gC . c_i + gD tau_i + gZ z_i + gF . f_i          (gX the upstream gradient of output X at this pixel)
 //   dLoss/dalpha_i = T_i v_i - (sum_{k>i} w_k v_k + T_f (gC . bg - gA)) / (1 - alpha_i)
 // evaluated back to front (gsplat-style), then alpha = min(0.999, o exp(-|grd x gro|^2 / 2)), grd = g / |g|,
-// g = M d, tau = -(gro . g) / |g|^2 by the chain rule. Gradients are accumulated per thread in float64 and
-// reduced in thread order; tiles go to threads round-robin (static schedule), so a run is deterministic for a
-// given number of threads.
+// g = M d, tau = -(gro . g) / |g|^2 by the chain rule. Gradients are accumulated in float64 per tile, indexed by
+// the position in the tile's list (the forward saves positions: a dense, cache-resident buffer instead of scattered
+// writes to rows), added to a per-thread buffer at the end of the tile, and the per-thread buffers are reduced in
+// thread order; tiles go to threads round-robin (static schedule), so a run is deterministic for a given number of
+// threads.
 
 #include "common.h"
 
@@ -18,8 +20,8 @@ namespace plenoci_cpu {
 
 template <typename scalar_t>
 std::vector<torch::Tensor> render_bwd_impl(
-    const torch::Tensor &pair_rows, const torch::Tensor &pix_offsets, int64_t tiles_x, int64_t tiles_y, int64_t W,
-    int64_t H, const torch::Tensor &M, const torch::Tensor &gro, const torch::Tensor &opacity,
+    const torch::Tensor &pair_pos, const torch::Tensor &pix_offsets, const torch::Tensor &tile_offsets,
+    const torch::Tensor &flatten_ids, int64_t tiles_x, int64_t tiles_y, int64_t W, int64_t H, const torch::Tensor &M, const torch::Tensor &gro, const torch::Tensor &opacity,
     const torch::Tensor &colors, const torch::Tensor &zc, const torch::Tensor &feats, const torch::Tensor &dirs,
     const torch::Tensor &bg, const torch::Tensor &g_rgb, const torch::Tensor &g_alpha, const torch::Tensor &g_depth,
     const torch::Tensor &g_depthz, const torch::Tensor &g_feat) {
@@ -31,7 +33,8 @@ std::vector<torch::Tensor> render_bwd_impl(
     const int nt = threads();
     std::vector<std::vector<double>> buf(nt);
 
-    const int32_t *prow = pair_rows.data_ptr<int32_t>();
+    const int32_t *ppos = pair_pos.data_ptr<int32_t>();
+    const int64_t *toff = tile_offsets.data_ptr<int64_t>(), *fid = flatten_ids.data_ptr<int64_t>();
     const int64_t *po = pix_offsets.data_ptr<int64_t>();
     const S *pM = M.data_ptr<S>(), *pgro = gro.data_ptr<S>(), *pop = opacity.data_ptr<S>();
     const S *pcol = colors.data_ptr<S>(), *pz = zc.data_ptr<S>(), *pf = F ? feats.data_ptr<S>() : nullptr;
@@ -48,21 +51,24 @@ std::vector<torch::Tensor> render_bwd_impl(
         acc.assign(n * G + 3, 0.0);
         struct Rec { Pair<S> p; S T, w; };
         std::vector<Rec> rec;
+        std::vector<double> loc;  // this tile's gradients, [position in the tile list][G]
 #pragma omp for schedule(static, 1)
         for (int64_t t = 0; t < n_tiles; ++t) {
             const int64_t ty = t / tiles_x, tx = t % tiles_x;
+            const int64_t *ids = fid + toff[t], L = toff[t + 1] - toff[t];
+            loc.assign(L * G, 0.0);
             const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
             for (int64_t i = ty * TILE; i < i1; ++i) {
                 for (int64_t j = tx * TILE; j < j1; ++j) {
                     const int64_t pix = i * W + j;
-                    const int32_t *rows = prow + po[pix];
+                    const int32_t *lp = ppos + po[pix];
                     const int64_t K = po[pix + 1] - po[pix];
                     const S d[3] = {pdir[pix * 3], pdir[pix * 3 + 1], pdir[pix * 3 + 2]};
                     // forward again over the saved contributors: alpha, T, w
                     rec.resize(K);
                     double Tb = 1.0;  // as render_fwd.cpp: running float64 product of (1 - alpha)
                     for (int64_t q = 0; q < K; ++q) {
-                        const int32_t r = rows[q];
+                        const int64_t r = ids[lp[q]];
                         Rec &R = rec[q];
                         R.p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
                         R.T = (S)Tb;
@@ -76,7 +82,7 @@ std::vector<torch::Tensor> render_bwd_impl(
                     for (int c = 0; c < 3; ++c) acc[n * G + c] += (double)(Tf * gc[c]);
                     S suffix = Tf * (gc[0] * bgc[0] + gc[1] * bgc[1] + gc[2] * bgc[2] - gA[pix]);
                     for (int64_t q = K - 1; q >= 0; --q) {
-                        const int32_t r = rows[q];
+                        const int64_t r = ids[lp[q]];
                         const Rec &R = rec[q];
                         const Pair<S> &p = R.p;
                         const S *col = pcol + (int64_t)r * 3;
@@ -85,7 +91,7 @@ std::vector<torch::Tensor> render_bwd_impl(
                         for (int64_t k = 0; k < F; ++k) v += gf[k] * pf[(int64_t)r * F + k];
                         const S da = R.T * v - suffix / (S(1) - p.a);
                         suffix += R.w * v;
-                        double *gr = &acc[(int64_t)r * G];
+                        double *gr = &loc[(int64_t)lp[q] * G];
                         // colours, z, features
                         for (int c = 0; c < 3; ++c) gr[13 + c] += (double)(R.w * gc[c]);
                         gr[16] += (double)(R.w * gz);
@@ -119,6 +125,11 @@ std::vector<torch::Tensor> render_bwd_impl(
                     }
                 }
             }
+            for (int64_t k = 0; k < L; ++k) {  // the tile's sums into this thread's per-row buffer
+                const double *src = &loc[k * G];
+                double *dst = &acc[ids[k] * G];
+                for (int64_t e = 0; e < G; ++e) dst[e] += src[e];
+            }
         }
     }
     // reduce the per-thread buffers in thread order (deterministic)
@@ -149,13 +160,15 @@ std::vector<torch::Tensor> render_bwd_impl(
     return {dM, dgro, dop, dcol, dz, df, dbg};
 }
 
-std::vector<torch::Tensor> render_bwd(torch::Tensor pair_rows, torch::Tensor pix_offsets, int64_t tiles_x,
-                                      int64_t tiles_y, int64_t W, int64_t H, torch::Tensor M, torch::Tensor gro,
+std::vector<torch::Tensor> render_bwd(torch::Tensor pair_pos, torch::Tensor pix_offsets, torch::Tensor tile_offsets,
+                                      torch::Tensor flatten_ids, int64_t tiles_x, int64_t tiles_y, int64_t W, int64_t H, torch::Tensor M, torch::Tensor gro,
                                       torch::Tensor opacity, torch::Tensor colors, torch::Tensor zc,
                                       torch::Tensor feats, torch::Tensor dirs, torch::Tensor bg, torch::Tensor g_rgb,
                                       torch::Tensor g_alpha, torch::Tensor g_depth, torch::Tensor g_depthz,
                                       torch::Tensor g_feat) {
-    TORCH_CHECK(pair_rows.scalar_type() == at::kInt && pix_offsets.scalar_type() == at::kLong, "pairs int32, offsets int64");
+    TORCH_CHECK(pair_pos.scalar_type() == at::kInt && pix_offsets.scalar_type() == at::kLong, "pairs int32, offsets int64");
+    TORCH_CHECK(tile_offsets.scalar_type() == at::kLong && flatten_ids.scalar_type() == at::kLong &&
+                tile_offsets.numel() == tiles_x * tiles_y + 1, "tile lists as the forward got them");
     TORCH_CHECK(pix_offsets.numel() == H * W + 1, "pix_offsets must have H * W + 1 entries");
     const auto dt = M.scalar_type();
     for (const auto *t : {&M, &gro, &opacity, &colors, &zc, &dirs, &bg, &g_rgb, &g_alpha, &g_depth, &g_depthz})
@@ -164,7 +177,7 @@ std::vector<torch::Tensor> render_bwd(torch::Tensor pair_rows, torch::Tensor pix
     if (feats.dim() == 2) TORCH_CHECK(g_feat.scalar_type() == dt && g_feat.is_contiguous(), "g_feat must match feats");
     std::vector<torch::Tensor> out;
     AT_DISPATCH_FLOATING_TYPES(dt, "render_bwd_cpu", [&] {
-        out = render_bwd_impl<scalar_t>(pair_rows, pix_offsets, tiles_x, tiles_y, W, H, M, gro, opacity, colors, zc,
+        out = render_bwd_impl<scalar_t>(pair_pos, pix_offsets, tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors, zc,
                                         feats, dirs, bg, g_rgb, g_alpha, g_depth, g_depthz, g_feat);
     });
     return out;

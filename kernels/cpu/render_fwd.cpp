@@ -4,7 +4,8 @@
 //   L_* += alpha T ((c)_* + c (beta_* [alpha unclamped] - S_*)),  S_* += alpha beta_* / (1 - alpha)
 //   beta_o = -M^T perp, beta_d = (gro . grd) / |g| M^T perp, perp = gro - (gro . grd) grd
 // and at the end L += T bg, L_* -= bg T S_* (reference.py module docstring). Optionally the contributing rows of
-// every pixel are returned (pixel-major) so that the backward pass (render_bwd.cpp) does not screen again.
+// every pixel are returned (pixel-major, as positions in the pixel's tile list) so that the backward pass
+// (render_bwd.cpp) does not screen again.
 // Each tile's list is split into BLOCK x BLOCK pixel blocks by the rows' pixel ranges (intersect.ellipsoid_pixel_ranges:
 // outside them a row cannot reach alpha >= 1/255), order kept, so a pixel screens only the rows that can reach it:
 // the same pairs as screening the whole tile list, about a third of the work.
@@ -56,7 +57,7 @@ std::vector<torch::Tensor> render_fwd_impl(
 #pragma omp parallel num_threads(threads())
     {
         TilePack packs[NBLK * NBLK];
-        std::vector<int64_t> subs[NBLK * NBLK];
+        std::vector<int32_t> subs[NBLK * NBLK];
         std::vector<S> facc(F);
 #pragma omp for schedule(dynamic, 1)
         for (int64_t t = 0; t < n_tiles; ++t) {
@@ -75,11 +76,11 @@ std::vector<torch::Tensor> render_fwd_impl(
                     const int bx0 = std::max(0, (rg[0] - tj0) / BLOCK), bx1 = std::min(NBLK - 1, (rg[1] - tj0) >= 0 ? (rg[1] - tj0) / BLOCK : -1);
                     const int by0 = std::max(0, (rg[2] - ti0) / BLOCK), by1 = std::min(NBLK - 1, (rg[3] - ti0) >= 0 ? (rg[3] - ti0) / BLOCK : -1);
                     for (int by = by0; by <= by1; ++by)
-                        for (int bx = bx0; bx <= bx1; ++bx) subs[by * NBLK + bx].push_back(ids[k]);
+                        for (int bx = bx0; bx <= bx1; ++bx) subs[by * NBLK + bx].push_back((int32_t)k);
                 }
-                for (int b = 0; b < NBLK * NBLK; ++b) packs[b].load(scr, subs[b].data(), (int64_t)subs[b].size());
+                for (int b = 0; b < NBLK * NBLK; ++b) packs[b].load(scr, ids, subs[b].data(), (int64_t)subs[b].size());
             } else {
-                packs[0].load(scr, ids, L);
+                packs[0].load(scr, ids, nullptr, L);
             }
             for (int64_t i = ty * TILE; i < i1; ++i) {
                 for (int64_t j = tx * TILE; j < j1; ++j) {
@@ -98,7 +99,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                     for (int64_t k = 0; k < F; ++k) facc[k] = 0;
                     int64_t best = -1, cnt = 0;
                     Pair<S> p;
-                    screen_ray(scr, tp, d64, [&](int32_t r) {
+                    screen_ray(scr, tp, d64, [&](int32_t r, int32_t lpos) {
                         p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
                         const S T = (S)Tb;
                         const S w = p.a * T;
@@ -134,7 +135,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                                 Sf[k] += ratio;
                             }
                         }
-                        if (pairs) pairs->push_back(r);
+                        if (pairs) pairs->push_back(lpos);
                     });
                     const S T = (S)Tb;
                     for (int c = 0; c < 3; ++c) orgb[pix * 3 + c] = c_rgb[c] + T * bgc[c];
@@ -153,14 +154,14 @@ std::vector<torch::Tensor> render_fwd_impl(
         }
     }
 
-    torch::Tensor pair_rows = torch::zeros({0}, fopt.dtype(at::kInt));
+    torch::Tensor pair_pos = torch::zeros({0}, fopt.dtype(at::kInt));
     torch::Tensor pix_offsets = torch::zeros({0}, fopt.dtype(at::kLong));
     if (save_pairs) {
         pix_offsets = torch::zeros({H * W + 1}, fopt.dtype(at::kLong));
         int64_t *po = pix_offsets.data_ptr<int64_t>();
         for (int64_t p = 0; p < H * W; ++p) po[p + 1] = po[p] + ocount[p];
-        pair_rows = torch::empty({po[H * W]}, fopt.dtype(at::kInt));
-        int32_t *pr = pair_rows.data_ptr<int32_t>();
+        pair_pos = torch::empty({po[H * W]}, fopt.dtype(at::kInt));
+        int32_t *pr = pair_pos.data_ptr<int32_t>();
 #pragma omp parallel for schedule(dynamic, 4) num_threads(threads())
         for (int64_t t = 0; t < n_tiles; ++t) {
             const int64_t ty = t / tiles_x, tx = t % tiles_x;
@@ -174,7 +175,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                 }
         }
     }
-    return {rgb, alpha, depth, depthz, dom_row, dom_w, feat_out, dL, count, pair_rows, pix_offsets};
+    return {rgb, alpha, depth, depthz, dom_row, dom_w, feat_out, dL, count, pair_pos, pix_offsets};
 }
 
 std::vector<torch::Tensor> render_fwd(torch::Tensor tile_offsets, torch::Tensor flatten_ids, int64_t tiles_x,
