@@ -245,3 +245,30 @@ def test_classical_auto_picks_geometric_with_depth_maps(tmp_path):
     assert np.unique(ms.masks[0][box]).size <= 3  # random texture does not fragment the box
     ms2 = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, paths, lambda i: img, log=logs.append)
     assert ms2.details["classical_mode"] == "colour" and ms2.cache != ms.cache
+
+
+def test_hybrid_splits_a_flat_coloured_object_off_the_floor_and_keeps_the_floor_whole():
+    """classical_mode='hybrid': a 'book' painted on the floor (no depth step) is in the floor's geometric segment;
+    the colour split gives it its own segment, while the floor's mild texture stays one segment."""
+    from plenoci_ns.splat.masks import segment_depth_frame, segment_geometric
+
+    z, gt, K = _raycast_room()
+    H, W = z.shape
+    rng = np.random.default_rng(1)
+    img = np.full((H, W, 3), 0.55) + rng.normal(0, 0.02, (H, W, 3))  # floor/walls: grey with a mild texture
+    floor_px = np.argwhere(gt == 1)
+    r0, c0 = floor_px[len(floor_px) * 3 // 4]  # a patch of floor away from the objects
+    book = np.zeros((H, W), bool)
+    book[max(0, r0 - 4):r0 + 4, max(0, c0 - 6):c0 + 6] = True
+    book &= gt == 1
+    img[book] = (0.8, 0.2, 0.15)
+    geo = segment_geometric(z, K, InstanceMaskConfig())
+    hyb = segment_depth_frame(img, z, K, InstanceMaskConfig(classical_mode="hybrid"))
+    inner = book & (geo >= 0) & (hyb >= 0)
+    floor_seg = np.bincount(geo[(gt == 1) & (geo >= 0)]).argmax()
+    assert (geo[inner] == floor_seg).all()  # geometric: the book is floor
+    vals, cnt = np.unique(hyb[inner], return_counts=True)
+    bseg = vals[cnt.argmax()]
+    assert cnt.max() > 0.8 * inner.sum() and ((hyb == bseg) & ~book).sum() <= 0.1 * (hyb == bseg).sum()
+    rest = (gt == 1) & ~book & (hyb >= 0)
+    assert np.bincount(hyb[rest]).max() > 0.95 * rest.sum()  # the textured floor is not fragmented

@@ -79,9 +79,11 @@ class InstanceMaskConfig:
     """classical: minimum segment size as a fraction of the image."""
     classical_depth_weight: float = 1.0
     """classical: weight of the normalised depth channel (when depth maps exist)."""
-    classical_mode: Literal["auto", "geometric", "colour"] = "auto"
-    """classical: 'geometric' (depth + surface convexity, needs depth maps and intrinsics), 'colour' (Felzenszwalb on
-    the image, plus depth as a fourth channel where present) or 'auto' (geometric where depth maps exist)."""
+    classical_mode: Literal["auto", "geometric", "hybrid", "colour"] = "auto"
+    """classical: 'geometric' (depth + surface convexity, needs depth maps and intrinsics), 'hybrid' (geometric, then
+    large surfaces split by colour: objects with no depth step such as books or plates on a floor), 'colour'
+    (Felzenszwalb on the image, plus depth as a fourth channel where present) or 'auto' (geometric where depth maps
+    exist)."""
     geometric_depth_jump: float = 1.0
     """geometric: neighbours whose distance off each other's tangent plane exceeds this many pixel footprints
     (depth / focal length) are split (a depth discontinuity; a flat object lying on the floor is about 2 high)."""
@@ -91,6 +93,17 @@ class InstanceMaskConfig:
     """geometric: a junction counts as convex when (n_p - n_q) . (P - Q) / |P - Q| exceeds this."""
     geometric_normal_smoothing_px: int = 1
     """geometric: box-filter radius (pixels) applied to the depth-derived normals."""
+    hybrid_surface_fraction: float = 0.05
+    """hybrid: geometric segments larger than this fraction of the image (floors, walls, table tops) are split by
+    colour."""
+    hybrid_piece_max_fraction: float = 0.04
+    """hybrid: a colour piece of such a surface becomes its own segment when it covers at most this fraction of the
+    image (an object on the surface, not half of the floor) ..."""
+    hybrid_colour_delta: float = 0.12
+    """hybrid: ... and its mean colour differs from the surface's median colour by more than this (RGB in [0,1],
+    Euclidean): texture pieces of the surface itself stay with it."""
+    hybrid_colour_scale: float = 60.0
+    """hybrid: Felzenszwalb scale of the colour pieces (image at its own resolution)."""
     classical_max_side: int = 512
     """classical: images are segmented at most this large (ids are resized back with nearest neighbour)."""
     classical_boundary_px: int = 1
@@ -295,6 +308,53 @@ def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float
     return erode_boundaries(comp, cfg.classical_boundary_px)
 
 
+def split_surfaces_by_colour(ids: np.ndarray, image: np.ndarray, cfg: InstanceMaskConfig) -> np.ndarray:
+    """classical_mode='hybrid': geometric segments ``ids`` [H,W] (-1 unlabelled) whose area exceeds
+    ``hybrid_surface_fraction`` of the image are split by colour. Felzenszwalb pieces of the RGB image inside such
+    a surface that are small (<= ``hybrid_piece_max_fraction``, >= ``min_mask_fraction``) and differ in mean colour
+    from the surface's median colour by more than ``hybrid_colour_delta`` get their own ids (ours: InstanceGaussian
+    uses SAM masks, which separate a book from a table by appearance; a depth map alone cannot)."""
+    from skimage.segmentation import felzenszwalb  # deferred: slow import, only for this segmenter
+
+    img = image.astype(np.float64)
+    if img.max() > 1.0:
+        img = img / 255.0
+    H, W = ids.shape
+    col = felzenszwalb(img[..., :3], scale=cfg.hybrid_colour_scale, sigma=cfg.classical_sigma,
+                       min_size=max(2, int(cfg.min_mask_fraction * H * W)), channel_axis=-1)
+    out = ids.copy()
+    nxt = int(ids.max()) + 1
+    area = H * W
+    labels, counts = np.unique(ids[ids >= 0], return_counts=True)
+    for lab in labels[counts > cfg.hybrid_surface_fraction * area]:
+        surf = ids == lab
+        ref = np.median(img[surf][:, :3], axis=0)
+        pieces, pcount = np.unique(col[surf], return_counts=True)
+        for pc, n in zip(pieces, pcount):
+            if n > cfg.hybrid_piece_max_fraction * area or n < cfg.min_mask_fraction * area:
+                continue
+            m = surf & (col == pc)
+            if np.linalg.norm(img[m][:, :3].mean(0) - ref) > cfg.hybrid_colour_delta:
+                out[m] = nxt
+                nxt += 1
+    px = int(cfg.classical_boundary_px)
+    if px <= 0 or nxt == int(ids.max()) + 1:
+        return out
+    # unlabelled bands at the new pieces' boundaries only (the geometric ones are already there)
+    near = cv2.dilate((out != ids).astype(np.uint8), np.ones((2 * px + 1, 2 * px + 1), np.uint8)) > 0
+    return np.where(near, erode_boundaries(out, px), out)
+
+
+def segment_depth_frame(image: np.ndarray, depth_m: np.ndarray, intrinsics: Tuple[float, float, float, float],
+                        cfg: InstanceMaskConfig, mode: str = "") -> np.ndarray:
+    """Masks of one frame with a depth map, as training computes them: ``segment_geometric``, and for
+    ``classical_mode='hybrid'`` (or ``mode``) its large surfaces split by colour (``split_surfaces_by_colour``)."""
+    ids = segment_geometric(depth_m, intrinsics, cfg)
+    if (mode or cfg.classical_mode) == "hybrid":
+        ids = split_surfaces_by_colour(ids, image, cfg)
+    return ids
+
+
 def erode_boundaries(ids: np.ndarray, px: int) -> np.ndarray:
     """Set pixels within ``px`` pixels of a label change to unlabelled (-1)."""
     if px <= 0:
@@ -452,8 +512,8 @@ def compute_masks(
         have_depth = (depth_paths is not None and intrinsics is not None
                       and all(p is not None and Path(p).is_file() for p in depth_paths))
         classical_mode = cfg.classical_mode
-        if classical_mode == "geometric" and not have_depth:
-            raise MaskSourceError(f"{capture_dir}: classical_mode=geometric needs a depth map (depth_file_path) for "
+        if classical_mode in ("geometric", "hybrid") and not have_depth:
+            raise MaskSourceError(f"{capture_dir}: classical_mode={classical_mode} needs a depth map (depth_file_path) for "
                                   "every training frame and the camera intrinsics; use classical_mode=colour")
         if classical_mode == "auto":
             classical_mode = "geometric" if have_depth else "colour"
@@ -462,7 +522,8 @@ def compute_masks(
         log(f"plenoci-splat masks: classical segmentation mode {classical_mode}")
     settings = {k: v for k, v in asdict(cfg).items()
                 if k.startswith(source + "_") or k in ("min_mask_fraction",)
-                or (classical_mode == "geometric" and k.startswith("geometric_"))}
+                or (classical_mode in ("geometric", "hybrid") and k.startswith("geometric_"))
+                or (classical_mode == "hybrid" and k.startswith("hybrid_"))}
     if classical_mode is not None:
         settings["classical_mode"] = classical_mode
     if source == "sam":
@@ -492,7 +553,7 @@ def compute_masks(
                 masks.append(relabel(m, cfg.min_mask_fraction))
                 continue
         img = images(i)
-        if classical_mode == "geometric":
+        if classical_mode in ("geometric", "hybrid"):
             d_mm = cv2.imread(str(depth_paths[i]), cv2.IMREAD_UNCHANGED)  # type: ignore[index]
             if d_mm is None or d_mm.ndim != 2:
                 raise MaskSourceError(f"{depth_paths[i]}: not a single-channel depth PNG (uint16 millimetres)")
@@ -500,7 +561,7 @@ def compute_masks(
             if d_mm.shape != img.shape[:2]:  # intrinsics are at the image's resolution: rescale the depth map
                 d_mm = cv2.resize(d_mm.astype(np.float32), (img.shape[1], img.shape[0]),
                                   interpolation=cv2.INTER_NEAREST)
-            m = segment_geometric(d_mm.astype(np.float64) / 1000.0, (fx, fy, cx, cy), cfg)
+            m = segment_depth_frame(img, d_mm.astype(np.float64) / 1000.0, (fx, fy, cx, cy), cfg, classical_mode)
         elif source == "classical":
             depth = None
             if depth_paths is not None and depth_paths[i] is not None and Path(depth_paths[i]).is_file():
