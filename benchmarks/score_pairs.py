@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 import os
 import sys
 import time
@@ -31,7 +32,8 @@ from pathlib import Path
 from _report import publish, stamp
 
 
-def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse: bool = False, name: str | None = None) -> Path:
+def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse: bool = False, name: str | None = None,
+          mask_mode: str | None = None, mask_set: dict | None = None) -> Path:
     from plenoci_ns.splat.config import tiny_trainer_config, train as run
 
     name = name or f"{capture.parent.name}_{capture.name}"
@@ -44,6 +46,10 @@ def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse
             return done[-1]
     cfg = tiny_trainer_config(capture, out, steps, device=device, renderer="auto")
     cfg.pipeline.model.cap_max = cap_max
+    if mask_mode is not None:
+        cfg.pipeline.datamanager.masks.classical_mode = mask_mode
+    for k, v in (mask_set or {}).items():
+        cfg.pipeline.datamanager.masks = replace(cfg.pipeline.datamanager.masks, **{k: v})
     if "ply_file_path" not in json.loads((capture / "transforms.json").read_text()):
         print(f"[score_pairs] WARNING {capture} has no point cloud (ply_file_path): the model starts from "
               f"{cfg.pipeline.model.num_random} random Gaussians, not --cap-max {cap_max}; add one with "
@@ -63,8 +69,8 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
     from plenoci_ns.eval.metrics import evaluate_scene
 
     t = time.time()
-    runs = {s: train(pair / s, args.out / "runs", args.steps, args.cap_max, dev, args.reuse_runs, name=f"{run_name}_{s}")
-            for s in ("before", "after")}
+    runs = {s: train(pair / s, args.out / "runs", args.steps, args.cap_max, dev, args.reuse_runs, name=f"{run_name}_{s}",
+                     mask_mode=args.mask_mode, mask_set=args.mask_set) for s in ("before", "after")}
     row = {"pair": run_name, "train_s": round(time.time() - t, 1)}
     for method in ("plenoci", *args.baselines):
         sub = ("diff_reused" if args.reuse_runs else "diff") + (f"_{args.thresholds.stem}" if args.thresholds else "")
@@ -183,6 +189,11 @@ def main(argv=None) -> int:
     ap.add_argument("--report", type=Path, default=None)
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--cap-max", type=int, default=50_000)
+    ap.add_argument("--mask-mode", choices=("auto", "geometric", "hybrid", "colour"), default=None,
+                    help="classical mask mode of the trainings (default: the preset's, auto = geometric with depth)")
+    ap.add_argument("--mask-set", action="append", default=None, metavar="KEY=VALUE",
+                    help="a mask setting of the trainings (InstanceMaskConfig field, repeatable), e.g. "
+                         "hybrid_colour_delta=0.06 (bench_masks.py scores settings on a split's 2D masks)")
     ap.add_argument("--only", nargs="*", default=None, help="pair names to score (default: all; suite mode: names or split/name)")
     ap.add_argument("--max-pairs", type=int, default=None, help="suite mode: score at most this many pairs per split (the first ones)")
     ap.add_argument("--reuse-runs", action="store_true",
@@ -198,6 +209,9 @@ def main(argv=None) -> int:
                          "mostly idle, so 4-6 jobs share it well; on 2 CPU cores keep 1). A pair that fails is "
                          "reported with its error and the others go on")
     args = ap.parse_args(argv)
+    from bench_masks import parse_set  # the same KEY=VALUE parser as the mask benchmark
+
+    args.mask_set = {k: v for text in (args.mask_set or []) for k, v in parse_set(text).items()}
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
 
     if args.suite is not None:
@@ -249,7 +263,7 @@ def main(argv=None) -> int:
         head[0] += f"; suite {args.suite} (seed {suite.manifest['seed']})"
         publish("\n".join(head) + table, args.report, "score_suite.md", "score_suite.json",
                 {"rows": rows, "summary": summary, "suite": str(args.suite), "seed": suite.manifest["seed"], "splits": splits,
-                 "steps": args.steps, "cap_max": args.cap_max, "device": gpu, "date": date, "command": cmd,
+                 "steps": args.steps, "cap_max": args.cap_max, "mask_mode": args.mask_mode, "mask_set": args.mask_set, "device": gpu, "date": date, "command": cmd,
                  "failed": failed})
         return 1 if failed else 0
     lines = head + ["| pair | PlenoCI mIoU | F1 | balanced acc. | FPR % | pairwise2d mIoU / FPR % | primitive mIoU / FPR % | diff s |",
