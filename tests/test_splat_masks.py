@@ -222,7 +222,7 @@ def test_geometric_segmentation_separates_objects_from_the_floor():
     assert np.array_equal(segment_geometric(z, K, InstanceMaskConfig()), seg)
 
 
-def test_classical_auto_picks_geometric_with_depth_maps(tmp_path):
+def test_classical_auto_picks_hybrid_with_depth_maps(tmp_path):
     import cv2
 
     z, gt, K = _raycast_room()
@@ -240,7 +240,7 @@ def test_classical_auto_picks_geometric_with_depth_maps(tmp_path):
     logs = []
     ms = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, paths, lambda i: img, depth_paths=dpaths,
                        intrinsics=[K, K], log=logs.append)
-    assert ms.details["classical_mode"] == "geometric" and "geometric" in ms.reason
+    assert ms.details["classical_mode"] == "hybrid" and "hybrid" in ms.reason
     box = (gt == 2) & (ms.masks[0] >= 0)
     assert np.unique(ms.masks[0][box]).size <= 3  # random texture does not fragment the box
     ms2 = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, paths, lambda i: img, log=logs.append)

@@ -12,9 +12,11 @@ Sources (``InstanceMaskConfig.source``):
 - ``classical``: needs no weights. Where the frame has a depth map (``depth_file_path``, e.g. an RGB-D robot's or the
   synthetic data's) and the camera's intrinsics are known: a geometric segmentation (:func:`segment_geometric`:
   pixels connect across smooth or convex surface junctions, split at depth discontinuities and concave creases,
-  so an object standing on a textured floor is one segment and the floor another, whatever its texture).
-  Without depth: Felzenszwalb's graph-based colour segmentation (which fragments textured surfaces).
-  ``classical_mode`` chooses; the log and the checkpoint say which ran.
+  so an object standing on a textured floor is one segment and the floor another, whatever its texture); by
+  default (``classical_mode`` auto -> hybrid) its large surfaces are then split by colour
+  (:func:`split_surfaces_by_colour`), so that a book or a plate lying on the floor, which has no depth step, gets
+  its own segment. Without depth: Felzenszwalb's graph-based colour segmentation (which fragments textured
+  surfaces). ``classical_mode`` chooses; the log and the checkpoint say which ran.
 - ``auto``: ``sam`` when SAM weights are found, else ``classical``; the log and the checkpoint say which and why.
 
 Computed masks are cached once per dataset beside it, in ``<capture>/instance_masks/<source>-<hash>/<stem>.png``
@@ -26,7 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Literal, Optional, Sequence, Tuple
 
@@ -82,8 +84,8 @@ class InstanceMaskConfig:
     classical_mode: Literal["auto", "geometric", "hybrid", "colour"] = "auto"
     """classical: 'geometric' (depth + surface convexity, needs depth maps and intrinsics), 'hybrid' (geometric, then
     large surfaces split by colour: objects with no depth step such as books or plates on a floor), 'colour'
-    (Felzenszwalb on the image, plus depth as a fourth channel where present) or 'auto' (geometric where depth maps
-    exist)."""
+    (Felzenszwalb on the image, plus depth as a fourth channel where present) or 'auto' (hybrid where every frame
+    has a depth map, else colour; chosen on the benchmark's calib split, BENCHMARKS.md "hybrid instance masks")."""
     geometric_depth_jump: float = 1.0
     """geometric: neighbours whose distance off each other's tangent plane exceeds this many pixel footprints
     (depth / focal length) are split (a depth discontinuity; a flat object lying on the floor is about 2 high)."""
@@ -99,7 +101,9 @@ class InstanceMaskConfig:
     hybrid_piece_max_fraction: float = 0.04
     """hybrid: a colour piece of such a surface becomes its own segment when it covers at most this fraction of the
     image (an object on the surface, not half of the floor) ..."""
-    hybrid_colour_delta: float = 0.12
+    hybrid_depth_jump: float = 0.5
+    """hybrid: ``geometric_depth_jump`` of its geometric stage (the colour split takes over where depth cannot)."""
+    hybrid_colour_delta: float = 0.06
     """hybrid: ... and its mean colour differs from the surface's median colour by more than this (RGB in [0,1],
     Euclidean): texture pieces of the surface itself stay with it."""
     hybrid_colour_scale: float = 60.0
@@ -348,11 +352,12 @@ def split_surfaces_by_colour(ids: np.ndarray, image: np.ndarray, cfg: InstanceMa
 def segment_depth_frame(image: np.ndarray, depth_m: np.ndarray, intrinsics: Tuple[float, float, float, float],
                         cfg: InstanceMaskConfig, mode: str = "") -> np.ndarray:
     """Masks of one frame with a depth map, as training computes them: ``segment_geometric``, and for
-    ``classical_mode='hybrid'`` (or ``mode``) its large surfaces split by colour (``split_surfaces_by_colour``)."""
-    ids = segment_geometric(depth_m, intrinsics, cfg)
-    if (mode or cfg.classical_mode) == "hybrid":
-        ids = split_surfaces_by_colour(ids, image, cfg)
-    return ids
+    ``classical_mode`` (or ``mode``) 'hybrid' or 'auto' its large surfaces split by colour
+    (``split_surfaces_by_colour``, at ``hybrid_depth_jump``)."""
+    if (mode or cfg.classical_mode) not in ("hybrid", "auto"):
+        return segment_geometric(depth_m, intrinsics, cfg)
+    ids = segment_geometric(depth_m, intrinsics, replace(cfg, geometric_depth_jump=cfg.hybrid_depth_jump))
+    return split_surfaces_by_colour(ids, image, cfg)
 
 
 def erode_boundaries(ids: np.ndarray, px: int) -> np.ndarray:
@@ -516,7 +521,7 @@ def compute_masks(
             raise MaskSourceError(f"{capture_dir}: classical_mode={classical_mode} needs a depth map (depth_file_path) for "
                                   "every training frame and the camera intrinsics; use classical_mode=colour")
         if classical_mode == "auto":
-            classical_mode = "geometric" if have_depth else "colour"
+            classical_mode = "hybrid" if have_depth else "colour"
             reason += (f"; classical -> {classical_mode} "
                        f"({'every frame has a depth map' if have_depth else 'no depth maps'})")
         log(f"plenoci-splat masks: classical segmentation mode {classical_mode}")
