@@ -63,7 +63,7 @@ struct TilePack {
     std::vector<int32_t> row, pos;
     int64_t L = 0;
 
-    // entries pos[0..n) of the tile list `ids` (all of them, in order, when pos is null)
+    // entries sel[0..n) of the tile list `ids` (the first n of them, in order, when sel is null)
     void load(const Screen &s, const int64_t *ids, const int32_t *sel, int64_t n) {
         L = n;
         for (auto *v : {&a0, &a1, &a2, &a3, &a4, &a5, &b0, &b1, &b2, &c, &k2}) v->resize(n);

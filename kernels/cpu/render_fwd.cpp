@@ -67,8 +67,8 @@ std::vector<torch::Tensor> render_fwd_impl(
             if (pairs) pairs->reserve(TILE * TILE * 48);
             const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
             if (prange) {
-                // which of the tile's BLOCK x BLOCK blocks each listed row can reach (bit by * NBLK + bx), then one
-                // sub-list per block in list order
+                // one sub-list per BLOCK x BLOCK block (index by * NBLK + bx) of the list entries whose pixel range
+                // meets the block, in list order
                 const int32_t ti0 = (int32_t)(ty * TILE), tj0 = (int32_t)(tx * TILE);
                 for (int b = 0; b < NBLK * NBLK; ++b) subs[b].clear();
                 for (int64_t k = 0; k < L; ++k) {

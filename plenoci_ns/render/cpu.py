@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from functools import lru_cache
+from functools import lru_cache, partial
 from pathlib import Path
 from typing import Dict, Optional
 
@@ -40,7 +40,7 @@ from ..resources import data_dir
 from ._build import BuildError, require_cxx, require_ninja
 from .camera import Camera, tangent_basis
 from .gaussians import Gaussians
-from .intersect import ALPHA_THRESHOLD, PreparedView, ellipsoid_pixel_ranges, tile_lists
+from .intersect import PreparedView, ellipsoid_pixel_ranges, tile_lists, view_rows, view_sh_degree
 from .reference import finish_outputs
 
 KERNEL_DIR = data_dir("kernels") / "cpu"
@@ -90,6 +90,11 @@ def build_error() -> Optional[BaseException]:
     return None
 
 
+def _grad_or_zeros(g: Optional[Tensor], shape, dtype) -> Tensor:
+    """An upstream gradient as the C++ backward passes take it: contiguous, zeros where autograd gave none."""
+    return torch.zeros(shape, dtype=dtype) if g is None else g.contiguous()
+
+
 class _Rasterize(torch.autograd.Function):
     """C++ blend of the prepared rows. Differentiable inputs: M [n,9], gro [n,3], opacity [n], colors [n,3],
     z [n], feats [n,F], bg [3]; ``static`` holds the tile lists, rays, tangent basis and colour derivatives."""
@@ -113,10 +118,7 @@ class _Rasterize(torch.autograd.Function):
     def backward(ctx, g_rgb, g_alpha, g_depth, g_depthz, g_feat, *_):
         M, gro, opacity, colors, z, feats, bg, dirs, pair_pos, pix_offsets, tile_offsets, flatten_ids = ctx.saved_tensors
         tiles_x, tiles_y, W, H = ctx.dims
-
-        def grad(g, shape):
-            return torch.zeros(shape, dtype=M.dtype) if g is None else g.contiguous()
-
+        grad = partial(_grad_or_zeros, dtype=M.dtype)
         F = feats.shape[1]
         dM, dgro, dop, dcol, dz, df, dbg = _extension().render_bwd(
             pair_pos, pix_offsets, tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors, z, feats, dirs, bg,
@@ -144,10 +146,7 @@ class _Prepare(torch.autograd.Function):
         means, quats, scales, logits, f_dc, f_rest = ctx.saved_tensors
         ids, origin, rz, deg, eps, _ = ctx.static
         n = ids.shape[0]
-
-        def grad(g, shape):
-            return torch.zeros(shape, dtype=means.dtype) if g is None else g.contiguous()
-
+        grad = partial(_grad_or_zeros, dtype=means.dtype)
         d = _extension().prepare_bwd(means, quats, scales, logits, f_dc, f_rest, ids, origin, rz, deg, eps,
                                      grad(gM, (n, 9)), grad(ggro, (n, 3)), grad(gop, (n,)), grad(gcol, (n, 3)),
                                      grad(gz, (n,)))
@@ -160,17 +159,12 @@ def prepare_view_cpu(gaussians: Gaussians, camera: Camera, *, sh_degree: Optiona
     """``intersect.prepare_view`` with the per-row work in C++ (same rows, same order, same values to rounding;
     differentiable w.r.t. every Gaussian parameter). ``shs`` of the result is empty: the CPU rasteriser does not
     evaluate colours per ray."""
-    deg = gaussians.sh_degree if sh_degree is None else int(sh_degree)
-    if deg > gaussians.sh_degree:
-        raise ValueError(f"sh_degree={deg} but the Gaussians only carry degree {gaussians.sh_degree}")
+    deg = view_sh_degree(gaussians, sh_degree)
     dt = gaussians.dtype
     o = camera.origin.to(gaussians.means)
     Rcv = camera.rotation_cv().to(gaussians.means)
-    with torch.no_grad():  # culling and depth order exactly as intersect.prepare_view
-        z_all = (gaussians.means - o) @ Rcv[:, 2]
-        keep = (z_all >= near_plane) & (gaussians.opacity() >= ALPHA_THRESHOLD)
-        ids = torch.nonzero(keep).squeeze(-1)
-        ids = ids[torch.argsort(z_all[ids], stable=True)].contiguous()
+    with torch.no_grad():  # the rows and their order of intersect.prepare_view
+        ids = view_rows(gaussians, (gaussians.means - o) @ Rcv[:, 2], near_plane).contiguous()
     eps = float(gaussians.scale_eps if scale_eps is None else scale_eps)
     static = (ids, o.detach().contiguous(), Rcv[:, 2].detach().contiguous(), deg, eps, bool(with_color_grad))
     M, RS, gro, opacity, colors, dc_do, z, mu = _Prepare.apply(

@@ -25,6 +25,7 @@ from ..resources import data_dir
 from .camera import Camera
 from .gaussians import Gaussians
 from .gsplat_prepass import PreparedViews, prepare_views_exact, prepare_views_gsplat
+from .intersect import view_sh_degree
 
 KERNEL_DIR = data_dir("kernels")
 _SOURCES = ["ext.cpp", "plenoptic_render_fwd.cu", "sh_colors_fwd.cu", "eigh5_jacobi.cu", "structure_tensor.cu"]
@@ -109,9 +110,7 @@ def prepare_views(gaussians: Gaussians, cameras: Sequence[Camera], *, derivative
     """The pre-pass of ``render_cuda_batch`` (projection, culling, lists, colours) for cameras of one size."""
     if culling not in ("exact", "gsplat"):
         raise ValueError(f"culling must be 'exact' or 'gsplat', got {culling!r}")
-    deg = gaussians.sh_degree if sh_degree is None else int(sh_degree)
-    if deg > gaussians.sh_degree:
-        raise ValueError(f"sh_degree={deg} but the Gaussians only carry degree {gaussians.sh_degree}")
+    deg = view_sh_degree(gaussians, sh_degree)
     fn = prepare_views_gsplat if culling == "gsplat" else prepare_views_exact
     return fn(_extension(), gaussians, cameras, sh_degree=deg, scale_eps=scale_eps, near_plane=near_plane,
               with_color_grad=derivatives)

@@ -70,20 +70,30 @@ class PreparedView:
     sh_degree: int
 
 
+def view_sh_degree(gaussians: Gaussians, sh_degree: Optional[int]) -> int:
+    """The SH degree a view evaluates (default: the highest the coefficients allow); refuses a higher one."""
+    deg = gaussians.sh_degree if sh_degree is None else int(sh_degree)
+    if deg > gaussians.sh_degree:
+        raise ValueError(f"sh_degree={deg} but the Gaussians only carry degree {gaussians.sh_degree}")
+    return deg
+
+
+def view_rows(gaussians: Gaussians, z_all: Tensor, near_plane: float) -> Tensor:
+    """[n] int64 ids of the Gaussians a view keeps (centre camera depth ``z_all`` >= near_plane, opacity >= 1/255),
+    front to back (stable sort on depth): the rows of every backend's prepared view."""
+    keep = (z_all >= near_plane) & (gaussians.opacity() >= ALPHA_THRESHOLD)
+    ids = torch.nonzero(keep).squeeze(-1)
+    return ids[torch.argsort(z_all[ids].detach(), stable=True)]
+
+
 def prepare_view(gaussians: Gaussians, camera: Camera, *, sh_degree: Optional[int] = None,
                  scale_eps: Optional[float] = None, near_plane: float = 0.01, with_color_grad: bool = False, features: Optional[Tensor] = None
                  ) -> PreparedView:
     """Activate, cull (centre depth < near_plane, opacity < 1/255) and depth-sort the Gaussians for ``camera``."""
-    deg = gaussians.sh_degree if sh_degree is None else int(sh_degree)
-    if deg > gaussians.sh_degree:
-        raise ValueError(f"sh_degree={deg} but the Gaussians only carry degree {gaussians.sh_degree}")
+    deg = view_sh_degree(gaussians, sh_degree)
     o = camera.origin.to(gaussians.means)
-    Rcv = camera.rotation_cv().to(gaussians.means)
-    z_all = (gaussians.means - o) @ Rcv[:, 2]
-    opacity_all = gaussians.opacity()
-    keep = (z_all >= near_plane) & (opacity_all >= ALPHA_THRESHOLD)
-    ids = torch.nonzero(keep).squeeze(-1)
-    ids = ids[torch.argsort(z_all[ids].detach(), stable=True)]
+    z_all = (gaussians.means - o) @ camera.rotation_cv().to(gaussians.means)[:, 2]
+    ids = view_rows(gaussians, z_all, near_plane)
     g = gaussians.index(ids)
     feats = None if features is None else features[ids]
     R = quat_to_rotmat(g.quats)
