@@ -35,6 +35,7 @@ import torch
 
 from ..render import Gaussians
 from ..render.sh import C0
+from .gating import Thresholds, counterpart_gap
 
 
 @dataclass
@@ -102,33 +103,42 @@ class _Inst:  # one changed instance of one model
 
 @dataclass
 class ModelGeometry:
-    """What the grouping reads from each model, computed once per pair (threshold searches group many times):
-    world-frame centres, mean SH-DC colour per Gaussian and the instance ids the decisions refer to."""
+    """What the gating and grouping read from each model, computed once per pair (threshold searches group many
+    times): world-frame centres, mean SH-DC colour per Gaussian, the instance ids the decisions refer to, and each
+    Gaussian's distance to the other model (``gating.counterpart_gap``, for the vacancy test)."""
 
     world: Tuple[np.ndarray, np.ndarray]
     rgb: Tuple[np.ndarray, np.ndarray]
     ids: Tuple[np.ndarray, np.ndarray]
+    gap: Optional[Tuple[np.ndarray, np.ndarray]] = None
 
     @classmethod
-    def of(cls, g0: Gaussians, g1: Gaussians, record: Mapping[str, Any]) -> "ModelGeometry":
+    def of(cls, g0: Gaussians, g1: Gaussians, record: Mapping[str, Any],
+           min_opacity: Optional[float] = None) -> "ModelGeometry":
+        """``min_opacity``: which Gaussians count as surface in ``counterpart_gap`` (default: the preset's)."""
         models = (g0, g1)
-        return cls(tuple(to_world(g.means.detach().cpu().numpy(), record) for g in models),  # type: ignore[arg-type]
+        world = tuple(to_world(g.means.detach().cpu().numpy(), record) for g in models)
+        mo = Thresholds().min_opacity if min_opacity is None else float(min_opacity)
+        gap = counterpart_gap(world, [g.opacity().detach().cpu().numpy() for g in models], mo)
+        return cls(world,  # type: ignore[arg-type]
                    tuple(np.clip(g.features_dc.detach().cpu().numpy() * C0 + 0.5, 0, 1) for g in models),  # type: ignore
                    tuple(g.instance_ids.detach().cpu().numpy() if g.instance_ids is not None  # type: ignore
-                         else np.full(len(g), -1) for g in models))
+                         else np.full(len(g), -1) for g in models), gap)
 
 
 def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optional[Gaussians],
                   record: Optional[Mapping[str, Any]], cfg: Optional[GroupingConfig] = None,
-                  tau_wgeo: Optional[float] = None, geometry: Optional[ModelGeometry] = None
+                  tau_wgeo: Optional[float] = None, geometry: Optional[ModelGeometry] = None,
+                  tau_vac: Optional[float] = None
                   ) -> Tuple[List[Dict[str, Any]], Tuple[np.ndarray, np.ndarray], List[Dict[str, Any]]]:
     """Physical changes from the gating decisions (module docstring).
 
     A change seen in the same place by both models whose two sides were gated differently (one geometric, one
-    appearance) is classified once, from the PlenoCI evidence of both sides pooled (ours): geometric when the mean
-    w_geo over the two instances' PlenoCI rays reaches ``tau_wgeo`` (the gate of sec. 4.2's geometric rule as
-    ``change.gating`` applies it per instance), appearance otherwise. ``tau_wgeo=None`` keeps "geometric if either
-    side is" (both sides are then made geometric in every output).
+    appearance) is classified once, from the evidence of both sides pooled (ours): geometric when the mean w_geo
+    over the two instances' PlenoCI rays reaches ``tau_wgeo`` (the gate of sec. 4.2's geometric rule as
+    ``change.gating`` applies it per instance) or their pooled vacancy (opacity-free: weighted by primitive
+    counts) reaches ``tau_vac``, appearance otherwise. ``tau_wgeo=None`` keeps "geometric if either side is" (both
+    sides are then made geometric in every output); ``tau_vac=None`` pools w_geo alone.
 
     ``geometry`` (:meth:`ModelGeometry.of`) replaces ``g0, g1, record`` when the grouping runs many times.
 
@@ -176,6 +186,10 @@ def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optiona
             if geo and b.cls != a.cls and tau_wgeo is not None:  # the two sides disagree: pool their evidence
                 n_pl = b.decision.n_plenoci_rays + a.decision.n_plenoci_rays
                 geo = (b.decision.geo_mass + a.decision.geo_mass) / max(n_pl, 1) >= tau_wgeo
+                if tau_vac is not None and not geo:
+                    nb, na = b.decision.n_primitives, a.decision.n_primitives
+                    vac = (nb * b.decision.vacancy + na * a.decision.vacancy) / max(nb + na, 1)
+                    geo = vac >= tau_vac
             groups.append(("geometric" if geo else "appearance", b, a))
         else:
             groups.append(("", b, None))
@@ -223,7 +237,8 @@ def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optiona
                        "n_primitives": int(sel.sum()), "box": _box(world[inst.model][sel]),
                        "mean_colour_rgb": inst.colour.round(4).tolist(), "instance_class": inst.cls,
                        "score": float(d.score), "anchor_fraction": float(d.psi), "geo_score": float(d.geo_score),
-                       "mean_w_geo": float(d.mean_wgeo), "geo_mass": float(d.geo_mass)}
+                       "mean_w_geo": float(d.mean_wgeo), "geo_mass": float(d.geo_mass),
+                       "vacancy": float(getattr(d, "vacancy", 0.0))}
         if kind == "moved":
             e["reclassified"] = [n for n, x in (("before", b), ("after", a)) if x.cls == "appearance"]
         if b is not None and a is not None:

@@ -100,11 +100,12 @@ def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Se
     ns-plenoci-calibrate all score exactly this. ``geometry.ids`` must be the ``ids`` gated on."""
     changed, geometric, dec = [], [], []
     for t in (0, 1):
-        c, g, d = gate_model(models[t], ids[t], opacities[t], th, t)
+        c, g, d = gate_model(models[t], ids[t], opacities[t], th, t, gap=None if geometry.gap is None else geometry.gap[t])
         changed.append(c)
         geometric.append(g)
         dec.extend(d)
-    changes, cid, dropped = group_changes(dec, None, None, None, grouping, tau_wgeo=th.tau_wgeo, geometry=geometry)
+    changes, cid, dropped = group_changes(dec, None, None, None, grouping, tau_wgeo=th.tau_wgeo, geometry=geometry,
+                                          tau_vac=th.tau_vac)
     regeo, reapp = geometric_ids(changes), appearance_ids(changes)
     out_c, out_g = [], []
     for c, g, i in zip(changed, geometric, cid):

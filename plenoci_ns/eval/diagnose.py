@@ -43,7 +43,7 @@ import torch
 
 from ..change.evidence import collect_rays, load_evidence, render_pair
 from ..change.features import FeatureConfig, FeatureExtractor
-from ..change.gating import Thresholds, gate_model
+from ..change.gating import Thresholds, counterpart_gap, gate_model
 from ..change.grid import instance_coverage
 from ..change.run import DiffInputError, _run_ref, eval_and_sample_cameras, load_model
 from ..data.scene_pair import AtomicOutputDir, read_change_mask
@@ -182,10 +182,13 @@ def _extractor(report: Dict[str, Any], device: torch.device):
 def _gate(inp: DiagnoseInputs):
     """Per-primitive evidence pooled as the diff pooled it, and every instance's decision."""
     ev = inp.saved.pool()
+    gap = counterpart_gap([m.gaussians.means.detach().cpu().numpy() for m in inp.models],
+                          [o.detach().cpu().numpy() for o in inp.saved.opacity], inp.thresholds.min_opacity)
     out = []
     for t in (0, 1):
         ids = inp.saved.instance_ids[t]
-        c, g, dec = gate_model(ev.models[t], ids, inp.saved.opacity[t], inp.thresholds, t, all_instances=True)
+        c, g, dec = gate_model(ev.models[t], ids, inp.saved.opacity[t], inp.thresholds, t, all_instances=True,
+                               gap=gap[t])
         out.append((c, g, {d.instance: d for d in dec}))
     return ev, out
 
