@@ -154,12 +154,13 @@ CALIB_GRID = {
     "tau_geo": [0.5, 1.0, 2.0, 4.0],
     "tau_wgeo": [0.0, 0.25, 0.5, 0.75],
     "tau_anc_geo": [0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4],
+    "tau_vac": [0.3, 0.5, 0.7, 1.01],
     "max_largest_share": [0.8, 0.85, 0.9, 0.95, 1.0],
     "split_large_share": [1.0, 0.5, 0.25],
 }
 """Values ns-plenoci-calibrate searches (tau_inst..min_opacity and instance_check's max_largest_share, 1.0 = never
 fall back to the 2D baseline, and split_large_share, 1.0 = never split: detection; tau2..tau_wgeo:
-classification; then tau_anc_geo x tau_inst_geo)."""
+classification; then tau_anc_geo x tau_inst_geo x tau_vac, 1.01 = no vacancy test)."""
 
 SELECTIONS = ("smoothed", "best")
 """How calibrate_offline picks the detection setting: ``best`` (default) -- the highest mean mIoU within the FPR
@@ -334,7 +335,8 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
        pairs (budget ``max_fpr_pct``; if no setting meets it, the lowest FPR wins, then mIoU);
     2. classification, with those fixed: tau2 x T (PlenoCI rays re-pooled) x tau_inst_geo x tau_geo x tau_wgeo
        maximise the mean balanced accuracy over change pairs;
-    3. with those fixed, tau_anc_geo x tau_inst_geo maximise it again (the geometric occupancy gate, gating.py).
+    3. with those fixed, tau_anc_geo x tau_inst_geo x tau_vac maximise it again (the geometric occupancy gate and
+       the vacancy test, gating.py).
     Every setting is scored on what the diff would write (``PairData.evaluate``). Ties keep the first setting in
     grid order (stage 2 and 3: strictly better only). Returns the chosen values, their scores and every row."""
     if selection not in SELECTIONS:
@@ -378,12 +380,13 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
         if progress is not None:
             progress("classification", i + 1, len(combos))
     rows_c = []
-    stage3 = list(itertools.product(grid.get("tau_anc_geo", [best_b.tau_anc_geo]), grid["tau_inst_geo"]))
+    stage3 = list(itertools.product(grid.get("tau_anc_geo", [best_b.tau_anc_geo]), grid["tau_inst_geo"],
+                                    grid.get("tau_vac", [best_b.tau_vac])))
     best_c = best_b
-    for i, (tag, tg) in enumerate(stage3):
-        th = dataclasses.replace(best_b, tau_anc_geo=tag, tau_inst_geo=tg)
+    for i, (tag, tg, tv) in enumerate(stage3):
+        th = dataclasses.replace(best_b, tau_anc_geo=tag, tau_inst_geo=tg, tau_vac=tv)
         agg = aggregate([p.evaluate(th, best_pl[0], best_pl[1], rgb_error, best_share, best_split) for p in pairs])
-        rows_c.append({"tau_anc_geo": tag, "tau_inst_geo": tg, **agg})
+        rows_c.append({"tau_anc_geo": tag, "tau_inst_geo": tg, "tau_vac": tv, **agg})
         ba = agg["balanced_accuracy"]
         if ba is not None and ba > best_ba + 1e-12:
             best_c, best_ba = th, ba

@@ -1,0 +1,90 @@
+"""The vacancy test of the geometric gate (ours, ``gating.counterpart_gap`` / ``gate_model``): a changed instance is
+geometric when the other model has no surface where its Gaussians are; a repaint, seen on the same surface by both
+models, is not."""
+
+import numpy as np
+import torch
+
+from plenoci_ns.change.evidence import ModelEvidence
+from plenoci_ns.change.gating import Thresholds, counterpart_gap, gate_model
+
+
+def _plane(rng, n_side=20, jitter=0.01):
+    u, v = np.meshgrid(np.linspace(0, 1, n_side), np.linspace(0, 1, n_side))
+    p = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], -1)
+    return p + rng.normal(scale=jitter, size=p.shape)
+
+
+def _pair(seed=0):
+    """before: a floor; after: the same floor (independently jittered) and a small cube of points above it."""
+    rng = np.random.default_rng(seed)
+    floor0, floor1 = _plane(rng), _plane(rng)
+    c = np.stack(np.meshgrid(*[np.linspace(0.4, 0.6, 4)] * 3), -1).reshape(-1, 3) + np.array([0, 0, 0.3])
+    m0, m1 = floor0, np.concatenate([floor1, c])
+    ids1 = np.concatenate([np.zeros(len(floor1), dtype=np.int64), np.ones(len(c), dtype=np.int64)])
+    return m0, m1, ids1, len(floor1)
+
+
+def test_an_added_object_is_vacant_and_the_shared_floor_is_not():
+    m0, m1, ids1, nf = _pair()
+    gap0, gap1 = counterpart_gap([m0, m1], [np.ones(len(m0)), np.ones(len(m1))], 0.05)
+    assert np.median(gap1[:nf]) < 1.5 and np.median(gap0) < 1.5  # independent jitter: the same surface
+    assert (gap1[nf:] > 2.0).all()  # the cube floats 0.3 above a floor of spacing ~0.05
+    # the ratio does not depend on the frame's scale
+    s0, s1 = counterpart_gap([3 * m0, 3 * m1], [np.ones(len(m0)), np.ones(len(m1))], 0.05)
+    np.testing.assert_allclose(s1, gap1, rtol=1e-9)
+
+
+def test_transparent_gaussians_of_the_other_model_are_not_surface():
+    m0, m1, ids1, nf = _pair()
+    # before also has points where the cube is, but all below min_opacity: the cube is still vacant
+    m0b = np.concatenate([m0, m1[nf:]])
+    op0 = np.concatenate([np.ones(len(m0)), np.full(len(m1) - nf, 0.01)])
+    _, gap1 = counterpart_gap([m0b, m1], [op0, np.ones(len(m1))], 0.05)
+    assert (gap1[nf:] > 2.0).all()
+    op0[len(m0):] = 1.0  # now opaque: the cube has a counterpart
+    _, gap1 = counterpart_gap([m0b, m1], [op0, np.ones(len(m1))], 0.05)
+    assert (gap1[nf:] < 1e-9).all()
+
+
+def _evidence(n, changed_rows, wgeo=0.0):
+    ev = ModelEvidence.zeros(n)
+    ev.count[changed_rows] = 2.0
+    ev.delta_sum[changed_rows] = 1.0  # dbar 0.5 >= tau_inst
+    ev.plenoci_count[changed_rows] = 1.0
+    ev.wgeo_sum[changed_rows] = wgeo
+    ev.wgeo_delta_sum[changed_rows] = 0.5 * wgeo
+    return ev
+
+
+def test_vacancy_makes_a_changed_instance_geometric_and_tau_vac_above_one_is_the_papers_rule():
+    m0, m1, ids1, nf = _pair()
+    gap = counterpart_gap([m0, m1], [np.ones(len(m0)), np.ones(len(m1))], 0.05)[1]
+    n = len(m1)
+    ev = _evidence(n, torch.arange(nf, n))  # the cube changed; no PlenoCI evidence (w_geo = 0)
+    ids = torch.as_tensor(ids1)
+    op = torch.ones(n)
+    th = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_vac=0.3, vacancy_radius=2.0)
+    changed, geometric, dec = gate_model(ev, ids, op, th, 1, gap=gap)
+    cube = next(d for d in dec if d.instance == 1)
+    assert cube.changed and cube.geometric and cube.vacancy == 1.0
+    assert cube.failed_geo_gates(th) == []
+    assert bool(geometric[nf:].all()) and not bool(geometric[:nf].any())
+    paper = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_vac=1.01, vacancy_radius=2.0)
+    _, geometric_p, dec_p = gate_model(ev, ids, op, paper, 1, gap=gap)
+    cube_p = next(d for d in dec_p if d.instance == 1)
+    assert cube_p.changed and not cube_p.geometric and "vacancy < tau_vac" in cube_p.failed_geo_gates(paper)
+    assert not bool(geometric_p.any())
+    # without gap the PlenoCI gates alone decide (vacancy 0)
+    _, g_none, _ = gate_model(ev, ids, op, th, 1)
+    assert not bool(g_none.any())
+
+
+def test_a_repainted_floor_stays_appearance():
+    m0, m1, ids1, nf = _pair(seed=1)
+    gap = counterpart_gap([m0, m1], [np.ones(len(m0)), np.ones(len(m1))], 0.05)[1]
+    n = len(m1)
+    ev = _evidence(n, torch.arange(0, nf))  # the floor changed colour; the cube did not
+    changed, geometric, dec = gate_model(ev, torch.as_tensor(ids1), torch.ones(n), Thresholds(tau_vac=0.3), 1, gap=gap)
+    floor = next(d for d in dec if d.instance == 0)
+    assert floor.changed and not floor.geometric and floor.vacancy < 0.05
