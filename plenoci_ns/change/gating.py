@@ -183,7 +183,7 @@ def counterpart_gap(means: Sequence[np.ndarray], opacities: Sequence[np.ndarray]
     [N_t,3] in one frame (any uniform scale: the ratio does not depend on it), ``opacities`` [N_t]. A model without
     counted Gaussians gives +inf (every Gaussian of the other is vacant); a model with fewer than two counted
     Gaussians has no spacing and gives zeros (nothing vacant)."""
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # deferred: scipy.spatial is slow to import and only the gating needs it
 
     pts = [np.asarray(m, dtype=np.float64).reshape(-1, 3) for m in means]
     keep = [np.asarray(o, dtype=np.float64).reshape(-1) >= min_opacity for o in opacities]
