@@ -17,6 +17,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 
 namespace plenoci_cpu {
@@ -28,13 +29,17 @@ constexpr double ALPHA_THRESHOLD = 1.0 / 255.0;
 constexpr double ALPHA_MAX = 0.999;
 constexpr double T_MIN = 1e-4;
 
-// float64 per-Gaussian screening terms (reference.py `_Screen`), one row per prepared Gaussian.
+// float64 per-Gaussian screening terms (reference.py `_Screen`), one row of STRIDE doubles per prepared Gaussian
+// (A00, A11, A22, 2A01, 2A02, 2A12, b0, b1, b2, c, k2, opacity, then the row's pixel range j0, j1, i0, i1 as four
+// int32 in the last two): one row is gathered once per tile list it is in, its range with it.
 struct Screen {
-    std::vector<double> A6, b, c, k2, op;  // [n,6] (A00, A11, A22, 2A01, 2A02, 2A12), [n,3], [n], [n], [n]
+    static constexpr int STRIDE = 14;
+    std::vector<double> rows;  // [n, STRIDE]
 
+    // ranges: [n,4] int32 pixel ranges (intersect.ellipsoid_pixel_ranges) or null
     template <typename scalar_t>
-    Screen(const scalar_t *M, const scalar_t *gro, const scalar_t *opacity, int64_t n)
-        : A6(n * 6), b(n * 3), c(n), k2(n), op(n) {
+    Screen(const scalar_t *M, const scalar_t *gro, const scalar_t *opacity, const int32_t *ranges, int64_t n)
+        : rows(n * STRIDE) {
         at::parallel_for(0, n, 1024, [&](int64_t r0, int64_t r1) {
             for (int64_t r = r0; r < r1; ++r) {
                 double m[9], o[3];
@@ -43,14 +48,16 @@ struct Screen {
                 double A[3][3];
                 for (int i = 0; i < 3; ++i)
                     for (int j = 0; j < 3; ++j) A[i][j] = m[0 * 3 + i] * m[0 * 3 + j] + m[1 * 3 + i] * m[1 * 3 + j] + m[2 * 3 + i] * m[2 * 3 + j];
-                double *a6 = &A6[r * 6];
-                a6[0] = A[0][0]; a6[1] = A[1][1]; a6[2] = A[2][2];
-                a6[3] = 2 * A[0][1]; a6[4] = 2 * A[0][2]; a6[5] = 2 * A[1][2];
-                for (int i = 0; i < 3; ++i) b[r * 3 + i] = m[0 * 3 + i] * o[0] + m[1 * 3 + i] * o[1] + m[2 * 3 + i] * o[2];
-                c[r] = o[0] * o[0] + o[1] * o[1] + o[2] * o[2];
-                op[r] = (double)opacity[r];
+                double *w = &rows[r * STRIDE];
+                w[0] = A[0][0]; w[1] = A[1][1]; w[2] = A[2][2];
+                w[3] = 2 * A[0][1]; w[4] = 2 * A[0][2]; w[5] = 2 * A[1][2];
+                for (int i = 0; i < 3; ++i) w[6 + i] = m[0 * 3 + i] * o[0] + m[1 * 3 + i] * o[1] + m[2 * 3 + i] * o[2];
+                w[9] = o[0] * o[0] + o[1] * o[1] + o[2] * o[2];
+                const double op = (double)opacity[r];
                 // alpha >= 1/255 <=> d_perp^2 <= 2 ln(255 opacity); the margin keeps borderline pairs for the exact test
-                k2[r] = 2 * std::log(op[r] * 255.0) * (1 + 1e-6) + 1e-9;
+                w[10] = 2 * std::log(op * 255.0) * (1 + 1e-6) + 1e-9;
+                w[11] = op;
+                if (ranges) std::memcpy(&w[12], ranges + r * 4, 4 * sizeof(int32_t));
             }
         });
     }
@@ -59,33 +66,48 @@ struct Screen {
 // One tile's list (or a block's sub-list of it) packed as structure-of-arrays, so that the screening loop runs over
 // contiguous memory. pos[k]: the entry's position in the tile's list (what the forward saves for the backward).
 struct TilePack {
-    std::vector<double> a0, a1, a2, a3, a4, a5, b0, b1, b2, c, k2;
-    std::vector<int32_t> row, pos;
+    std::vector<double> a0, a1, a2, a3, a4, a5, b0, b1, b2, c, k2, op;
+    std::vector<int32_t> row, pos, rg;  // rg: [L,4] pixel ranges (whole-tile packs only)
     int64_t L = 0;
 
-    // entries sel[0..n) of the tile list `ids` (the first n of them, in order, when sel is null)
-    void load(const Screen &s, const int64_t *ids, const int32_t *sel, int64_t n) {
+    void resize(int64_t n) {
         L = n;
-        for (auto *v : {&a0, &a1, &a2, &a3, &a4, &a5, &b0, &b1, &b2, &c, &k2}) v->resize(n);
+        for (auto *v : {&a0, &a1, &a2, &a3, &a4, &a5, &b0, &b1, &b2, &c, &k2, &op}) v->resize(n);
         row.resize(n);
         pos.resize(n);
+    }
+
+    // the whole tile list `ids` (n entries, in order): one gather of each row from the screening table
+    void load(const Screen &s, const int64_t *ids, int64_t n) {
+        resize(n);
+        rg.resize(n * 4);
         for (int64_t k = 0; k < n; ++k) {
-            const int32_t q = sel ? sel[k] : (int32_t)k;
-            const int64_t r = ids[q];
+            const int64_t r = ids[k];
+            const double *w = &s.rows[r * Screen::STRIDE];
             row[k] = (int32_t)r;
-            pos[k] = q;
-            const double *a = &s.A6[r * 6];
-            a0[k] = a[0]; a1[k] = a[1]; a2[k] = a[2]; a3[k] = a[3]; a4[k] = a[4]; a5[k] = a[5];
-            b0[k] = s.b[r * 3]; b1[k] = s.b[r * 3 + 1]; b2[k] = s.b[r * 3 + 2];
-            c[k] = s.c[r];
-            k2[k] = s.k2[r];
+            pos[k] = (int32_t)k;
+            a0[k] = w[0]; a1[k] = w[1]; a2[k] = w[2]; a3[k] = w[3]; a4[k] = w[4]; a5[k] = w[5];
+            b0[k] = w[6]; b1[k] = w[7]; b2[k] = w[8]; c[k] = w[9]; k2[k] = w[10]; op[k] = w[11];
+            std::memcpy(&rg[k * 4], &w[12], 4 * sizeof(int32_t));
+        }
+    }
+
+    // entries sel[0..n) of a loaded tile pack (a block's sub-list), order kept; copied from cache-resident memory
+    void load(const TilePack &t, const int32_t *sel, int64_t n) {
+        resize(n);
+        for (int64_t k = 0; k < n; ++k) {
+            const int32_t q = sel[k];
+            row[k] = t.row[q];
+            pos[k] = t.pos[q];
+            a0[k] = t.a0[q]; a1[k] = t.a1[q]; a2[k] = t.a2[q]; a3[k] = t.a3[q]; a4[k] = t.a4[q]; a5[k] = t.a5[q];
+            b0[k] = t.b0[q]; b1[k] = t.b1[q]; b2[k] = t.b2[q]; c[k] = t.c[q]; k2[k] = t.k2[q]; op[k] = t.op[q];
         }
     }
 };
 
 // Calls on_pair(row, position in the tile list) for every contributing pair of the ray d (front to back), as reference.py `_screen_tile`.
 template <typename OnPair>
-inline void screen_ray(const Screen &s, const TilePack &tp, const double d[3], OnPair &&on_pair) {
+__attribute__((always_inline)) inline void screen_ray(const TilePack &tp, const double d[3], OnPair &&on_pair) {
     constexpr int BLK = 64;
     const double dd0 = d[0] * d[0], dd1 = d[1] * d[1], dd2 = d[2] * d[2];
     const double dd3 = d[0] * d[1], dd4 = d[0] * d[2], dd5 = d[1] * d[2];
@@ -117,7 +139,7 @@ inline void screen_ray(const Screen &s, const TilePack &tp, const double d[3], O
             const double d2x = tp.c[k] - numb[t] * numb[t] / denb[t];  // as reference.py: c - (b.d)^2 / (d^T A d)
             if (!(d2x <= tp.k2[k])) continue;
             const double d2 = d2x > 0 ? d2x : 0.0;
-            const double alpha = std::min(ALPHA_MAX, s.op[r] * std::exp(-0.5 * d2));
+            const double alpha = std::min(ALPHA_MAX, tp.op[k] * std::exp(-0.5 * d2));
             if (alpha < ALPHA_THRESHOLD) continue;
             // early stop (reference: exp(cum + log1p(-alpha)) <= T_MIN): this pair and every later one are dropped
             const double Tn = T * (1.0 - alpha);
@@ -131,12 +153,13 @@ inline void screen_ray(const Screen &s, const TilePack &tp, const double d[3], O
 // Blend terms of one (ray, Gaussian) pair in the input dtype (reference.py `_blend_tile`).
 template <typename scalar_t>
 struct Pair {
-    scalar_t g[3], gn, e[3], o[3], cr[3], d2, ex, araw, a;
+    scalar_t g[3], gn, inv_gn, e[3], o[3], cr[3], d2, ex, araw, a;
 
     inline void eval(const scalar_t *M, const scalar_t *gro, scalar_t opacity, const scalar_t d[3]) {
         for (int j = 0; j < 3; ++j) g[j] = M[j * 3 + 0] * d[0] + M[j * 3 + 1] * d[1] + M[j * 3 + 2] * d[2];
         gn = std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
-        for (int j = 0; j < 3; ++j) { e[j] = g[j] / gn; o[j] = gro[j]; }
+        inv_gn = scalar_t(1) / gn;
+        for (int j = 0; j < 3; ++j) { e[j] = g[j] * inv_gn; o[j] = gro[j]; }
         cr[0] = e[1] * o[2] - e[2] * o[1];
         cr[1] = e[2] * o[0] - e[0] * o[2];
         cr[2] = e[0] * o[1] - e[1] * o[0];
@@ -147,7 +170,7 @@ struct Pair {
     }
 
     // distance along the ray to the max-response point (eq. 4, |d| = 1)
-    inline scalar_t tau() const { return -(o[0] * g[0] + o[1] * g[1] + o[2] * g[2]) / (gn * gn); }
+    inline scalar_t tau() const { return -(o[0] * g[0] + o[1] * g[1] + o[2] * g[2]) * (inv_gn * inv_gn); }
 };
 
 inline int threads() { return std::max(1, at::get_num_threads()); }

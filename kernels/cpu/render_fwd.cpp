@@ -37,7 +37,8 @@ std::vector<torch::Tensor> render_fwd_impl(
     auto dL = torch::zeros({derivatives ? H : 0, derivatives ? W : 0, 15}, fopt);
     auto count = torch::zeros({H, W}, fopt.dtype(at::kLong));
 
-    const Screen scr(M.data_ptr<S>(), gro.data_ptr<S>(), opacity.data_ptr<S>(), n);
+    const int32_t *prange = ranges.numel() ? ranges.data_ptr<int32_t>() : nullptr;  // [n,4] j0, j1, i0, i1
+    const Screen scr(M.data_ptr<S>(), gro.data_ptr<S>(), opacity.data_ptr<S>(), prange, n);
     const int64_t *toff = tile_offsets.data_ptr<int64_t>();
     const int64_t *fid = flatten_ids.data_ptr<int64_t>();
     const S *pM = M.data_ptr<S>(), *pgro = gro.data_ptr<S>(), *pop = opacity.data_ptr<S>();
@@ -52,11 +53,10 @@ std::vector<torch::Tensor> render_fwd_impl(
 
     const int64_t n_tiles = tiles_x * tiles_y;
     std::vector<std::vector<int32_t>> tile_pairs(save_pairs ? n_tiles : 0);
-    const int32_t *prange = ranges.numel() ? ranges.data_ptr<int32_t>() : nullptr;  // [n,4] j0, j1, i0, i1
 
 #pragma omp parallel num_threads(threads())
     {
-        TilePack packs[NBLK * NBLK];
+        TilePack tile, packs[NBLK * NBLK];
         std::vector<int32_t> subs[NBLK * NBLK];
         std::vector<S> facc(F);
 #pragma omp for schedule(dynamic, 1)
@@ -66,26 +66,25 @@ std::vector<torch::Tensor> render_fwd_impl(
             std::vector<int32_t> *pairs = save_pairs ? &tile_pairs[t] : nullptr;
             if (pairs) pairs->reserve(TILE * TILE * 48);
             const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
+            tile.load(scr, ids, L);
             if (prange) {
                 // one sub-list per BLOCK x BLOCK block (index by * NBLK + bx) of the list entries whose pixel range
                 // meets the block, in list order
                 const int32_t ti0 = (int32_t)(ty * TILE), tj0 = (int32_t)(tx * TILE);
                 for (int b = 0; b < NBLK * NBLK; ++b) subs[b].clear();
                 for (int64_t k = 0; k < L; ++k) {
-                    const int32_t *rg = prange + ids[k] * 4;
+                    const int32_t *rg = &tile.rg[k * 4];
                     const int bx0 = std::max(0, (rg[0] - tj0) / BLOCK), bx1 = std::min(NBLK - 1, (rg[1] - tj0) >= 0 ? (rg[1] - tj0) / BLOCK : -1);
                     const int by0 = std::max(0, (rg[2] - ti0) / BLOCK), by1 = std::min(NBLK - 1, (rg[3] - ti0) >= 0 ? (rg[3] - ti0) / BLOCK : -1);
                     for (int by = by0; by <= by1; ++by)
                         for (int bx = bx0; bx <= bx1; ++bx) subs[by * NBLK + bx].push_back((int32_t)k);
                 }
-                for (int b = 0; b < NBLK * NBLK; ++b) packs[b].load(scr, ids, subs[b].data(), (int64_t)subs[b].size());
-            } else {
-                packs[0].load(scr, ids, nullptr, L);
+                for (int b = 0; b < NBLK * NBLK; ++b) packs[b].load(tile, subs[b].data(), (int64_t)subs[b].size());
             }
             for (int64_t i = ty * TILE; i < i1; ++i) {
                 for (int64_t j = tx * TILE; j < j1; ++j) {
                     const int64_t pix = i * W + j;
-                    const TilePack &tp = packs[prange ? ((i - ty * TILE) / BLOCK) * NBLK + (j - tx * TILE) / BLOCK : 0];
+                    const TilePack &tp = prange ? packs[((i - ty * TILE) / BLOCK) * NBLK + (j - tx * TILE) / BLOCK] : tile;
                     const S d[3] = {pdir[pix * 3], pdir[pix * 3 + 1], pdir[pix * 3 + 2]};
                     const double d64[3] = {(double)d[0], (double)d[1], (double)d[2]};
                     S u[3] = {0, 0, 0}, v[3] = {0, 0, 0};
@@ -99,7 +98,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                     for (int64_t k = 0; k < F; ++k) facc[k] = 0;
                     int64_t best = -1, cnt = 0;
                     Pair<S> p;
-                    screen_ray(scr, tp, d64, [&](int32_t r, int32_t lpos) {
+                    screen_ray(tp, d64, [&](int32_t r, int32_t lpos) __attribute__((always_inline)) {
                         p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
                         const S T = (S)Tb;
                         const S w = p.a * T;
@@ -117,7 +116,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                             const S *Mr = pM + (int64_t)r * 9;
                             S q[3];
                             for (int k = 0; k < 3; ++k) q[k] = pp[0] * Mr[0 * 3 + k] + pp[1] * Mr[1 * 3 + k] + pp[2] * Mr[2 * 3 + k];
-                            const S sd = proj / p.gn;
+                            const S sd = proj * p.inv_gn;
                             const S unc = p.araw < (S)ALPHA_MAX ? S(1) : S(0);
                             const S B[5] = {-q[0] * unc, -q[1] * unc, -q[2] * unc,
                                             sd * (q[0] * u[0] + q[1] * u[1] + q[2] * u[2]) * unc,
@@ -129,8 +128,9 @@ std::vector<torch::Tensor> render_fwd_impl(
                                     if (k < 3) geo += dc[c * 3 + k];
                                     c_dL[c * 5 + k] += w * geo;
                                 }
+                            const S a_1a = p.a / (S(1) - p.a);
                             for (int k = 0; k < 5; ++k) {
-                                const S ratio = p.a * B[k] / (S(1) - p.a);
+                                const S ratio = a_1a * B[k];
                                 Sx[k] += (double)ratio;
                                 Sf[k] += ratio;
                             }
