@@ -6,7 +6,7 @@
 //   v_i = gC . c_i + gD tau_i + gZ z_i + gF . f_i          (gX the upstream gradient of output X at this pixel)
 //   dLoss/dalpha_i = T_i v_i - (sum_{k>i} w_k v_k + T_f (gC . bg - gA)) / (1 - alpha_i)
 // evaluated back to front (gsplat-style), then alpha = min(0.999, o exp(-|grd x gro|^2 / 2)), grd = g / |g|,
-// g = M d, tau = -(gro . g) / |g|^2 by the chain rule. Gradients are accumulated in float64 per tile, indexed by
+// g = M d, tau = -(gro . g) / |g|^2 by the chain rule (1 / |g| once per pair, as the forward). Gradients are accumulated in float64 per tile, indexed by
 // the position in the tile's list (the forward saves positions: a dense, cache-resident buffer instead of scattered
 // writes to rows), added to a per-thread buffer at the end of the tile, and the per-thread buffers are reduced in
 // thread order; tiles go to threads round-robin (static schedule), so a run is deterministic for a given number of
@@ -98,12 +98,13 @@ std::vector<torch::Tensor> render_bwd_impl(
                         for (int64_t k = 0; k < F; ++k) gr[17 + k] += (double)(R.w * gf[k]);
                         // depth: tau = -(o . g) / |g|^2
                         const S dtau = R.w * gd;
-                        const S gn2 = p.gn * p.gn;
+                        const S inv_gn2 = p.inv_gn * p.inv_gn;
                         const S og = p.o[0] * p.g[0] + p.o[1] * p.g[1] + p.o[2] * p.g[2];
+                        const S two_og = S(2) * og * inv_gn2;
                         S dgo[3], dg[3];
                         for (int k = 0; k < 3; ++k) {
-                            dgo[k] = -dtau * p.g[k] / gn2;
-                            dg[k] = dtau * (-p.o[k] / gn2 + S(2) * og * p.g[k] / (gn2 * gn2));
+                            dgo[k] = -dtau * p.g[k] * inv_gn2;
+                            dg[k] = dtau * inv_gn2 * (two_og * p.g[k] - p.o[k]);
                         }
                         // alpha = min(0.999, o exp(-d2 / 2)); torch's clamp_max passes the gradient where araw <= max
                         if (p.araw <= (S)ALPHA_MAX) {
@@ -116,7 +117,7 @@ std::vector<torch::Tensor> render_bwd_impl(
                             dgo[2] += k0 * p.e[1] - k1 * p.e[0];
                             const S de[3] = {p.o[1] * k2 - p.o[2] * k1, p.o[2] * k0 - p.o[0] * k2, p.o[0] * k1 - p.o[1] * k0};
                             const S ede = de[0] * p.e[0] + de[1] * p.e[1] + de[2] * p.e[2];
-                            for (int k = 0; k < 3; ++k) dg[k] += (de[k] - ede * p.e[k]) / p.gn;
+                            for (int k = 0; k < 3; ++k) dg[k] += (de[k] - ede * p.e[k]) * p.inv_gn;
                         }
                         for (int a = 0; a < 3; ++a) {
                             gr[9 + a] += (double)dgo[a];
