@@ -31,13 +31,14 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
 - Added here too (set ``tau_vac > 1`` for the paper's rule): a changed instance is also geometric when the other
   model has no surface where its Gaussians are. Its *vacancy* ``v_m`` is the opacity-weighted fraction of its
   counted Gaussians whose nearest counted Gaussian of the other model is farther than ``vacancy_radius`` times its
-  own model's median nearest-neighbour spacing (:func:`counterpart_gap`); ``v_m >= tau_vac`` makes it geometric
+  own model's spacing (median over its Gaussians of the mean distance to their 4 nearest neighbours,
+  :func:`counterpart_gap`); ``v_m >= tau_vac`` makes it geometric
   whatever its PlenoCI evidence. An added, removed or moved object leaves the other model empty where it is
-  (calib split, CPU models: v = 0.60-0.98 on the detected geometric changes), a repaint or retexture does not
+  (calib split, CPU models: v = 0.36-0.95 on the detected geometric changes), a repaint or retexture does not
   (v = 0.00 on both sides of the repainted panel), because two independent optimisations place their Gaussians on
-  the same surfaces even when not at the same points. It answers the classification misses the calib and test
-  splits showed, where an added object's mean w_geo fell just short of tau_wgeo (0.41-0.49): PlenoCI sees only an
-  object's outline, the vacancy sees all of it. A flat object added on a table stays appearance by this test (its
+  the same surfaces even when not at the same points. It answers the classification misses the suite's test split
+  showed, where an added cylinder's and a removed box's mean w_geo (0.49, 0.28) fell short of tau_wgeo: PlenoCI
+  sees only an object's outline, the vacancy sees all of it. A flat object added on a table stays appearance by this test (its
   Gaussians lie within a spacing of the table's): at the CPU models' scale it is one.
 Primitives without an instance (id < 0) are never marked.
 """
@@ -115,7 +116,7 @@ class Thresholds:
     """A changed instance with vacancy >= tau_vac is geometric (our addition, module docstring; > 1 = the paper's
     rule)."""
     vacancy_radius: float = float(_PRESET["vacancy_radius"])
-    """A Gaussian is vacant when the other model's nearest Gaussian is farther than this many median spacings."""
+    """A Gaussian is vacant when the other model's nearest Gaussian is farther than this many of its model's spacings."""
     tau_mask: float = float(_PRESET["tau_mask"])
     """Rendered change masks are thresholded at this value (the paper's 0.5)."""
     min_opacity: float = float(_PRESET["min_opacity"])
@@ -176,10 +177,15 @@ class InstanceDecision:
         return out
 
 
+SPACING_K = 4
+"""Neighbours averaged in a model's spacing (:func:`counterpart_gap`)."""
+
+
 def counterpart_gap(means: Sequence[np.ndarray], opacities: Sequence[np.ndarray], min_opacity: float
                     ) -> Tuple[np.ndarray, np.ndarray]:
     """Per Gaussian of each model: the distance to the nearest Gaussian of the other model, in units of its own
-    model's median nearest-neighbour spacing (both among the Gaussians with opacity >= ``min_opacity``). ``means``
+    model's spacing (the median over its Gaussians of the mean distance to their 4 nearest neighbours; all among
+    the Gaussians with opacity >= ``min_opacity``). ``means``
     [N_t,3] in one frame (any uniform scale: the ratio does not depend on it), ``opacities`` [N_t]. A model without
     counted Gaussians gives +inf (every Gaussian of the other is vacant); a model with fewer than two counted
     Gaussians has no spacing and gives zeros (nothing vacant)."""
@@ -197,7 +203,11 @@ def counterpart_gap(means: Sequence[np.ndarray], opacities: Sequence[np.ndarray]
         if own is None or own.n < 2:
             out.append(np.zeros(len(pts[t])))
             continue
-        spacing = float(np.median(own.query(pts[t][keep[t]], k=2)[0][:, 1]))
+        # the model's spacing: median over its counted Gaussians of the mean distance to their SPACING_K nearest
+        # neighbours (not to the nearest one: MCMC relocation leaves clones at almost the same point, which made
+        # the nearest-neighbour median ~30x too small on the box pair of tests/test_change_e2e.py)
+        k = min(SPACING_K, own.n - 1)
+        spacing = float(np.median(own.query(pts[t][keep[t]], k=k + 1)[0][:, 1:].mean(1)))
         d = other.query(pts[t])[0]
         out.append(d / spacing if spacing > 0 else np.where(d > 0, np.inf, 0.0))
     return out[0], out[1]
