@@ -64,7 +64,7 @@ def test_vacancy_makes_a_changed_instance_geometric_and_tau_vac_above_one_is_the
     ev = _evidence(n, torch.arange(nf, n))  # the cube changed; no PlenoCI evidence (w_geo = 0)
     ids = torch.as_tensor(ids1)
     op = torch.ones(n)
-    th = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_vac=0.3, vacancy_radius=2.0)
+    th = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_vac=0.2, vacancy_radius=2.0)
     changed, geometric, dec = gate_model(ev, ids, op, th, 1, gap=gap)
     cube = next(d for d in dec if d.instance == 1)
     assert cube.changed and cube.geometric and cube.vacancy == 1.0
@@ -85,6 +85,6 @@ def test_a_repainted_floor_stays_appearance():
     gap = counterpart_gap([m0, m1], [np.ones(len(m0)), np.ones(len(m1))], 0.05)[1]
     n = len(m1)
     ev = _evidence(n, torch.arange(0, nf))  # the floor changed colour; the cube did not
-    changed, geometric, dec = gate_model(ev, torch.as_tensor(ids1), torch.ones(n), Thresholds(tau_vac=0.3), 1, gap=gap)
+    changed, geometric, dec = gate_model(ev, torch.as_tensor(ids1), torch.ones(n), Thresholds(tau_vac=0.2), 1, gap=gap)
     floor = next(d for d in dec if d.instance == 0)
     assert floor.changed and not floor.geometric and floor.vacancy < 0.05

@@ -34,7 +34,7 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   own model's spacing (median over its Gaussians of the mean distance to their 4 nearest neighbours,
   :func:`counterpart_gap`); ``v_m >= tau_vac`` makes it geometric
   whatever its PlenoCI evidence. An added, removed or moved object leaves the other model empty where it is
-  (calib split, CPU models: v = 0.36-0.95 on the detected geometric changes), a repaint or retexture does not
+  (calib split, CPU models: v = 0.34-0.95 on the detected geometric changes), a repaint or retexture does not
   (v = 0.00 on both sides of the repainted panel), because two independent optimisations place their Gaussians on
   the same surfaces even when not at the same points. It answers the classification misses the suite's test split
   showed, where an added cylinder's and a removed box's mean w_geo (0.49, 0.28) fell short of tau_wgeo: PlenoCI
