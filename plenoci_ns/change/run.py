@@ -677,12 +677,18 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
               "transforms.json (units of its camera poses). Fragments under "
               f"{r['grouping']['min_primitives']} Gaussians are merged or dropped ({r['n_dropped_fragments']} dropped, "
               "see changes.json).", "",
-              "| id | kind | class | seen by | before centre | after centre | displacement | Gaussians |",
-              "|---|---|---|---|---|---|---|---|"]
+              "Class evidence per side: mean w_geo over its PlenoCI rays (geometric from tau_wgeo) and vacancy "
+              "(share of its Gaussians with no surface of the other model near them; geometric from tau_vac); "
+              "gating.py defines both.", "",
+              "| id | kind | class | seen by | before centre | after centre | displacement | Gaussians | "
+              "mean w_geo / vacancy |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for c in changes:
         b, a = c.get("before"), c.get("after")
+        ev = "; ".join(f"{n} {x['mean_w_geo']:.2f} / {x.get('vacancy', 0.0):.2f}" for n, x in (("before", b), ("after", a))
+                       if x)
         lines.append(f"| {c['id']} | {c['kind']} | {c['class']} | {', '.join(c['seen_by'])} | "
                      f"{_fmt_vec(b['box']['center']) if b else '-'} | {_fmt_vec(a['box']['center']) if a else '-'} | "
                      f"{_fmt_vec(c['displacement']) if 'displacement' in c else '-'} | "
-                     f"{(b or {}).get('n_primitives', 0) + (a or {}).get('n_primitives', 0)} |")
+                     f"{(b or {}).get('n_primitives', 0) + (a or {}).get('n_primitives', 0)} | {ev} |")
     return "\n".join(lines) + "\n"
