@@ -52,11 +52,26 @@ std::vector<torch::Tensor> render_bwd_impl(
         struct Rec { Pair<S> p; S T, w; };
         std::vector<Rec> rec;
         std::vector<double> loc;  // this tile's gradients, [position in the tile list][G]
+        // this tile's per-row inputs, [position in the tile list]: gathered once per tile, then read from cache
+        struct RowIn { S M[9], gro[3], op, col[3], z; };
+        std::vector<RowIn> pack;
+        std::vector<S> fpack;  // [position][F]
 #pragma omp for schedule(static, 1)
         for (int64_t t = 0; t < n_tiles; ++t) {
             const int64_t ty = t / tiles_x, tx = t % tiles_x;
             const int64_t *ids = fid + toff[t], L = toff[t + 1] - toff[t];
             loc.assign(L * G, 0.0);
+            pack.resize(L);
+            fpack.resize(L * F);
+            for (int64_t k = 0; k < L; ++k) {
+                const int64_t r = ids[k];
+                RowIn &P = pack[k];
+                for (int e = 0; e < 9; ++e) P.M[e] = pM[r * 9 + e];
+                for (int e = 0; e < 3; ++e) { P.gro[e] = pgro[r * 3 + e]; P.col[e] = pcol[r * 3 + e]; }
+                P.op = pop[r];
+                P.z = pz[r];
+                for (int64_t e = 0; e < F; ++e) fpack[k * F + e] = pf[r * F + e];
+            }
             const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
             for (int64_t i = ty * TILE; i < i1; ++i) {
                 for (int64_t j = tx * TILE; j < j1; ++j) {
@@ -68,9 +83,9 @@ std::vector<torch::Tensor> render_bwd_impl(
                     rec.resize(K);
                     double Tb = 1.0;  // as render_fwd.cpp: running float64 product of (1 - alpha)
                     for (int64_t q = 0; q < K; ++q) {
-                        const int64_t r = ids[lp[q]];
+                        const RowIn &P = pack[lp[q]];
                         Rec &R = rec[q];
-                        R.p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
+                        R.p.eval(P.M, P.gro, P.op, d);
                         R.T = (S)Tb;
                         R.w = R.p.a * R.T;
                         Tb *= 1.0 - (double)R.p.a;
@@ -82,13 +97,14 @@ std::vector<torch::Tensor> render_bwd_impl(
                     for (int c = 0; c < 3; ++c) acc[n * G + c] += (double)(Tf * gc[c]);
                     S suffix = Tf * (gc[0] * bgc[0] + gc[1] * bgc[1] + gc[2] * bgc[2] - gA[pix]);
                     for (int64_t q = K - 1; q >= 0; --q) {
-                        const int64_t r = ids[lp[q]];
+                        const RowIn &P = pack[lp[q]];
                         const Rec &R = rec[q];
                         const Pair<S> &p = R.p;
-                        const S *col = pcol + (int64_t)r * 3;
+                        const S *col = P.col;
                         const S tau = p.tau();
-                        S v = gc[0] * col[0] + gc[1] * col[1] + gc[2] * col[2] + gd * tau + gz * pz[r];
-                        for (int64_t k = 0; k < F; ++k) v += gf[k] * pf[(int64_t)r * F + k];
+                        S v = gc[0] * col[0] + gc[1] * col[1] + gc[2] * col[2] + gd * tau + gz * P.z;
+                        const S *fr = F ? &fpack[(int64_t)lp[q] * F] : nullptr;
+                        for (int64_t k = 0; k < F; ++k) v += gf[k] * fr[k];
                         const S da = R.T * v - suffix / (S(1) - p.a);
                         suffix += R.w * v;
                         double *gr = &loc[(int64_t)lp[q] * G];
