@@ -6,8 +6,9 @@
 //   v_i = gC . c_i + gD tau_i + gZ z_i + gF . f_i          (gX the upstream gradient of output X at this pixel)
 //   dLoss/dalpha_i = T_i v_i - (sum_{k>i} w_k v_k + T_f (gC . bg - gA)) / (1 - alpha_i)
 // evaluated back to front (gsplat-style), then alpha = min(0.999, o exp(-|grd x gro|^2 / 2)), grd = g / |g|,
-// g = M d, tau = -(gro . g) / |g|^2 by the chain rule (1 / |g| once per pair, as the forward). Gradients are accumulated in float64 per tile, indexed by
-// the position in the tile's list (the forward saves positions: a dense, cache-resident buffer instead of scattered
+// g = M d, tau = -(gro . g) / |g|^2 by the chain rule (1 / |g| once per pair, as the forward). Each tile's per-row
+// inputs are gathered once into a pack. Gradients are accumulated in float64 per tile, indexed by the position in
+// the tile's list (the forward saves positions: a dense, cache-resident buffer instead of scattered
 // writes to rows), added to a per-thread buffer at the end of the tile, and the per-thread buffers are reduced in
 // thread order; tiles go to threads round-robin (static schedule), so a run is deterministic for a given number of
 // threads.

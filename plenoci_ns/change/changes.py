@@ -35,7 +35,7 @@ import torch
 
 from ..render import Gaussians
 from ..render.sh import C0
-from .gating import Thresholds, counterpart_gap
+from .gating import counterpart_gap
 
 
 @dataclass
@@ -113,13 +113,10 @@ class ModelGeometry:
     gap: Optional[Tuple[np.ndarray, np.ndarray]] = None
 
     @classmethod
-    def of(cls, g0: Gaussians, g1: Gaussians, record: Mapping[str, Any],
-           min_opacity: Optional[float] = None) -> "ModelGeometry":
-        """``min_opacity``: which Gaussians count as surface in ``counterpart_gap`` (default: the preset's)."""
+    def of(cls, g0: Gaussians, g1: Gaussians, record: Mapping[str, Any]) -> "ModelGeometry":
         models = (g0, g1)
         world = tuple(to_world(g.means.detach().cpu().numpy(), record) for g in models)
-        mo = Thresholds().min_opacity if min_opacity is None else float(min_opacity)
-        gap = counterpart_gap(world, [g.opacity().detach().cpu().numpy() for g in models], mo)
+        gap = counterpart_gap(world, [g.opacity().detach().cpu().numpy() for g in models])
         return cls(world,  # type: ignore[arg-type]
                    tuple(np.clip(g.features_dc.detach().cpu().numpy() * C0 + 0.5, 0, 1) for g in models),  # type: ignore
                    tuple(g.instance_ids.detach().cpu().numpy() if g.instance_ids is not None  # type: ignore
@@ -238,7 +235,7 @@ def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optiona
                        "mean_colour_rgb": inst.colour.round(4).tolist(), "instance_class": inst.cls,
                        "score": float(d.score), "anchor_fraction": float(d.psi), "geo_score": float(d.geo_score),
                        "mean_w_geo": float(d.mean_wgeo), "geo_mass": float(d.geo_mass),
-                       "vacancy": float(getattr(d, "vacancy", 0.0))}
+                       "vacancy": float(d.vacancy)}
         if kind == "moved":
             e["reclassified"] = [n for n, x in (("before", b), ("after", a)) if x.cls == "appearance"]
         if b is not None and a is not None:

@@ -32,14 +32,13 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   model has no surface where its Gaussians are. Its *vacancy* ``v_m`` is the opacity-weighted fraction of its
   counted Gaussians whose nearest counted Gaussian of the other model is farther than ``vacancy_radius`` times its
   own model's spacing (median over its Gaussians of the mean distance to their 4 nearest neighbours,
-  :func:`counterpart_gap`); ``v_m >= tau_vac`` makes it geometric
-  whatever its PlenoCI evidence. An added, removed or moved object leaves the other model empty where it is
+  :func:`counterpart_gap`); ``v_m >= tau_vac`` makes it geometric whatever its PlenoCI evidence. An added, removed or moved object leaves the other model empty where it is
   (calib split, CPU models: v = 0.34-0.95 on the detected geometric changes), a repaint or retexture does not
   (v = 0.00 on both sides of the repainted panel), because two independent optimisations place their Gaussians on
   the same surfaces even when not at the same points. It answers the classification misses the suite's test split
   showed, where an added cylinder's and a removed box's mean w_geo (0.49, 0.28) fell short of tau_wgeo: PlenoCI
-  sees only an object's outline, the vacancy sees all of it. A flat object added on a table stays appearance by this test (its
-  Gaussians lie within a spacing of the table's): at the CPU models' scale it is one.
+  sees only an object's outline, the vacancy sees all of it. A flat object added on a table stays appearance by
+  this test (its Gaussians lie within a spacing of the table's): at the CPU models' scale it is one.
 Primitives without an instance (id < 0) are never marked.
 """
 
@@ -181,18 +180,20 @@ SPACING_K = 4
 """Neighbours averaged in a model's spacing (:func:`counterpart_gap`)."""
 
 
-def counterpart_gap(means: Sequence[np.ndarray], opacities: Sequence[np.ndarray], min_opacity: float
-                    ) -> Tuple[np.ndarray, np.ndarray]:
+def counterpart_gap(means: Sequence[np.ndarray], opacities: Sequence[np.ndarray],
+                    min_opacity: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray]:
     """Per Gaussian of each model: the distance to the nearest Gaussian of the other model, in units of its own
     model's spacing (the median over its Gaussians of the mean distance to their 4 nearest neighbours; all among
-    the Gaussians with opacity >= ``min_opacity``). ``means``
-    [N_t,3] in one frame (any uniform scale: the ratio does not depend on it), ``opacities`` [N_t]. A model without
-    counted Gaussians gives +inf (every Gaussian of the other is vacant); a model with fewer than two counted
-    Gaussians has no spacing and gives zeros (nothing vacant)."""
+    the Gaussians with opacity >= ``min_opacity``, default the global preset's: one gap per pair, which the diff,
+    the threshold searches over min_opacity and the diagnosis all share). ``means`` [N_t,3] in one frame (any
+    uniform scale: the ratio does not depend on it), ``opacities`` [N_t]. A model without counted Gaussians gives
+    +inf (every Gaussian of the other is vacant); a model with fewer than two counted Gaussians has no spacing and
+    gives zeros (nothing vacant)."""
     from scipy.spatial import cKDTree  # deferred: scipy.spatial is slow to import and only the gating needs it
 
+    mo = float(_PRESET["min_opacity"]) if min_opacity is None else float(min_opacity)
     pts = [np.asarray(m, dtype=np.float64).reshape(-1, 3) for m in means]
-    keep = [np.asarray(o, dtype=np.float64).reshape(-1) >= min_opacity for o in opacities]
+    keep = [np.asarray(o, dtype=np.float64).reshape(-1) >= mo for o in opacities]
     trees = [cKDTree(p[k]) if k.any() else None for p, k in zip(pts, keep)]
     out = []
     for t in (0, 1):

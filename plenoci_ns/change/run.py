@@ -685,8 +685,7 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
               "|---|---|---|---|---|---|---|---|---|"]
     for c in changes:
         b, a = c.get("before"), c.get("after")
-        ev = "; ".join(f"{n} {x['mean_w_geo']:.2f} / {x.get('vacancy', 0.0):.2f}" for n, x in (("before", b), ("after", a))
-                       if x)
+        ev = "; ".join(f"{n} {x['mean_w_geo']:.2f} / {x['vacancy']:.2f}" for n, x in (("before", b), ("after", a)) if x)
         lines.append(f"| {c['id']} | {c['kind']} | {c['class']} | {', '.join(c['seen_by'])} | "
                      f"{_fmt_vec(b['box']['center']) if b else '-'} | {_fmt_vec(a['box']['center']) if a else '-'} | "
                      f"{_fmt_vec(c['displacement']) if 'displacement' in c else '-'} | "

@@ -183,7 +183,7 @@ def _gate(inp: DiagnoseInputs):
     """Per-primitive evidence pooled as the diff pooled it, and every instance's decision."""
     ev = inp.saved.pool()
     gap = counterpart_gap([m.gaussians.means.detach().cpu().numpy() for m in inp.models],
-                          [o.detach().cpu().numpy() for o in inp.saved.opacity], inp.thresholds.min_opacity)
+                          [o.detach().cpu().numpy() for o in inp.saved.opacity])  # as the diff's ModelGeometry
     out = []
     for t in (0, 1):
         ids = inp.saved.instance_ids[t]
