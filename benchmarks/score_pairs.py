@@ -58,6 +58,19 @@ def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse
     return run(cfg)
 
 
+def parse_plenoci_set(texts: list) -> dict:
+    """``key=value`` texts -> PlenoCIConfig overrides, typed as the field's default (unknown keys: an error)."""
+    from plenoci_ns.plenoptic import default_config
+
+    base, out = default_config(), {}
+    for text in texts:
+        k, _, v = text.partition("=")
+        if not hasattr(base, k):
+            raise SystemExit(f"--plenoci-set {text}: PlenoCIConfig has no field {k!r}")
+        out[k] = type(getattr(base, k))(v)
+    return out
+
+
 METHODS = ("plenoci", "pairwise2d", "primitive")
 METHOD_LABEL = {"plenoci": "PlenoCI", "pairwise2d": "2D", "primitive": "primitive"}
 
@@ -68,12 +81,19 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
     from plenoci_ns.change.run import DiffCommandConfig, run_diff
     from plenoci_ns.eval.metrics import evaluate_scene
 
+    if args.plenoci_set:  # benchmark-only: configs/plenoci.yaml fields replaced for this process's diffs
+        import plenoci_ns.change.run as diff_run
+        from plenoci_ns.plenoptic import default_config
+
+        base = default_config()
+        diff_run.default_config = lambda: replace(base, **args.plenoci_set)
     t = time.time()
     runs = {s: train(pair / s, args.out / "runs", args.steps, args.cap_max, dev, args.reuse_runs, name=f"{run_name}_{s}",
                      mask_mode=args.mask_mode, mask_set=args.mask_set) for s in ("before", "after")}
     row = {"pair": run_name, "train_s": round(time.time() - t, 1)}
     for method in ("plenoci", *args.baselines):
-        sub = ("diff_reused" if args.reuse_runs else "diff") + (f"_{args.thresholds.stem}" if args.thresholds else "")
+        sub = (("diff_reused" if args.reuse_runs else "diff") + (f"_{args.thresholds.stem}" if args.thresholds else "")
+               + "".join(f"_{k}-{v}" for k, v in args.plenoci_set.items()))
         out = args.out / sub / f"{run_name}_{method}"
         extra = {"thresholds": args.thresholds} if args.thresholds is not None else {}
         run_diff(DiffCommandConfig(before=runs["before"], after=runs["after"], output=out, overwrite=True,
@@ -194,6 +214,10 @@ def main(argv=None) -> int:
     ap.add_argument("--mask-set", action="append", default=None, metavar="KEY=VALUE",
                     help="a mask setting of the trainings (InstanceMaskConfig field, repeatable), e.g. "
                          "hybrid_colour_delta=0.06 (bench_masks.py scores settings on a split's 2D masks)")
+    ap.add_argument("--plenoci-set", action="append", metavar="KEY=VALUE",
+                    help="a PlenoCI setting (PlenoCIConfig field of configs/plenoci.yaml, repeatable) replaced for "
+                         "the PlenoCI diffs of this run, e.g. array_spacing=fixed --plenoci-set spacing=0.04 (settles a "
+                         "preset choice on the calib split; the written reports record the PlenoCI config used)")
     ap.add_argument("--only", nargs="*", default=None, help="pair names to score (default: all; suite mode: names or split/name)")
     ap.add_argument("--max-pairs", type=int, default=None, help="suite mode: score at most this many pairs per split (the first ones)")
     ap.add_argument("--reuse-runs", action="store_true",
@@ -212,6 +236,7 @@ def main(argv=None) -> int:
     from bench_masks import parse_set  # the same KEY=VALUE parser as the mask benchmark
 
     args.mask_set = {k: v for text in (args.mask_set or []) for k, v in parse_set(text).items()}
+    args.plenoci_set = parse_plenoci_set(args.plenoci_set or [])
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
 
     if args.suite is not None:
@@ -254,6 +279,8 @@ def main(argv=None) -> int:
     trained = (f"trainings reused from {args.out / 'runs'} (--steps/--cap-max not applied)" if args.reuse_runs else
                f"{args.steps} training steps per capture, cap {args.cap_max} Gaussians")
     preset = f"preset {args.thresholds}" if args.thresholds else "global preset"
+    if args.plenoci_set:
+        preset += f", PlenoCI settings replaced: {args.plenoci_set}"
     head = [f"device: {gpu}; date: {date}; {trained}; {preset}; "
             f"fallback features ({FALLBACK_NAME}, no DINOv2 weights here); command: `{cmd}`", ""]
     if failed:
