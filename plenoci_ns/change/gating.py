@@ -208,8 +208,8 @@ def counterpart_gap(means: Sequence[np.ndarray], opacities: Sequence[np.ndarray]
         # neighbours (not to the nearest one: MCMC relocation leaves clones at almost the same point, which made
         # the nearest-neighbour median ~30x too small on the box pair of tests/test_change_e2e.py)
         k = min(SPACING_K, own.n - 1)
-        spacing = float(np.median(own.query(pts[t][keep[t]], k=k + 1)[0][:, 1:].mean(1)))
-        d = other.query(pts[t])[0]
+        spacing = float(np.median(own.query(pts[t][keep[t]], k=k + 1, workers=-1)[0][:, 1:].mean(1)))
+        d = other.query(pts[t], workers=-1)[0]  # exact queries on every core: same result, 1M Gaussians ~26 s on one
         out.append(d / spacing if spacing > 0 else np.where(d > 0, np.inf, 0.0))
     return out[0], out[1]
 
