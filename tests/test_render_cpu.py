@@ -285,3 +285,28 @@ def test_training_on_cpu_backend_reaches_reference_psnr(tmp_path):
     assert meta_cpu["mcmc_backend"] == "torch"
     assert p_ref >= 20.0  # the run learnt the scene at all
     assert p_cpu >= p_ref - 0.5
+
+
+def _policy_in_subprocess(code: str, env_policy=None) -> str:
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    if env_policy is not None:
+        env["OMP_WAIT_POLICY"] = env_policy
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+def test_omp_wait_policy_passive_when_imported_first():
+    # plenoci_ns/__init__.py: PASSIVE before torch starts libgomp; torch imported first cannot be changed, and the
+    # CPU renderer's note then says how to set it; a user's own choice is kept
+    show = ("import os, torch; torch.set_num_threads(2); import plenoci_ns; from plenoci_ns.render.cpu import "
+            "wait_policy_note; print(os.environ.get('OMP_WAIT_POLICY'), '|', plenoci_ns.OMP_WAIT_POLICY, '|', "
+            "bool(wait_policy_note()))")
+    first = show.replace("import os, torch;", "import os, plenoci_ns, torch;")
+    assert _policy_in_subprocess(first) == "PASSIVE | PASSIVE | False"
+    late = _policy_in_subprocess(show)
+    assert late.startswith("None | default") and late.endswith("| True"), late
+    assert _policy_in_subprocess(show, env_policy="active") == "active | ACTIVE | True"

@@ -75,6 +75,17 @@ def _extension():
                 verbose=bool(os.environ.get("PLENOCI_VERBOSE_BUILD")))
 
 
+def wait_policy_note() -> str:
+    """'' when OpenMP threads wait passively (or run alone), else a hint to set OMP_WAIT_POLICY=PASSIVE
+    (plenoci_ns/__init__.py says why; it cannot be changed once torch has started its threads)."""
+    from .. import OMP_WAIT_POLICY
+
+    if OMP_WAIT_POLICY == "PASSIVE" or torch.get_num_threads() < 2:
+        return ""
+    return (f"; OpenMP wait policy {OMP_WAIT_POLICY}: on a machine with other busy processes a CPU training step "
+            "can be several times slower (BENCHMARKS.md); `export OMP_WAIT_POLICY=PASSIVE` before ns-train avoids it")
+
+
 def available() -> bool:
     """True when the extension builds (attempted once per process). The error itself: `build_error()`."""
     return build_error() is None

@@ -466,6 +466,10 @@ class PlenociSplatModel(SplatfactoModel):
             if backend == "torch" and r == "auto" and "cpu" in build_failures():
                 why = " (the compiled CPU backend failed to build, see the warning above)"
             name = "compiled CPU (C++/OpenMP)" if backend == "cpu" else "reference (torch)"
+            if backend == "cpu":
+                from ..render.cpu import wait_policy_note
+
+                why += wait_policy_note()
             CONSOLE.log(f"plenoci-splat: rendering with the {name} 3DGUT renderer, backend='{backend}', on "
                         f"{self.device}{why}")
             self._renderer_used = used
