@@ -36,6 +36,7 @@ from typing import Dict, Optional
 import torch
 from torch import Tensor
 
+from .. import OMP_WAIT_POLICY
 from ..resources import data_dir
 from ._build import BuildError, require_cxx, require_ninja
 from .camera import Camera, tangent_basis
@@ -78,8 +79,6 @@ def _extension():
 def wait_policy_note() -> str:
     """'' when OpenMP threads wait passively (or run alone), else a hint to set OMP_WAIT_POLICY=PASSIVE
     (plenoci_ns/__init__.py says why; it cannot be changed once torch has started its threads)."""
-    from .. import OMP_WAIT_POLICY
-
     if OMP_WAIT_POLICY == "PASSIVE" or torch.get_num_threads() < 2:
         return ""
     return (f"; OpenMP wait policy {OMP_WAIT_POLICY}: on a machine with other busy processes a CPU training step "

@@ -41,6 +41,7 @@ from nerfstudio.utils.rich_utils import CONSOLE
 from plenoci_ns.render import Camera, Gaussians, render
 from plenoci_ns.render._build import build_failures
 from plenoci_ns.render.api import resolve_backend
+from plenoci_ns.render.cpu import wait_policy_note
 from plenoci_ns.splat.instance import (
     InstanceClusteringConfig,
     cluster_instances,
@@ -467,8 +468,6 @@ class PlenociSplatModel(SplatfactoModel):
                 why = " (the compiled CPU backend failed to build, see the warning above)"
             name = "compiled CPU (C++/OpenMP)" if backend == "cpu" else "reference (torch)"
             if backend == "cpu":
-                from ..render.cpu import wait_policy_note
-
                 why += wait_policy_note()
             CONSOLE.log(f"plenoci-splat: rendering with the {name} 3DGUT renderer, backend='{backend}', on "
                         f"{self.device}{why}")
