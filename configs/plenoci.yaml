@@ -8,8 +8,11 @@
 # - array_spacing: median_depth (ours) spaces the 3x3 array by baseline_px pixels of disparity at each view's median
 #   depth; the paper uses one fixed spacing and gives no value. Kept as the default because a world-unit spacing
 #   means a different disparity in every view and scene (each pair is normalised on its own scale), tau2 above was
-#   set with median_depth, and there are no calibration-split figures for 'fixed' yet (re-rendering is needed, so
-#   ns-plenoci-calibrate cannot re-pool it; compare by diffing the calib split with each setting).
+#   set with median_depth. Calib split (seed-2026 suite, 96x72 CPU models, 2026-12-17; BENCHMARKS.md): 'fixed' at
+#   spacing 0.014 (the calib median of D / fx in the normalised frame) gives the same mIoU, balanced accuracy and FPR
+#   on all 12 pairs (PlenoCI only moves w_geo, e.g. 0.650 -> 0.654; the binary masks do not depend on it), so the
+#   calib split cannot tell them apart and median_depth stays for the reason above (the same disparity at any
+#   resolution). `benchmarks/score_pairs.py --plenoci-set array_spacing=fixed --plenoci-set spacing=...` reruns it.
 # - tau2 / temperature were set on the synthetic cases of tests/test_plenoci.py, i.e. on what the tests assert.
 #   ns-plenoci-calibrate re-fits both on the calibration split (they only change w_geo of the PlenoCI rays) and
 #   writes them into its preset's plenoci: section, which ns-plenoci-diff --thresholds applies over this file.
