@@ -515,3 +515,28 @@ def test_viewer_offers_change_outputs_and_an_image_arrives_in_chromium(diff_out,
         viewer_log.close()
     attempts = net_log.read_text().splitlines() if net_log.exists() else []
     assert attempts == [], f"the viewer tried to reach the network at start: {attempts}"
+
+
+def test_eval_diagnose_folder_refused_before_scoring(tmp_path, monkeypatch):
+    # ns-plenoci-eval --diagnose: an existing diagnosis folder, or one that would hold the --out report, is refused
+    # before evaluate() runs (the scoring and its figures must not be done and then thrown away)
+    import plenoci_ns.scripts.eval as ev
+
+    def must_not_run(*a, **k):
+        raise AssertionError("evaluate ran before the diagnosis folder was checked")
+
+    monkeypatch.setattr(ev, "evaluate", must_not_run)
+    pred, gt = tmp_path / "pred", tmp_path / "gt"
+    pred.mkdir()
+    gt.mkdir()
+    (pred / "diagnosis").mkdir()
+    cases = [(dict(), "exists: pass --overwrite-diagnosis"),
+             (dict(diagnose_dir=tmp_path / "d", out=tmp_path / "d" / "eval.json"), "lies inside the diagnosis folder")]
+    for extra, msg in cases:
+        with pytest.raises(SystemExit):
+            ev.main(ev.EvalConfig(pred=[pred], gt=[gt], diagnose=True, **extra))
+    # the messages themselves
+    for extra, msg in cases:
+        with pytest.raises(EvalError, match=msg):
+            ev._check_diagnosis_dirs(ev.EvalConfig(pred=[pred], gt=[gt], diagnose=True, **extra), [(pred, gt)])
+    ev._check_diagnosis_dirs(ev.EvalConfig(pred=[pred], gt=[gt], diagnose=True, overwrite_diagnosis=True), [(pred, gt)])

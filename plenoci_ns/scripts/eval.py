@@ -203,6 +203,8 @@ def main(cfg: EvalConfig) -> dict:
     err = Console(stderr=True)
     try:
         pairs = collect_pairs(cfg)
+        if cfg.diagnose:
+            _check_diagnosis_dirs(cfg, pairs)  # before the scoring: a refused diagnosis must not come after it
         result = evaluate(pairs, threshold=cfg.threshold, resize=cfg.resize_mode, allow_aspect_change=cfg.resize)
     except (EvalError, FileExistsError) as e:
         err.print(f"[red]error:[/red] {e}", markup=True, highlight=False, soft_wrap=True)
@@ -220,7 +222,7 @@ def main(cfg: EvalConfig) -> dict:
     con.print(f"Headline convention '{HEADLINE_CONVENTION}' (of {', '.join(CONVENTIONS)}): "
               "images with empty GT and empty prediction score 0, as MV3DCD/OSCD do, for comparability with the "
               "published tables.", highlight=False)
-    out = cfg.out if cfg.out is not None else (Path(pairs[0][0]) / "eval.json" if len(pairs) == 1 else None)
+    out = _report_path(cfg, pairs)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=2) + "\n")
@@ -234,6 +236,26 @@ def main(cfg: EvalConfig) -> dict:
     if cfg.diagnose:
         _run_diagnose(cfg, pairs, result, err)
     return result
+
+
+def _report_path(cfg: EvalConfig, pairs) -> Optional[Path]:
+    return cfg.out if cfg.out is not None else (Path(pairs[0][0]) / "eval.json" if len(pairs) == 1 else None)
+
+
+def _check_diagnosis_dirs(cfg: EvalConfig, pairs) -> None:
+    """Refuse --diagnose before any scoring when its folder exists (without --overwrite-diagnosis) or would hold
+    the --out report (which the diagnosis' atomic write would then refuse, or replace)."""
+    dirs = ([Path(p) / "diagnosis" for p, _ in pairs] if cfg.diagnose_dir is None else
+            [cfg.diagnose_dir] if len(pairs) == 1 else [])  # several scenes in --diagnose-dir: named after scoring
+    for d in dirs:
+        if d.exists() and not cfg.overwrite_diagnosis:
+            raise EvalError(f"--diagnose: {d} exists: pass --overwrite-diagnosis to replace it, or --diagnose-dir "
+                            "another folder (nothing was scored or written)")
+    out = _report_path(cfg, pairs)
+    for d in dirs + ([cfg.diagnose_dir] if cfg.diagnose_dir is not None else []):
+        if out is not None and out.resolve().is_relative_to(d.resolve()):
+            raise EvalError(f"--out {out} lies inside the diagnosis folder {d}: give --out and --diagnose-dir "
+                            "different folders (nothing was scored or written)")
 
 
 def _run_diagnose(cfg: EvalConfig, pairs, result, err) -> None:
