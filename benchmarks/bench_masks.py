@@ -38,13 +38,17 @@ from plenoci_ns.eval.instances import read_instance_map  # noqa: E402
 from plenoci_ns.splat.masks import InstanceMaskConfig, relabel, segment_depth_frame  # noqa: E402
 
 
-def parse_set(text: str) -> dict:
-    """``key=value[,key=value]`` -> overrides of InstanceMaskConfig fields (floats / ints / strings)."""
+def parse_set(text: str, base=None) -> dict:
+    """``key=value[,key=value]`` -> overrides of the fields of ``base`` (a config dataclass instance, default
+    ``InstanceMaskConfig()``), typed as the field's default (floats / ints / strings); an unknown key is an error."""
+    base = InstanceMaskConfig() if base is None else base
     out = {}
     for part in text.split(","):
-        k, v = part.split("=", 1)
-        default = getattr(InstanceMaskConfig(), k.strip())
-        out[k.strip()] = type(default)(v) if default is not None else v
+        k, v = (x.strip() for x in part.split("=", 1))
+        if not hasattr(base, k):
+            raise SystemExit(f"{text}: {type(base).__name__} has no field {k!r}")
+        default = getattr(base, k)
+        out[k] = type(default)(v) if default is not None else v
     return out
 
 

@@ -12,8 +12,8 @@ two at once to see a busy machine (BENCHMARKS.md, "OpenMP wait policy").
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 if "--plenoci-first" in sys.argv:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import plenoci_ns  # noqa: F401  (before torch: sets OMP_WAIT_POLICY=PASSIVE)
 
 import argparse  # noqa: E402
@@ -23,7 +23,6 @@ import time  # noqa: E402
 
 import torch  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench_cpu_backend import _camera, _random_scene, train_step  # noqa: E402
 from plenoci_ns.render import render  # noqa: E402
 

@@ -58,19 +58,6 @@ def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse
     return run(cfg)
 
 
-def parse_plenoci_set(texts: list) -> dict:
-    """``key=value`` texts -> PlenoCIConfig overrides, typed as the field's default (unknown keys: an error)."""
-    from plenoci_ns.plenoptic import default_config
-
-    base, out = default_config(), {}
-    for text in texts:
-        k, _, v = text.partition("=")
-        if not hasattr(base, k):
-            raise SystemExit(f"--plenoci-set {text}: PlenoCIConfig has no field {k!r}")
-        out[k] = type(getattr(base, k))(v)
-    return out
-
-
 METHODS = ("plenoci", "pairwise2d", "primitive")
 METHOD_LABEL = {"plenoci": "PlenoCI", "pairwise2d": "2D", "primitive": "primitive"}
 
@@ -235,8 +222,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from bench_masks import parse_set  # the same KEY=VALUE parser as the mask benchmark
 
+    from plenoci_ns.plenoptic import default_config  # the PlenoCIConfig fields --plenoci-set may replace
+
     args.mask_set = {k: v for text in (args.mask_set or []) for k, v in parse_set(text).items()}
-    args.plenoci_set = parse_plenoci_set(args.plenoci_set or [])
+    args.plenoci_set = {k: v for text in (args.plenoci_set or []) for k, v in parse_set(text, default_config()).items()}
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
 
     if args.suite is not None:

@@ -9,10 +9,9 @@ __version__ = "0.1.0"
 # OMP_WAIT_POLICY once, when torch is first imported). libgomp's default spins at every barrier; on a machine with
 # other busy processes the spinning threads steal the cores the working ones need (BENCHMARKS.md, "OpenMP wait
 # policy": a 128x96 train step on 2 cores, two processes at once, 149-337 ms spinning vs 56-72 ms passive; idle, the
-# same within noise). PASSIVE is set
-# here unless the user chose a policy; it takes effect only when plenoci_ns is imported before torch (every
-# ns-plenoci-* command). `ns-train` imports torch first: the CPU renderer then says how to set it
-# (plenoci_ns.render.cpu.wait_policy_note).
+# same within noise). PASSIVE is set here unless the user chose a policy; it takes effect only when plenoci_ns is
+# imported before torch (every ns-plenoci-* command). `ns-train` imports torch first: the CPU renderer then says how
+# to set it (plenoci_ns.render.cpu.wait_policy_note).
 if "OMP_WAIT_POLICY" in _os.environ:
     OMP_WAIT_POLICY = _os.environ["OMP_WAIT_POLICY"].upper()  # the user's choice
 elif "torch" in _sys.modules:

@@ -12,6 +12,9 @@ No skip: without a C++ compiler these tests fail, with the error naming the pack
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -288,10 +291,6 @@ def test_training_on_cpu_backend_reaches_reference_psnr(tmp_path):
 
 
 def _policy_in_subprocess(code: str, env_policy=None) -> str:
-    import os
-    import subprocess
-    import sys
-
     env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
     if env_policy is not None:
         env["OMP_WAIT_POLICY"] = env_policy

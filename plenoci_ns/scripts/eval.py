@@ -242,11 +242,20 @@ def _report_path(cfg: EvalConfig, pairs) -> Optional[Path]:
     return cfg.out if cfg.out is not None else (Path(pairs[0][0]) / "eval.json" if len(pairs) == 1 else None)
 
 
+def _diagnosis_dir(cfg: EvalConfig, pairs, pred, name: Optional[str] = None) -> Optional[Path]:
+    """Where --diagnose writes scene ``pred``: <pred>/diagnosis, --diagnose-dir for one scene, else
+    --diagnose-dir/<scene name> (None while the name, known after scoring, is not given)."""
+    if cfg.diagnose_dir is None:
+        return Path(pred) / "diagnosis"
+    if len(pairs) == 1:
+        return cfg.diagnose_dir
+    return None if name is None else cfg.diagnose_dir / name.replace("/", "_")
+
+
 def _check_diagnosis_dirs(cfg: EvalConfig, pairs) -> None:
     """Refuse --diagnose before any scoring when its folder exists (without --overwrite-diagnosis) or would hold
     the --out report (which the diagnosis' atomic write would then refuse, or replace)."""
-    dirs = ([Path(p) / "diagnosis" for p, _ in pairs] if cfg.diagnose_dir is None else
-            [cfg.diagnose_dir] if len(pairs) == 1 else [])  # several scenes in --diagnose-dir: named after scoring
+    dirs = [d for d in (_diagnosis_dir(cfg, pairs, p) for p, _ in pairs) if d is not None]
     for d in dirs:
         if d.exists() and not cfg.overwrite_diagnosis:
             raise EvalError(f"--diagnose: {d} exists: pass --overwrite-diagnosis to replace it, or --diagnose-dir "
@@ -260,8 +269,7 @@ def _check_diagnosis_dirs(cfg: EvalConfig, pairs) -> None:
 
 def _run_diagnose(cfg: EvalConfig, pairs, result, err) -> None:
     for (pred, gt), s in zip(pairs, result["scenes"]):
-        d = (Path(pred) / "diagnosis" if cfg.diagnose_dir is None else
-             (cfg.diagnose_dir if len(pairs) == 1 else cfg.diagnose_dir / s["name"].replace("/", "_")))
+        d = _diagnosis_dir(cfg, pairs, pred, s["name"])
         try:
             diagnose(Path(pred), Path(gt), d, overwrite=cfg.overwrite_diagnosis)
         except (EvalError, FileExistsError) as e:
