@@ -2,18 +2,24 @@
 # The only copy: plenoci_ns.change.gating.Thresholds reads its defaults from this file. ns-plenoci-calibrate writes
 # files of this layout (thresholds:, optional plenoci: {tau2, temperature}, provenance:).
 # Definitions of anchors, psi and the scores: plenoci_ns/change/gating.py.
-# Calibrated once, then fixed: on the in-memory scenes of tests/test_change_core.py and on the trained box pair of
-# tests/test_change_e2e.py (CPU, 64x48, classical masks). Measured mean w_geo over an instance's PlenoCI rays:
-# moved box 0.77-0.86, repainted box 0.08-0.34 -> tau_wgeo = 0.5. Changed instances scored 0.43-0.46 (tau_inst 0.25),
-# unchanged ones 0.01-0.19. Checked on the six path-traced Mitsuba pairs of ns-plenoci-synth --small (CPU models,
+# Detection (tau_inst, tau_anc, score_prior, score_relative) was fitted on the seed-2026 suite's CALIB split alone
+# (2026-12-17, tenth session; provenance below, BENCHMARKS.md "The instance score's form"): both calib scales
+# (96x72 and 128x96 CPU models, 24 pairs), the best mean mIoU over the 18 change pairs within the 0.05 % FPR budget
+# on the 6 no-change / relit pairs. The paper's absolute score (score_prior = score_relative = 0) reached 0.291
+# there within the budget (0.552 at tau_inst 0.25 / tau_anc 0.2, FPR 0.07 %); this form 0.633 at FPR 0, with
+# zero FPR from tau_inst 0.08 up. Leave-one-scene-out on calib (both scales held out together): 0.552.
+# Until 2026-12-17 detection was hand-set: tau_inst 0.25, tau_anc 0.02 with the paper's absolute score.
+# The classification thresholds were set before, by hand, and are unchanged: calibrated once, then fixed, on the
+# in-memory scenes of tests/test_change_core.py and on the trained box pair of tests/test_change_e2e.py (CPU, 64x48,
+# classical masks). Measured mean w_geo over an instance's PlenoCI rays: moved box 0.77-0.86, repainted box
+# 0.08-0.34 -> tau_wgeo = 0.5. Checked on the six path-traced Mitsuba pairs of ns-plenoci-synth --small (CPU models,
 # 400 steps, 2026-12-15): tau_inst_geo lowered 0.2 -> 0.1, because the moved block of mixed_move_recolor (mean w_geo
-# 0.54, mass 4.9) scored geo 0.14 and came out appearance (balanced accuracy 0.06 -> 0.5); the box pair is unchanged
-# by it (0.996), and the mean w_geo gate, not geo, is what keeps repaints appearance (gating.py). Lowering tau_inst
-# to 0.18 was rejected: box pair mIoU 0.909 -> 0.401 (the plane flips), for +0.09 on appearance_recolor.
+# 0.54, mass 4.9) scored geo 0.14 and came out appearance (balanced accuracy 0.06 -> 0.5); the mean w_geo gate, not
+# geo, is what keeps repaints appearance (gating.py).
 thresholds:
-  tau_inst: 0.25      # mean per-anchor change of an instance
+  tau_inst: 0.1       # instance score s_m (gating.py; with the forms below: relative, with a prior)
   tau_inst_geo: 0.1   # mean PlenoCI-weighted change of an instance (geometric)
-  tau_anc: 0.02       # occupancy gate psi = anchors / primitives of the instance
+  tau_anc: 0.2        # occupancy gate psi = anchors / primitives of the instance
   tau_anc_geo: 0.02   # occupancy gate of the geometric anchors (the paper: = tau_anc; gating.py)
   tau_geo: 1.0        # minimum geometric mass sum w_geo (the paper's value)
   tau_wgeo: 0.5       # mean w_geo over the instance's PlenoCI rays (our addition, gating.py; 0 = paper's rule)
@@ -21,19 +27,27 @@ thresholds:
   vacancy_radius: 2.0 # a Gaussian is vacant beyond this many model spacings from the other model (gating.py)
   tau_mask: 0.5       # rendered change masks threshold (the paper's value)
   min_opacity: 0.05   # primitives below this opacity are not counted in psi's denominator
+  score_prior: 10.0   # k pseudo-anchors at the model's median anchor change (ours, gating.py; 0 = the paper's mean)
+  score_relative: 1.0 # 1 = instance score minus the model's median anchor change (ours, gating.py; 0 = paper)
 instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper's)
   max_largest_share: 0.9  # ids count as collapsed (-> 2D fallback) when one id holds more of the opaque Gaussians
   split_large_share: 1.0  # instances holding more are gated as spatial superpoints (1.0 = never: the paper)
 provenance:
-  fitted_by: hand (before ns-plenoci-calibrate existed)
-  split: "none: the scenes of tests/test_change_core.py, tests/test_change_e2e.py and the six ns-plenoci-synth --small
-    pairs of BENCHMARKS.md -- the same cases the tests and figures report, i.e. not a held-out calibration split"
-  seed: 0
-  model_settings: "CPU plenoci-splat, 400 steps, 3000 Gaussians (cap_max), classical masks, 64x48 and 96x72"
-  date: 2026-12-15
-  score: "box pair mIoU 0.909, balanced accuracy 0.996 (tests/test_change_e2e.py); Mitsuba small pairs: BENCHMARKS.md"
+  fitted_by: "detection: benchmarks/fit_score_form.py (ns-plenoci-calibrate's off-line re-gating, both calib scales
+    at once); classification: hand (before ns-plenoci-calibrate existed)"
+  split: "detection: the calib split of the seed-2026 suite (ns-plenoci-synth --suite), 12 pairs, at 96x72 and at
+    128x96; the test split was not used. Classification: the scenes of tests/test_change_core.py,
+    tests/test_change_e2e.py and the six ns-plenoci-synth --small pairs -- the same cases the tests and figures
+    report, i.e. not a held-out calibration split"
+  seed: 2026
+  model_settings: "CPU plenoci-splat, 400 steps, hybrid masks; 96x72 cap 3000 Gaussians, 128x96 6000"
+  date: 2026-12-17
+  score: "calib (fitted on): mean mIoU over the 18 change pairs 0.633, FPR 0 % on the 6 no-change / relit pairs;
+    leave-one-scene-out 0.552. Test split: BENCHMARKS.md"
   evidence: "EvidenceConfig defaults: rgb_error channel_mean, w_rgb = w_feat = 0.5; PlenoCI preset configs/plenoci.yaml"
 # Departures from the paper in the evidence and gating this preset goes with (each switchable):
+# - score_prior, score_relative (above): the instance score s_m = (sum dbar + k mu) / (|A^m| + k) - r mu, mu the
+#   model's median anchor change; k = r = 0 is the paper's mean. Fitted with tau_inst and tau_anc (header).
 # - tau_wgeo (above): our gate; 0 is the paper's rule (sec. 4.2 has only tau_inst_geo, tau_anc, tau_geo). Kept at
 #   0.5 because with the paper's rule the repainted box of tests/test_change_e2e.py comes out geometric (its w_geo
 #   mass comes from the many PlenoCI rays on its unmoved outline); no calibration-split figures exist yet --

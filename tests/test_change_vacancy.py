@@ -64,13 +64,16 @@ def test_vacancy_makes_a_changed_instance_geometric_and_tau_vac_above_one_is_the
     ev = _evidence(n, torch.arange(nf, n))  # the cube changed; no PlenoCI evidence (w_geo = 0)
     ids = torch.as_tensor(ids1)
     op = torch.ones(n)
-    th = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_vac=0.2, vacancy_radius=2.0)
+    # the paper's absolute score (score_prior = score_relative = 0): every anchor here is the changed cube's, so the
+    # relative form's reference level would be the change itself (gating.py module docstring)
+    th = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_vac=0.2, vacancy_radius=2.0, score_prior=0.0, score_relative=0.0)
     changed, geometric, dec = gate_model(ev, ids, op, th, 1, gap=gap)
     cube = next(d for d in dec if d.instance == 1)
     assert cube.changed and cube.geometric and cube.vacancy == 1.0
     assert cube.failed_geo_gates(th) == []
     assert bool(geometric[nf:].all()) and not bool(geometric[:nf].any())
-    paper = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_vac=1.01, vacancy_radius=2.0)
+    paper = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_vac=1.01, vacancy_radius=2.0, score_prior=0.0,
+                       score_relative=0.0)
     _, geometric_p, dec_p = gate_model(ev, ids, op, paper, 1, gap=gap)
     cube_p = next(d for d in dec_p if d.instance == 1)
     assert cube_p.changed and not cube_p.geometric and "vacancy < tau_vac" in cube_p.failed_geo_gates(paper)
@@ -85,6 +88,7 @@ def test_a_repainted_floor_stays_appearance():
     gap = counterpart_gap([m0, m1], [np.ones(len(m0)), np.ones(len(m1))], 0.05)[1]
     n = len(m1)
     ev = _evidence(n, torch.arange(0, nf))  # the floor changed colour; the cube did not
-    changed, geometric, dec = gate_model(ev, torch.as_tensor(ids1), torch.ones(n), Thresholds(tau_vac=0.2), 1, gap=gap)
+    th = Thresholds(tau_inst=0.25, tau_vac=0.2, score_prior=0.0, score_relative=0.0)  # absolute score, as above
+    changed, geometric, dec = gate_model(ev, torch.as_tensor(ids1), torch.ones(n), th, 1, gap=gap)
     floor = next(d for d in dec if d.instance == 0)
     assert floor.changed and not floor.geometric and floor.vacancy < 0.05

@@ -11,6 +11,17 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   the evidence actually covers: a few stray anchors on a large instance (a wall, the floor) have a small psi and
   cannot flip the whole instance, while a changed object seen along its outline in many views keeps a high one.
   |G_t^m| counts the primitives with opacity >= ``min_opacity`` (near-transparent ones never receive rays).
+- Two switchable departures of the score (ours; ``score_prior = score_relative = 0`` is the paper's plain mean):
+  ``s_m = (sum_{i in A^m} dbar_i + k mu_t) / (|A^m| + k) - r mu_t`` with ``k = score_prior``, ``r =
+  score_relative`` and ``mu_t`` the model's typical anchor change (the median of dbar over all its anchors).
+  The prior (k pseudo-anchors at mu_t) pulls the score of an instance seen by few anchors towards the scene's
+  level: a 10-Gaussian fragment with 3 noisy anchors no longer outscores a 100-Gaussian object with 60 changed
+  ones. The relative form measures an instance against the pair's own nuisance level: exposure, relighting and
+  different trajectories raise every ray's delta (on the suite's calib split mu_t was 0.02-0.05 on plain pairs,
+  0.07-0.10 on the relit and exposure + trajectory ones), so an absolute tau_inst is either too low there or too
+  high elsewhere. The reference is the median over all of the model's anchors, so it assumes that most of the
+  scene's edges did not change: a change that covers more than half of them (a whole room repainted) sets the
+  reference to its own level and is not detected in the relative form (``score_relative = 0`` then).
 - Changed primitives ``Delta G^all_t``: every primitive of a changed instance.
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
@@ -88,7 +99,7 @@ def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
 
 _PRESET = _read_preset()
 _FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_anc_geo", "tau_geo", "tau_wgeo", "tau_vac", "vacancy_radius",
-           "tau_mask", "min_opacity")
+           "tau_mask", "min_opacity", "score_prior", "score_relative")
 _missing = [k for k in _FIELDS if k not in _PRESET]
 if _missing:
     raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
@@ -120,6 +131,12 @@ class Thresholds:
     """Rendered change masks are thresholded at this value (the paper's 0.5)."""
     min_opacity: float = float(_PRESET["min_opacity"])
     """Primitives below this opacity do not count in |G^m| for psi."""
+    score_prior: float = float(_PRESET["score_prior"])
+    """k pseudo-anchors at the model's typical anchor change mu_t in the instance score (ours, module docstring;
+    0 = the paper's plain mean over anchors)."""
+    score_relative: float = float(_PRESET["score_relative"])
+    """r: the instance score minus r mu_t, i.e. measured against the pair's own nuisance level (ours, module
+    docstring; 0 = the paper's absolute score, 1 = relative)."""
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
@@ -214,6 +231,12 @@ def counterpart_gap(means: Sequence[np.ndarray], opacities: Sequence[np.ndarray]
     return out[0], out[1]
 
 
+def typical_anchor_change(dbar: Tensor) -> float:
+    """mu_t of the score's prior and relative form (module docstring): the median of the per-anchor mean change
+    dbar [A] over all anchors of a model (0 without anchors)."""
+    return float(dbar.median()) if dbar.numel() else 0.0
+
+
 def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds, model: int,
                all_instances: bool = False, gap: Optional[np.ndarray] = None):
     """Decide changed / geometric per instance of one model. ``gap`` [N]: :func:`counterpart_gap` of this model
@@ -234,7 +257,9 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     n_anc = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[anchor], torch.ones(int(anchor.sum()),
                                                                                             dtype=torch.float64))
     s_sum = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[anchor], dbar[anchor])
-    score = s_sum / n_anc.clamp_min(1)
+    mu = typical_anchor_change(dbar[anchor])
+    score = (s_sum + th.score_prior * mu) / (n_anc + th.score_prior).clamp_min(1e-12) - th.score_relative * mu
+    score = torch.where(n_anc > 0, score, torch.zeros_like(score))  # module docstring (paper: k = r = 0)
     psi = n_anc / size.clamp_min(1)
     changed_inst = (n_anc > 0) & (score >= th.tau_inst) & (psi >= th.tau_anc)
     geo_anchor = valid & (ev.wgeo_sum > 0)

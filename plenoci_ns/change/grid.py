@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any, Dict, List, Sequence
 
@@ -148,6 +149,8 @@ CALIB_GRID = {
     "tau_anc": [0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4],
     "tau_mask": [0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
     "min_opacity": [0.0, 0.01, 0.05, 0.1],
+    "score_prior": [0.0, 5.0, 10.0],
+    "score_relative": [0.0, 1.0],
     "tau2": [0.25, 0.5, 1.0, 2.0],
     "temperature": [0.05, 0.1, 0.2],
     "tau_inst_geo": [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4],
@@ -158,7 +161,7 @@ CALIB_GRID = {
     "max_largest_share": [0.8, 0.85, 0.9, 0.95, 1.0],
     "split_large_share": [1.0, 0.5, 0.25],
 }
-"""Values ns-plenoci-calibrate searches (tau_inst..min_opacity and instance_check's max_largest_share, 1.0 = never
+"""Values ns-plenoci-calibrate searches (tau_inst..score_relative and instance_check's max_largest_share, 1.0 = never
 fall back to the 2D baseline, and split_large_share, 1.0 = never split: detection; tau2..tau_wgeo:
 classification; then tau_anc_geo x tau_inst_geo x tau_vac, 1.01 = no vacancy test)."""
 
@@ -168,6 +171,11 @@ budget (ties: first in grid order); ``smoothed`` -- the highest mean, over the s
 step along each threshold axis), of the objective ``J = mIoU`` within the FPR budget and ``mIoU - 1 - FPR`` outside
 it, which prefers a plateau to a knife-edge optimum. Chosen on the seed-2026 calib split by each rule's own
 leave-one-pair-out estimate (BENCHMARKS.md, sixth session): best 0.679, smoothed 0.569."""
+
+
+SOFT_CACHE = 16
+"""Soft masks kept per pair (least recently used first out). The detection grid varies tau_mask just before the
+split share (``calibrate_offline``), so the settings that share one decision come within a few rows of each other."""
 
 
 class PairData:
@@ -193,7 +201,7 @@ class PairData:
         self._pooled: Dict[tuple, Evidence] = {}
         self._scores_2d: Dict[str, Any] | None = None
         self._memo: Dict[tuple, Dict[str, Any]] = {}
-        self._soft: Dict[tuple, Dict[str, tuple]] = {}
+        self._soft: "OrderedDict[tuple, Dict[str, tuple]]" = OrderedDict()  # the last SOFT_CACHE decisions' masks
 
     def evidence(self, tau2: float, temperature: float, rgb_error: str) -> Evidence:
         key = (tau2, temperature, rgb_error)
@@ -242,6 +250,10 @@ class PairData:
                 ids, g0, g1, cov, geometry = self.variant(split_large_share)
                 d = decide(ev.models, ids, self.saved.opacity, th, geometry, self.grouping)
                 self._soft[skey] = soft_masks_from_coverage(cov[0], cov[1], g0, g1, d.changed, d.geometric)
+                if len(self._soft) > SOFT_CACHE:  # bounded: one entry per setting held 16 GB on a 12-pair grid
+                    self._soft.popitem(last=False)
+            else:
+                self._soft.move_to_end(skey)
             cls = classes_from_soft(self._soft[skey], th.tau_mask)
             self._memo[key] = {**self._score(cls), "path": "instances"}
         return self._memo[key]
@@ -329,7 +341,8 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
                       progress=None, selection: str = "best") -> Dict[str, Any]:
     """Fit the preset on ``pairs`` in three stages (binary masks do not depend on the classification thresholds):
 
-    1. detection: tau_inst x tau_anc x tau_mask x min_opacity x split_large_share (which instances are gated as
+    1. detection: tau_inst x tau_anc x min_opacity x score_prior x score_relative (the score's form, gating.py) x
+       tau_mask x split_large_share (which instances are gated as
        superpoints) x max_largest_share (which pairs take the 2D fallback): the setting ``selection`` picks (see
        SELECTIONS) from the mean binary mIoU over change pairs and the mean false-positive rate over no-change
        pairs (budget ``max_fpr_pct``; if no setting meets it, the lowest FPR wins, then mIoU);
@@ -341,7 +354,8 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
     grid order (stage 2 and 3: strictly better only). Returns the chosen values, their scores and every row."""
     if selection not in SELECTIONS:
         raise ValueError(f"selection {selection!r}: one of {SELECTIONS}")
-    det_keys = ("tau_inst", "tau_anc", "tau_mask", "min_opacity")
+    # tau_mask last: the settings that differ only in it share one decision and its soft masks (PairData cache)
+    det_keys = ("tau_inst", "tau_anc", "min_opacity", "score_prior", "score_relative", "tau_mask")
     shares = list(grid.get("max_largest_share", [None]))
     splits = list(grid.get("split_large_share", [1.0]))
     rows_a = []

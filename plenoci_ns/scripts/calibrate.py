@@ -44,7 +44,7 @@ class CalibrateConfig:
 
     Each pair's evidence is gathered once (one ns-plenoci-diff per pair, which saves its ray tables as evidence.pt)
     and re-gated off-line for every setting (plenoci_ns/change/grid.py: calibrate_offline): first tau_inst, tau_anc,
-    tau_mask, min_opacity for the mean binary mIoU over change pairs under a false-positive budget on no-change
+    min_opacity, the score's form (score_prior, score_relative), tau_mask for the mean binary mIoU over change pairs under a false-positive budget on no-change
     pairs, then tau2, T, tau_inst_geo, tau_geo, tau_wgeo for the mean geometric/appearance balanced accuracy.
     Models come from --diffs (ns-plenoci-diff outputs), --runs (trained plenoci-splat runs, e.g. what
     benchmarks/score_pairs.py writes and reuses with --reuse-runs), or are trained here (--train-steps, --cap-max).

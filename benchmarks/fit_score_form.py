@@ -1,0 +1,122 @@
+"""Fit the detection gate -- the instance score's form (score_prior k, score_relative r; plenoci_ns/change/gating.py)
+with tau_inst and tau_anc -- on one or more calib sets at once, by ns-plenoci-calibrate's off-line re-gating.
+
+    python benchmarks/fit_score_form.py --set <suite>/calib <scored>/diff [--set <suite128>/calib <scored128>/diff]
+        --report <dir>
+
+Each ``--set PAIRS DIFFS`` is a calib split and the PlenoCI diffs made on its models (``score_pairs.py --suite``
+writes them as ``<out>/diff*/<pair>_plenoci`` with evidence.pt). The same scenes at two model scales may be given
+as two sets: the fit then needs one setting that works on both. Every setting of the grid below is scored on what
+the diff would write (``grid.PairData.evaluate``: decision, grouping, masks from the instance coverage, the other
+thresholds at the global preset's values): mean binary mIoU over all change pairs of all sets, mean FPR over their
+no-change pairs. Selection (as ns-plenoci-calibrate's 'best'): the highest mIoU within the FPR budget. Reported per
+form and over the union of forms, each with its leave-one-scene-out estimate (a scene held out at every scale
+together, so a scene never helps to pick the setting it is scored with).
+
+Fit on calib sets only: the report says which sets it read, and the preset's provenance must name them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import publish, stamp  # noqa: E402 - the benchmarks folder is not a package
+
+from plenoci_ns.change.gating import Thresholds  # noqa: E402
+from plenoci_ns.scripts.calibrate import _given_diffs, _pair_names, load_pair  # noqa: E402
+
+FORMS = [(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (0.0, 1.0), (5.0, 1.0), (10.0, 1.0)]
+"""(score_prior, score_relative) searched; (0, 0) is the paper's plain mean over anchors."""
+TAU_INST = [0.03, 0.05, 0.08, 0.1, 0.12, 0.15, 0.18, 0.2, 0.25, 0.3]
+TAU_ANC = [0.02, 0.05, 0.1, 0.2]
+
+
+def _agg(per_pair: dict, held_out: str | None = None):
+    ch = [x["miou"] for (_, n), x in per_pair.items() if x["kind"] == "change" and n != held_out]
+    nc = [x["fpr_pct"] for (_, n), x in per_pair.items() if x["kind"] == "no-change" and n != held_out]
+    return float(np.mean(ch)) if ch else 0.0, float(np.mean(nc)) if nc else 0.0
+
+
+def _pick(rows, max_fpr: float, held_out: str | None = None, forms=None) -> int:
+    """Index of the selected row: best mIoU within the FPR budget (ties: first in grid order); if none meets it,
+    the lowest FPR."""
+    cand = [(i, *_agg(r["per_pair"], held_out)) for i, r in enumerate(rows)
+            if forms is None or (r["score_prior"], r["score_relative"]) in forms]
+    ok = [c for c in cand if c[2] <= max_fpr]
+    if ok:
+        return max(ok, key=lambda c: (c[1], -c[0]))[0]
+    return min(cand, key=lambda c: (c[2], c[0]))[0]
+
+
+def _loso(rows, scenes, max_fpr, forms=None):
+    miou, fpr = [], []
+    for n in scenes:
+        r = rows[_pick(rows, max_fpr, n, forms)]
+        for (s, m), x in r["per_pair"].items():
+            if m == n:
+                (miou if x["kind"] == "change" else fpr).append(x["miou"] if x["kind"] == "change" else x["fpr_pct"])
+    return float(np.mean(miou)), float(np.mean(fpr))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--set", nargs=2, action="append", metavar=("PAIRS", "DIFFS"), required=True,
+                    help="a calib split folder and the folder of its PlenoCI diffs (<pair>_plenoci/evidence.pt)")
+    ap.add_argument("--max-fpr-pct", type=float, default=0.05)
+    ap.add_argument("--report", type=Path, default=None)
+    args = ap.parse_args(argv)
+    device, date, cmd = stamp(argv, False)
+    data = []  # (set index, PairData)
+    for k, (pairs, diffs) in enumerate(args.set):
+        pairs, diffs = Path(pairs), Path(diffs)
+        for n in _pair_names(pairs):
+            pd, _, _ = load_pair(n, pairs / n, _given_diffs(diffs, n), "cpu", "auto")
+            data.append((k, pd))
+        print(f"[fit_score_form] set {k}: {pairs} ({diffs}), {sum(1 for s, _ in data if s == k)} pairs", flush=True)
+    scenes = sorted({p.name for _, p in data})
+    base = Thresholds()
+    rows = []
+    t0 = time.time()
+    for (k, r), ti, ta in itertools.product(FORMS, TAU_INST, TAU_ANC):
+        th = dataclasses.replace(base, tau_inst=ti, tau_anc=ta, score_prior=k, score_relative=r)
+        per_pair = {}
+        for s, p in data:
+            per_pair[(s, p.name)] = p.evaluate(th, 0.5, 0.1, "channel_mean", 0.9, 1.0)
+            p._memo.clear()  # one setting at a time: nothing to reuse, keep memory flat
+        rows.append({"score_prior": k, "score_relative": r, "tau_inst": ti, "tau_anc": ta, "per_pair": per_pair})
+    print(f"[fit_score_form] {len(rows)} settings x {len(data)} pairs in {time.time() - t0:.0f} s", flush=True)
+    lines = [f"Detection fit over the score's form ({date}, {device}; `{cmd}`)", "",
+             f"sets: {[s for s, _ in args.set]}; FPR budget {args.max_fpr_pct} %", "",
+             "| form (k, r) | selected tau_inst / tau_anc | mIoU (change pairs) | FPR % (no-change) | "
+             "leave-one-scene-out mIoU / FPR % |", "|---|---|---|---|---|"]
+    summary = {}
+    for form in FORMS + [None]:
+        i = _pick(rows, args.max_fpr_pct, None, None if form is None else [form])
+        m, f = _agg(rows[i]["per_pair"])
+        lm, lf = _loso(rows, scenes, args.max_fpr_pct, None if form is None else [form])
+        name = "union of forms" if form is None else f"k={form[0]:g}, r={form[1]:g}"
+        sel = rows[i]
+        lines.append(f"| {name} | {sel['tau_inst']} / {sel['tau_anc']} (k={sel['score_prior']:g}, "
+                     f"r={sel['score_relative']:g}) | {m:.3f} | {f:.3f} | {lm:.3f} / {lf:.3f} |")
+        summary[name] = {"selected": {kk: sel[kk] for kk in ("score_prior", "score_relative", "tau_inst", "tau_anc")},
+                         "miou": m, "fpr_pct": f, "loso_miou": lm, "loso_fpr_pct": lf,
+                         "per_pair": {f"{args.set[s][0]}:{n}": {kk: v for kk, v in x.items() if kk != "path"}
+                                      for (s, n), x in sel["per_pair"].items()}}
+    payload = {"device": device, "date": date, "command": cmd, "sets": args.set, "max_fpr_pct": args.max_fpr_pct,
+               "summary": summary,
+               "rows": [{**{kk: r[kk] for kk in ("score_prior", "score_relative", "tau_inst", "tau_anc")},
+                         "miou": _agg(r["per_pair"])[0], "fpr_pct": _agg(r["per_pair"])[1]} for r in rows]}
+    publish("\n".join(lines), args.report, "fit_score_form.md", "fit_score_form.json", payload)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
