@@ -24,7 +24,7 @@ thresholds:
   tau_geo: 1.0        # minimum geometric mass sum w_geo (the paper's value)
   tau_wgeo: 0.5       # mean w_geo over the instance's PlenoCI rays (our addition, gating.py; 0 = paper's rule)
   tau_vac: 0.2        # vacancy that makes a changed instance geometric (our addition, gating.py; > 1 = paper's rule)
-  vacancy_radius: 2.0 # a Gaussian is vacant beyond this many model spacings from the other model (gating.py)
+  vacancy_radius: 2.0 # a Gaussian is vacant beyond this many of its own sigmas from the other model (gating.py)
   tau_mask: 0.5       # rendered change masks threshold (the paper's value)
   min_opacity: 0.05   # primitives below this opacity are not counted in psi's denominator
   score_prior: 10.0   # k pseudo-anchors at the model's median anchor change (ours, gating.py; 0 = the paper's mean)
@@ -57,9 +57,11 @@ provenance:
 #   fitted on channel_mean, so switching it alone would mis-scale them. ns-plenoci-calibrate reports the calib score
 #   of both (the ray tables let it re-pool without rendering again).
 # - tau_vac, vacancy_radius (gating.py `counterpart_gap`): ours, set by hand on the seed-2026 suite's calib split
-#   (CPU models, hybrid masks, 2026-12-17): the detected geometric changes had vacancy 0.34-0.95 at radius 2
-#   (spacing: median mean distance to 4 neighbours), a flat added on a table 0.06, the repainted panel 0.00 on both
-#   sides; 0.2 is the middle of the gap (0.06, 0.34). On the box pair of tests/test_change_e2e.py: moved box
-#   0.65-0.66, repainted box 0.00-0.02. Test-split figures were not used to set it. tau_vac > 1 switches it off.
+#   (CPU models, hybrid masks, 2026-12-17) with the model's spacing as the unit (median mean distance to 4
+#   neighbours): the detected geometric changes had vacancy 0.34-0.95 at radius 2, a flat added on a table 0.06,
+#   the repainted panel 0.00 on both sides; 0.2 is the middle of the gap (0.06, 0.34). Test-split figures were not
+#   used to set it. Since the tenth session the unit is each Gaussian's own largest sigma (the spacing collapsed on
+#   the 160x120 demo models, gating.py says how); radius and tau_vac kept, re-checked on calib (BENCHMARKS.md).
+#   tau_vac > 1 switches it off.
 # - PlenoCI rays R_0 u R_1 are a set (one ray per displaced pixel, as edge rays); before 2026-12-15 pixels in both
 #   models' masks were counted twice in the mass and mean w_geo. A bug fix, not a switch.

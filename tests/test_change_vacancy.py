@@ -15,6 +15,17 @@ def _plane(rng, n_side=20, jitter=0.01):
     return p + rng.normal(scale=jitter, size=p.shape)
 
 
+SIGMA = 0.03
+"""Every Gaussian's largest standard deviation: about half the points' spacing (0.053 on the floor), as splats."""
+
+
+def _gap(m0, m1, op0=None, op1=None, scale=1.0):
+    op0 = np.ones(len(m0)) if op0 is None else op0
+    op1 = np.ones(len(m1)) if op1 is None else op1
+    return counterpart_gap([scale * m0, scale * m1], [np.full(len(m0), scale * SIGMA), np.full(len(m1), scale * SIGMA)],
+                           [op0, op1], 0.05)
+
+
 def _pair(seed=0):
     """before: a floor; after: the same floor (independently jittered) and a small cube of points above it."""
     rng = np.random.default_rng(seed)
@@ -27,11 +38,11 @@ def _pair(seed=0):
 
 def test_an_added_object_is_vacant_and_the_shared_floor_is_not():
     m0, m1, ids1, nf = _pair()
-    gap0, gap1 = counterpart_gap([m0, m1], [np.ones(len(m0)), np.ones(len(m1))], 0.05)
+    gap0, gap1 = _gap(m0, m1)
     assert np.median(gap1[:nf]) < 1.5 and np.median(gap0) < 1.5  # independent jitter: the same surface
     assert (gap1[nf:] > 2.0).all()  # the cube floats 0.3 above a floor of spacing ~0.05
-    # the ratio does not depend on the frame's scale
-    s0, s1 = counterpart_gap([3 * m0, 3 * m1], [np.ones(len(m0)), np.ones(len(m1))], 0.05)
+    # the ratio does not depend on the frame's scale (means and sigmas scaled together)
+    s0, s1 = _gap(m0, m1, scale=3.0)
     np.testing.assert_allclose(s1, gap1, rtol=1e-9)
 
 
@@ -40,10 +51,10 @@ def test_transparent_gaussians_of_the_other_model_are_not_surface():
     # before also has points where the cube is, but all below min_opacity: the cube is still vacant
     m0b = np.concatenate([m0, m1[nf:]])
     op0 = np.concatenate([np.ones(len(m0)), np.full(len(m1) - nf, 0.01)])
-    _, gap1 = counterpart_gap([m0b, m1], [op0, np.ones(len(m1))], 0.05)
+    _, gap1 = _gap(m0b, m1, op0)
     assert (gap1[nf:] > 2.0).all()
     op0[len(m0):] = 1.0  # now opaque: the cube has a counterpart
-    _, gap1 = counterpart_gap([m0b, m1], [op0, np.ones(len(m1))], 0.05)
+    _, gap1 = _gap(m0b, m1, op0)
     assert (gap1[nf:] < 1e-9).all()
 
 
@@ -59,7 +70,7 @@ def _evidence(n, changed_rows, wgeo=0.0):
 
 def test_vacancy_makes_a_changed_instance_geometric_and_tau_vac_above_one_is_the_papers_rule():
     m0, m1, ids1, nf = _pair()
-    gap = counterpart_gap([m0, m1], [np.ones(len(m0)), np.ones(len(m1))], 0.05)[1]
+    gap = _gap(m0, m1)[1]
     n = len(m1)
     ev = _evidence(n, torch.arange(nf, n))  # the cube changed; no PlenoCI evidence (w_geo = 0)
     ids = torch.as_tensor(ids1)
@@ -85,10 +96,25 @@ def test_vacancy_makes_a_changed_instance_geometric_and_tau_vac_above_one_is_the
 
 def test_a_repainted_floor_stays_appearance():
     m0, m1, ids1, nf = _pair(seed=1)
-    gap = counterpart_gap([m0, m1], [np.ones(len(m0)), np.ones(len(m1))], 0.05)[1]
+    gap = _gap(m0, m1)[1]
     n = len(m1)
     ev = _evidence(n, torch.arange(0, nf))  # the floor changed colour; the cube did not
     th = Thresholds(tau_inst=0.25, tau_vac=0.2, score_prior=0.0, score_relative=0.0)  # absolute score, as above
     changed, geometric, dec = gate_model(ev, torch.as_tensor(ids1), torch.ones(n), th, 1, gap=gap)
     floor = next(d for d in dec if d.instance == 0)
     assert floor.changed and not floor.geometric and floor.vacancy < 0.05
+
+
+def test_gap_is_in_units_of_each_gaussians_own_extent_not_of_a_packed_models_spacing():
+    """MCMC clones packed at almost one point make a model's neighbour spacing tiny; the gap must not see the other
+    model's surface as absent then (the 160x120 demo models: every instance came out vacant with that unit)."""
+    m0, m1, ids1, nf = _pair()
+    rng = np.random.default_rng(3)
+    m0c = np.repeat(m0, 5, axis=0) + rng.normal(scale=1e-4, size=(5 * len(m0), 3))  # 5 clones per before point
+    gap0, gap1 = _gap(m0c, m1)
+    assert np.median(gap1[:nf]) < 1.0 and np.median(gap0) < 1.0  # the floor has its counterpart in both models
+    assert (gap1[nf:] > 2.0).all()  # the cube still has none
+    # a Gaussian twice as large reaches twice as far
+    s1 = counterpart_gap([m0c, m1], [np.full(len(m0c), SIGMA), np.full(len(m1), 2 * SIGMA)],
+                         [np.ones(len(m0c)), np.ones(len(m1))], 0.05)[1]
+    np.testing.assert_allclose(s1, gap1 / 2, rtol=1e-12)

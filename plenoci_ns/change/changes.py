@@ -35,7 +35,7 @@ import torch
 
 from ..render import Gaussians
 from ..render.sh import C0
-from .gating import counterpart_gap
+from .gating import counterpart_gap, gaussian_sigma
 
 
 @dataclass
@@ -116,7 +116,9 @@ class ModelGeometry:
     def of(cls, g0: Gaussians, g1: Gaussians, record: Mapping[str, Any]) -> "ModelGeometry":
         models = (g0, g1)
         world = tuple(to_world(g.means.detach().cpu().numpy(), record) for g in models)
-        gap = counterpart_gap(world, [g.opacity().detach().cpu().numpy() for g in models])
+        # in the model frame, which both models share (check_one_frame) and in which their scales are given
+        gap = counterpart_gap([g.means.detach().cpu().numpy() for g in models], [gaussian_sigma(g.scales) for g in models],
+                              [g.opacity().detach().cpu().numpy() for g in models])
         return cls(world,  # type: ignore[arg-type]
                    tuple(np.clip(g.features_dc.detach().cpu().numpy() * C0 + 0.5, 0, 1) for g in models),  # type: ignore
                    tuple(g.instance_ids.detach().cpu().numpy() if g.instance_ids is not None  # type: ignore

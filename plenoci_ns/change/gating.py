@@ -42,14 +42,13 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
 - Added here too (set ``tau_vac > 1`` for the paper's rule): a changed instance is also geometric when the other
   model has no surface where its Gaussians are. Its *vacancy* ``v_m`` is the opacity-weighted fraction of its
   counted Gaussians whose nearest counted Gaussian of the other model is farther than ``vacancy_radius`` times its
-  own model's spacing (median over its Gaussians of the mean distance to their 4 nearest neighbours,
-  :func:`counterpart_gap`); ``v_m >= tau_vac`` makes it geometric whatever its PlenoCI evidence. An added, removed or moved object leaves the other model empty where it is
+  own largest standard deviation (:func:`counterpart_gap`, which says why that unit); ``v_m >= tau_vac`` makes it geometric whatever its PlenoCI evidence. An added, removed or moved object leaves the other model empty where it is
   (calib split, CPU models: v = 0.34-0.95 on the detected geometric changes), a repaint or retexture does not
   (v = 0.00 on both sides of the repainted panel), because two independent optimisations place their Gaussians on
   the same surfaces even when not at the same points. It answers the classification misses the suite's test split
   showed, where an added cylinder's and a removed box's mean w_geo (0.49, 0.28) fell short of tau_wgeo: PlenoCI
   sees only an object's outline, the vacancy sees all of it. A flat object added on a table stays appearance by
-  this test (its Gaussians lie within a spacing of the table's): at the CPU models' scale it is one.
+  this test (its Gaussians lie within their own extent of the table's): at the CPU models' scale it is one.
 Primitives without an instance (id < 0) are never marked.
 """
 
@@ -126,7 +125,8 @@ class Thresholds:
     """A changed instance with vacancy >= tau_vac is geometric (our addition, module docstring; > 1 = the paper's
     rule)."""
     vacancy_radius: float = float(_PRESET["vacancy_radius"])
-    """A Gaussian is vacant when the other model's nearest Gaussian is farther than this many of its model's spacings."""
+    """A Gaussian is vacant when the other model's nearest Gaussian is farther than this many of its own largest
+    standard deviations (:func:`counterpart_gap`)."""
     tau_mask: float = float(_PRESET["tau_mask"])
     """Rendered change masks are thresholded at this value (the paper's 0.5)."""
     min_opacity: float = float(_PRESET["min_opacity"])
@@ -193,42 +193,49 @@ class InstanceDecision:
         return out
 
 
-SPACING_K = 4
-"""Neighbours averaged in a model's spacing (:func:`counterpart_gap`)."""
-
-
-def counterpart_gap(means: Sequence[np.ndarray], opacities: Sequence[np.ndarray],
+def counterpart_gap(means: Sequence[np.ndarray], sigmas: Sequence[np.ndarray], opacities: Sequence[np.ndarray],
                     min_opacity: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray]:
-    """Per Gaussian of each model: the distance to the nearest Gaussian of the other model, in units of its own
-    model's spacing (the median over its Gaussians of the mean distance to their 4 nearest neighbours; all among
-    the Gaussians with opacity >= ``min_opacity``, default the global preset's: one gap per pair, which the diff,
-    the threshold searches over min_opacity and the diagnosis all share). ``means`` [N_t,3] in one frame (any
-    uniform scale: the ratio does not depend on it), ``opacities`` [N_t]. A model without counted Gaussians gives
-    +inf (every Gaussian of the other is vacant); a model with fewer than two counted Gaussians has no spacing and
-    gives zeros (nothing vacant)."""
+    """Per Gaussian of each model: the distance to the nearest Gaussian of the other model with opacity >=
+    ``min_opacity`` (default the global preset's: one gap per pair, which the diff, the threshold searches over
+    min_opacity and the diagnosis all share), in units of the Gaussian's own extent -- its largest standard
+    deviation ``sigmas`` [N_t] (``exp`` of its largest log scale). ``means`` [N_t,3] in one frame for both models,
+    with ``sigmas`` in the same units (any uniform scale: the ratio does not depend on it), ``opacities`` [N_t].
+    A model without counted Gaussians gives +inf for every Gaussian of the other (all vacant).
+
+    Why the Gaussian's own extent (2026-12-17): the unit was first the model's spacing, the median over its
+    Gaussians of the mean distance to their 4 nearest neighbours. On the suite's CPU models that spacing is close to the
+    median sigma (0.021-0.031 vs 0.022-0.031 on three calib pairs), but on the 160x120 demo models (1,584 Gaussians,
+    800 steps) MCMC's clones packed it to 0.003-0.004 against a median sigma of 0.037, so every instance, the
+    repainted box and the floor included, had vacancy 0.81-1.00 and the repaint came out geometric. In units of
+    each Gaussian's sigma the same models give 0.00-0.04 on the unchanged and repainted instances and 0.40-0.83 on
+    the instances the diff found changed geometrically (the moved box's two sides among them)."""
     from scipy.spatial import cKDTree  # deferred: scipy.spatial is slow to import and only the gating needs it
 
     mo = float(_PRESET["min_opacity"]) if min_opacity is None else float(min_opacity)
     pts = [np.asarray(m, dtype=np.float64).reshape(-1, 3) for m in means]
+    sig = [np.asarray(s, dtype=np.float64).reshape(-1) for s in sigmas]
     keep = [np.asarray(o, dtype=np.float64).reshape(-1) >= mo for o in opacities]
+    for t in (0, 1):
+        if not (len(pts[t]) == len(sig[t]) == len(keep[t])):
+            raise ValueError(f"counterpart_gap: model {t} has {len(pts[t])} means, {len(sig[t])} sigmas and "
+                             f"{len(keep[t])} opacities")
     trees = [cKDTree(p[k]) if k.any() else None for p, k in zip(pts, keep)]
     out = []
     for t in (0, 1):
-        own, other = trees[t], trees[1 - t]
+        other = trees[1 - t]
         if other is None:
             out.append(np.full(len(pts[t]), np.inf))
             continue
-        if own is None or own.n < 2:
-            out.append(np.zeros(len(pts[t])))
-            continue
-        # the model's spacing: median over its counted Gaussians of the mean distance to their SPACING_K nearest
-        # neighbours (not to the nearest one: MCMC relocation leaves clones at almost the same point, which made
-        # the nearest-neighbour median ~30x too small on the box pair of tests/test_change_e2e.py)
-        k = min(SPACING_K, own.n - 1)
-        spacing = float(np.median(own.query(pts[t][keep[t]], k=k + 1, workers=-1)[0][:, 1:].mean(1)))
         d = other.query(pts[t], workers=-1)[0]  # exact queries on every core: same result, 1M Gaussians ~26 s on one
-        out.append(d / spacing if spacing > 0 else np.where(d > 0, np.inf, 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out.append(np.where(sig[t] > 0, d / np.maximum(sig[t], 1e-300), np.where(d > 0, np.inf, 0.0)))
     return out[0], out[1]
+
+
+def gaussian_sigma(log_scales) -> np.ndarray:
+    """[N] largest standard deviation of each Gaussian from its [N,3] log scales (the unit of counterpart_gap)."""
+    ls = log_scales.detach().cpu().numpy() if isinstance(log_scales, Tensor) else np.asarray(log_scales)
+    return np.exp(ls.astype(np.float64).max(-1))
 
 
 def typical_anchor_change(dbar: Tensor) -> float:
