@@ -140,6 +140,29 @@ def test_prepare_matches_reference_pre_pass(deg):
         assert float((ps[k].grad - ref).norm() / ref.norm()) <= 1e-10, k
 
 
+@pytest.mark.parametrize("seed,dtype", [(0, torch.float64), (1, torch.float64), (2, torch.float32), (3, torch.float64)])
+@pytest.mark.parametrize("culling", ["exact", "gsplat"])
+def test_tile_lists_match_reference(seed, dtype, culling):
+    """The C++ tile lists and pixel ranges (kernels/cpu/tiles.cpp) against intersect.tile_lists /
+    ellipsoid_pixel_ranges on random scenes with near-camera and large Gaussians: identical lists (same rows in the
+    same order) and identical ranges and onscreen masks (float64, and float32 where the reference computes in
+    float32 and the C++ in float64: only a range end exactly at a rounding boundary could differ)."""
+    from plenoci_ns.render.intersect import ellipsoid_pixel_ranges, prepare_view, tile_lists
+
+    g, cam = _scene(seed, 1, dtype, n=600), S.orbit_camera(0.7 * seed, width=83, height_px=61, dtype=dtype)
+    prep = prepare_view(g, cam)
+    a, b = cpu_backend.tile_lists_cpu(prep, cam, culling), tile_lists(prep, cam, culling=culling)
+    assert b.flatten_ids.numel() > 1000
+    assert (a.tiles_x, a.tiles_y) == (b.tiles_x, b.tiles_y)
+    assert torch.equal(a.tile_offsets, b.tile_offsets) and torch.equal(a.flatten_ids, b.flatten_ids)
+    j0, j1, i0, i1, on = ellipsoid_pixel_ranges(prep, cam)
+    assert torch.equal(a.pixel_ranges, torch.stack([j0, j1, i0, i1], -1).to(torch.int32))
+    on_cpu = cpu_backend._extension().ellipsoid_ranges(prep.means, prep.RS.contiguous(), prep.opacity, cam.origin,
+                                                       cam.rotation_cv(), cam.fx, cam.fy, cam.cx, cam.cy,
+                                                       cam.width, cam.height)[1]
+    assert torch.equal(on_cpu, on) and 0 < int(on.sum()) < on.numel()
+
+
 def _grads(g0: Gaussians, cam, backend, weights, culling):
     ps = {k: getattr(g0, k).detach().clone().requires_grad_(True) for k in PARAMS}
     bg = torch.tensor([0.1, 0.2, 0.3], dtype=g0.dtype, requires_grad=True)

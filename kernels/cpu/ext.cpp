@@ -24,6 +24,11 @@ std::vector<torch::Tensor> prepare_bwd(torch::Tensor means, torch::Tensor quats,
                                        torch::Tensor ids, torch::Tensor origin, torch::Tensor rz, int64_t deg,
                                        double eps, torch::Tensor gM, torch::Tensor ggro, torch::Tensor gop,
                                        torch::Tensor gcol, torch::Tensor gz);
+std::vector<torch::Tensor> ellipsoid_ranges(torch::Tensor means, torch::Tensor RS, torch::Tensor opacity,
+                                            torch::Tensor origin, torch::Tensor rot, double fx, double fy, double cx,
+                                            double cy, int64_t W, int64_t H);
+std::vector<torch::Tensor> expand_tiles(torch::Tensor ranges, torch::Tensor onscreen, int64_t tile, int64_t tiles_x,
+                                        int64_t tiles_y);
 }  // namespace plenoci_cpu
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
@@ -36,4 +41,8 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
           "per-view pre-pass of the kept rows: M, RS, gro, opacity, colours, dc/do, z, means (intersect.prepare_view)");
     m.def("prepare_bwd", &plenoci_cpu::prepare_bwd,
           "backward of the pre-pass to means, quats, log scales, opacity logits and SH coefficients");
+    m.def("ellipsoid_ranges", &plenoci_cpu::ellipsoid_ranges,
+          "per-row pixel ranges of the 1/255 ellipsoids and their onscreen mask (intersect.ellipsoid_pixel_ranges)");
+    m.def("expand_tiles", &plenoci_cpu::expand_tiles,
+          "per-tile lists of rows, depth order kept, from per-row pixel or tile ranges (intersect._expand_tiles)");
 }

@@ -11,7 +11,8 @@ Split of the work:
 - Pre-pass: culling and depth sort as the reference (``intersect.prepare_view``: the same rows in the same order),
   then the per-row activations, ``M``, ``gro``, camera depth and SH colours (with their origin derivative) in one
   C++ pass with its own backward (``kernels/cpu/prepare.cpp``, ``prepare_view_cpu``; the PyTorch ops of
-  ``prepare_view`` took a third of a 160x120 render), and the reference's tile lists (``tile_lists``).
+  ``prepare_view`` took a third of a 160x120 render), and the reference's tile lists with the rows' pixel ranges in
+  C++ (``kernels/cpu/tiles.cpp``, ``tile_lists_cpu``: the same lists in the same order as ``intersect.tile_lists``).
 - C++ rasteriser (``kernels/cpu/``): ``render_fwd.cpp`` screens each pixel's tile list in float64 exactly as the
   reference does (``reference._screen_tile``: alpha >= 1/255, early stop at T <= 1e-4), so both evaluate the same
   pairs in the same order, then blends them in the input dtype; ``render_bwd.cpp`` is the reverse pass (back to
@@ -28,6 +29,7 @@ a C++ compiler (g++) and ninja. Threads: ``torch.get_num_threads()``.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 from functools import lru_cache, partial
 from pathlib import Path
@@ -41,11 +43,11 @@ from ..resources import data_dir
 from ._build import BuildError, require_cxx, require_ninja
 from .camera import Camera, tangent_basis
 from .gaussians import Gaussians
-from .intersect import PreparedView, ellipsoid_pixel_ranges, tile_lists, view_rows, view_sh_degree
+from .intersect import TILE_SIZE, PreparedView, TileLists, gsplat_ut_tiles, view_rows, view_sh_degree
 from .reference import finish_outputs
 
 KERNEL_DIR = data_dir("kernels") / "cpu"
-_SOURCES = ["render_fwd.cpp", "render_bwd.cpp", "prepare.cpp", "ext.cpp"]
+_SOURCES = ["render_fwd.cpp", "render_bwd.cpp", "prepare.cpp", "tiles.cpp", "ext.cpp"]
 _HEADERS = ["common.h"]
 EXTENSION_NAME = "plenoci_cpu_render"
 FIX = ("install a C++ compiler (Debian/Ubuntu: `sudo apt-get install g++`) and ninja (`pip install ninja`), "
@@ -188,6 +190,28 @@ def prepare_view_cpu(gaussians: Gaussians, camera: Camera, *, sh_degree: Optiona
                         sh_degree=deg)
 
 
+def tile_lists_cpu(prep: PreparedView, camera: Camera, culling: str = "exact") -> TileLists:
+    """``intersect.tile_lists`` in C++ (kernels/cpu/tiles.cpp): the same lists, rows in the same order, for both
+    cullings, always with ``pixel_ranges`` [n,4] int32 (``intersect.ellipsoid_pixel_ranges``, which the rasteriser's
+    block sub-lists need; computed in float64). ``culling="gsplat"`` takes its tile boxes from
+    ``intersect.gsplat_ut_tiles`` (PyTorch) and only expands them in C++."""
+    if culling not in ("exact", "gsplat"):
+        raise ValueError(f"culling must be 'exact' or 'gsplat', got {culling!r}")
+    ext = _extension()
+    W, H = camera.width, camera.height
+    tx_n, ty_n = math.ceil(W / TILE_SIZE), math.ceil(H / TILE_SIZE)
+    with torch.no_grad():
+        ranges, onscreen = ext.ellipsoid_ranges(
+            prep.means.detach().contiguous(), prep.RS.detach().contiguous(), prep.opacity.detach().contiguous(),
+            camera.origin, camera.rotation_cv(), camera.fx, camera.fy, camera.cx, camera.cy, W, H)
+        if culling == "exact" or prep.ids.shape[0] == 0:
+            offsets, ids = ext.expand_tiles(ranges, onscreen, TILE_SIZE, tx_n, ty_n)
+        else:
+            tx0, tx1, ty0, ty1, valid = gsplat_ut_tiles(prep, camera, TILE_SIZE)
+            offsets, ids = ext.expand_tiles(torch.stack([tx0, tx1, ty0, ty1], -1), valid, 1, tx_n, ty_n)
+    return TileLists(offsets, ids, tx_n, ty_n, pixel_ranges=ranges)
+
+
 def render_cpu(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
                sh_degree: Optional[int] = None, background: Optional[Tensor] = None, scale_eps: Optional[float] = None,
                near_plane: float = 0.01, tangent: str = "camera", culling: str = "exact") -> Dict[str, Tensor]:
@@ -207,16 +231,12 @@ def render_cpu(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fals
     bg = torch.zeros(3, dtype=dt) if background is None else torch.as_tensor(background).to("cpu", dt)
     prep = prepare_view_cpu(gaussians, cam, sh_degree=sh_degree, scale_eps=scale_eps, near_plane=near_plane,
                             with_color_grad=derivatives, features=None if features is None else features.to("cpu", dt))
-    lists = tile_lists(prep, cam, culling=culling)
+    lists = tile_lists_cpu(prep, cam, culling=culling)
     H, W = cam.height, cam.width
     n = prep.ids.shape[0]
+    # per-row pixel ranges: each pixel screens only the rows that can reach it (render_fwd.cpp)
+    ranges = lists.pixel_ranges
     with torch.no_grad():
-        # per-row pixel ranges: each pixel screens only the rows that can reach it (render_fwd.cpp); the exact
-        # culling built its lists from them, gsplat's culling did not
-        ranges = lists.pixel_ranges
-        if ranges is None:
-            ranges = torch.stack(ellipsoid_pixel_ranges(prep, cam)[:4], -1).to(torch.int32)
-        ranges = ranges.contiguous()
         dirs = cam.ray_directions().contiguous()
         basis = tangent_basis(dirs, cam, tangent).contiguous() if derivatives else torch.zeros(0, dtype=dt)
         dc_do = prep.dc_do.detach().reshape(n, 9).contiguous() if derivatives else torch.zeros(0, dtype=dt)
