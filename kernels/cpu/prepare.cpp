@@ -61,6 +61,18 @@ inline void basis_grad(int deg, S x, S y, S z, S (*g)[3]) {
 }
 }  // namespace sh
 
+// The rows r of `ids` [n] (unique ids into N Gaussians) in the order of increasing id: the passes below visit the
+// rows in this order, so that the per-Gaussian inputs (and prepare_bwd's outputs) are read and written sequentially
+// instead of in depth order (a random gather over N rows: twice the time at N = 20k).
+inline std::vector<int32_t> rows_by_id(const int64_t *ids, int64_t n, int64_t N) {
+    std::vector<int32_t> at_id(N, -1), order;
+    order.reserve(n);
+    for (int64_t r = 0; r < n; ++r) at_id[ids[r]] = (int32_t)r;
+    for (int64_t i = 0; i < N; ++i)
+        if (at_id[i] >= 0) order.push_back(at_id[i]);
+    return order;
+}
+
 // One row's geometry: normalised quaternion, rotation, scales, M.
 template <typename S>
 struct Geo {
@@ -97,10 +109,11 @@ std::vector<torch::Tensor> prepare_fwd_impl(const torch::Tensor &means, const to
     const S r3[3] = {rz.data_ptr<S>()[0], rz.data_ptr<S>()[1], rz.data_ptr<S>()[2]};
     S *oM = M.data_ptr<S>(), *oRS = RS.data_ptr<S>(), *og = gro.data_ptr<S>(), *oop = op.data_ptr<S>();
     S *oc = col.data_ptr<S>(), *oz = z.data_ptr<S>(), *omu = mu_k.data_ptr<S>(), *odc = with_dc ? dc.data_ptr<S>() : nullptr;
-    at::parallel_for(0, n, 256, [&](int64_t r0, int64_t r1) {
+    const std::vector<int32_t> order = rows_by_id(pid, n, means.size(0));
+    at::parallel_for(0, n, 256, [&](int64_t t0, int64_t t1) {
         S b[16], gb[16][3];
-        for (int64_t r = r0; r < r1; ++r) {
-            const int64_t i = pid[r];
+        for (int64_t t = t0; t < t1; ++t) {
+            const int64_t r = order[t], i = pid[r];
             Geo<S> G;
             G.eval(pq + i * 4, ps + i * 3, (S)eps);
             const S *mu = pm + i * 3;
@@ -165,10 +178,11 @@ std::vector<torch::Tensor> prepare_bwd_impl(const torch::Tensor &means, const to
     const S *gzp = gz.data_ptr<S>();
     S *dmu = d_means.data_ptr<S>(), *dq = d_quats.data_ptr<S>(), *dsc = d_scales.data_ptr<S>();
     S *dlg = d_logits.data_ptr<S>(), *ddc = d_dc.data_ptr<S>(), *drest = Kr ? d_rest.data_ptr<S>() : nullptr;
-    at::parallel_for(0, n, 256, [&](int64_t r0, int64_t r1) {
+    const std::vector<int32_t> order = rows_by_id(pid, n, means.size(0));
+    at::parallel_for(0, n, 256, [&](int64_t t0, int64_t t1) {
         S b[16], gb[16][3];
-        for (int64_t r = r0; r < r1; ++r) {
-            const int64_t i = pid[r];  // ids are unique: rows write disjoint entries
+        for (int64_t t = t0; t < t1; ++t) {
+            const int64_t r = order[t], i = pid[r];  // ids are unique: rows write disjoint entries
             Geo<S> G;
             G.eval(pq + i * 4, ps + i * 3, (S)eps);
             const S *mu = pm + i * 3;
