@@ -9,7 +9,8 @@
 //   min(0.999, opacity exp(-d_perp^2 / 2)); a pair is kept when alpha >= 1/255 and the running transmittance after
 //   it stays above 1e-4 (gsplat's early stop: the pair that would reach it and every later one are dropped).
 // Blend (reference.py `_blend_tile`, input dtype): g = M d, grd = g / |g|, beta = -|grd x gro|^2 / 2,
-//   alpha = min(0.999, opacity exp(beta)), T_i = exp(sum_{j<i} log(1 - alpha_j)), w_i = alpha_i T_i.
+//   alpha = min(0.999, opacity exp(beta)), T_i = exp(sum_{j<i} log(1 - alpha_j)), w_i = alpha_i T_i
+//   (render_fwd.cpp takes alpha, T, |g| and gro . g of float32 inputs from the float64 screening, `Hit`).
 
 #pragma once
 
@@ -105,9 +106,17 @@ struct TilePack {
     }
 };
 
-// Calls on_pair(row, position in the tile list) for every contributing pair of the ray d (front to back), as reference.py `_screen_tile`.
+// One contributing pair as the screening found it (float64): T the transmittance before it, alpha and araw its
+// clamped and unclamped alpha from d_perp^2 = c - num^2 / den, num = gro . g = b . d, den = |g|^2 = d^T A d (g = M d).
+struct Hit {
+    int32_t row, pos;
+    double T, alpha, araw, num, den;
+};
+
+// Calls on_pair(const Hit &) for every contributing pair of the ray d (front to back), as reference.py
+// `_screen_tile`; returns the final transmittance.
 template <typename OnPair>
-__attribute__((always_inline)) inline void screen_ray(const TilePack &tp, const double d[3], OnPair &&on_pair) {
+__attribute__((always_inline)) inline double screen_ray(const TilePack &tp, const double d[3], OnPair &&on_pair) {
     constexpr int BLK = 64;
     const double dd0 = d[0] * d[0], dd1 = d[1] * d[1], dd2 = d[2] * d[2];
     const double dd3 = d[0] * d[1], dd4 = d[0] * d[2], dd5 = d[1] * d[2];
@@ -135,19 +144,20 @@ __attribute__((always_inline)) inline void screen_ray(const TilePack &tp, const 
         for (int q = 0; q < ns; ++q) {
             const int t = surv[q];
             const int64_t k = k0 + t;
-            const int32_t r = tp.row[k];
             const double d2x = tp.c[k] - numb[t] * numb[t] / denb[t];  // as reference.py: c - (b.d)^2 / (d^T A d)
             if (!(d2x <= tp.k2[k])) continue;
             const double d2 = d2x > 0 ? d2x : 0.0;
-            const double alpha = std::min(ALPHA_MAX, tp.op[k] * std::exp(-0.5 * d2));
+            const double araw = tp.op[k] * std::exp(-0.5 * d2);
+            const double alpha = std::min(ALPHA_MAX, araw);
             if (alpha < ALPHA_THRESHOLD) continue;
             // early stop (reference: exp(cum + log1p(-alpha)) <= T_MIN): this pair and every later one are dropped
             const double Tn = T * (1.0 - alpha);
-            if (Tn <= T_MIN) return;
+            if (Tn <= T_MIN) return T;
+            on_pair(Hit{tp.row[k], tp.pos[k], T, alpha, araw, numb[t], denb[t]});
             T = Tn;
-            on_pair(r, tp.pos[k]);
         }
     }
+    return T;
 }
 
 // Blend terms of one (ray, Gaussian) pair in the input dtype (reference.py `_blend_tile`).

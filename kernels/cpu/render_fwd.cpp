@@ -24,6 +24,11 @@ std::vector<torch::Tensor> render_fwd_impl(
     const torch::Tensor &dirs, const torch::Tensor &basis, const torch::Tensor &bg, const torch::Tensor &ranges,
     bool derivatives, bool save_pairs) {
     using S = scalar_t;
+    // float32 inputs blend with alpha, tau, |g| and gro . g of the float64 screening (more accurate than their float32
+    // re-evaluation, and 2 transcendentals, a division and the cross product fewer per pair); float64 inputs
+    // re-evaluate them in gsplat's cross-product form (Pair::eval), as the reference's float64 blend does: the
+    // screening's c - (b.d)^2 / (d^T A d) loses ~1e-16 |gro|^2 to cancellation, more than the reference's rounding.
+    constexpr bool FROM_SCREEN = std::is_same_v<S, float>;
     const int64_t n = M.size(0);
     const int64_t F = feats.dim() == 2 ? feats.size(1) : 0;
     auto fopt = M.options();
@@ -90,7 +95,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                     S u[3] = {0, 0, 0}, v[3] = {0, 0, 0};
                     if (derivatives)
                         for (int k = 0; k < 3; ++k) { u[k] = pbasis[pix * 6 + k]; v[k] = pbasis[pix * 6 + 3 + k]; }
-                    double Tb = 1.0;        // transmittance before the pair (reference: exp of a float64 cumsum of log(1 - alpha))
+                    double Tb = 1.0;  // float64 inputs: running product of (1 - alpha) of the re-evaluated alphas
                     double Sx[5] = {0, 0, 0, 0, 0};  // exclusive sum of alpha beta_* / (1 - alpha) (float64 cumsum)
                     S Sf[5] = {0, 0, 0, 0, 0};        // the same sum, accumulated in the input dtype (index_add)
                     S c_rgb[3] = {0, 0, 0}, c_depth = 0, c_depthz = 0, wmax = 0, c_dL[15];
@@ -98,26 +103,50 @@ std::vector<torch::Tensor> render_fwd_impl(
                     for (int64_t k = 0; k < F; ++k) facc[k] = 0;
                     int64_t best = -1, cnt = 0;
                     Pair<S> p;
-                    screen_ray(tp, d64, [&](int32_t r, int32_t lpos) __attribute__((always_inline)) {
-                        p.eval(pM + (int64_t)r * 9, pgro + (int64_t)r * 3, pop[r], d);
-                        const S T = (S)Tb;
-                        const S w = p.a * T;
-                        Tb *= 1.0 - (double)p.a;
+                    const double Ts = screen_ray(tp, d64, [&](const Hit &h) __attribute__((always_inline)) {
+                        const int32_t r = h.row;
+                        const S *Mr = pM + (int64_t)r * 9, *o = pgro + (int64_t)r * 3;
+                        // alpha, tau = -(gro . g) / |g|^2, and (derivatives) grd = g / |g| and gro . grd
+                        S a, araw, tau, inv_gn = 0, e[3] = {0, 0, 0}, proj = 0;
+                        double Tpair;
+                        if constexpr (FROM_SCREEN) {
+                            a = (S)h.alpha;
+                            araw = (S)h.araw;
+                            tau = (S)(-h.num / h.den);
+                            Tpair = h.T;
+                            if (derivatives) {  // grd and gro . grd in float64, rounded once
+                                const double ig = 1.0 / std::sqrt(h.den);
+                                inv_gn = (S)ig;
+                                proj = (S)(h.num * ig);
+                                for (int j = 0; j < 3; ++j)
+                                    e[j] = (S)(((double)Mr[j * 3] * d64[0] + (double)Mr[j * 3 + 1] * d64[1] + (double)Mr[j * 3 + 2] * d64[2]) * ig);
+                            }
+                        } else {
+                            p.eval(Mr, o, pop[r], d);
+                            a = p.a;
+                            araw = p.araw;
+                            tau = p.tau();
+                            inv_gn = p.inv_gn;
+                            for (int j = 0; j < 3; ++j) e[j] = p.e[j];
+                            proj = o[0] * e[0] + o[1] * e[1] + o[2] * e[2];
+                            Tpair = Tb;
+                            Tb *= 1.0 - (double)a;
+                        }
+                        const S T = (S)Tpair;
+                        const S w = a * T;
                         ++cnt;
                         const S *col = pcol + (int64_t)r * 3;
                         for (int c = 0; c < 3; ++c) c_rgb[c] += w * col[c];
-                        c_depth += w * p.tau();
+                        c_depth += w * tau;
                         c_depthz += w * pz[r];
                         if (w > wmax) { wmax = w; best = r; }
                         for (int64_t k = 0; k < F; ++k) facc[k] += w * pf[(int64_t)r * F + k];
                         if (derivatives) {
-                            const S proj = p.o[0] * p.e[0] + p.o[1] * p.e[1] + p.o[2] * p.e[2];
-                            const S pp[3] = {p.o[0] - proj * p.e[0], p.o[1] - proj * p.e[1], p.o[2] - proj * p.e[2]};
-                            const S *Mr = pM + (int64_t)r * 9;
+                            const S pp[3] = {o[0] - proj * e[0], o[1] - proj * e[1], o[2] - proj * e[2]};
                             S q[3];
                             for (int k = 0; k < 3; ++k) q[k] = pp[0] * Mr[0 * 3 + k] + pp[1] * Mr[1 * 3 + k] + pp[2] * Mr[2 * 3 + k];
-                            const S sd = proj * p.inv_gn;
-                            const S unc = p.araw < (S)ALPHA_MAX ? S(1) : S(0);
+                            const S sd = proj * inv_gn;
+                            const S unc = araw < (S)ALPHA_MAX ? S(1) : S(0);
                             const S B[5] = {-q[0] * unc, -q[1] * unc, -q[2] * unc,
                                             sd * (q[0] * u[0] + q[1] * u[1] + q[2] * u[2]) * unc,
                                             sd * (q[0] * v[0] + q[1] * v[1] + q[2] * v[2]) * unc};
@@ -128,16 +157,16 @@ std::vector<torch::Tensor> render_fwd_impl(
                                     if (k < 3) geo += dc[c * 3 + k];
                                     c_dL[c * 5 + k] += w * geo;
                                 }
-                            const S a_1a = p.a / (S(1) - p.a);
+                            const S a_1a = a / (S(1) - a);
                             for (int k = 0; k < 5; ++k) {
                                 const S ratio = a_1a * B[k];
                                 Sx[k] += (double)ratio;
                                 Sf[k] += ratio;
                             }
                         }
-                        if (pairs) pairs->push_back(lpos);
+                        if (pairs) pairs->push_back(h.pos);
                     });
-                    const S T = (S)Tb;
+                    const S T = (S)(FROM_SCREEN ? Ts : Tb);
                     for (int c = 0; c < 3; ++c) orgb[pix * 3 + c] = c_rgb[c] + T * bgc[c];
                     oa[pix] = S(1) - T;
                     od[pix] = c_depth;
