@@ -106,11 +106,12 @@ struct TilePack {
     }
 };
 
-// One contributing pair as the screening found it (float64): T the transmittance before it, alpha and araw its
-// clamped and unclamped alpha from d_perp^2 = c - num^2 / den, num = gro . g = b . d, den = |g|^2 = d^T A d (g = M d).
+// One contributing pair as the screening found it (float64): T the transmittance before it, ex = exp(-d_perp^2 / 2),
+// araw = opacity ex and alpha = min(0.999, araw) from d_perp^2 = c - num^2 / den, num = gro . g = b . d,
+// den = |g|^2 = d^T A d (g = M d).
 struct Hit {
     int32_t row, pos;
-    double T, alpha, araw, num, den;
+    double T, ex, alpha, araw, num, den;
 };
 
 // Calls on_pair(const Hit &) for every contributing pair of the ray d (front to back), as reference.py
@@ -147,13 +148,13 @@ __attribute__((always_inline)) inline double screen_ray(const TilePack &tp, cons
             const double d2x = tp.c[k] - numb[t] * numb[t] / denb[t];  // as reference.py: c - (b.d)^2 / (d^T A d)
             if (!(d2x <= tp.k2[k])) continue;
             const double d2 = d2x > 0 ? d2x : 0.0;
-            const double araw = tp.op[k] * std::exp(-0.5 * d2);
+            const double ex = std::exp(-0.5 * d2), araw = tp.op[k] * ex;
             const double alpha = std::min(ALPHA_MAX, araw);
             if (alpha < ALPHA_THRESHOLD) continue;
             // early stop (reference: exp(cum + log1p(-alpha)) <= T_MIN): this pair and every later one are dropped
             const double Tn = T * (1.0 - alpha);
             if (Tn <= T_MIN) return T;
-            on_pair(Hit{tp.row[k], tp.pos[k], T, alpha, araw, numb[t], denb[t]});
+            on_pair(Hit{tp.row[k], tp.pos[k], T, ex, alpha, araw, numb[t], denb[t]});
             T = Tn;
         }
     }

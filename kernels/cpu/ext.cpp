@@ -8,7 +8,7 @@ std::vector<torch::Tensor> render_fwd(torch::Tensor tile_offsets, torch::Tensor 
                                       torch::Tensor opacity, torch::Tensor colors, torch::Tensor dc_do,
                                       torch::Tensor zc, torch::Tensor feats, torch::Tensor dirs, torch::Tensor basis,
                                       torch::Tensor bg, torch::Tensor ranges, bool derivatives, bool save_pairs);
-std::vector<torch::Tensor> render_bwd(torch::Tensor pair_pos, torch::Tensor pix_offsets, torch::Tensor tile_offsets,
+std::vector<torch::Tensor> render_bwd(torch::Tensor pair_pos, torch::Tensor pair_ex, torch::Tensor pix_offsets, torch::Tensor tile_offsets,
                                       torch::Tensor flatten_ids, int64_t tiles_x,
                                       int64_t tiles_y, int64_t W, int64_t H, torch::Tensor M, torch::Tensor gro,
                                       torch::Tensor opacity, torch::Tensor colors, torch::Tensor zc,

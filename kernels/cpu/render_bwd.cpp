@@ -5,8 +5,10 @@
 // Per pixel, contributors i (front to back, as saved by render_fwd), w_i = alpha_i T_i, T_f the final transmittance:
 //   v_i = gC . c_i + gD tau_i + gZ z_i + gF . f_i          (gX the upstream gradient of output X at this pixel)
 //   dLoss/dalpha_i = T_i v_i - (sum_{k>i} w_k v_k + T_f (gC . bg - gA)) / (1 - alpha_i)
-// evaluated back to front (gsplat-style), then alpha = min(0.999, o exp(-|grd x gro|^2 / 2)), grd = g / |g|,
-// g = M d, tau = -(gro . g) / |g|^2 by the chain rule (1 / |g| once per pair, as the forward). Each tile's per-row
+// evaluated back to front (gsplat-style), then by the chain rule through alpha = min(0.999, o ex), ex = exp(-d2 / 2)
+// (saved by the forward per pair), d2 = |grd x gro|^2 = |gro|^2 - (gro . g)^2 / |g|^2 (grd = g / |g|, g = M d):
+//   d d2 / d gro = 2 perp,  d d2 / d g = -2 (gro . g) / |g|^2 perp,  perp = gro - (gro . g) / |g|^2 g,
+// and tau = -(gro . g) / |g|^2: no square root, exponential or cross product per pair. Each tile's per-row
 // inputs are gathered once into a pack. Gradients are accumulated in float64 per tile, indexed by the position in
 // the tile's list (the forward saves positions: a dense, cache-resident buffer instead of scattered
 // writes to rows), added to a per-thread buffer at the end of the tile, and the per-thread buffers are reduced in
@@ -21,7 +23,7 @@ namespace plenoci_cpu {
 
 template <typename scalar_t>
 std::vector<torch::Tensor> render_bwd_impl(
-    const torch::Tensor &pair_pos, const torch::Tensor &pix_offsets, const torch::Tensor &tile_offsets,
+    const torch::Tensor &pair_pos, const torch::Tensor &pair_ex, const torch::Tensor &pix_offsets, const torch::Tensor &tile_offsets,
     const torch::Tensor &flatten_ids, int64_t tiles_x, int64_t tiles_y, int64_t W, int64_t H, const torch::Tensor &M, const torch::Tensor &gro, const torch::Tensor &opacity,
     const torch::Tensor &colors, const torch::Tensor &zc, const torch::Tensor &feats, const torch::Tensor &dirs,
     const torch::Tensor &bg, const torch::Tensor &g_rgb, const torch::Tensor &g_alpha, const torch::Tensor &g_depth,
@@ -35,6 +37,7 @@ std::vector<torch::Tensor> render_bwd_impl(
     std::vector<std::vector<double>> buf(nt);
 
     const int32_t *ppos = pair_pos.data_ptr<int32_t>();
+    const S *pex = pair_ex.data_ptr<S>();
     const int64_t *toff = tile_offsets.data_ptr<int64_t>(), *fid = flatten_ids.data_ptr<int64_t>();
     const int64_t *po = pix_offsets.data_ptr<int64_t>();
     const S *pM = M.data_ptr<S>(), *pgro = gro.data_ptr<S>(), *pop = opacity.data_ptr<S>();
@@ -50,7 +53,7 @@ std::vector<torch::Tensor> render_bwd_impl(
         const int tid = omp_get_thread_num();
         std::vector<double> &acc = buf[tid];
         acc.assign(n * G + 3, 0.0);
-        struct Rec { Pair<S> p; S T, w; };
+        struct Rec { S a, T, w; };
         std::vector<Rec> rec;
         std::vector<double> loc;  // this tile's gradients, [position in the tile list][G]
         // this tile's per-row inputs, [position in the tile list]: gathered once per tile, then read from cache
@@ -78,18 +81,18 @@ std::vector<torch::Tensor> render_bwd_impl(
                 for (int64_t j = tx * TILE; j < j1; ++j) {
                     const int64_t pix = i * W + j;
                     const int32_t *lp = ppos + po[pix];
+                    const S *lex = pex + po[pix];
                     const int64_t K = po[pix + 1] - po[pix];
                     const S d[3] = {pdir[pix * 3], pdir[pix * 3 + 1], pdir[pix * 3 + 2]};
                     // forward again over the saved contributors: alpha, T, w
                     rec.resize(K);
                     double Tb = 1.0;  // as render_fwd.cpp: running float64 product of (1 - alpha)
                     for (int64_t q = 0; q < K; ++q) {
-                        const RowIn &P = pack[lp[q]];
                         Rec &R = rec[q];
-                        R.p.eval(P.M, P.gro, P.op, d);
+                        R.a = std::min(pack[lp[q]].op * lex[q], (S)ALPHA_MAX);
                         R.T = (S)Tb;
-                        R.w = R.p.a * R.T;
-                        Tb *= 1.0 - (double)R.p.a;
+                        R.w = R.a * R.T;
+                        Tb *= 1.0 - (double)R.a;
                     }
                     const S Tf = (S)Tb;
                     const S gc[3] = {gC[pix * 3], gC[pix * 3 + 1], gC[pix * 3 + 2]};
@@ -100,13 +103,16 @@ std::vector<torch::Tensor> render_bwd_impl(
                     for (int64_t q = K - 1; q >= 0; --q) {
                         const RowIn &P = pack[lp[q]];
                         const Rec &R = rec[q];
-                        const Pair<S> &p = R.p;
-                        const S *col = P.col;
-                        const S tau = p.tau();
-                        S v = gc[0] * col[0] + gc[1] * col[1] + gc[2] * col[2] + gd * tau + gz * P.z;
+                        const S *o = P.gro, *col = P.col;
+                        S g[3];
+                        for (int j = 0; j < 3; ++j) g[j] = P.M[j * 3] * d[0] + P.M[j * 3 + 1] * d[1] + P.M[j * 3 + 2] * d[2];
+                        const S og = o[0] * g[0] + o[1] * g[1] + o[2] * g[2];
+                        const S inv_den = S(1) / (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+                        const S s = og * inv_den;  // -tau
+                        S v = gc[0] * col[0] + gc[1] * col[1] + gc[2] * col[2] - gd * s + gz * P.z;
                         const S *fr = F ? &fpack[(int64_t)lp[q] * F] : nullptr;
                         for (int64_t k = 0; k < F; ++k) v += gf[k] * fr[k];
-                        const S da = R.T * v - suffix / (S(1) - p.a);
+                        const S da = R.T * v - suffix / (S(1) - R.a);
                         suffix += R.w * v;
                         double *gr = &loc[(int64_t)lp[q] * G];
                         // colours, z, features
@@ -115,26 +121,21 @@ std::vector<torch::Tensor> render_bwd_impl(
                         for (int64_t k = 0; k < F; ++k) gr[17 + k] += (double)(R.w * gf[k]);
                         // depth: tau = -(o . g) / |g|^2
                         const S dtau = R.w * gd;
-                        const S inv_gn2 = p.inv_gn * p.inv_gn;
-                        const S og = p.o[0] * p.g[0] + p.o[1] * p.g[1] + p.o[2] * p.g[2];
-                        const S two_og = S(2) * og * inv_gn2;
                         S dgo[3], dg[3];
                         for (int k = 0; k < 3; ++k) {
-                            dgo[k] = -dtau * p.g[k] * inv_gn2;
-                            dg[k] = dtau * inv_gn2 * (two_og * p.g[k] - p.o[k]);
+                            dgo[k] = -dtau * g[k] * inv_den;
+                            dg[k] = dtau * inv_den * (S(2) * s * g[k] - o[k]);
                         }
-                        // alpha = min(0.999, o exp(-d2 / 2)); torch's clamp_max passes the gradient where araw <= max
-                        if (p.araw <= (S)ALPHA_MAX) {
-                            gr[12] += (double)(da * p.ex);
-                            const S dd2 = S(-0.5) * da * p.araw;
-                            const S k0 = S(2) * dd2 * p.cr[0], k1 = S(2) * dd2 * p.cr[1], k2 = S(2) * dd2 * p.cr[2];
-                            // cr = e x o:  dL/do = dcr x e,  dL/de = o x dcr
-                            dgo[0] += k1 * p.e[2] - k2 * p.e[1];
-                            dgo[1] += k2 * p.e[0] - k0 * p.e[2];
-                            dgo[2] += k0 * p.e[1] - k1 * p.e[0];
-                            const S de[3] = {p.o[1] * k2 - p.o[2] * k1, p.o[2] * k0 - p.o[0] * k2, p.o[0] * k1 - p.o[1] * k0};
-                            const S ede = de[0] * p.e[0] + de[1] * p.e[1] + de[2] * p.e[2];
-                            for (int k = 0; k < 3; ++k) dg[k] += (de[k] - ede * p.e[k]) * p.inv_gn;
+                        // alpha = min(0.999, o ex); torch's clamp_max passes the gradient where araw <= max
+                        const S araw = P.op * lex[q];
+                        if (araw <= (S)ALPHA_MAX) {
+                            gr[12] += (double)(da * lex[q]);
+                            const S k2 = S(2) * (S(-0.5) * da * araw);  // 2 dLoss/d d2
+                            for (int k = 0; k < 3; ++k) {
+                                const S perp = o[k] - s * g[k];
+                                dgo[k] += k2 * perp;
+                                dg[k] -= k2 * s * perp;
+                            }
                         }
                         for (int a = 0; a < 3; ++a) {
                             gr[9 + a] += (double)dgo[a];
@@ -178,7 +179,7 @@ std::vector<torch::Tensor> render_bwd_impl(
     return {dM, dgro, dop, dcol, dz, df, dbg};
 }
 
-std::vector<torch::Tensor> render_bwd(torch::Tensor pair_pos, torch::Tensor pix_offsets, torch::Tensor tile_offsets,
+std::vector<torch::Tensor> render_bwd(torch::Tensor pair_pos, torch::Tensor pair_ex, torch::Tensor pix_offsets, torch::Tensor tile_offsets,
                                       torch::Tensor flatten_ids, int64_t tiles_x, int64_t tiles_y, int64_t W, int64_t H, torch::Tensor M, torch::Tensor gro,
                                       torch::Tensor opacity, torch::Tensor colors, torch::Tensor zc,
                                       torch::Tensor feats, torch::Tensor dirs, torch::Tensor bg, torch::Tensor g_rgb,
@@ -188,6 +189,8 @@ std::vector<torch::Tensor> render_bwd(torch::Tensor pair_pos, torch::Tensor pix_
     TORCH_CHECK(tile_offsets.scalar_type() == at::kLong && flatten_ids.scalar_type() == at::kLong &&
                 tile_offsets.numel() == tiles_x * tiles_y + 1, "tile lists as the forward got them");
     TORCH_CHECK(pix_offsets.numel() == H * W + 1, "pix_offsets must have H * W + 1 entries");
+    TORCH_CHECK(pair_ex.numel() == pair_pos.numel() && pair_ex.scalar_type() == M.scalar_type() && pair_ex.is_contiguous(),
+                "pair_ex: one value of M's dtype per saved pair");
     const auto dt = M.scalar_type();
     for (const auto *t : {&M, &gro, &opacity, &colors, &zc, &dirs, &bg, &g_rgb, &g_alpha, &g_depth, &g_depthz})
         TORCH_CHECK(t->device().is_cpu() && t->scalar_type() == dt && t->is_contiguous(),
@@ -195,7 +198,7 @@ std::vector<torch::Tensor> render_bwd(torch::Tensor pair_pos, torch::Tensor pix_
     if (feats.dim() == 2) TORCH_CHECK(g_feat.scalar_type() == dt && g_feat.is_contiguous(), "g_feat must match feats");
     std::vector<torch::Tensor> out;
     AT_DISPATCH_FLOATING_TYPES(dt, "render_bwd_cpu", [&] {
-        out = render_bwd_impl<scalar_t>(pair_pos, pix_offsets, tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors, zc,
+        out = render_bwd_impl<scalar_t>(pair_pos, pair_ex, pix_offsets, tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors, zc,
                                         feats, dirs, bg, g_rgb, g_alpha, g_depth, g_depthz, g_feat);
     });
     return out;

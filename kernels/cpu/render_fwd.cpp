@@ -4,8 +4,8 @@
 //   L_* += alpha T ((c)_* + c (beta_* [alpha unclamped] - S_*)),  S_* += alpha beta_* / (1 - alpha)
 //   beta_o = -M^T perp, beta_d = (gro . grd) / |g| M^T perp, perp = gro - (gro . grd) grd
 // and at the end L += T bg, L_* -= bg T S_* (reference.py module docstring). Optionally the contributing rows of
-// every pixel are returned (pixel-major, as positions in the pixel's tile list) so that the backward pass
-// (render_bwd.cpp) does not screen again.
+// every pixel are returned (pixel-major, as positions in the pixel's tile list, with each pair's exp(-d_perp^2 / 2))
+// so that the backward pass (render_bwd.cpp) neither screens nor exponentiates again.
 // Each tile's list is split into BLOCK x BLOCK pixel blocks by the rows' pixel ranges (intersect.ellipsoid_pixel_ranges:
 // outside them a row cannot reach alpha >= 1/255), order kept, so a pixel screens only the rows that can reach it:
 // the same pairs as screening the whole tile list, about a third of the work.
@@ -58,6 +58,7 @@ std::vector<torch::Tensor> render_fwd_impl(
 
     const int64_t n_tiles = tiles_x * tiles_y;
     std::vector<std::vector<int32_t>> tile_pairs(save_pairs ? n_tiles : 0);
+    std::vector<std::vector<S>> tile_ex(save_pairs ? n_tiles : 0);
 
 #pragma omp parallel num_threads(threads())
     {
@@ -69,7 +70,8 @@ std::vector<torch::Tensor> render_fwd_impl(
             const int64_t ty = t / tiles_x, tx = t % tiles_x;
             const int64_t *ids = fid + toff[t], L = toff[t + 1] - toff[t];
             std::vector<int32_t> *pairs = save_pairs ? &tile_pairs[t] : nullptr;
-            if (pairs) pairs->reserve(TILE * TILE * 48);
+            std::vector<S> *pair_ex = save_pairs ? &tile_ex[t] : nullptr;
+            if (pairs) { pairs->reserve(TILE * TILE * 48); pair_ex->reserve(TILE * TILE * 48); }
             const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
             tile.load(scr, ids, L);
             if (prange) {
@@ -107,11 +109,12 @@ std::vector<torch::Tensor> render_fwd_impl(
                         const int32_t r = h.row;
                         const S *Mr = pM + (int64_t)r * 9, *o = pgro + (int64_t)r * 3;
                         // alpha, tau = -(gro . g) / |g|^2, and (derivatives) grd = g / |g| and gro . grd
-                        S a, araw, tau, inv_gn = 0, e[3] = {0, 0, 0}, proj = 0;
+                        S a, araw, ex, tau, inv_gn = 0, e[3] = {0, 0, 0}, proj = 0;
                         double Tpair;
                         if constexpr (FROM_SCREEN) {
                             a = (S)h.alpha;
                             araw = (S)h.araw;
+                            ex = (S)h.ex;
                             tau = (S)(-h.num / h.den);
                             Tpair = h.T;
                             if (derivatives) {  // grd and gro . grd in float64, rounded once
@@ -125,6 +128,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                             p.eval(Mr, o, pop[r], d);
                             a = p.a;
                             araw = p.araw;
+                            ex = p.ex;
                             tau = p.tau();
                             inv_gn = p.inv_gn;
                             for (int j = 0; j < 3; ++j) e[j] = p.e[j];
@@ -164,7 +168,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                                 Sf[k] += ratio;
                             }
                         }
-                        if (pairs) pairs->push_back(h.pos);
+                        if (pairs) { pairs->push_back(h.pos); pair_ex->push_back(ex); }
                     });
                     const S T = (S)(FROM_SCREEN ? Ts : Tb);
                     for (int c = 0; c < 3; ++c) orgb[pix * 3 + c] = c_rgb[c] + T * bgc[c];
@@ -185,26 +189,32 @@ std::vector<torch::Tensor> render_fwd_impl(
 
     torch::Tensor pair_pos = torch::zeros({0}, fopt.dtype(at::kInt));
     torch::Tensor pix_offsets = torch::zeros({0}, fopt.dtype(at::kLong));
+    torch::Tensor pair_ex = torch::zeros({0}, fopt);
     if (save_pairs) {
         pix_offsets = torch::zeros({H * W + 1}, fopt.dtype(at::kLong));
         int64_t *po = pix_offsets.data_ptr<int64_t>();
         for (int64_t p = 0; p < H * W; ++p) po[p + 1] = po[p] + ocount[p];
         pair_pos = torch::empty({po[H * W]}, fopt.dtype(at::kInt));
         int32_t *pr = pair_pos.data_ptr<int32_t>();
+        pair_ex = torch::empty({po[H * W]}, fopt);
+        S *pe = pair_ex.data_ptr<S>();
 #pragma omp parallel for schedule(dynamic, 4) num_threads(threads())
         for (int64_t t = 0; t < n_tiles; ++t) {
             const int64_t ty = t / tiles_x, tx = t % tiles_x;
             const int32_t *src = tile_pairs[t].data();
+            const S *src_ex = tile_ex[t].data();
             const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
             for (int64_t i = ty * TILE; i < i1; ++i)
                 for (int64_t j = tx * TILE; j < j1; ++j) {
                     const int64_t pix = i * W + j;
                     std::copy(src, src + ocount[pix], pr + po[pix]);
+                    std::copy(src_ex, src_ex + ocount[pix], pe + po[pix]);
                     src += ocount[pix];
+                    src_ex += ocount[pix];
                 }
         }
     }
-    return {rgb, alpha, depth, depthz, dom_row, dom_w, feat_out, dL, count, pair_pos, pix_offsets};
+    return {rgb, alpha, depth, depthz, dom_row, dom_w, feat_out, dL, count, pair_pos, pix_offsets, pair_ex};
 }
 
 std::vector<torch::Tensor> render_fwd(torch::Tensor tile_offsets, torch::Tensor flatten_ids, int64_t tiles_x,

@@ -118,22 +118,23 @@ class _Rasterize(torch.autograd.Function):
         save = any(ctx.needs_input_grad[:7])
         out = ext.render_fwd(lists.tile_offsets, lists.flatten_ids, lists.tiles_x, lists.tiles_y, W, H, M, gro,
                              opacity, colors, dc_do, z, feats, dirs, basis, bg, ranges, derivatives, save)
-        rgb, alpha, depth, depthz, dom_row, dom_w, feat, dL, count, pair_pos, pix_offsets = out
+        rgb, alpha, depth, depthz, dom_row, dom_w, feat, dL, count, pair_pos, pix_offsets, pair_ex = out
         ctx.mark_non_differentiable(dom_row, dom_w, dL, count)
         ctx.dims = (lists.tiles_x, lists.tiles_y, W, H)
         if save:
-            ctx.save_for_backward(M, gro, opacity, colors, z, feats, bg, dirs, pair_pos, pix_offsets,
+            ctx.save_for_backward(M, gro, opacity, colors, z, feats, bg, dirs, pair_pos, pair_ex, pix_offsets,
                                   lists.tile_offsets, lists.flatten_ids)
         return rgb, alpha, depth, depthz, feat, dom_row, dom_w, dL, count
 
     @staticmethod
     def backward(ctx, g_rgb, g_alpha, g_depth, g_depthz, g_feat, *_):
-        M, gro, opacity, colors, z, feats, bg, dirs, pair_pos, pix_offsets, tile_offsets, flatten_ids = ctx.saved_tensors
+        M, gro, opacity, colors, z, feats, bg, dirs, pair_pos, pair_ex, pix_offsets, tile_offsets, flatten_ids = \
+            ctx.saved_tensors
         tiles_x, tiles_y, W, H = ctx.dims
         grad = partial(_grad_or_zeros, dtype=M.dtype)
         F = feats.shape[1]
         dM, dgro, dop, dcol, dz, df, dbg = _extension().render_bwd(
-            pair_pos, pix_offsets, tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors, z, feats, dirs, bg,
+            pair_pos, pair_ex, pix_offsets, tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors, z, feats, dirs, bg,
             grad(g_rgb, (H, W, 3)), grad(g_alpha, (H, W)), grad(g_depth, (H, W)), grad(g_depthz, (H, W)),
             grad(g_feat, (H, W, F)))
         return dM, dgro, dop, dcol, dz, df, dbg, None
