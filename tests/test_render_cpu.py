@@ -163,6 +163,25 @@ def test_tile_lists_match_reference(seed, dtype, culling):
     assert torch.equal(on_cpu, on) and 0 < int(on.sum()) < on.numel()
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_view_rows_match_reference(dtype):
+    """The C++ selection and stable depth sort (cpu.view_rows_cpu, a radix sort) against intersect.view_rows:
+    identical ids in identical order, with repeated depths (ties in id order), -0.0 and +0.0, depths and opacities
+    exactly at the thresholds, negative depths (near_plane < 0)."""
+    from plenoci_ns.render.intersect import view_rows
+
+    g = S.random_scene(3000, sh_degree=0, seed=4, dtype=dtype, opacity_range=(-7.0, 3.0))
+    gen = torch.Generator().manual_seed(5)
+    z = torch.randn(3000, generator=gen, dtype=dtype)
+    z[::7] = z[3::7].clone()  # ties
+    z[1::50], z[2::50], z[3::50] = 0.0, -0.0, 0.01
+    logit_at = float(torch.logit(torch.tensor(1.0 / 255.0, dtype=dtype)))
+    g.opacities.data[5::40] = logit_at
+    for near in (0.01, 0.0, -0.5):
+        a, b = cpu_backend.view_rows_cpu(g, z, near), view_rows(g, z, near)
+        assert b.numel() > 500 and torch.equal(a, b), near
+
+
 def _grads(g0: Gaussians, cam, backend, weights, culling):
     ps = {k: getattr(g0, k).detach().clone().requires_grad_(True) for k in PARAMS}
     bg = torch.tensor([0.1, 0.2, 0.3], dtype=g0.dtype, requires_grad=True)

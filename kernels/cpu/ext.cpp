@@ -24,6 +24,7 @@ std::vector<torch::Tensor> prepare_bwd(torch::Tensor means, torch::Tensor quats,
                                        torch::Tensor ids, torch::Tensor origin, torch::Tensor rz, int64_t deg,
                                        double eps, torch::Tensor gM, torch::Tensor ggro, torch::Tensor gop,
                                        torch::Tensor gcol, torch::Tensor gz);
+torch::Tensor view_rows(torch::Tensor z, torch::Tensor opacity, double near);
 std::vector<torch::Tensor> ellipsoid_ranges(torch::Tensor means, torch::Tensor RS, torch::Tensor opacity,
                                             torch::Tensor origin, torch::Tensor rot, double fx, double fy, double cx,
                                             double cy, int64_t W, int64_t H);
@@ -41,6 +42,8 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
           "per-view pre-pass of the kept rows: M, RS, gro, opacity, colours, dc/do, z, means (intersect.prepare_view)");
     m.def("prepare_bwd", &plenoci_cpu::prepare_bwd,
           "backward of the pre-pass to means, quats, log scales, opacity logits and SH coefficients");
+    m.def("view_rows", &plenoci_cpu::view_rows,
+          "ids of a view's rows (depth >= near, opacity >= 1/255), stably sorted by depth (intersect.view_rows)");
     m.def("ellipsoid_ranges", &plenoci_cpu::ellipsoid_ranges,
           "per-row pixel ranges of the 1/255 ellipsoids and their onscreen mask (intersect.ellipsoid_pixel_ranges)");
     m.def("expand_tiles", &plenoci_cpu::expand_tiles,

@@ -239,6 +239,63 @@ std::vector<torch::Tensor> prepare_bwd_impl(const torch::Tensor &means, const to
     return {d_means, d_quats, d_scales, d_logits, d_dc, d_rest};
 }
 
+// The rows of a view (intersect.view_rows): ids i with z[i] >= near and opacity[i] >= 1/255 (both compared in the
+// input dtype, as torch compares a tensor with a Python float), stably sorted by z (front to back, ties in id order).
+// LSD radix sort on the depth's bits (order-preserving map of IEEE floats to unsigned integers, -0 as +0): the same
+// order as torch.argsort(stable=True), in linear time.
+template <typename S, typename U>
+torch::Tensor view_rows_impl(const S *z, const S *op, int64_t N, S near) {
+    std::vector<U> key;
+    std::vector<int64_t> id;
+    key.reserve(N);
+    id.reserve(N);
+    constexpr U sign = U(1) << (8 * sizeof(U) - 1);
+    for (int64_t i = 0; i < N; ++i) {
+        if (!(z[i] >= near && op[i] >= (S)ALPHA_THRESHOLD)) continue;
+        const S zi = z[i] == 0 ? S(0) : z[i];
+        U b;
+        std::memcpy(&b, &zi, sizeof(U));
+        key.push_back(b & sign ? ~b : b | sign);
+        id.push_back(i);
+    }
+    const int64_t n = (int64_t)key.size();
+    std::vector<U> key2(n);
+    std::vector<int64_t> id2(n);
+    constexpr int R = 11;
+    constexpr U MASK = (U(1) << R) - 1;
+    std::vector<int64_t> cnt((1 << R) + 1);
+    for (int shift = 0; n > 0 && shift < (int)(8 * sizeof(U)); shift += R) {
+        std::fill(cnt.begin(), cnt.end(), 0);
+        for (int64_t k = 0; k < n; ++k) ++cnt[((key[k] >> shift) & MASK) + 1];
+        if (cnt[((key[0] >> shift) & MASK) + 1] == n) continue;  // one bucket: order unchanged
+        for (int b = 0; b < (1 << R); ++b) cnt[b + 1] += cnt[b];
+        for (int64_t k = 0; k < n; ++k) {
+            const int64_t dst = cnt[(key[k] >> shift) & MASK]++;
+            key2[dst] = key[k];
+            id2[dst] = id[k];
+        }
+        key.swap(key2);
+        id.swap(id2);
+    }
+    auto out = torch::empty({n}, torch::kLong);
+    std::copy(id.begin(), id.end(), out.data_ptr<int64_t>());
+    return out;
+}
+
+torch::Tensor view_rows(torch::Tensor z, torch::Tensor opacity, double near) {
+    TORCH_CHECK(z.dim() == 1 && opacity.numel() == z.numel() && z.is_contiguous() && opacity.is_contiguous() &&
+                z.scalar_type() == opacity.scalar_type() && z.device().is_cpu(),
+                "view_rows: z [N] and opacity [N], contiguous CPU tensors of one dtype");
+    torch::Tensor out;
+    if (z.scalar_type() == at::kFloat)
+        out = view_rows_impl<float, uint32_t>(z.data_ptr<float>(), opacity.data_ptr<float>(), z.numel(), (float)near);
+    else if (z.scalar_type() == at::kDouble)
+        out = view_rows_impl<double, uint64_t>(z.data_ptr<double>(), opacity.data_ptr<double>(), z.numel(), near);
+    else
+        TORCH_CHECK(false, "view_rows: float32 or float64");
+    return out;
+}
+
 static void check_inputs(const torch::Tensor &means, const torch::Tensor &quats, const torch::Tensor &log_scales,
                          const torch::Tensor &logits, const torch::Tensor &f_dc, const torch::Tensor &f_rest,
                          const torch::Tensor &ids, const torch::Tensor &origin, const torch::Tensor &rz, int64_t deg) {

@@ -43,7 +43,7 @@ from ..resources import data_dir
 from ._build import BuildError, require_cxx, require_ninja
 from .camera import Camera, tangent_basis
 from .gaussians import Gaussians
-from .intersect import TILE_SIZE, PreparedView, TileLists, gsplat_ut_tiles, view_rows, view_sh_degree
+from .intersect import TILE_SIZE, PreparedView, TileLists, gsplat_ut_tiles, view_sh_degree
 from .reference import finish_outputs
 
 KERNEL_DIR = data_dir("kernels") / "cpu"
@@ -166,6 +166,13 @@ class _Prepare(torch.autograd.Function):
         return (*d, None)
 
 
+def view_rows_cpu(gaussians: Gaussians, z_all: Tensor, near_plane: float) -> Tensor:
+    """``intersect.view_rows`` with the selection and the stable depth sort in C++ (kernels/cpu/prepare.cpp, a radix
+    sort): the same [n] int64 ids in the same order, given the same depths ``z_all`` [N] (computed by torch)."""
+    return _extension().view_rows(z_all.detach().contiguous(), gaussians.opacity().detach().reshape(-1).contiguous(),
+                                  float(near_plane))
+
+
 def prepare_view_cpu(gaussians: Gaussians, camera: Camera, *, sh_degree: Optional[int] = None,
                      scale_eps: Optional[float] = None, near_plane: float = 0.01, with_color_grad: bool = False,
                      features: Optional[Tensor] = None) -> PreparedView:
@@ -177,7 +184,7 @@ def prepare_view_cpu(gaussians: Gaussians, camera: Camera, *, sh_degree: Optiona
     o = camera.origin.to(gaussians.means)
     Rcv = camera.rotation_cv().to(gaussians.means)
     with torch.no_grad():  # the rows and their order of intersect.prepare_view
-        ids = view_rows(gaussians, (gaussians.means - o) @ Rcv[:, 2], near_plane).contiguous()
+        ids = view_rows_cpu(gaussians, (gaussians.means - o) @ Rcv[:, 2], near_plane)
     eps = float(gaussians.scale_eps if scale_eps is None else scale_eps)
     static = (ids, o.detach().contiguous(), Rcv[:, 2].detach().contiguous(), deg, eps, bool(with_color_grad))
     M, RS, gro, opacity, colors, dc_do, z, mu = _Prepare.apply(
