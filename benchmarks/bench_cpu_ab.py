@@ -34,6 +34,8 @@ import sys
 import time
 from pathlib import Path
 
+import torch
+
 HERE = Path(__file__).resolve()
 PARAMS = ("means", "quats", "scales", "opacities", "features_dc", "features_rest")
 
@@ -57,8 +59,6 @@ def load_tree(tree: Path, alias: str):
 
 def scene_tensors(n: int):
     """bench_render.random_scene's tensors (copied: the scene must not depend on the checkout)."""
-    import torch
-
     g = torch.Generator(device="cpu").manual_seed(0)
     means = (torch.rand(n, 3, generator=g) * 2 - 1) * torch.tensor([2.0, 1.2, 2.0])
     quats = torch.randn(n, 4, generator=g)
@@ -71,8 +71,6 @@ def scene_tensors(n: int):
 
 def measures_of(rnd, tensors: dict, W: int, H: int, target):
     """{"fwd": fn, "step": fn} of one checkout's render package; fn() returns the outputs (fwd) or gradients."""
-    import torch
-
     g0 = rnd.Gaussians(**tensors)
     cam = rnd.Camera.look_at((0.0, -1.0, 5.5), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), width=W, height=H, fov_deg=60.0)
 
@@ -93,8 +91,6 @@ def measures_of(rnd, tensors: dict, W: int, H: int, target):
 def worker(trees, case: str, rounds: int, reps: int, warmup: int, names) -> dict:
     """Both checkouts in this process, alternating; returns per checkout and measure the seconds of every call,
     grouped by round, and the agreement of their outputs."""
-    import torch
-
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
     size, n = case.split(":")
     W, H = (int(v) for v in size.split("x"))

@@ -8,14 +8,16 @@ coefficients, features) through ``rgb``, ``alpha``, ``depth``, ``depth_z`` and `
 
 Split of the work:
 
-- Pre-pass: culling and depth sort as the reference (``intersect.prepare_view``: the same rows in the same order),
+- Pre-pass: culling and depth sort as the reference (``intersect.prepare_view``: the same rows in the same order;
+  the selection and stable sort in C++, ``view_rows_cpu``),
   then the per-row activations, ``M``, ``gro``, camera depth and SH colours (with their origin derivative) in one
   C++ pass with its own backward (``kernels/cpu/prepare.cpp``, ``prepare_view_cpu``; the PyTorch ops of
   ``prepare_view`` took a third of a 160x120 render), and the reference's tile lists with the rows' pixel ranges in
   C++ (``kernels/cpu/tiles.cpp``, ``tile_lists_cpu``: the same lists in the same order as ``intersect.tile_lists``).
 - C++ rasteriser (``kernels/cpu/``): ``render_fwd.cpp`` screens each pixel's tile list in float64 exactly as the
   reference does (``reference._screen_tile``: alpha >= 1/255, early stop at T <= 1e-4), so both evaluate the same
-  pairs in the same order, then blends them in the input dtype; ``render_bwd.cpp`` is the reverse pass (back to
+  pairs in the same order, then blends them in the input dtype (float32: with the screening's float64 alpha,
+  transmittance and ray terms, ``common.h`` ``Hit``); ``render_bwd.cpp`` is the reverse pass (back to
   front over each pixel's contributors, which the forward saves) giving the gradients of the per-row inputs
   ``M = S^-1 R^T [n,3,3]``, ``gro = M (o - mu) [n,3]``, ``opacity [n]``, ``colors [n,3]``, camera depth ``z [n]``,
   ``features [n,F]`` and the background ``[3]``.
