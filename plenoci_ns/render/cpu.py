@@ -8,13 +8,16 @@ coefficients, features) through ``rgb``, ``alpha``, ``depth``, ``depth_z`` and `
 
 Split of the work:
 
-- Pre-pass: culling and depth sort as the reference (``intersect.prepare_view``: the same rows in the same order),
+- Pre-pass: culling and depth sort as the reference (``intersect.prepare_view``: the same rows in the same order;
+  the selection and stable sort in C++, ``view_rows_cpu``),
   then the per-row activations, ``M``, ``gro``, camera depth and SH colours (with their origin derivative) in one
   C++ pass with its own backward (``kernels/cpu/prepare.cpp``, ``prepare_view_cpu``; the PyTorch ops of
-  ``prepare_view`` took a third of a 160x120 render), and the reference's tile lists (``tile_lists``).
+  ``prepare_view`` took a third of a 160x120 render), and the reference's tile lists with the rows' pixel ranges in
+  C++ (``kernels/cpu/tiles.cpp``, ``tile_lists_cpu``: the same lists in the same order as ``intersect.tile_lists``).
 - C++ rasteriser (``kernels/cpu/``): ``render_fwd.cpp`` screens each pixel's tile list in float64 exactly as the
   reference does (``reference._screen_tile``: alpha >= 1/255, early stop at T <= 1e-4), so both evaluate the same
-  pairs in the same order, then blends them in the input dtype; ``render_bwd.cpp`` is the reverse pass (back to
+  pairs in the same order, then blends them in the input dtype (float32: with the screening's float64 alpha,
+  transmittance and ray terms, ``common.h`` ``Hit``); ``render_bwd.cpp`` is the reverse pass (back to
   front over each pixel's contributors, which the forward saves) giving the gradients of the per-row inputs
   ``M = S^-1 R^T [n,3,3]``, ``gro = M (o - mu) [n,3]``, ``opacity [n]``, ``colors [n,3]``, camera depth ``z [n]``,
   ``features [n,F]`` and the background ``[3]``.
@@ -28,6 +31,7 @@ a C++ compiler (g++) and ninja. Threads: ``torch.get_num_threads()``.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 from functools import lru_cache, partial
 from pathlib import Path
@@ -41,11 +45,11 @@ from ..resources import data_dir
 from ._build import BuildError, require_cxx, require_ninja
 from .camera import Camera, tangent_basis
 from .gaussians import Gaussians
-from .intersect import PreparedView, ellipsoid_pixel_ranges, tile_lists, view_rows, view_sh_degree
+from .intersect import TILE_SIZE, PreparedView, TileLists, gsplat_ut_tiles, view_sh_degree
 from .reference import finish_outputs
 
 KERNEL_DIR = data_dir("kernels") / "cpu"
-_SOURCES = ["render_fwd.cpp", "render_bwd.cpp", "prepare.cpp", "ext.cpp"]
+_SOURCES = ["render_fwd.cpp", "render_bwd.cpp", "prepare.cpp", "tiles.cpp", "ext.cpp"]
 _HEADERS = ["common.h"]
 EXTENSION_NAME = "plenoci_cpu_render"
 FIX = ("install a C++ compiler (Debian/Ubuntu: `sudo apt-get install g++`) and ninja (`pip install ninja`), "
@@ -116,22 +120,23 @@ class _Rasterize(torch.autograd.Function):
         save = any(ctx.needs_input_grad[:7])
         out = ext.render_fwd(lists.tile_offsets, lists.flatten_ids, lists.tiles_x, lists.tiles_y, W, H, M, gro,
                              opacity, colors, dc_do, z, feats, dirs, basis, bg, ranges, derivatives, save)
-        rgb, alpha, depth, depthz, dom_row, dom_w, feat, dL, count, pair_pos, pix_offsets = out
+        rgb, alpha, depth, depthz, dom_row, dom_w, feat, dL, count, pair_pos, pix_offsets, pair_ex = out
         ctx.mark_non_differentiable(dom_row, dom_w, dL, count)
         ctx.dims = (lists.tiles_x, lists.tiles_y, W, H)
         if save:
-            ctx.save_for_backward(M, gro, opacity, colors, z, feats, bg, dirs, pair_pos, pix_offsets,
+            ctx.save_for_backward(M, gro, opacity, colors, z, feats, bg, dirs, pair_pos, pair_ex, pix_offsets,
                                   lists.tile_offsets, lists.flatten_ids)
         return rgb, alpha, depth, depthz, feat, dom_row, dom_w, dL, count
 
     @staticmethod
     def backward(ctx, g_rgb, g_alpha, g_depth, g_depthz, g_feat, *_):
-        M, gro, opacity, colors, z, feats, bg, dirs, pair_pos, pix_offsets, tile_offsets, flatten_ids = ctx.saved_tensors
+        M, gro, opacity, colors, z, feats, bg, dirs, pair_pos, pair_ex, pix_offsets, tile_offsets, flatten_ids = \
+            ctx.saved_tensors
         tiles_x, tiles_y, W, H = ctx.dims
         grad = partial(_grad_or_zeros, dtype=M.dtype)
         F = feats.shape[1]
         dM, dgro, dop, dcol, dz, df, dbg = _extension().render_bwd(
-            pair_pos, pix_offsets, tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors, z, feats, dirs, bg,
+            pair_pos, pair_ex, pix_offsets, tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors, z, feats, dirs, bg,
             grad(g_rgb, (H, W, 3)), grad(g_alpha, (H, W)), grad(g_depth, (H, W)), grad(g_depthz, (H, W)),
             grad(g_feat, (H, W, F)))
         return dM, dgro, dop, dcol, dz, df, dbg, None
@@ -163,6 +168,13 @@ class _Prepare(torch.autograd.Function):
         return (*d, None)
 
 
+def view_rows_cpu(gaussians: Gaussians, z_all: Tensor, near_plane: float) -> Tensor:
+    """``intersect.view_rows`` with the selection and the stable depth sort in C++ (kernels/cpu/prepare.cpp, a radix
+    sort): the same [n] int64 ids in the same order, given the same depths ``z_all`` [N] (computed by torch)."""
+    return _extension().view_rows(z_all.detach().contiguous(), gaussians.opacity().detach().reshape(-1).contiguous(),
+                                  float(near_plane))
+
+
 def prepare_view_cpu(gaussians: Gaussians, camera: Camera, *, sh_degree: Optional[int] = None,
                      scale_eps: Optional[float] = None, near_plane: float = 0.01, with_color_grad: bool = False,
                      features: Optional[Tensor] = None) -> PreparedView:
@@ -174,7 +186,7 @@ def prepare_view_cpu(gaussians: Gaussians, camera: Camera, *, sh_degree: Optiona
     o = camera.origin.to(gaussians.means)
     Rcv = camera.rotation_cv().to(gaussians.means)
     with torch.no_grad():  # the rows and their order of intersect.prepare_view
-        ids = view_rows(gaussians, (gaussians.means - o) @ Rcv[:, 2], near_plane).contiguous()
+        ids = view_rows_cpu(gaussians, (gaussians.means - o) @ Rcv[:, 2], near_plane)
     eps = float(gaussians.scale_eps if scale_eps is None else scale_eps)
     static = (ids, o.detach().contiguous(), Rcv[:, 2].detach().contiguous(), deg, eps, bool(with_color_grad))
     M, RS, gro, opacity, colors, dc_do, z, mu = _Prepare.apply(
@@ -186,6 +198,28 @@ def prepare_view_cpu(gaussians: Gaussians, camera: Camera, *, sh_degree: Optiona
                         colors=colors, dc_do=dc_do.reshape(n, 3, 3) if with_color_grad else None, gro=gro, z=z,
                         features=None if features is None else features[ids], shs=torch.zeros(n, 0, 3, dtype=dt),
                         sh_degree=deg)
+
+
+def tile_lists_cpu(prep: PreparedView, camera: Camera, culling: str = "exact") -> TileLists:
+    """``intersect.tile_lists`` in C++ (kernels/cpu/tiles.cpp): the same lists, rows in the same order, for both
+    cullings, always with ``pixel_ranges`` [n,4] int32 (``intersect.ellipsoid_pixel_ranges``, which the rasteriser's
+    block sub-lists need; computed in float64). ``culling="gsplat"`` takes its tile boxes from
+    ``intersect.gsplat_ut_tiles`` (PyTorch) and only expands them in C++."""
+    if culling not in ("exact", "gsplat"):
+        raise ValueError(f"culling must be 'exact' or 'gsplat', got {culling!r}")
+    ext = _extension()
+    W, H = camera.width, camera.height
+    tx_n, ty_n = math.ceil(W / TILE_SIZE), math.ceil(H / TILE_SIZE)
+    with torch.no_grad():
+        ranges, onscreen = ext.ellipsoid_ranges(
+            prep.means.detach().contiguous(), prep.RS.detach().contiguous(), prep.opacity.detach().contiguous(),
+            camera.origin, camera.rotation_cv(), camera.fx, camera.fy, camera.cx, camera.cy, W, H)
+        if culling == "exact" or prep.ids.shape[0] == 0:
+            offsets, ids = ext.expand_tiles(ranges, onscreen, TILE_SIZE, tx_n, ty_n)
+        else:
+            tx0, tx1, ty0, ty1, valid = gsplat_ut_tiles(prep, camera, TILE_SIZE)
+            offsets, ids = ext.expand_tiles(torch.stack([tx0, tx1, ty0, ty1], -1), valid, 1, tx_n, ty_n)
+    return TileLists(offsets, ids, tx_n, ty_n, pixel_ranges=ranges)
 
 
 def render_cpu(gaussians: Gaussians, camera: Camera, *, derivatives: bool = False, features: Optional[Tensor] = None,
@@ -207,16 +241,12 @@ def render_cpu(gaussians: Gaussians, camera: Camera, *, derivatives: bool = Fals
     bg = torch.zeros(3, dtype=dt) if background is None else torch.as_tensor(background).to("cpu", dt)
     prep = prepare_view_cpu(gaussians, cam, sh_degree=sh_degree, scale_eps=scale_eps, near_plane=near_plane,
                             with_color_grad=derivatives, features=None if features is None else features.to("cpu", dt))
-    lists = tile_lists(prep, cam, culling=culling)
+    lists = tile_lists_cpu(prep, cam, culling=culling)
     H, W = cam.height, cam.width
     n = prep.ids.shape[0]
+    # per-row pixel ranges: each pixel screens only the rows that can reach it (render_fwd.cpp)
+    ranges = lists.pixel_ranges
     with torch.no_grad():
-        # per-row pixel ranges: each pixel screens only the rows that can reach it (render_fwd.cpp); the exact
-        # culling built its lists from them, gsplat's culling did not
-        ranges = lists.pixel_ranges
-        if ranges is None:
-            ranges = torch.stack(ellipsoid_pixel_ranges(prep, cam)[:4], -1).to(torch.int32)
-        ranges = ranges.contiguous()
         dirs = cam.ray_directions().contiguous()
         basis = tangent_basis(dirs, cam, tangent).contiguous() if derivatives else torch.zeros(0, dtype=dt)
         dc_do = prep.dc_do.detach().reshape(n, 9).contiguous() if derivatives else torch.zeros(0, dtype=dt)
