@@ -118,3 +118,37 @@ def test_gap_is_in_units_of_each_gaussians_own_extent_not_of_a_packed_models_spa
     s1 = counterpart_gap([m0c, m1], [np.full(len(m0c), SIGMA), np.full(len(m1), 2 * SIGMA)],
                          [np.ones(len(m0c)), np.ones(len(m1))], 0.05)[1]
     np.testing.assert_allclose(s1, gap1 / 2, rtol=1e-12)
+
+
+def _same_place_decisions(wgeo_before, wgeo_after, vacancy):
+    """One box seen in the same place by both models, its before side gated geometric, its after side appearance."""
+    from plenoci_ns.change.gating import InstanceDecision
+
+    def dec(model, geometric, wgeo):
+        return InstanceDecision(model=model, instance=1, n_primitives=64, n_anchors=40, score=0.3, psi=0.6,
+                                changed=True, geo_score=0.4, geo_psi=0.3, geo_mass=wgeo * 100, mean_wgeo=wgeo,
+                                n_plenoci_rays=100, geometric=geometric, vacancy=vacancy)
+
+    return [dec(0, True, wgeo_before), dec(1, False, wgeo_after)]
+
+
+def test_a_same_place_change_whose_sides_disagree_is_classified_by_its_vacancy():
+    """As the box pair's repaint after a renderer change (before side mean w_geo 0.55, geometric; after side 0.38;
+    vacancy 0 on both): here 0.65 / 0.45, pooled 0.55 >= tau_wgeo, which made it geometric under the old rule. The
+    vacancy decides now, both ways."""
+    from plenoci_ns.change.changes import ModelGeometry, group_changes
+
+    rng = np.random.default_rng(0)
+    box = rng.uniform(0.4, 0.6, size=(64, 3))
+    floor = _plane(rng)
+    world = (np.concatenate([floor, box]), np.concatenate([floor, box + 1e-3]))
+    ids = tuple(np.concatenate([np.zeros(len(floor), dtype=np.int64), np.ones(64, dtype=np.int64)]) for _ in range(2))
+    geom = ModelGeometry(world, (np.full((len(world[0]), 3), 0.5),) * 2, ids)
+    for vac, want in ((0.0, "appearance"), (0.6, "geometric")):
+        changes, _, _ = group_changes(_same_place_decisions(0.65, 0.45, vac), None, None, None, tau_wgeo=0.5,
+                                      geometry=geom, tau_vac=0.2)
+        assert [c["class"] for c in changes] == [want], (vac, changes)
+    # without the vacancy test the pooled mean w_geo decides, as the paper's tau_wgeo gate would
+    changes, _, _ = group_changes(_same_place_decisions(0.65, 0.45, 0.0), None, None, None, tau_wgeo=0.5,
+                                  geometry=geom, tau_vac=None)
+    assert [c["class"] for c in changes] == ["geometric"]

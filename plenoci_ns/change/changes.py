@@ -133,11 +133,14 @@ def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optiona
     """Physical changes from the gating decisions (module docstring).
 
     A change seen in the same place by both models whose two sides were gated differently (one geometric, one
-    appearance) is classified once, from the evidence of both sides pooled (ours): geometric when the mean w_geo
-    over the two instances' PlenoCI rays reaches ``tau_wgeo`` (the gate of sec. 4.2's geometric rule as
-    ``change.gating`` applies it per instance) or their pooled vacancy (opacity-free: weighted by primitive
-    counts) reaches ``tau_vac``, appearance otherwise. ``tau_wgeo=None`` keeps "geometric if either side is" (both
-    sides are then made geometric in every output); ``tau_vac=None`` pools w_geo alone.
+    appearance) is classified once, from both sides (ours): geometric when their pooled vacancy (opacity-free:
+    weighted by primitive counts) reaches ``tau_vac``, appearance otherwise. The two models' PlenoCI evidence has
+    disagreed there, and the vacancy sees the whole object in both: a repaint leaves every Gaussian a counterpart,
+    a geometric change does not. (Until 2026-12-17 the mean w_geo over both sides' PlenoCI rays decided first; on
+    the box pair of tests/test_change_e2e.py the repainted box then came out geometric after a renderer change
+    moved its before side's mean w_geo to 0.55 (after side 0.38), with vacancy 0.00 on both sides.)
+    ``tau_vac=None`` pools the mean w_geo against ``tau_wgeo`` instead; ``tau_wgeo=None`` keeps "geometric if
+    either side is" (both sides are then made geometric in every output).
 
     ``geometry`` (:meth:`ModelGeometry.of`) replaces ``g0, g1, record`` when the grouping runs many times.
 
@@ -183,12 +186,12 @@ def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optiona
             a = best[0]
             geo = "geometric" in (b.cls, a.cls)
             if geo and b.cls != a.cls and tau_wgeo is not None:  # the two sides disagree: pool their evidence
-                n_pl = b.decision.n_plenoci_rays + a.decision.n_plenoci_rays
-                geo = (b.decision.geo_mass + a.decision.geo_mass) / max(n_pl, 1) >= tau_wgeo
-                if tau_vac is not None and not geo:
+                if tau_vac is not None:  # the vacancy decides (docstring)
                     nb, na = b.decision.n_primitives, a.decision.n_primitives
-                    vac = (nb * b.decision.vacancy + na * a.decision.vacancy) / max(nb + na, 1)
-                    geo = vac >= tau_vac
+                    geo = (nb * b.decision.vacancy + na * a.decision.vacancy) / max(nb + na, 1) >= tau_vac
+                else:
+                    n_pl = b.decision.n_plenoci_rays + a.decision.n_plenoci_rays
+                    geo = (b.decision.geo_mass + a.decision.geo_mass) / max(n_pl, 1) >= tau_wgeo
             groups.append(("geometric" if geo else "appearance", b, a))
         else:
             groups.append(("", b, None))
