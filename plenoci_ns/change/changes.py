@@ -35,7 +35,7 @@ import torch
 
 from ..render import Gaussians
 from ..render.sh import C0
-from .gating import counterpart_gap, gaussian_sigma
+from .gating import models_gap
 
 
 @dataclass
@@ -105,7 +105,7 @@ class _Inst:  # one changed instance of one model
 class ModelGeometry:
     """What the gating and grouping read from each model, computed once per pair (threshold searches group many
     times): world-frame centres, mean SH-DC colour per Gaussian, the instance ids the decisions refer to, and each
-    Gaussian's distance to the other model (``gating.counterpart_gap``, for the vacancy test)."""
+    Gaussian's distance to the other model (``gating.models_gap``, for the vacancy test)."""
 
     world: Tuple[np.ndarray, np.ndarray]
     rgb: Tuple[np.ndarray, np.ndarray]
@@ -116,9 +116,7 @@ class ModelGeometry:
     def of(cls, g0: Gaussians, g1: Gaussians, record: Mapping[str, Any]) -> "ModelGeometry":
         models = (g0, g1)
         world = tuple(to_world(g.means.detach().cpu().numpy(), record) for g in models)
-        # in the model frame, which both models share (check_one_frame) and in which their scales are given
-        gap = counterpart_gap([g.means.detach().cpu().numpy() for g in models], [gaussian_sigma(g.scales) for g in models],
-                              [g.opacity().detach().cpu().numpy() for g in models])
+        gap = models_gap(models)  # in the model frame, which both share (check_one_frame), as their scales
         return cls(world,  # type: ignore[arg-type]
                    tuple(np.clip(g.features_dc.detach().cpu().numpy() * C0 + 0.5, 0, 1) for g in models),  # type: ignore
                    tuple(g.instance_ids.detach().cpu().numpy() if g.instance_ids is not None  # type: ignore

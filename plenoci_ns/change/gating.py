@@ -232,10 +232,15 @@ def counterpart_gap(means: Sequence[np.ndarray], sigmas: Sequence[np.ndarray], o
     return out[0], out[1]
 
 
-def gaussian_sigma(log_scales) -> np.ndarray:
-    """[N] largest standard deviation of each Gaussian from its [N,3] log scales (the unit of counterpart_gap)."""
-    ls = log_scales.detach().cpu().numpy() if isinstance(log_scales, Tensor) else np.asarray(log_scales)
-    return np.exp(ls.astype(np.float64).max(-1))
+def models_gap(models: Sequence) -> Tuple[np.ndarray, np.ndarray]:
+    """:func:`counterpart_gap` of two ``Gaussians`` models (before, after) in their shared model frame: their
+    centres, each Gaussian's largest standard deviation (``exp`` of its largest log scale) and their opacities. The
+    one call that the diff's ``ModelGeometry`` and the diagnosis share."""
+    def np64(t: Tensor) -> np.ndarray:
+        return t.detach().cpu().double().numpy()
+
+    return counterpart_gap([np64(g.means) for g in models], [np.exp(np64(g.scales).max(-1)) for g in models],
+                           [np64(g.opacity()).reshape(-1) for g in models])
 
 
 def typical_anchor_change(dbar: Tensor) -> float:

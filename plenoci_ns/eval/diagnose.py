@@ -43,7 +43,7 @@ import torch
 
 from ..change.evidence import collect_rays, load_evidence, render_pair
 from ..change.features import FeatureConfig, FeatureExtractor
-from ..change.gating import Thresholds, counterpart_gap, gate_model, gaussian_sigma
+from ..change.gating import Thresholds, gate_model, models_gap
 from ..change.grid import instance_coverage
 from ..change.run import DiffInputError, _run_ref, eval_and_sample_cameras, load_model
 from ..data.scene_pair import AtomicOutputDir, read_change_mask
@@ -182,9 +182,7 @@ def _extractor(report: Dict[str, Any], device: torch.device):
 def _gate(inp: DiagnoseInputs):
     """Per-primitive evidence pooled as the diff pooled it, and every instance's decision."""
     ev = inp.saved.pool()
-    gap = counterpart_gap([m.gaussians.means.detach().cpu().numpy() for m in inp.models],
-                          [gaussian_sigma(m.gaussians.scales) for m in inp.models],
-                          [o.detach().cpu().numpy() for o in inp.saved.opacity])  # as the diff's ModelGeometry
+    gap = models_gap([m.gaussians for m in inp.models])  # as the diff's ModelGeometry
     out = []
     for t in (0, 1):
         ids = inp.saved.instance_ids[t]
