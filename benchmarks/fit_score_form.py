@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish, stamp  # noqa: E402 - the benchmarks folder is not a package
 
 from plenoci_ns.change.gating import Thresholds  # noqa: E402
+from plenoci_ns.change.grid import _score_arrays, _select  # noqa: E402
 from plenoci_ns.scripts.calibrate import _given_diffs, _pair_names, load_pair  # noqa: E402
 
 FORMS = [(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (0.0, 1.0), (5.0, 1.0), (10.0, 1.0)]
@@ -39,31 +40,42 @@ TAU_INST = [0.03, 0.05, 0.08, 0.1, 0.12, 0.15, 0.18, 0.2, 0.25, 0.3]
 TAU_ANC = [0.02, 0.05, 0.1, 0.2]
 
 
-def _agg(per_pair: dict, held_out: str | None = None):
-    ch = [x["miou"] for (_, n), x in per_pair.items() if x["kind"] == "change" and n != held_out]
-    nc = [x["fpr_pct"] for (_, n), x in per_pair.items() if x["kind"] == "no-change" and n != held_out]
-    return float(np.mean(ch)) if ch else 0.0, float(np.mean(nc)) if nc else 0.0
+class _Table:
+    """The scores of every setting (rows) on every pair (columns, ``keys`` = (set, pair name)) as grid's
+    [settings, pairs] mIoU / FPR arrays, so that selection is ns-plenoci-calibrate's own rule (``grid._select``)."""
 
+    def __init__(self, rows, keys):
+        self.rows, self.keys = rows, keys
+        self.M, self.F = _score_arrays([([r["per_pair"][k].get("miou") for k in keys],
+                                         [r["per_pair"][k]["fpr_pct"] if r["per_pair"][k]["kind"] == "no-change"
+                                          else None for k in keys]) for r in rows])
 
-def _pick(rows, max_fpr: float, held_out: str | None = None, forms=None) -> int:
-    """Index of the selected row: best mIoU within the FPR budget (ties: first in grid order); if none meets it,
-    the lowest FPR."""
-    cand = [(i, *_agg(r["per_pair"], held_out)) for i, r in enumerate(rows)
-            if forms is None or (r["score_prior"], r["score_relative"]) in forms]
-    ok = [c for c in cand if c[2] <= max_fpr]
-    if ok:
-        return max(ok, key=lambda c: (c[1], -c[0]))[0]
-    return min(cand, key=lambda c: (c[2], c[0]))[0]
+    def cols(self, held_out: str | None = None) -> np.ndarray:
+        return np.array([c for c, (_, n) in enumerate(self.keys) if n != held_out], dtype=np.int64)
 
+    def means(self, i: int, cols: np.ndarray):
+        """(mean mIoU over the change pairs, mean FPR % over the no-change pairs) of row ``i`` on ``cols``."""
+        m, f = self.M[i, cols], self.F[i, cols]
+        return (float(np.nanmean(m)) if np.isfinite(m).any() else 0.0,
+                float(np.nanmean(f)) if np.isfinite(f).any() else 0.0)
 
-def _loso(rows, scenes, max_fpr, forms=None):
-    miou, fpr = [], []
-    for n in scenes:
-        r = rows[_pick(rows, max_fpr, n, forms)]
-        for (s, m), x in r["per_pair"].items():
-            if m == n:
-                (miou if x["kind"] == "change" else fpr).append(x["miou"] if x["kind"] == "change" else x["fpr_pct"])
-    return float(np.mean(miou)), float(np.mean(fpr))
+    def pick(self, max_fpr: float, held_out: str | None = None, forms=None) -> int:
+        """Row selected on every pair but the scene ``held_out`` (at every scale), among the rows of ``forms``."""
+        idx = np.array([i for i, r in enumerate(self.rows)
+                        if forms is None or (r["score_prior"], r["score_relative"]) in forms], dtype=np.int64)
+        return int(idx[_select(self.M[idx], self.F[idx], self.cols(held_out), max_fpr, "best")])
+
+    def loso(self, scenes, max_fpr: float, forms=None):
+        """Leave-one-scene-out: each scene scored, at every scale, with the row picked on the other scenes."""
+        miou, fpr = [], []
+        for n in scenes:
+            i = self.pick(max_fpr, n, forms)
+            for c in (c for c, (_, m) in enumerate(self.keys) if m == n):
+                if np.isfinite(self.M[i, c]):
+                    miou.append(self.M[i, c])
+                else:
+                    fpr.append(self.F[i, c])
+        return float(np.mean(miou)), float(np.mean(fpr))
 
 
 def main(argv=None) -> int:
@@ -90,18 +102,19 @@ def main(argv=None) -> int:
         per_pair = {}
         for s, p in data:
             per_pair[(s, p.name)] = p.evaluate(th, 0.5, 0.1, "channel_mean", 0.9, 1.0)
-            p._memo.clear()  # one setting at a time: nothing to reuse, keep memory flat
         rows.append({"score_prior": k, "score_relative": r, "tau_inst": ti, "tau_anc": ta, "per_pair": per_pair})
     print(f"[fit_score_form] {len(rows)} settings x {len(data)} pairs in {time.time() - t0:.0f} s", flush=True)
     lines = [f"Detection fit over the score's form ({date}, {device}; `{cmd}`)", "",
              f"sets: {[s for s, _ in args.set]}; FPR budget {args.max_fpr_pct} %", "",
              "| form (k, r) | selected tau_inst / tau_anc | mIoU (change pairs) | FPR % (no-change) | "
              "leave-one-scene-out mIoU / FPR % |", "|---|---|---|---|---|"]
+    table = _Table(rows, [(s, p.name) for s, p in data])
+    every = table.cols()
     summary = {}
     for form in FORMS + [None]:
-        i = _pick(rows, args.max_fpr_pct, None, None if form is None else [form])
-        m, f = _agg(rows[i]["per_pair"])
-        lm, lf = _loso(rows, scenes, args.max_fpr_pct, None if form is None else [form])
+        i = table.pick(args.max_fpr_pct, None, None if form is None else [form])
+        m, f = table.means(i, every)
+        lm, lf = table.loso(scenes, args.max_fpr_pct, None if form is None else [form])
         name = "union of forms" if form is None else f"k={form[0]:g}, r={form[1]:g}"
         sel = rows[i]
         lines.append(f"| {name} | {sel['tau_inst']} / {sel['tau_anc']} (k={sel['score_prior']:g}, "
@@ -113,7 +126,7 @@ def main(argv=None) -> int:
     payload = {"device": device, "date": date, "command": cmd, "sets": args.set, "max_fpr_pct": args.max_fpr_pct,
                "summary": summary,
                "rows": [{**{kk: r[kk] for kk in ("score_prior", "score_relative", "tau_inst", "tau_anc")},
-                         "miou": _agg(r["per_pair"])[0], "fpr_pct": _agg(r["per_pair"])[1]} for r in rows]}
+                         **dict(zip(("miou", "fpr_pct"), table.means(i, every)))} for i, r in enumerate(rows)]}
     publish("\n".join(lines), args.report, "fit_score_form.md", "fit_score_form.json", payload)
     return 0
 
