@@ -1,6 +1,7 @@
 """ns-plenoci-calibrate's own overfit estimate (change.grid.leave_one_out) on hand-made score tables."""
 
 import numpy as np
+import pytest
 
 from plenoci_ns.change.grid import _select, leave_one_out, neighbourhood_mean
 
@@ -64,3 +65,45 @@ def test_calibrate_refuses_an_unknown_grid_key_before_any_work(tmp_path):
     with pytest.raises(CalibrateError, match=r"--grid: unknown key\(s\) \['tau_bogus'\]"):
         main(CalibrateConfig(pairs=tmp_path / "nowhere", output=tmp_path / "p.yaml", grid={"tau_bogus": (1.0,)}))
     assert not (tmp_path / "p.yaml").exists()
+
+
+def test_leave_one_out_with_groups_holds_a_scene_out_of_every_split_together():
+    # the same scenes "a" and "b" at two model scales (4 columns); setting 0 is far better on a (both scales),
+    # setting 1 a little better on b. Held out pair by pair, a@96 is scored with the setting a@128 helped to pick.
+    names = ["96/a", "96/b", "128/a", "128/b"]
+    per_setting = [([0.9, 0.5, 0.9, 0.5], [None] * 4), ([0.0, 0.6, 0.0, 0.6], [None] * 4)]
+    by_pair = leave_one_out(per_setting, names, 0.05)
+    by_scene = leave_one_out(per_setting, names, 0.05, groups=["a", "b", "a", "b"])
+    assert by_pair["per_pair"]["96/a"]["setting"] == 0  # a@128 still in the fit: it picks a's own best
+    assert by_scene["per_pair"]["96/a"]["setting"] == 1 and by_scene["per_pair"]["128/a"]["setting"] == 1
+    assert by_scene["per_pair"]["96/b"]["setting"] == 0
+    assert abs(by_scene["miou"] - (0.0 + 0.5 + 0.0 + 0.5) / 4) < 1e-12
+    with pytest.raises(ValueError, match="groups"):
+        leave_one_out(per_setting, names, 0.05, groups=["a", "b"])
+
+
+def test_calibrate_refuses_mismatched_split_and_diff_counts_before_any_work(tmp_path):
+    from plenoci_ns.scripts.calibrate import CalibrateConfig, CalibrateError, calib_sets, main
+
+    a, b = tmp_path / "s96" / "calib", tmp_path / "s128" / "calib"
+    with pytest.raises(CalibrateError, match="--diffs: 1 folder"):
+        main(CalibrateConfig(pairs=(a, b), diffs=(tmp_path / "d",), output=tmp_path / "p.yaml"))
+    assert not (tmp_path / "p.yaml").exists()
+    sets = calib_sets(CalibrateConfig(pairs=(a, b), diffs=(tmp_path / "d96", tmp_path / "d128")))
+    assert [s.label for s in sets] == ["s96", "s128"] and sets[1].diffs == tmp_path / "d128"
+    one = calib_sets(CalibrateConfig(pairs=a, runs=tmp_path / "r"))  # one Path, as the Python API passes it
+    assert len(one) == 1 and one[0].label == "" and one[0].runs == tmp_path / "r"
+
+
+def test_classification_leave_one_out_scores_each_scene_with_the_rows_best_on_the_others():
+    from plenoci_ns.change.grid import classification_leave_one_out
+
+    names = ["96/a", "96/b", "128/a", "128/b", "96/quiet"]
+    # row 0 classifies a perfectly and b badly, row 1 the other way round but a little worse on a
+    rows = [[1.0, 0.4, 1.0, 0.5, None], [0.7, 0.9, 0.7, 0.9, None]]
+    loo = classification_leave_one_out(rows, names, ["a", "b", "a", "b", "quiet"])
+    pp = loo["per_pair"]
+    assert pp["96/a"]["row"] == 1 and pp["128/a"]["row"] == 1  # chosen on b alone
+    assert pp["96/b"]["row"] == 0 and pp["128/b"]["row"] == 0  # chosen on a alone
+    assert "96/quiet" not in pp  # no classified change: no balanced accuracy to estimate
+    assert abs(loo["balanced_accuracy"] - (0.7 + 0.4 + 0.7 + 0.5) / 4) < 1e-12

@@ -297,14 +297,15 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     changed = valid & changed_inst[idv]
     geometric = valid & geo_inst[idv]
     decisions: List[InstanceDecision] = []
-    present = torch.zeros(n_inst, dtype=torch.bool)
-    present[idv[valid]] = True
-    for m in torch.nonzero(present if all_instances else (n_anc > 0)).reshape(-1).tolist():
+    n_prim = torch.bincount(idv[valid], minlength=n_inst)
+    rows = torch.nonzero((n_prim > 0) if all_instances else (n_anc > 0)).reshape(-1).tolist()
+    cols = [x[rows].tolist() for x in (n_prim, n_anc, score, psi, changed_inst, geo_score, geo_psi, mass, mean_wgeo,
+                                        n_pl, geo_inst, vacancy)]  # one conversion per column, not per instance
+    for m, npr, na, sc, ps, ch, gs, gp, ms, mw, npl, gi, vc in zip(rows, *cols):
         decisions.append(InstanceDecision(
-            model=model, instance=m, n_primitives=int((ids == m).sum()), n_anchors=int(n_anc[m]),
-            score=float(score[m]), psi=float(psi[m]), changed=bool(changed_inst[m]), geo_score=float(geo_score[m]),
-            geo_psi=float(geo_psi[m]), geo_mass=float(mass[m]), mean_wgeo=float(mean_wgeo[m]),
-            n_plenoci_rays=int(n_pl[m]), geometric=bool(geo_inst[m]), vacancy=float(vacancy[m])))
+            model=model, instance=m, n_primitives=int(npr), n_anchors=int(na), score=sc, psi=ps, changed=bool(ch),
+            geo_score=gs, geo_psi=gp, geo_mass=ms, mean_wgeo=mw, n_plenoci_rays=int(npl), geometric=bool(gi),
+            vacancy=vc))
     return changed, geometric, decisions
 
 

@@ -63,10 +63,9 @@ def soft_masks_from_coverage(cov0, cov1, g0, g1, changed, geometric) -> Dict[str
     out = {}
     for k in cov0:
         a, b = cov0[k].float().cpu(), cov1[k].float().cpu()
-        soft_c = torch.maximum(a @ c[0], b @ c[1])
-        soft_g = torch.maximum(a @ geo[0], b @ geo[1])
-        soft_a = torch.maximum(a @ (c[0] - geo[0]), b @ (c[1] - geo[1]))
-        out[k] = (soft_c.numpy(), (soft_g >= soft_a).numpy())
+        ac, bc, ag, bg = a @ c[0], b @ c[1], a @ geo[0], b @ geo[1]  # coverage is linear: a @ (c - geo) = ac - ag
+        soft_c = torch.maximum(ac, bc)
+        out[k] = (soft_c.numpy(), (torch.maximum(ag, bg) >= torch.maximum(ac - ag, bc - bg)).numpy())
     return out
 
 
@@ -145,25 +144,31 @@ def grid_search(g0: Gaussians, g1: Gaussians, evidence: Evidence, eval_cams: Dic
 # ---------------------------------------------------------------------------------------------------------------
 
 CALIB_GRID = {
-    "tau_inst": [0.05, 0.08, 0.1, 0.12, 0.15, 0.18, 0.2, 0.25, 0.3, 0.4],
-    "tau_anc": [0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4],
-    "tau_mask": [0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
-    "min_opacity": [0.0, 0.01, 0.05, 0.1],
+    "tau_inst": [0.03, 0.05, 0.08, 0.1, 0.12, 0.15, 0.2, 0.25, 0.3],
+    "tau_anc": [0.0, 0.02, 0.05, 0.1, 0.2, 0.3],
+    "tau_mask": [0.3, 0.5, 0.7],
+    "min_opacity": [0.0, 0.05],
     "score_prior": [0.0, 5.0, 10.0],
     "score_relative": [0.0, 1.0],
     "tau2": [0.25, 0.5, 1.0, 2.0],
     "temperature": [0.05, 0.1, 0.2],
-    "tau_inst_geo": [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4],
+    "tau_inst_geo": [0.05, 0.1, 0.2, 0.3],
     "tau_geo": [0.5, 1.0, 2.0, 4.0],
     "tau_wgeo": [0.0, 0.25, 0.5, 0.75],
-    "tau_anc_geo": [0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4],
-    "tau_vac": [0.2, 0.3, 0.5, 1.01],
-    "max_largest_share": [0.8, 0.85, 0.9, 0.95, 1.0],
-    "split_large_share": [1.0, 0.5, 0.25],
+    "tau_anc_geo": [0.0, 0.02, 0.05, 0.1, 0.2, 0.3],
+    "tau_vac": [0.1, 0.2, 0.3, 0.5, 1.01],
+    "vacancy_radius": [1.0, 2.0, 3.0],
+    "max_largest_share": [0.8, 0.9, 1.0],
+    "split_large_share": [1.0, 0.5],
 }
 """Values ns-plenoci-calibrate searches (tau_inst..score_relative and instance_check's max_largest_share, 1.0 = never
 fall back to the 2D baseline, and split_large_share, 1.0 = never split: detection; tau2..tau_wgeo:
-classification; then tau_anc_geo x tau_inst_geo x tau_vac, 1.01 = no vacancy test)."""
+classification; then tau_anc_geo x tau_inst_geo x tau_vac x vacancy_radius, tau_vac 1.01 = no vacancy test).
+Every value of the global preset is on it, so the fit cannot score below the preset on the split it is fitted on.
+Sized for a CPU (2026-12-17): 1,296 detection decisions (x 3 tau_mask, x 3 collapse shares, which reuse them) and
+768 + 360 classification settings per rgb_error; on the 24 pairs of the suite's two calib scales about 20 minutes on
+two cores. The grid of the fifth to tenth sessions (10 x 9 x 4 x 3 x 2 x 6 x 3 x 5 detection cells) took over an
+hour on a 12-pair split, which is why the calibrate runs of those sessions narrowed it with --grid."""
 
 SELECTIONS = ("smoothed", "best")
 """How calibrate_offline picks the detection setting: ``best`` (default) -- the highest mean mIoU within the FPR
@@ -319,15 +324,23 @@ def _select(M: np.ndarray, F: np.ndarray, cols: np.ndarray, max_fpr_pct: float, 
 
 
 def leave_one_out(per_setting: Sequence[tuple], names: Sequence[str], max_fpr_pct: float, selection: str = "best",
-                  shape: Sequence[int] | None = None) -> Dict[str, Any]:
+                  shape: Sequence[int] | None = None, groups: Sequence[str] | None = None) -> Dict[str, Any]:
     """The detection fit's own estimate of how it generalises: each calib pair scored with the setting fitted on
     the other pairs (leave-one-pair-out, same ``selection`` rule). Mean held-out mIoU over change pairs and FPR over
-    no-change pairs; the gap to the in-sample score is the fit's overfit, measured on the calib split alone."""
+    no-change pairs; the gap to the in-sample score is the fit's overfit, measured on the calib split alone.
+
+    ``groups`` (one label per pair; default each pair its own): the pairs held out together. ns-plenoci-calibrate
+    passes the scene name when it fits several splits of the same scenes at once (the same calib split at two model
+    scales): a scene then never helps to pick the setting it is scored with, at any scale (leave-one-scene-out)."""
     M, F = _score_arrays(per_setting)
     P = len(names)
+    groups = list(names) if groups is None else list(groups)
+    if len(groups) != P:
+        raise ValueError(f"leave_one_out: {len(groups)} groups for {P} pairs")
     out: Dict[str, Any] = {}
     for j in range(P):
-        k = _select(M, F, np.array([c for c in range(P) if c != j], dtype=np.int64), max_fpr_pct, selection, shape)
+        k = _select(M, F, np.array([c for c in range(P) if groups[c] != groups[j]], dtype=np.int64), max_fpr_pct,
+                    selection, shape)
         out[names[j]] = {"miou": None if np.isnan(M[k, j]) else float(M[k, j]),
                          "fpr_pct": None if np.isnan(F[k, j]) else float(F[k, j]), "setting": k}
     ch = [v["miou"] for v in out.values() if v["miou"] is not None]
@@ -336,9 +349,31 @@ def leave_one_out(per_setting: Sequence[tuple], names: Sequence[str], max_fpr_pc
             "per_pair": out}
 
 
+def classification_leave_one_out(ba_rows: Sequence[Sequence], names: Sequence[str],
+                                 groups: Sequence[str] | None = None) -> Dict[str, Any]:
+    """The classification fit's held-out estimate: each pair's balanced accuracy under the classification row
+    (of stages 2 and 3 together, ``ba_rows`` [rows][pairs], None where a pair has no classified change) with the
+    best mean balanced accuracy over the pairs of the *other* groups (``groups`` as :func:`leave_one_out`; ties:
+    the first row). An approximation of re-running the two stages without the held-out group: stage 3's rows
+    vary around the in-sample stage-2 pick, which the held-out pairs helped to choose."""
+    B = np.array([[np.nan if v is None else float(v) for v in r] for r in ba_rows], dtype=np.float64)
+    groups = list(names) if groups is None else list(groups)
+    out: Dict[str, Any] = {}
+    for j, n in enumerate(names):
+        if B.size == 0 or np.isnan(B[:, j]).all():
+            continue
+        cols = [c for c in range(len(names)) if groups[c] != groups[j]]
+        with np.errstate(invalid="ignore"):
+            m = np.nan_to_num(np.nanmean(B[:, cols], axis=1), nan=-1.0) if cols else np.zeros(B.shape[0])
+        k = int(np.argmax(m))
+        out[n] = {"balanced_accuracy": None if np.isnan(B[k, j]) else float(B[k, j]), "row": k}
+    v = [x["balanced_accuracy"] for x in out.values() if x["balanced_accuracy"] is not None]
+    return {"balanced_accuracy": float(np.mean(v)) if v else None, "per_pair": out}
+
+
 def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, temperature: float,
                       rgb_error: str, grid: Dict[str, List[float]] = CALIB_GRID, max_fpr_pct: float = 0.05,
-                      progress=None, selection: str = "best") -> Dict[str, Any]:
+                      progress=None, selection: str = "best", groups: Sequence[str] | None = None) -> Dict[str, Any]:
     """Fit the preset on ``pairs`` in three stages (binary masks do not depend on the classification thresholds):
 
     1. detection: tau_inst x tau_anc x min_opacity x score_prior x score_relative (the score's form, gating.py) x
@@ -348,8 +383,8 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
        pairs (budget ``max_fpr_pct``; if no setting meets it, the lowest FPR wins, then mIoU);
     2. classification, with those fixed: tau2 x T (PlenoCI rays re-pooled) x tau_inst_geo x tau_geo x tau_wgeo
        maximise the mean balanced accuracy over change pairs;
-    3. with those fixed, tau_anc_geo x tau_inst_geo x tau_vac maximise it again (the geometric occupancy gate and
-       the vacancy test, gating.py).
+    3. with those fixed, tau_anc_geo x tau_inst_geo x tau_vac x vacancy_radius maximise it again (the geometric
+       occupancy gate and the vacancy test, gating.py).
     Every setting is scored on what the diff would write (``PairData.evaluate``). Ties keep the first setting in
     grid order (stage 2 and 3: strictly better only). Returns the chosen values, their scores and every row."""
     if selection not in SELECTIONS:
@@ -382,11 +417,14 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
     best_a, best_share, best_split = settings[k]
     cls_keys = ("tau2", "temperature", "tau_inst_geo", "tau_geo", "tau_wgeo")
     rows_b = []
+    ba_rows: List[List] = []  # balanced accuracy per pair of every classification row (stage 2, then stage 3)
     best_b, best_ba, best_pl = best_a, -1.0, (tau2, temperature)
     combos = list(itertools.product(*(grid[k] for k in cls_keys)))
     for i, (t2, T, tg, tgeo, tw) in enumerate(combos):
         th = dataclasses.replace(best_a, tau_inst_geo=tg, tau_geo=tgeo, tau_wgeo=tw)
-        agg = aggregate([p.evaluate(th, t2, T, rgb_error, best_share, best_split) for p in pairs])
+        res = [p.evaluate(th, t2, T, rgb_error, best_share, best_split) for p in pairs]
+        agg = aggregate(res)
+        ba_rows.append([r.get("balanced_accuracy") for r in res])
         rows_b.append({"tau2": t2, "temperature": T, "tau_inst_geo": tg, "tau_geo": tgeo, "tau_wgeo": tw, **agg})
         ba = agg["balanced_accuracy"]
         if ba is not None and ba > best_ba + 1e-12:
@@ -395,19 +433,23 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
             progress("classification", i + 1, len(combos))
     rows_c = []
     stage3 = list(itertools.product(grid.get("tau_anc_geo", [best_b.tau_anc_geo]), grid["tau_inst_geo"],
-                                    grid.get("tau_vac", [best_b.tau_vac])))
+                                    grid.get("tau_vac", [best_b.tau_vac]),
+                                    grid.get("vacancy_radius", [best_b.vacancy_radius])))
     best_c = best_b
-    for i, (tag, tg, tv) in enumerate(stage3):
-        th = dataclasses.replace(best_b, tau_anc_geo=tag, tau_inst_geo=tg, tau_vac=tv)
-        agg = aggregate([p.evaluate(th, best_pl[0], best_pl[1], rgb_error, best_share, best_split) for p in pairs])
-        rows_c.append({"tau_anc_geo": tag, "tau_inst_geo": tg, "tau_vac": tv, **agg})
+    for i, (tag, tg, tv, vr) in enumerate(stage3):
+        th = dataclasses.replace(best_b, tau_anc_geo=tag, tau_inst_geo=tg, tau_vac=tv, vacancy_radius=vr)
+        res = [p.evaluate(th, best_pl[0], best_pl[1], rgb_error, best_share, best_split) for p in pairs]
+        agg = aggregate(res)
+        ba_rows.append([r.get("balanced_accuracy") for r in res])
+        rows_c.append({"tau_anc_geo": tag, "tau_inst_geo": tg, "tau_vac": tv, "vacancy_radius": vr, **agg})
         ba = agg["balanced_accuracy"]
         if ba is not None and ba > best_ba + 1e-12:
             best_c, best_ba = th, ba
         if progress is not None:
             progress("geometric occupancy", i + 1, len(stage3))
     per_pair = {p.name: p.evaluate(best_c, best_pl[0], best_pl[1], rgb_error, best_share, best_split) for p in pairs}
-    loo = leave_one_out(per_setting, [p.name for p in pairs], max_fpr_pct, selection, shape)
+    loo = leave_one_out(per_setting, [p.name for p in pairs], max_fpr_pct, selection, shape, groups)
+    loo_cls = classification_leave_one_out(ba_rows, [p.name for p in pairs], groups)
     paper_rule = [r for r in rows_b if r["tau_wgeo"] == 0.0 and r["balanced_accuracy"] is not None]
     paper_anc = [r for r in rows_c if r["tau_anc_geo"] == best_c.tau_anc and r["balanced_accuracy"] is not None]
     return {"thresholds": best_c, "tau2": best_pl[0], "temperature": best_pl[1], "rgb_error": rgb_error,
@@ -417,5 +459,5 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
             "best_balanced_accuracy_with_tau_wgeo_0": max((r["balanced_accuracy"] for r in paper_rule), default=None),
             "best_balanced_accuracy_with_tau_anc_geo_eq_tau_anc": max((r["balanced_accuracy"] for r in paper_anc),
                                                                       default=None),
-            "leave_one_out": loo, "rows_detection": rows_a, "rows_classification": rows_b,
+            "leave_one_out": loo, "classification_leave_one_out": loo_cls, "rows_detection": rows_a, "rows_classification": rows_b,
             "rows_geometric_occupancy": rows_c}

@@ -52,21 +52,25 @@ class CalibrateConfig:
     model settings, date, scores. Never fit on the split you report.
     """
 
-    pairs: Path
-    """Calibration split: a folder of scene pairs <pairs>/<name>/{before,after}, e.g. <suite>/calib from
-    ns-plenoci-synth --suite. Pairs without after/change (or with all-zero masks) are no-change pairs."""
+    pairs: Tuple[Path, ...]
+    """Calibration split(s): a folder of scene pairs <pairs>/<name>/{before,after}, e.g. <suite>/calib from
+    ns-plenoci-synth --suite. Pairs without after/change (or with all-zero masks) are no-change pairs. Several
+    folders fit one preset on all of them at once, e.g. the same calib split at two model scales (`--pairs
+    suite96/calib suite128/calib --diffs d96 d128`): the fit then needs one setting that works at every scale, and
+    its leave-out estimate holds a scene out of every split together (leave-one-scene-out, by pair name)."""
     output: Path = Path("outputs/calibrate/change.yaml")
     """Preset YAML to write (refused if it exists, unless --overwrite). To make it the global preset, copy it over
     configs/change.yaml after checking it."""
-    runs: Optional[Path] = None
-    """Folder of trained runs: <runs>/<pair>_before/plenoci-splat/<timestamp>/config.yml and <pair>_after/... (the
-    latest timestamp is used), as benchmarks/score_pairs.py --out X writes under X/runs."""
-    diffs: Optional[Path] = None
-    """Folder of ns-plenoci-diff outputs (--method plenoci, with evidence.pt): <diffs>/<pair>_plenoci/ (score_pairs
-    layout) or <diffs>/<pair>/. Takes precedence over --runs."""
+    runs: Tuple[Path, ...] = ()
+    """Folder(s) of trained runs, one per --pairs folder in the same order: <runs>/<pair>_before/plenoci-splat/
+    <timestamp>/config.yml and <pair>_after/... (the latest timestamp is used), as benchmarks/score_pairs.py --out X
+    writes under X/runs."""
+    diffs: Tuple[Path, ...] = ()
+    """Folder(s) of ns-plenoci-diff outputs (--method plenoci, with evidence.pt), one per --pairs folder in the same
+    order: <diffs>/<pair>_plenoci/ (score_pairs layout) or <diffs>/<pair>/. Takes precedence over --runs."""
     work: Path = Path("outputs/calibrate/work")
-    """Where trainings and diffs made by this command go (<work>/runs, <work>/diffs); existing diffs of the same
-    runs are reused."""
+    """Where trainings and diffs made by this command go (<work>/runs, <work>/diffs; <work>/set<i>/... with several
+    --pairs folders); existing diffs of the same runs are reused."""
     train_steps: int = 400
     """Training steps per capture when neither --runs nor --diffs is given (CPU: the reference renderer)."""
     cap_max: int = 3000
@@ -155,15 +159,54 @@ def _model_settings(tcfg) -> Dict[str, Any]:
             "masks": getattr(getattr(dm, "masks", None), "source", None), "device": tcfg.machine.device_type}
 
 
-def prepare(cfg: CalibrateConfig, names: List[str], log=print) -> Dict[str, Dict[str, Path]]:
-    """Per pair, the ns-plenoci-diff outputs calibration reads: ``plenoci`` (gated on the trained instance ids,
-    with evidence.pt) and, when available, ``pairwise2d`` (the collapse fallback's masks): given (--diffs), made
-    from given runs, or trained and made here."""
-    if cfg.diffs is not None:
-        return {n: _given_diffs(cfg.diffs, n) for n in names}
+def _paths(v) -> Tuple[Path, ...]:
+    """A CLI or API value of --pairs / --runs / --diffs as a tuple of paths (one Path, None or a sequence)."""
+    if v is None:
+        return ()
+    if isinstance(v, (str, Path)):
+        return (Path(v),)
+    return tuple(Path(x) for x in v)
+
+
+@dataclass(frozen=True)
+class CalibSet:
+    """One calibration split of the fit: its pair folder, where its models or diffs come from, and its label (the
+    prefix of its pairs' names when the fit reads several splits)."""
+
+    pairs: Path
+    runs: Optional[Path]
+    diffs: Optional[Path]
+    work: Path
+    label: str
+
+
+def calib_sets(cfg: CalibrateConfig) -> List[CalibSet]:
+    """The splits of ``cfg`` (--pairs with their --runs / --diffs), checked for matching counts before any work."""
+    pairs, runs, diffs = _paths(cfg.pairs), _paths(cfg.runs), _paths(cfg.diffs)
+    if not pairs:
+        raise CalibrateError("--pairs: give at least one calibration split folder")
+    for flag, v in (("--runs", runs), ("--diffs", diffs)):
+        if v and len(v) != len(pairs):
+            raise CalibrateError(f"{flag}: {len(v)} folder(s) for {len(pairs)} --pairs split(s); give one per split, "
+                                 "in the same order")
+    if len(pairs) == 1:
+        return [CalibSet(pairs[0], runs[0] if runs else None, diffs[0] if diffs else None, Path(cfg.work), "")]
+    labels = [p.resolve().parent.name or f"set{i}" for i, p in enumerate(pairs)]
+    if len(set(labels)) != len(labels):
+        labels = [f"set{i}" for i in range(len(pairs))]
+    return [CalibSet(p, runs[i] if runs else None, diffs[i] if diffs else None, Path(cfg.work) / f"set{i}", labels[i])
+            for i, p in enumerate(pairs)]
+
+
+def prepare(cfg: CalibrateConfig, cs: CalibSet, names: List[str], log=print) -> Dict[str, Dict[str, Path]]:
+    """Per pair of split ``cs``, the ns-plenoci-diff outputs calibration reads: ``plenoci`` (gated on the trained
+    instance ids, with evidence.pt) and, when available, ``pairwise2d`` (the collapse fallback's masks): given
+    (--diffs), made from given runs, or trained and made here (under ``cs.work``)."""
+    if cs.diffs is not None:
+        return {n: _given_diffs(cs.diffs, n) for n in names}
     runs: Dict[str, Dict[str, Path]] = {}
-    if cfg.runs is not None:
-        runs = {n: {c: _latest_run(cfg.runs, n, c) for c in ("before", "after")} for n in names}  # all checked first
+    if cs.runs is not None:
+        runs = {n: {c: _latest_run(cs.runs, n, c) for c in ("before", "after")} for n in names}  # all checked first
     else:
         from plenoci_ns.splat.config import tiny_trainer_config, train  # deferred: nerfstudio, only to train here
 
@@ -172,12 +215,12 @@ def prepare(cfg: CalibrateConfig, names: List[str], log=print) -> Dict[str, Dict
             runs[n] = {}
             for c in ("before", "after"):
                 try:
-                    runs[n][c] = _latest_run(cfg.work / "runs", n, c)
+                    runs[n][c] = _latest_run(cs.work / "runs", n, c)
                     log(f"calibrate: reusing {runs[n][c]}")
                     continue
                 except CalibrateError:
                     pass
-                tc = tiny_trainer_config(cfg.pairs / n / c, cfg.work / "runs", cfg.train_steps, device=dev,
+                tc = tiny_trainer_config(cs.pairs / n / c, cs.work / "runs", cfg.train_steps, device=dev,
                                          renderer="auto")
                 tc.pipeline.model.cap_max = cfg.cap_max
                 tc.experiment_name = f"{n}_{c}"
@@ -188,7 +231,7 @@ def prepare(cfg: CalibrateConfig, names: List[str], log=print) -> Dict[str, Dict
     for n in names:
         out[n] = {}
         for method in ("plenoci", "pairwise2d"):
-            d = cfg.work / "diffs" / f"{n}_{method}"
+            d = cs.work / "diffs" / f"{n}_{method}"
             if (d / "report.json").is_file() and (method != "plenoci" or (d / "evidence.pt").is_file()):
                 rep = json.loads((d / "report.json").read_text())
                 paths = {i.get("path") for i in rep.get("instance_path") or []}
@@ -270,21 +313,27 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
     if unknown or any(len(v) == 0 for v in cfg.grid.values()):
         raise CalibrateError(f"--grid: unknown key(s) {unknown} or empty value lists; keys: {sorted(CALIB_GRID)}")
     grid = {**CALIB_GRID, **{k: [float(x) for x in v] for k, v in cfg.grid.items()}}
-    names = _pair_names(Path(cfg.pairs))
-    diffs = prepare(cfg, names, log)
-    data, settings, reports = [], {}, {}
-    for n in names:
-        pd, st, rep = load_pair(n, Path(cfg.pairs) / n, diffs[n], cfg.device, cfg.backend)
-        if pd.masks_2d is None:
-            log(f"calibrate: {n}: no pairwise2d diff beside {diffs[n]['plenoci']}: this pair always takes the "
-                "instance path in the fit (its collapse fallback cannot be scored)")
-        data.append(pd)
-        settings[n] = st
-        reports[n] = rep
-        log(f"calibrate: {n}: {pd.kind} pair, {len(pd.stems)} evaluation views, Gaussians {st['n_gaussians']}, "
-            f"largest instance {st['largest_share']}")
+    sets = calib_sets(cfg)
+    set_names = [_pair_names(Path(cs.pairs)) for cs in sets]  # every split checked before any work
+    set_diffs = [prepare(cfg, cs, nm, log) for cs, nm in zip(sets, set_names)]
+    data, settings, reports, names, scenes = [], {}, {}, [], []
+    for cs, nm, diffs in zip(sets, set_names, set_diffs):
+        for n in nm:
+            key = f"{cs.label}/{n}" if cs.label else n
+            pd, st, rep = load_pair(key, Path(cs.pairs) / n, diffs[n], cfg.device, cfg.backend)
+            if pd.masks_2d is None:
+                log(f"calibrate: {key}: no pairwise2d diff beside {diffs[n]['plenoci']}: this pair always takes the "
+                    "instance path in the fit (its collapse fallback cannot be scored)")
+            data.append(pd)
+            names.append(key)
+            scenes.append(n)
+            settings[key] = st
+            reports[key] = rep
+            log(f"calibrate: {key}: {pd.kind} pair, {len(pd.stems)} evaluation views, Gaussians {st['n_gaussians']}, "
+                f"largest instance {st['largest_share']}")
     if not any(p.kind == "change" for p in data):
-        raise CalibrateError(f"--pairs {cfg.pairs}: no pair has changed ground-truth pixels; nothing to fit on")
+        raise CalibrateError(f"--pairs {' '.join(str(cs.pairs) for cs in sets)}: no pair has changed ground-truth "
+                             "pixels; nothing to fit on")
     base = Thresholds()
     pc = default_config()
     ecfg_name = data[0].saved.evidence_config.rgb_error
@@ -299,10 +348,12 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
                 if key not in tasks:
                     tasks[key] = prog.add_task(key, total=k)
                 prog.update(tasks[key], completed=i)
+                if not prog.console.is_terminal and (i == k or i % max(1, k // 10) == 0):  # logs, CI: no live bar
+                    log(f"calibrate: {key} {i}/{k} settings, {time.time() - t0:.0f} s")
 
             results[rgb_error] = calibrate_offline(data, base, pc.tau2, pc.temperature, rgb_error, grid=grid,
                                                    max_fpr_pct=cfg.max_fpr_pct, progress=progress,
-                                                   selection=cfg.selection)
+                                                   selection=cfg.selection, groups=scenes)
     best = results[ecfg_name]
     # the global preset scored the same way, for comparison
     global_ic = preset_instance_check()
@@ -312,7 +363,8 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
     prov = {
         "fitted_by": "ns-plenoci-calibrate (grid search over each pair's saved evidence, plenoci_ns/change/grid.py)",
         "command": " ".join(["ns-plenoci-calibrate"] + sys.argv[1:]) if sys.argv and "calibrate" in sys.argv[0] else None,
-        "split": str(Path(cfg.pairs).resolve()), "pairs": names, "seed": cfg.seed,
+        "split": str(Path(sets[0].pairs).resolve()) if len(sets) == 1 else [str(Path(cs.pairs).resolve()) for cs in sets],
+        "pairs": names, "seed": cfg.seed,
         "model_settings": {n: settings[n] for n in names},
         "features": sorted({str((r.get("feature_backend") or {}).get("name")) for r in reports.values()}),
         "evidence": {"rgb_error": ecfg_name, "w_rgb": data[0].saved.evidence_config.w_rgb,
@@ -328,10 +380,16 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
                            for n, s in best["per_pair"].items()},
         "leave_one_pair_out": {"note": "each calib pair scored with the detection thresholds fitted on the other "
                                         "pairs: an estimate, from the calib split alone, of the score on pairs the fit "
-                                        "has not seen; the gap to score.miou is the overfit",
+                                        "has not seen; the gap to score.miou is the overfit" +
+                                        ("" if len(sets) == 1 else "; with several splits a scene (pair name) is held "
+                                         "out of every split together (leave-one-scene-out)"),
                                "miou": _fmt(best["leave_one_out"]["miou"]), "fpr_pct": _fmt(best["leave_one_out"]["fpr_pct"]),
                                "per_pair": {n: {"miou": _fmt(v["miou"]), "fpr_pct": _fmt(v["fpr_pct"])}
                                             for n, v in best["leave_one_out"]["per_pair"].items()}},
+        "classification_leave_out": {
+            "note": "each pair's geo/app balanced accuracy under the classification setting fitted on the other "
+                    "pairs (scenes, with several splits); an approximation (grid.classification_leave_one_out)",
+            "balanced_accuracy": _fmt(best["classification_leave_one_out"]["balanced_accuracy"])},
         "global_preset_score": {k: _fmt(v) if isinstance(v, float) else v
                                 for k, v in aggregate(list(global_scores.values())).items()},
         "departures": {
@@ -353,7 +411,8 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
                               "split_large_share": float(best["split_large_share"])},
            "plenoci": {"tau2": float(best["tau2"]), "temperature": float(best["temperature"])},
            "provenance": prov}
-    header = (f"# Threshold preset fitted by ns-plenoci-calibrate on {cfg.pairs} ({len(names)} pairs) -- see provenance.\n"
+    header = (f"# Threshold preset fitted by ns-plenoci-calibrate on {' '.join(str(cs.pairs) for cs in sets)} "
+              f"({len(names)} pairs) -- see provenance.\n"
               f"# Layout of {PRESET_PATH.name}; use with ns-plenoci-diff --thresholds {out}. The plenoci: values override\n"
               "# configs/plenoci.yaml's tau2 and temperature for this preset's diffs.\n")
     out.parent.mkdir(parents=True, exist_ok=True)
