@@ -437,6 +437,8 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
 
 def entrypoint() -> None:
     cfg = tyro.cli(CalibrateConfig)
+    if hasattr(sys.stdout, "reconfigure"):
+        sys.stdout.reconfigure(line_buffering=True)  # progress lines reach a log file as they are written
     try:
         main(cfg)
     except CalibrateError as e:
