@@ -107,3 +107,14 @@ def test_classification_leave_one_out_scores_each_scene_with_the_rows_best_on_th
     assert pp["96/b"]["row"] == 0 and pp["128/b"]["row"] == 0  # chosen on a alone
     assert "96/quiet" not in pp  # no classified change: no balanced accuracy to estimate
     assert abs(loo["balanced_accuracy"] - (0.7 + 0.4 + 0.7 + 0.5) / 4) < 1e-12
+
+
+def test_a_repeated_grid_flag_keeps_every_key():
+    import tyro
+
+    from plenoci_ns.scripts.calibrate import CalibrateConfig
+
+    cfg = tyro.cli(CalibrateConfig, args=["--pairs", "a", "b", "--grid", "tau_inst", "0.1", "0.2", "--grid",
+                                          "tau_mask", "0.5"])
+    assert cfg.grid == {"tau_inst": (0.1, 0.2), "tau_mask": (0.5,)}
+    assert [str(p) for p in cfg.pairs] == ["a", "b"]

@@ -9,7 +9,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Literal, Optional, Tuple
+from typing import Annotated, Any, Dict, List, Literal, Optional, Tuple
 
 import numpy as np
 import torch
@@ -79,9 +79,11 @@ class CalibrateConfig:
     """Sample views per diff (the paper: 20)."""
     max_fpr_pct: float = 0.05
     """False-positive budget (mean % of pixels over no-change pairs) the detection thresholds must meet."""
-    grid: Dict[str, Tuple[float, ...]] = field(default_factory=dict)
+    grid: Annotated[Dict[str, Tuple[float, ...]], tyro.conf.UseAppendAction] = field(default_factory=dict)
     """Replace the values searched for some keys of plenoci_ns/change/grid.py CALIB_GRID, e.g.
-    `--grid split_large_share 1.0` to hold a switch fixed (fewer settings: faster). Recorded in the provenance."""
+    `--grid split_large_share 1.0` to hold a switch fixed (fewer settings: faster); repeat it for several keys
+    (`--grid tau_inst 0.1 0.2 --grid tau_mask 0.5`). Recorded in the provenance. (Until 2026-12-17 a repeated
+    --grid kept only its last key.)"""
     compare_rgb_error: bool = True
     """Also fit with the other delta_rgb definition (channel_mean vs the paper's l1, EvidenceConfig.rgb_error) and
     report its score (a departure check); --no-compare-rgb-error halves the time."""
