@@ -166,9 +166,9 @@ fall back to the 2D baseline, and split_large_share, 1.0 = never split: detectio
 classification; then tau_anc_geo x tau_inst_geo x tau_vac x vacancy_radius, tau_vac 1.01 = no vacancy test).
 Every value of the global preset is on it, so the fit cannot score below the preset on the split it is fitted on.
 Sized for a CPU (2026-12-17): 1,296 detection decisions (x 3 tau_mask, x 3 collapse shares, which reuse them) and
-768 + 360 classification settings per rgb_error; on the 24 pairs of the suite's two calib scales about 20 minutes on
-two cores. The grid of the fifth to tenth sessions (10 x 9 x 4 x 3 x 2 x 6 x 3 x 5 detection cells) took over an
-hour on a 12-pair split, which is why the calibrate runs of those sessions narrowed it with --grid."""
+768 + 360 classification settings per rgb_error; on the 24 pairs of the suite's two calib scales (96x72 and 128x96
+CPU models) 16 minutes with one thread, 2.9 GB resident (2026-12-17, beside another job). The grid of the fifth to
+tenth sessions (10 x 9 x 4 x 3 x 2 x 6 x 3 x 5 detection cells, 30x the decisions) ran for hours on CPU."""
 
 SELECTIONS = ("smoothed", "best")
 """How calibrate_offline picks the detection setting: ``best`` (default) -- the highest mean mIoU within the FPR
