@@ -64,6 +64,7 @@ METHOD_LABEL = {"plenoci": "PlenoCI", "pairwise2d": "2D", "primitive": "primitiv
 
 def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
     """Train both captures of one pair, diff with each method, score against after/change."""
+    from plenoci_ns.change.evidence import EvidenceConfig
     from plenoci_ns.change.features import FeatureConfig
     from plenoci_ns.change.run import DiffCommandConfig, run_diff
     from plenoci_ns.eval.metrics import evaluate_scene
@@ -80,9 +81,11 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
     row = {"pair": run_name, "train_s": round(time.time() - t, 1)}
     for method in ("plenoci", *args.baselines):
         sub = (("diff_reused" if args.reuse_runs else "diff") + (f"_{args.thresholds.stem}" if args.thresholds else "")
-               + "".join(f"_{k}-{v}" for k, v in args.plenoci_set.items()))
+               + "".join(f"_{k}-{v}" for k, v in {**args.plenoci_set, **args.evidence_set}.items()))
         out = args.out / sub / f"{run_name}_{method}"
         extra = {"thresholds": args.thresholds} if args.thresholds is not None else {}
+        if args.evidence_set:
+            extra["evidence"] = EvidenceConfig(**args.evidence_set)
         run_diff(DiffCommandConfig(before=runs["before"], after=runs["after"], output=out, overwrite=True,
                                    device=dev, method=method, features=FeatureConfig(backend="fallback"), **extra))
         ev = evaluate_scene(out, pair / "after" / "change")
@@ -205,6 +208,9 @@ def main(argv=None) -> int:
                     help="a PlenoCI setting (PlenoCIConfig field of configs/plenoci.yaml, repeatable) replaced for "
                          "the PlenoCI diffs of this run, e.g. array_spacing=fixed --plenoci-set spacing=0.04 (settles a "
                          "preset choice on the calib split; the written reports record the PlenoCI config used)")
+    ap.add_argument("--evidence-set", action="append", metavar="KEY=VALUE",
+                    help="an evidence setting of the PlenoCI diffs (EvidenceConfig field, repeatable; ns-plenoci-diff "
+                         "--evidence.KEY), e.g. interior_stride=4; the diffs' report.json and evidence.pt record it")
     ap.add_argument("--only", nargs="*", default=None, help="pair names to score (default: all; suite mode: names or split/name)")
     ap.add_argument("--max-pairs", type=int, default=None, help="suite mode: score at most this many pairs per split (the first ones)")
     ap.add_argument("--reuse-runs", action="store_true",
@@ -226,6 +232,9 @@ def main(argv=None) -> int:
 
     args.mask_set = {k: v for text in (args.mask_set or []) for k, v in parse_set(text).items()}
     args.plenoci_set = {k: v for text in (args.plenoci_set or []) for k, v in parse_set(text, default_config()).items()}
+    from plenoci_ns.change.evidence import EvidenceConfig
+
+    args.evidence_set = {k: v for text in (args.evidence_set or []) for k, v in parse_set(text, EvidenceConfig()).items()}
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
 
     if args.suite is not None:
@@ -270,6 +279,8 @@ def main(argv=None) -> int:
     preset = f"preset {args.thresholds}" if args.thresholds else "global preset"
     if args.plenoci_set:
         preset += f", PlenoCI settings replaced: {args.plenoci_set}"
+    if args.evidence_set:
+        preset += f", evidence settings: {args.evidence_set}"
     head = [f"device: {gpu}; date: {date}; {trained}; {preset}; "
             f"fallback features ({FALLBACK_NAME}, no DINOv2 weights here); command: `{cmd}`", ""]
     if failed:

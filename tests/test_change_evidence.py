@@ -117,3 +117,27 @@ def test_fixed_array_spacing_switch():
     assert not torch.allclose(other["eigenvalues"], ref, rtol=1e-3, atol=1e-4)
     with pytest.raises(ValueError, match="array_spacing"):
         plenoci(g, cam, dataclasses.replace(cfg, array_spacing="nope"))
+
+
+def test_grid_rays_add_the_distinct_grid_pixels_and_switch_off_at_pooling(setup):
+    """EvidenceConfig.interior_stride (ours): the tables gain the grid pixels as detection rays, a grid pixel that an
+    edge ray already reaches counting once; pooled with stride 0 the same tables give the edge-only evidence."""
+    g0, g1, cams, pcfg, ext, ev = setup
+    cfg = EvidenceConfig(interior_stride=3)
+    grid = gather_evidence(g0, g1, cams, ext, cfg, pcfg)
+    n_expect = 0
+    for tab_e, tab_g in zip(ev.rays, grid.rays):
+        H, W = tab_g.height, tab_g.width
+        pts = {(y, x) for y in range(1, H, 3) for x in range(1, W, 3)}
+        assert int(((tab_g.flags & 4) > 0).sum()) == len(pts)
+        assert {tuple(p) for p in tab_g.src[(tab_g.flags & 4) > 0].tolist()} == pts
+        edge_pix = {tuple(p) for p in tab_e.pix[tab_e.edge_rays()].tolist()}
+        n_expect += len(edge_pix | pts)
+        assert int(tab_g.edge_rays(interior=True).numel()) == len(edge_pix | pts)
+    assert grid.n_edge_rays == n_expect > ev.n_edge_rays
+    n0, n1 = (m.count.numel() for m in ev.models)
+    off = pool_evidence(grid.rays, n0, n1, EvidenceConfig())
+    for a, b in zip(ev.models, off.models):
+        for f in dataclasses.fields(a):
+            assert torch.allclose(getattr(a, f.name), getattr(b, f.name)), f.name
+    assert grid.n_plenoci_rays == ev.n_plenoci_rays  # grid rays are never PlenoCI rays

@@ -73,6 +73,13 @@ class EvidenceConfig:
     """No displacement where |grad depth| per pixel is below this fraction of the median depth (one surface)."""
     use_plenoci: bool = True
     """Also gather PlenoCI-weighted evidence for classification (sec. 4.2)."""
+    interior_stride: int = 0
+    """Ours (0 = the paper: edge rays only): also score the pixels of a regular grid, every ``interior_stride``
+    pixels in x and y, as detection rays (not displaced; pooled like edge rays into the frontmost dominant
+    primitive; a grid pixel that is also an edge ray's displaced pixel counts once). Edge rays see a change inside
+    a uniform surface -- a repainted panel, a retextured flat on the floor -- only along its outline, where the
+    pixels mix object and background; grid rays see its inside. Stored in the ray tables with flag bit 2, so a
+    table collected with it can be pooled either way (``interior_stride = 0`` at pooling ignores those rows)."""
 
     def __post_init__(self):
         if self.rgb_error not in RGB_ERRORS:
@@ -110,8 +117,8 @@ class RayTable:
     height: int
     width: int
     src: Tensor  # [Q,2] int64 (y, x) edge pixel
-    model: Tensor  # [Q] int64: whose render the edge is on (0 before, 1 after)
-    flags: Tensor  # [Q] int64 bit 0: edge ray; bit 1: PlenoCI candidate (one Canny: PlenoCIConfig's)
+    model: Tensor  # [Q] int64: whose render the edge is on (0 before, 1 after; 2: a grid ray, on neither)
+    flags: Tensor  # [Q] int64 bit 0: edge ray; bit 1: PlenoCI candidate (one Canny: PlenoCIConfig's); bit 2: grid ray
     pix: Tensor  # [Q,2] int64 (y, x) displaced pixel (where the ray is scored)
     lam2: Tensor  # [Q,2] float32 lambda2 of model 0 and model 1 at src (NaN without PlenoCI)
     d_rgb: Tensor  # [Q] float32 channel mean of |rgb_0 - rgb_1| at pix
@@ -141,9 +148,10 @@ class RayTable:
         """Per-row delta of eq. 10 (float64)."""
         return w_rgb * rgb_scale(rgb_error) * self.d_rgb.double() + w_feat * self.d_feat.double()
 
-    def edge_rays(self) -> Tensor:
-        """Row indices of the edge rays R^e_0 u R^e_1: one row per distinct displaced pixel (the first)."""
-        return _first_per_pixel(torch.nonzero(self.flags & 1).reshape(-1), self.pix, self.width)
+    def edge_rays(self, interior: bool = False) -> Tensor:
+        """Row indices of the edge rays R^e_0 u R^e_1: one row per distinct displaced pixel (the first); with
+        ``interior`` also the grid rays (``EvidenceConfig.interior_stride``), a pixel reached by both counting once."""
+        return _first_per_pixel(torch.nonzero(self.flags & (5 if interior else 1)).reshape(-1), self.pix, self.width)
 
     def plenoci_rays(self, tau2: float, temperature: float) -> Tuple[Tensor, Tensor]:
         """PlenoCI rays R_0 u R_1 for (tau2, T): rows on model t's PlenoCI edges with lambda2_t >= tau2 (the mask of
@@ -269,6 +277,14 @@ def collect_rays(g0: Gaussians, g1: Gaussians, cam: Camera, p: Sequence[Dict], f
         flag_l.append(flags)
         pix_l.append(displace_towards_foreground(yx, q["depth"][..., 0], q["alpha"][..., 0], cfg.displacement_px,
                                                  cfg.min_depth_grad))
+    if cfg.interior_stride > 0:  # grid rays (ours, EvidenceConfig.interior_stride): after the edge rows
+        st = int(cfg.interior_stride)
+        gy, gx = torch.meshgrid(torch.arange(st // 2, H, st), torch.arange(st // 2, W, st), indexing="ij")
+        yx = torch.stack([gy.reshape(-1), gx.reshape(-1)], -1).to(src_l[0].device)
+        src_l.append(yx)
+        model_l.append(torch.full((yx.shape[0],), 2, dtype=torch.long, device=yx.device))
+        flag_l.append(torch.full((yx.shape[0],), 4, dtype=torch.long, device=yx.device))
+        pix_l.append(yx)
     src, model, flags, pix = (torch.cat(v) for v in (src_l, model_l, flag_l, pix_l))
     y, x = pix[:, 0], pix[:, 1]
     if cfg.use_plenoci:
@@ -316,7 +332,7 @@ def pool_evidence(tables: Sequence[RayTable], n0: int, n1: int, cfg: Optional[Ev
                    "rgb_error": cfg.rgb_error}
     for k, tab in enumerate(tables):
         delta = tab.delta(cfg.w_rgb, cfg.w_feat, cfg.rgb_error)
-        er = tab.edge_rays()
+        er = tab.edge_rays(interior=cfg.interior_stride > 0)
         _add(ev.models, tab.target_model[er], tab.target_id[er], delta[er], None)
         ev.n_edge_rays += int(er.numel())
         view = {"view": k, "edge_rays": int(er.numel()), "mean_delta": float(delta[er].mean()) if er.numel() else 0.0}
