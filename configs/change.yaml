@@ -9,7 +9,10 @@
 # there within the budget (0.552 at tau_inst 0.25 / tau_anc 0.2, FPR 0.07 %); this form 0.633 at FPR 0, with
 # zero FPR from tau_inst 0.08 up. Leave-one-scene-out on calib (both scales held out together): 0.552.
 # Until 2026-12-17 detection was hand-set: tau_inst 0.25, tau_anc 0.02 with the paper's absolute score.
-# The classification thresholds were set before, by hand, and are unchanged: calibrated once, then fixed, on the
+# The classification thresholds were set before, by hand, and are unchanged. ns-plenoci-calibrate fitted them on the
+# same two calib scales (2026-12-17, eleventh session, detection held at this preset): balanced accuracy 0.923 (these
+# hand-set values, not fitted on that split) -> 0.986 in-sample, but its held-out estimate was 0.870, so by the
+# calib-only rule these stay (BENCHMARKS.md "ns-plenoci-calibrate on both calib scales"). Set by hand: calibrated once, then fixed, on the
 # in-memory scenes of tests/test_change_core.py and on the trained box pair of tests/test_change_e2e.py (CPU, 64x48,
 # classical masks). Measured mean w_geo over an instance's PlenoCI rays: moved box 0.77-0.86, repainted box
 # 0.08-0.34 -> tau_wgeo = 0.5. Checked on the six path-traced Mitsuba pairs of ns-plenoci-synth --small (CPU models,
@@ -34,7 +37,9 @@ instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper
   split_large_share: 1.0  # instances holding more are gated as spatial superpoints (1.0 = never: the paper)
 provenance:
   fitted_by: "detection: benchmarks/fit_score_form.py (ns-plenoci-calibrate's off-line re-gating, both calib scales
-    at once); classification: hand (before ns-plenoci-calibrate existed)"
+    at once); classification: hand (before ns-plenoci-calibrate existed), kept after ns-plenoci-calibrate's fit on
+    both calib scales (benchmarks/results_calibrate_suite2026_calib_both_scales_classification_2026-12-17.yaml:
+    in-sample 0.986, held-out 0.870, these values 0.923)"
   split: "detection: the calib split of the seed-2026 suite (ns-plenoci-synth --suite), 12 pairs, at 96x72 and at
     128x96; the test split was not used. Classification: the scenes of tests/test_change_core.py,
     tests/test_change_e2e.py and the six ns-plenoci-synth --small pairs -- the same cases the tests and figures
