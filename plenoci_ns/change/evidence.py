@@ -79,7 +79,10 @@ class EvidenceConfig:
     primitive; a grid pixel that is also an edge ray's displaced pixel counts once). Edge rays see a change inside
     a uniform surface -- a repainted panel, a retextured flat on the floor -- only along its outline, where the
     pixels mix object and background; grid rays see its inside. Stored in the ray tables with flag bit 2, so a
-    table collected with it can be pooled either way (``interior_stride = 0`` at pooling ignores those rows)."""
+    table collected with it can be pooled either way (``interior_stride = 0`` at pooling ignores those rows).
+    Measured on the suite's two calib scales (2026-12-17, BENCHMARKS.md "Grid rays"): stride 4 scored worse than
+    edge rays alone (calib mIoU 0.645 vs 0.677 with each refitted, leave-one-scene-out 0.521 vs 0.545; grid rays
+    on a pair with exposure and trajectory nuisances flag the background), so the default stays 0."""
 
     def __post_init__(self):
         if self.rgb_error not in RGB_ERRORS:
