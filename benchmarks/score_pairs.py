@@ -69,12 +69,6 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
     from plenoci_ns.change.run import DiffCommandConfig, run_diff
     from plenoci_ns.eval.metrics import evaluate_scene
 
-    if args.plenoci_set:  # benchmark-only: configs/plenoci.yaml fields replaced for this process's diffs
-        import plenoci_ns.change.run as diff_run
-        from plenoci_ns.plenoptic import default_config
-
-        base = default_config()
-        diff_run.default_config = lambda: replace(base, **args.plenoci_set)
     t = time.time()
     runs = {s: train(pair / s, args.out / "runs", args.steps, args.cap_max, dev, args.reuse_runs, name=f"{run_name}_{s}",
                      mask_mode=args.mask_mode, mask_set=args.mask_set) for s in ("before", "after")}
@@ -86,6 +80,10 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
         extra = {"thresholds": args.thresholds} if args.thresholds is not None else {}
         if args.evidence_set:
             extra["evidence"] = EvidenceConfig(**args.evidence_set)
+        if args.plenoci_set:  # configs/plenoci.yaml fields replaced for these diffs
+            from plenoci_ns.plenoptic import default_config
+
+            extra["plenoci"] = replace(default_config(), **args.plenoci_set)
         run_diff(DiffCommandConfig(before=runs["before"], after=runs["after"], output=out, overwrite=True,
                                    device=dev, method=method, features=FeatureConfig(backend="fallback"), **extra))
         ev = evaluate_scene(out, pair / "after" / "change")

@@ -102,6 +102,9 @@ class DiffCommandConfig:
     """Per-ray feature backend (DINOv2 or the named fallback)."""
     evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
     """Edge-ray and PlenoCI-ray evidence settings."""
+    plenoci: PlenoCIConfig = field(default_factory=default_config)
+    """PlenoCI settings of the diff (default: the preset configs/plenoci.yaml); a --thresholds preset that carries a
+    plenoci: section (what ns-plenoci-calibrate writes) replaces tau2 and temperature of these."""
     instance_check: InstanceCheckConfig = field(default_factory=InstanceCheckConfig)
     """When the gating uses the instance ids (the paper) and when spatial superpoints (collapsed ids; ours)."""
 
@@ -418,7 +421,7 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
     v = inp.views
     log(f"ns-plenoci-diff: {len(g0)} / {len(g1)} Gaussians, {len(v.sample_cams)} sample views, {len(v.eval_cams)} "
         f"evaluation views, features {extractor.name}, device {dev}")
-    pcfg = preset_plenoci_config(Path(cfg.thresholds), default_config())  # a calibrated preset may set tau2, T
+    pcfg = preset_plenoci_config(Path(cfg.thresholds), cfg.plenoci)  # a calibrated preset may set tau2, T
     ecams = {k: c.to(device=dev) for k, c in v.eval_cams.items()}
     infos, picked, use_2d = None, None, False
     chk = resolved_check(cfg.instance_check, Path(cfg.thresholds))  # a calibrated preset may set max_largest_share
