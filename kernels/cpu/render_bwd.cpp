@@ -19,6 +19,8 @@
 
 #include <omp.h>
 
+#include <mutex>
+
 namespace plenoci_cpu {
 
 template <typename scalar_t>
@@ -34,7 +36,13 @@ std::vector<torch::Tensor> render_bwd_impl(
     // per-row gradient layout: M[9], gro[3], opacity, colors[3], z, feats[F], then bg[3] once at the end
     const int64_t G = 9 + 3 + 1 + 3 + 1 + F;
     const int nt = threads();
-    std::vector<std::vector<double>> buf(nt);
+    // per-thread float64 gradient buffers [n * G + 3], kept from call to call (a fresh 2.7 MB per thread and call at
+    // 160x120/20k was hundreds of page faults per training step); guarded by a mutex
+    static std::mutex buf_mutex;
+    static std::vector<std::vector<double>> buf;
+    std::lock_guard<std::mutex> buf_lock(buf_mutex);
+    if ((int)buf.size() < nt) buf.resize(nt);
+    int team = 1;
 
     const int32_t *ppos = pair_pos.data_ptr<int32_t>();
     const S *pex = pair_ex.data_ptr<S>();
@@ -51,6 +59,7 @@ std::vector<torch::Tensor> render_bwd_impl(
 #pragma omp parallel num_threads(nt)
     {
         const int tid = omp_get_thread_num();
+        if (tid == 0) team = omp_get_num_threads();  // the buffers [0, team) are this call's
         std::vector<double> &acc = buf[tid];
         acc.assign(n * G + 3, 0.0);
         struct Rec { S a, T, w; };
@@ -151,14 +160,15 @@ std::vector<torch::Tensor> render_bwd_impl(
             }
         }
     }
-    // reduce the per-thread buffers in thread order (deterministic)
-    std::vector<double> tot(n * G + 3, 0.0);
-    at::parallel_for(0, n * G + 3, 4096, [&](int64_t a, int64_t b) {
-        for (int th = 0; th < nt; ++th) {
-            const double *src = buf[th].data();
-            for (int64_t k = a; k < b; ++k) tot[k] += src[k];
-        }
-    });
+    // reduce the per-thread buffers into the first one, in thread order (deterministic)
+    std::vector<double> &tot = buf[0];
+    if (team > 1)
+        at::parallel_for(0, n * G + 3, 4096, [&](int64_t a, int64_t b) {
+            for (int th = 1; th < team; ++th) {
+                const double *src = buf[th].data();
+                for (int64_t k = a; k < b; ++k) tot[k] += src[k];
+            }
+        });
     auto fopt = M.options();
     auto dM = torch::empty({n, 9}, fopt), dgro = torch::empty({n, 3}, fopt), dop = torch::empty({n}, fopt);
     auto dcol = torch::empty({n, 3}, fopt), dz = torch::empty({n}, fopt), df = torch::empty({n, F}, fopt);

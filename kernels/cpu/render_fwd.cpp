@@ -14,7 +14,30 @@
 
 #include <omp.h>
 
+#include <mutex>
+
 namespace plenoci_cpu {
+
+// One thread's staged pairs of a forward (positions in the tile list, exp(-d_perp^2 / 2)); the buffers keep their
+// capacity from call to call (they grow to the largest frame rendered with pair saving; guarded by stage_mutex).
+template <typename S>
+struct StagedPairs {
+    std::vector<int32_t> pos;
+    std::vector<S> ex;
+    void clear() { pos.clear(); ex.clear(); }
+};
+
+template <typename S>
+std::vector<StagedPairs<S>> &staged_pairs() {
+    static std::vector<StagedPairs<S>> s;
+    return s;
+}
+
+template <typename S>
+std::mutex &stage_mutex() {
+    static std::mutex m;
+    return m;
+}
 
 template <typename scalar_t>
 std::vector<torch::Tensor> render_fwd_impl(
@@ -57,21 +80,34 @@ std::vector<torch::Tensor> render_fwd_impl(
     S *odw = dom_w.data_ptr<S>(), *of = feat_out.data_ptr<S>(), *odL = derivatives ? dL.data_ptr<S>() : nullptr;
 
     const int64_t n_tiles = tiles_x * tiles_y;
-    std::vector<std::vector<int32_t>> tile_pairs(save_pairs ? n_tiles : 0);
-    std::vector<std::vector<S>> tile_ex(save_pairs ? n_tiles : 0);
+    // Saved pairs are staged per thread (tile after tile, in the thread's order) in buffers kept between calls, so
+    // that a training step does not fault in fresh pages for them (per-tile vectors did: ~2,000 page faults and
+    // ~7 ms of system time per 160x120/20k step); tile t's pairs start at stage_at[t] in thread stage_of[t]'s buffer.
+    const int nt = threads();
+    std::unique_lock<std::mutex> stage_lock(stage_mutex<S>(), std::defer_lock);
+    std::vector<StagedPairs<S>> *stage = nullptr;
+    std::vector<int32_t> stage_of(save_pairs ? n_tiles : 0);
+    std::vector<int64_t> stage_at(save_pairs ? n_tiles : 0);
+    if (save_pairs) {
+        stage_lock.lock();
+        stage = &staged_pairs<S>();
+        if ((int)stage->size() < nt) stage->resize(nt);
+        for (auto &s : *stage) s.clear();
+    }
 
-#pragma omp parallel num_threads(threads())
+#pragma omp parallel num_threads(nt)
     {
         TilePack tile, packs[NBLK * NBLK];
         std::vector<int32_t> subs[NBLK * NBLK];
         std::vector<S> facc(F);
+        StagedPairs<S> *mine = save_pairs ? &(*stage)[omp_get_thread_num()] : nullptr;
+        std::vector<int32_t> *pairs = save_pairs ? &mine->pos : nullptr;
+        std::vector<S> *pair_ex = save_pairs ? &mine->ex : nullptr;
 #pragma omp for schedule(dynamic, 1)
         for (int64_t t = 0; t < n_tiles; ++t) {
             const int64_t ty = t / tiles_x, tx = t % tiles_x;
             const int64_t *ids = fid + toff[t], L = toff[t + 1] - toff[t];
-            std::vector<int32_t> *pairs = save_pairs ? &tile_pairs[t] : nullptr;
-            std::vector<S> *pair_ex = save_pairs ? &tile_ex[t] : nullptr;
-            if (pairs) { pairs->reserve(TILE * TILE * 48); pair_ex->reserve(TILE * TILE * 48); }
+            if (save_pairs) { stage_of[t] = omp_get_thread_num(); stage_at[t] = (int64_t)pairs->size(); }
             const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
             tile.load(scr, ids, L);
             if (prange) {
@@ -198,11 +234,11 @@ std::vector<torch::Tensor> render_fwd_impl(
         int32_t *pr = pair_pos.data_ptr<int32_t>();
         pair_ex = torch::empty({po[H * W]}, fopt);
         S *pe = pair_ex.data_ptr<S>();
-#pragma omp parallel for schedule(dynamic, 4) num_threads(threads())
+#pragma omp parallel for schedule(dynamic, 4) num_threads(nt)
         for (int64_t t = 0; t < n_tiles; ++t) {
             const int64_t ty = t / tiles_x, tx = t % tiles_x;
-            const int32_t *src = tile_pairs[t].data();
-            const S *src_ex = tile_ex[t].data();
+            const int32_t *src = (*stage)[stage_of[t]].pos.data() + stage_at[t];
+            const S *src_ex = (*stage)[stage_of[t]].ex.data() + stage_at[t];
             const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
             for (int64_t i = ty * TILE; i < i1; ++i)
                 for (int64_t j = tx * TILE; j < j1; ++j) {
