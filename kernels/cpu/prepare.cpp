@@ -10,6 +10,8 @@
 
 #include "common.h"
 
+#include <type_traits>
+
 namespace plenoci_cpu {
 
 namespace sh {
@@ -61,6 +63,18 @@ inline void basis_grad(int deg, S x, S y, S z, S (*g)[3]) {
 }
 }  // namespace sh
 
+// f(std::integral_constant<int, D>{}) for the SH degree deg = D in 0..3: the per-row loops over the (D + 1)^2
+// coefficients unroll and the basis gradients of unused degrees fold away
+template <typename Fn>
+inline void with_degree(int64_t deg, Fn &&f) {
+    switch (deg) {
+        case 0: f(std::integral_constant<int, 0>{}); break;
+        case 1: f(std::integral_constant<int, 1>{}); break;
+        case 2: f(std::integral_constant<int, 2>{}); break;
+        default: f(std::integral_constant<int, 3>{}); break;
+    }
+}
+
 // The rows r of `ids` [n] (unique ids into N Gaussians) in the order of increasing id: the passes below visit the
 // rows in this order, so that the per-Gaussian inputs (and prepare_bwd's outputs) are read and written sequentially
 // instead of in depth order (a random gather over N rows: twice the time at N = 20k).
@@ -110,10 +124,23 @@ std::vector<torch::Tensor> prepare_fwd_impl(const torch::Tensor &means, const to
     S *oM = M.data_ptr<S>(), *oRS = RS.data_ptr<S>(), *og = gro.data_ptr<S>(), *oop = op.data_ptr<S>();
     S *oc = col.data_ptr<S>(), *oz = z.data_ptr<S>(), *omu = mu_k.data_ptr<S>(), *odc = with_dc ? dc.data_ptr<S>() : nullptr;
     const std::vector<int32_t> order = rows_by_id(pid, n, means.size(0));
+    with_degree(deg, [&](auto D) {
+    constexpr int DEG = decltype(D)::value, K = (DEG + 1) * (DEG + 1);
     at::parallel_for(0, n, 256, [&](int64_t t0, int64_t t1) {
-        S b[16], gb[16][3];
+        S b[K], gb[K][3];
         for (int64_t t = t0; t < t1; ++t) {
             const int64_t r = order[t], i = pid[r];
+            if (t + 8 < t1) {  // the outputs are written in depth-row order: a random scatter
+                const int64_t rp = order[t + 8];
+                __builtin_prefetch(oM + rp * 9, 1);
+                __builtin_prefetch(oRS + rp * 9, 1);
+                __builtin_prefetch(og + rp * 3, 1);
+                __builtin_prefetch(oz + rp, 1);
+                __builtin_prefetch(oop + rp, 1);
+                __builtin_prefetch(oc + rp * 3, 1);
+                __builtin_prefetch(omu + rp * 3, 1);
+                if (with_dc) __builtin_prefetch(odc + rp * 9, 1);
+            }
             Geo<S> G;
             G.eval(pq + i * 4, ps + i * 3, (S)eps);
             const S *mu = pm + i * 3;
@@ -125,32 +152,35 @@ std::vector<torch::Tensor> prepare_fwd_impl(const torch::Tensor &means, const to
             }
             oz[r] = -(dm[0] * r3[0] + dm[1] * r3[1] + dm[2] * r3[2]);
             oop[r] = S(1) / (S(1) + std::exp(-pl[i]));
-            // colours from the camera centre (sh.sh_colors)
+            // colours from the camera centre (sh.sh_colors); the three channels' sums side by side, each in the
+            // order of increasing coefficient
             const S d[3] = {-dm[0], -dm[1], -dm[2]};
             const S dist = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
             const S v[3] = {d[0] / dist, d[1] / dist, d[2] / dist};
-            sh::basis((int)deg, v[0], v[1], v[2], b);
+            sh::basis(DEG, v[0], v[1], v[2], b);
+            const S *rest = prest ? prest + i * Kr * 3 : nullptr;  // rest[(k - 1) * 3 + c]
             S raw[3];
+            for (int c = 0; c < 3; ++c) raw[c] = b[0] * pdc[i * 3 + c];
+            for (int k = 1; k < K; ++k)
+                for (int c = 0; c < 3; ++c) raw[c] += b[k] * rest[(k - 1) * 3 + c];
             for (int c = 0; c < 3; ++c) {
-                S acc = b[0] * pdc[i * 3 + c];
-                for (int k = 1; k < K; ++k) acc += b[k] * prest[(i * Kr + k - 1) * 3 + c];
-                raw[c] = acc + S(0.5);
+                raw[c] += S(0.5);
                 oc[r * 3 + c] = raw[c] > 0 ? raw[c] : S(0);
             }
             if (with_dc) {
-                sh::basis_grad((int)deg, v[0], v[1], v[2], gb);
+                sh::basis_grad(DEG, v[0], v[1], v[2], gb);
+                S Gm[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};  // [channel][axis]
+                for (int k = 1; k < K; ++k)
+                    for (int c = 0; c < 3; ++c)
+                        for (int m = 0; m < 3; ++m) Gm[c][m] += rest[(k - 1) * 3 + c] * gb[k][m];
                 for (int c = 0; c < 3; ++c) {
-                    S Gm[3] = {0, 0, 0};
-                    for (int k = 1; k < K; ++k) {
-                        const S coef = prest[(i * Kr + k - 1) * 3 + c];
-                        for (int m = 0; m < 3; ++m) Gm[m] += coef * gb[k][m];
-                    }
-                    const S gv = Gm[0] * v[0] + Gm[1] * v[1] + Gm[2] * v[2];
+                    const S gv = Gm[c][0] * v[0] + Gm[c][1] * v[1] + Gm[c][2] * v[2];
                     const S on = raw[c] > 0 ? S(1) : S(0);
-                    for (int m = 0; m < 3; ++m) odc[r * 9 + c * 3 + m] = -(Gm[m] - gv * v[m]) / dist * on;
+                    for (int m = 0; m < 3; ++m) odc[r * 9 + c * 3 + m] = -(Gm[c][m] - gv * v[m]) / dist * on;
                 }
             }
         }
+    });
     });
     return {M, RS, gro, op, col, dc, z, mu_k};
 }
@@ -179,10 +209,20 @@ std::vector<torch::Tensor> prepare_bwd_impl(const torch::Tensor &means, const to
     S *dmu = d_means.data_ptr<S>(), *dq = d_quats.data_ptr<S>(), *dsc = d_scales.data_ptr<S>();
     S *dlg = d_logits.data_ptr<S>(), *ddc = d_dc.data_ptr<S>(), *drest = Kr ? d_rest.data_ptr<S>() : nullptr;
     const std::vector<int32_t> order = rows_by_id(pid, n, means.size(0));
+    with_degree(deg, [&](auto D) {
+    constexpr int DEG = decltype(D)::value, K = (DEG + 1) * (DEG + 1);
     at::parallel_for(0, n, 256, [&](int64_t t0, int64_t t1) {
-        S b[16], gb[16][3];
+        S b[K], gb[K][3];
         for (int64_t t = t0; t < t1; ++t) {
             const int64_t r = order[t], i = pid[r];  // ids are unique: rows write disjoint entries
+            if (t + 8 < t1) {  // the upstream gradients are read in depth-row order: a random gather
+                const int64_t rp = order[t + 8];
+                __builtin_prefetch(gMp + rp * 9);
+                __builtin_prefetch(ggp + rp * 3);
+                __builtin_prefetch(gop_ + rp);
+                __builtin_prefetch(gcp + rp * 3);
+                __builtin_prefetch(gzp + rp);
+            }
             Geo<S> G;
             G.eval(pq + i * 4, ps + i * 3, (S)eps);
             const S *mu = pm + i * 3;
@@ -217,24 +257,32 @@ std::vector<torch::Tensor> prepare_bwd_impl(const torch::Tensor &means, const to
             const S d[3] = {-dm[0], -dm[1], -dm[2]};
             const S dist = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
             const S v[3] = {d[0] / dist, d[1] / dist, d[2] / dist};
-            sh::basis((int)deg, v[0], v[1], v[2], b);
-            if (deg > 0) sh::basis_grad((int)deg, v[0], v[1], v[2], gb);
-            S dv[3] = {0, 0, 0};
+            sh::basis(DEG, v[0], v[1], v[2], b);
+            if (DEG > 0) sh::basis_grad(DEG, v[0], v[1], v[2], gb);
+            const S *rest = prest ? prest + i * Kr * 3 : nullptr;  // rest[(k - 1) * 3 + c], as its gradient
+            S *drow = drest ? drest + i * Kr * 3 : nullptr;
+            S raw[3], gc[3];
+            for (int c = 0; c < 3; ++c) raw[c] = b[0] * pdc[i * 3 + c];
+            for (int k = 1; k < K; ++k)
+                for (int c = 0; c < 3; ++c) raw[c] += b[k] * rest[(k - 1) * 3 + c];
             for (int c = 0; c < 3; ++c) {
-                S raw = b[0] * pdc[i * 3 + c];
-                for (int k = 1; k < K; ++k) raw += b[k] * prest[(i * Kr + k - 1) * 3 + c];
-                raw += S(0.5);
-                const S gc = raw >= 0 ? gcp[r * 3 + c] : S(0);
-                ddc[i * 3 + c] = gc * b[0];
-                for (int k = 1; k < K; ++k) {
-                    drest[(i * Kr + k - 1) * 3 + c] = gc * b[k];
-                    const S coef = prest[(i * Kr + k - 1) * 3 + c];
-                    for (int m = 0; m < 3; ++m) dv[m] += gc * coef * gb[k][m];
-                }
+                raw[c] += S(0.5);
+                gc[c] = raw[c] >= 0 ? gcp[r * 3 + c] : S(0);
+                ddc[i * 3 + c] = gc[c] * b[0];
             }
+            // dv = sum_c gc_c G_c with G_c[m] = sum_k sh_kc d b_k / d v_m (nine independent sums)
+            S Gm[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};
+            for (int k = 1; k < K; ++k)
+                for (int c = 0; c < 3; ++c) {
+                    drow[(k - 1) * 3 + c] = gc[c] * b[k];
+                    for (int m = 0; m < 3; ++m) Gm[c][m] += rest[(k - 1) * 3 + c] * gb[k][m];
+                }
+            S dv[3];
+            for (int m = 0; m < 3; ++m) dv[m] = gc[0] * Gm[0][m] + gc[1] * Gm[1][m] + gc[2] * Gm[2][m];
             const S vdv = v[0] * dv[0] + v[1] * dv[1] + v[2] * dv[2];
             for (int m = 0; m < 3; ++m) dmu[i * 3 + m] = g_mu[m] + (dv[m] - vdv * v[m]) / dist;
         }
+    });
     });
     return {d_means, d_quats, d_scales, d_logits, d_dc, d_rest};
 }
