@@ -78,6 +78,14 @@ std::vector<torch::Tensor> render_bwd_impl(
             fpack.resize(L * F);
             for (int64_t k = 0; k < L; ++k) {
                 const int64_t r = ids[k];
+                if (k + 8 < L) {  // a gather from all over the row arrays: fetch ahead
+                    const int64_t rp = ids[k + 8];
+                    __builtin_prefetch(pM + rp * 9);
+                    __builtin_prefetch(pgro + rp * 3);
+                    __builtin_prefetch(pop + rp);
+                    __builtin_prefetch(pcol + rp * 3);
+                    __builtin_prefetch(pz + rp);
+                }
                 RowIn &P = pack[k];
                 for (int e = 0; e < 9; ++e) P.M[e] = pM[r * 9 + e];
                 for (int e = 0; e < 3; ++e) { P.gro[e] = pgro[r * 3 + e]; P.col[e] = pcol[r * 3 + e]; }
@@ -154,6 +162,11 @@ std::vector<torch::Tensor> render_bwd_impl(
                 }
             }
             for (int64_t k = 0; k < L; ++k) {  // the tile's sums into this thread's per-row buffer
+                if (k + 8 < L) {
+                    const double *dp = &acc[ids[k + 8] * G];
+                    for (int64_t e = 0; e < G; e += 8) __builtin_prefetch(dp + e, 1);
+                    __builtin_prefetch(dp + G - 1, 1);
+                }
                 const double *src = &loc[k * G];
                 double *dst = &acc[ids[k] * G];
                 for (int64_t e = 0; e < G; ++e) dst[e] += src[e];
