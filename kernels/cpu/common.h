@@ -84,12 +84,6 @@ struct TilePack {
         rg.resize(n * 4);
         for (int64_t k = 0; k < n; ++k) {
             const int64_t r = ids[k];
-            if (k + 8 < n) {  // rows are gathered from all over the table: fetch ahead
-                const double *wp = &s.rows[ids[k + 8] * Screen::STRIDE];
-                __builtin_prefetch(wp);
-                __builtin_prefetch(wp + 8);
-                __builtin_prefetch(wp + 13);
-            }
             const double *w = &s.rows[r * Screen::STRIDE];
             row[k] = (int32_t)r;
             pos[k] = (int32_t)k;
