@@ -141,3 +141,20 @@ def test_grid_rays_add_the_distinct_grid_pixels_and_switch_off_at_pooling(setup)
         for f in dataclasses.fields(a):
             assert torch.allclose(getattr(a, f.name), getattr(b, f.name)), f.name
     assert grid.n_plenoci_rays == ev.n_plenoci_rays  # grid rays are never PlenoCI rays
+
+
+def test_photometric_affine_recovers_an_exposure_change_despite_a_changed_object():
+    from plenoci_ns.change.evidence import photometric_affine
+
+    g = torch.Generator().manual_seed(0)
+    rgb0 = torch.rand(40, 50, 3, generator=g) * 0.6 + 0.1
+    gain, off = torch.tensor([1.3, 1.2, 0.9]), torch.tensor([0.02, -0.01, 0.05])
+    rgb1 = gain * rgb0 + off
+    rgb1[5:15, 5:20] = torch.tensor([0.9, 0.1, 0.1])  # a repainted object: 7.5 % of the pixels
+    a, b = photometric_affine(rgb0, rgb1, torch.ones(40, 50, dtype=torch.bool))
+    assert torch.allclose(a, gain, atol=1e-4) and torch.allclose(b, off, atol=1e-4)
+    # identity on too few pixels; an unknown mode is refused
+    a, b = photometric_affine(rgb0, rgb1, torch.zeros(40, 50, dtype=torch.bool))
+    assert torch.equal(a, torch.ones(3)) and torch.equal(b, torch.zeros(3))
+    with pytest.raises(ValueError, match="photometric"):
+        EvidenceConfig(photometric="gamma")

@@ -54,6 +54,28 @@ _RETIRED_KEYS = ("canny_low", "canny_high")
 """EvidenceConfig fields of older evidence.pt files that no longer exist (the edge rays use PlenoCI's Canny since
 2026-12-15; the files' ray tables are unaffected)."""
 RGB_ERRORS = ("channel_mean", "l1")
+PHOTOMETRIC = ("none", "affine")
+
+
+def photometric_affine(rgb0: Tensor, rgb1: Tensor, valid: Tensor, keep: float = 0.8) -> Tuple[Tensor, Tensor]:
+    """Per-channel gain and offset (a [3], b [3]) with ``a * rgb0 + b ~ rgb1`` on the ``valid`` pixels ([H,W] bool;
+    rgb [H,W,3]): least squares, then again on the ``keep`` share of the pixels with the smallest residual (a
+    changed object's pixels are outliers of a global exposure change; two refits). Identity when fewer than 16 pixels are valid."""
+    a = torch.ones(3, dtype=rgb0.dtype, device=rgb0.device)
+    b = torch.zeros(3, dtype=rgb0.dtype, device=rgb0.device)
+    if int(valid.sum()) < 16:
+        return a, b
+    x, y = rgb0[valid].double(), rgb1[valid].double()  # [P,3]
+    use = torch.ones(x.shape[0], dtype=torch.bool, device=x.device)
+    for _ in range(3):  # fit, drop the worst (1 - keep), refit twice
+        xm, ym = x[use].mean(0), y[use].mean(0)
+        var = ((x[use] - xm) ** 2).mean(0)
+        gain = torch.where(var > 1e-12, ((x[use] - xm) * (y[use] - ym)).mean(0) / var.clamp_min(1e-12),
+                           torch.ones_like(var))
+        off = ym - gain * xm
+        r = (gain * x + off - y).abs().sum(-1)
+        use = r <= torch.quantile(r, keep)
+    return gain.to(rgb0.dtype), off.to(rgb0.dtype)
 
 
 @dataclass
@@ -73,6 +95,12 @@ class EvidenceConfig:
     """No displacement where |grad depth| per pixel is below this fraction of the median depth (one surface)."""
     use_plenoci: bool = True
     """Also gather PlenoCI-weighted evidence for classification (sec. 4.2)."""
+    photometric: str = "none"
+    """Ours (``"none"`` = the paper): ``"affine"`` maps the before render's colours onto the after render's by a
+    per-view, per-channel gain and offset before delta_rgb is taken (:func:`photometric_affine`: least squares over
+    the pixels both models cover, refitted on the 80 % best-fitting pixels so that the changed ones do not pull it).
+    An exposure change scales every pixel's colour and raises delta_rgb on every edge ray, most on bright uniform
+    surfaces such as walls; a changed object is a small share of the pixels and stays outside the fit."""
     interior_stride: int = 0
     """Ours (0 = the paper: edge rays only): also score the pixels of a regular grid, every ``interior_stride``
     pixels in x and y, as detection rays (not displaced; pooled like edge rays into the frontmost dominant
@@ -87,6 +115,8 @@ class EvidenceConfig:
     def __post_init__(self):
         if self.rgb_error not in RGB_ERRORS:
             raise ValueError(f"rgb_error must be one of {RGB_ERRORS}, got {self.rgb_error!r}")
+        if self.photometric not in PHOTOMETRIC:
+            raise ValueError(f"photometric must be one of {PHOTOMETRIC}, got {self.photometric!r}")
 
 
 def rgb_scale(rgb_error: str) -> float:
@@ -294,7 +324,11 @@ def collect_rays(g0: Gaussians, g1: Gaussians, cam: Camera, p: Sequence[Dict], f
         lam2 = torch.stack([p[0]["lambda2"][src[:, 0], src[:, 1]], p[1]["lambda2"][src[:, 0], src[:, 1]]], -1)
     else:
         lam2 = torch.full((src.shape[0], 2), float("nan"))
-    d_rgb = (p[0]["rgb"][y, x] - p[1]["rgb"][y, x]).abs().mean(-1)
+    rgb0 = p[0]["rgb"]
+    if cfg.photometric == "affine":  # ours (EvidenceConfig.photometric): exposure aligned before delta_rgb
+        gain, off = photometric_affine(rgb0, p[1]["rgb"], (p[0]["alpha"][..., 0] > 0.5) & (p[1]["alpha"][..., 0] > 0.5))
+        rgb0 = (gain * rgb0 + off).clamp(0.0, 1.0)
+    d_rgb = (rgb0[y, x] - p[1]["rgb"][y, x]).abs().mean(-1)
     xy = torch.stack([x, y], -1).to(torch.float32) + 0.5
     a = extractor.sample(feats[0], xy, (H, W))
     b = extractor.sample(feats[1], xy, (H, W))
