@@ -100,7 +100,10 @@ class EvidenceConfig:
     per-view, per-channel gain and offset before delta_rgb is taken (:func:`photometric_affine`: least squares over
     the pixels both models cover, refitted on the 80 % best-fitting pixels so that the changed ones do not pull it).
     An exposure change scales every pixel's colour and raises delta_rgb on every edge ray, most on bright uniform
-    surfaces such as walls; a changed object is a small share of the pixels and stays outside the fit."""
+    surfaces such as walls; a changed object is a small share of the pixels and stays outside the fit.
+    Measured on the suite's two calib scales (2026-12-17, BENCHMARKS.md "Photometric alignment"): no change at the
+    global preset's thresholds; refitted, calib mIoU 0.687 vs 0.677 and leave-one-scene-out 0.576 vs 0.545 (FPR
+    0.068 % both, over the 0.05 % budget). Not the default yet: see there."""
     interior_stride: int = 0
     """Ours (0 = the paper: edge rays only): also score the pixels of a regular grid, every ``interior_stride``
     pixels in x and y, as detection rays (not displaced; pooled like edge rays into the frontmost dominant
