@@ -186,4 +186,16 @@ struct Pair {
 
 inline int threads() { return std::max(1, at::get_num_threads()); }
 
+// Fetch row r of the per-row view arrays -- M [9], gro [3], opacity, colour [3], depth, or their gradients, which
+// have the same layout -- ahead of a gather in random row order (the rasteriser's tile lists, the pre-pass's
+// depth-row order).
+template <typename S>
+inline void prefetch_view_row(int64_t r, const S *M, const S *gro, const S *op, const S *col, const S *z) {
+    __builtin_prefetch(M + r * 9);
+    __builtin_prefetch(gro + r * 3);
+    __builtin_prefetch(op + r);
+    __builtin_prefetch(col + r * 3);
+    __builtin_prefetch(z + r);
+}
+
 }  // namespace plenoci_cpu

@@ -215,14 +215,8 @@ std::vector<torch::Tensor> prepare_bwd_impl(const torch::Tensor &means, const to
         S b[K], gb[K][3];
         for (int64_t t = t0; t < t1; ++t) {
             const int64_t r = order[t], i = pid[r];  // ids are unique: rows write disjoint entries
-            if (t + 8 < t1) {  // the upstream gradients are read in depth-row order: a random gather
-                const int64_t rp = order[t + 8];
-                __builtin_prefetch(gMp + rp * 9);
-                __builtin_prefetch(ggp + rp * 3);
-                __builtin_prefetch(gop_ + rp);
-                __builtin_prefetch(gcp + rp * 3);
-                __builtin_prefetch(gzp + rp);
-            }
+            if (t + 8 < t1)  // the upstream gradients are read in depth-row order: a random gather
+                prefetch_view_row(order[t + 8], gMp, ggp, gop_, gcp, gzp);
             Geo<S> G;
             G.eval(pq + i * 4, ps + i * 3, (S)eps);
             const S *mu = pm + i * 3;

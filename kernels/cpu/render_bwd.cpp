@@ -78,14 +78,8 @@ std::vector<torch::Tensor> render_bwd_impl(
             fpack.resize(L * F);
             for (int64_t k = 0; k < L; ++k) {
                 const int64_t r = ids[k];
-                if (k + 8 < L) {  // a gather from all over the row arrays: fetch ahead
-                    const int64_t rp = ids[k + 8];
-                    __builtin_prefetch(pM + rp * 9);
-                    __builtin_prefetch(pgro + rp * 3);
-                    __builtin_prefetch(pop + rp);
-                    __builtin_prefetch(pcol + rp * 3);
-                    __builtin_prefetch(pz + rp);
-                }
+                if (k + 8 < L)  // a gather from all over the row arrays: fetch ahead
+                    prefetch_view_row(ids[k + 8], pM, pgro, pop, pcol, pz);
                 RowIn &P = pack[k];
                 for (int e = 0; e < 9; ++e) P.M[e] = pM[r * 9 + e];
                 for (int e = 0; e < 3; ++e) { P.gro[e] = pgro[r * 3 + e]; P.col[e] = pcol[r * 3 + e]; }
