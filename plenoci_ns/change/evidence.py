@@ -66,15 +66,18 @@ def photometric_affine(rgb0: Tensor, rgb1: Tensor, valid: Tensor, keep: float = 
     if int(valid.sum()) < 16:
         return a, b
     x, y = rgb0[valid].double(), rgb1[valid].double()  # [P,3]
-    use = torch.ones(x.shape[0], dtype=torch.bool, device=x.device)
-    for _ in range(3):  # fit, drop the worst (1 - keep), refit twice
-        xm, ym = x[use].mean(0), y[use].mean(0)
-        var = ((x[use] - xm) ** 2).mean(0)
-        gain = torch.where(var > 1e-12, ((x[use] - xm) * (y[use] - ym)).mean(0) / var.clamp_min(1e-12),
-                           torch.ones_like(var))
-        off = ym - gain * xm
+
+    def fit(xs, ys):
+        xm, ym = xs.mean(0), ys.mean(0)
+        var = ((xs - xm) ** 2).mean(0)
+        gain = torch.where(var > 1e-12, ((xs - xm) * (ys - ym)).mean(0) / var.clamp_min(1e-12), torch.ones_like(var))
+        return gain, ym - gain * xm
+
+    gain, off = fit(x, y)
+    for _ in range(2):  # drop the worst (1 - keep) of the pixels, refit
         r = (gain * x + off - y).abs().sum(-1)
         use = r <= torch.quantile(r, keep)
+        gain, off = fit(x[use], y[use])
     return gain.to(rgb0.dtype), off.to(rgb0.dtype)
 
 

@@ -323,6 +323,15 @@ def _select(M: np.ndarray, F: np.ndarray, cols: np.ndarray, max_fpr_pct: float, 
     return int(np.flatnonzero(ok)[np.argmax(Js[ok])])
 
 
+def _other_groups(names: Sequence[str], groups: Sequence[str] | None) -> List[np.ndarray]:
+    """Per pair j, the columns (pairs) outside j's group -- what a fit that holds j's group out may look at.
+    ``groups``: one label per pair (None: each pair its own)."""
+    groups = list(names) if groups is None else list(groups)
+    if len(groups) != len(names):
+        raise ValueError(f"leave-one-out: {len(groups)} groups for {len(names)} pairs")
+    return [np.array([c for c, g in enumerate(groups) if g != gj], dtype=np.int64) for gj in groups]
+
+
 def leave_one_out(per_setting: Sequence[tuple], names: Sequence[str], max_fpr_pct: float, selection: str = "best",
                   shape: Sequence[int] | None = None, groups: Sequence[str] | None = None) -> Dict[str, Any]:
     """The detection fit's own estimate of how it generalises: each calib pair scored with the setting fitted on
@@ -333,14 +342,9 @@ def leave_one_out(per_setting: Sequence[tuple], names: Sequence[str], max_fpr_pc
     passes the scene name when it fits several splits of the same scenes at once (the same calib split at two model
     scales): a scene then never helps to pick the setting it is scored with, at any scale (leave-one-scene-out)."""
     M, F = _score_arrays(per_setting)
-    P = len(names)
-    groups = list(names) if groups is None else list(groups)
-    if len(groups) != P:
-        raise ValueError(f"leave_one_out: {len(groups)} groups for {P} pairs")
     out: Dict[str, Any] = {}
-    for j in range(P):
-        k = _select(M, F, np.array([c for c in range(P) if groups[c] != groups[j]], dtype=np.int64), max_fpr_pct,
-                    selection, shape)
+    for j, cols in enumerate(_other_groups(names, groups)):
+        k = _select(M, F, cols, max_fpr_pct, selection, shape)
         out[names[j]] = {"miou": None if np.isnan(M[k, j]) else float(M[k, j]),
                          "fpr_pct": None if np.isnan(F[k, j]) else float(F[k, j]), "setting": k}
     ch = [v["miou"] for v in out.values() if v["miou"] is not None]
@@ -357,14 +361,12 @@ def classification_leave_one_out(ba_rows: Sequence[Sequence], names: Sequence[st
     the first row). An approximation of re-running the two stages without the held-out group: stage 3's rows
     vary around the in-sample stage-2 pick, which the held-out pairs helped to choose."""
     B = np.array([[np.nan if v is None else float(v) for v in r] for r in ba_rows], dtype=np.float64)
-    groups = list(names) if groups is None else list(groups)
     out: Dict[str, Any] = {}
-    for j, n in enumerate(names):
+    for j, (n, cols) in enumerate(zip(names, _other_groups(names, groups))):
         if B.size == 0 or np.isnan(B[:, j]).all():
             continue
-        cols = [c for c in range(len(names)) if groups[c] != groups[j]]
         with np.errstate(invalid="ignore"):
-            m = np.nan_to_num(np.nanmean(B[:, cols], axis=1), nan=-1.0) if cols else np.zeros(B.shape[0])
+            m = np.nan_to_num(np.nanmean(B[:, cols], axis=1), nan=-1.0) if cols.size else np.zeros(B.shape[0])
         k = int(np.argmax(m))
         out[n] = {"balanced_accuracy": None if np.isnan(B[k, j]) else float(B[k, j]), "row": k}
     v = [x["balanced_accuracy"] for x in out.values() if x["balanced_accuracy"] is not None]
