@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish, stamp  # noqa: E402 - the benchmarks folder is not a package
 
 from plenoci_ns.change.gating import Thresholds  # noqa: E402
-from plenoci_ns.change.grid import _score_arrays, _select  # noqa: E402
+from plenoci_ns.change.grid import _score_arrays, _select, leave_one_out  # noqa: E402
 from plenoci_ns.scripts.calibrate import _given_diffs, _pair_names, load_pair  # noqa: E402
 
 FORMS = [(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (0.0, 1.0), (5.0, 1.0), (10.0, 1.0)]
@@ -50,8 +50,8 @@ class _Table:
                                          [r["per_pair"][k]["fpr_pct"] if r["per_pair"][k]["kind"] == "no-change"
                                           else None for k in keys]) for r in rows])
 
-    def cols(self, held_out: str | None = None) -> np.ndarray:
-        return np.array([c for c, (_, n) in enumerate(self.keys) if n != held_out], dtype=np.int64)
+    def cols(self) -> np.ndarray:
+        return np.arange(len(self.keys), dtype=np.int64)
 
     def means(self, i: int, cols: np.ndarray):
         """(mean mIoU over the change pairs, mean FPR % over the no-change pairs) of row ``i`` on ``cols``."""
@@ -59,23 +59,21 @@ class _Table:
         return (float(np.nanmean(m)) if np.isfinite(m).any() else 0.0,
                 float(np.nanmean(f)) if np.isfinite(f).any() else 0.0)
 
-    def pick(self, max_fpr: float, held_out: str | None = None, forms=None) -> int:
-        """Row selected on every pair but the scene ``held_out`` (at every scale), among the rows of ``forms``."""
+    def pick(self, max_fpr: float, forms=None) -> int:
+        """Row selected on every pair, among the rows of ``forms``."""
         idx = np.array([i for i, r in enumerate(self.rows)
                         if forms is None or (r["score_prior"], r["score_relative"]) in forms], dtype=np.int64)
-        return int(idx[_select(self.M[idx], self.F[idx], self.cols(held_out), max_fpr, "best")])
+        return int(idx[_select(self.M[idx], self.F[idx], self.cols(), max_fpr, "best")])
 
-    def loso(self, scenes, max_fpr: float, forms=None):
-        """Leave-one-scene-out: each scene scored, at every scale, with the row picked on the other scenes."""
-        miou, fpr = [], []
-        for n in scenes:
-            i = self.pick(max_fpr, n, forms)
-            for c in (c for c, (_, m) in enumerate(self.keys) if m == n):
-                if np.isfinite(self.M[i, c]):
-                    miou.append(self.M[i, c])
-                else:
-                    fpr.append(self.F[i, c])
-        return float(np.mean(miou)), float(np.mean(fpr))
+    def loso(self, max_fpr: float, forms=None):
+        """Leave-one-scene-out among the rows of ``forms``: grid.leave_one_out with the scene (pair name) as the
+        group, so each scene is scored, at every scale, with the row picked on the other scenes."""
+        idx = [i for i, r in enumerate(self.rows) if forms is None or (r["score_prior"], r["score_relative"]) in forms]
+        per_setting = [([None if np.isnan(v) else float(v) for v in self.M[i]],
+                        [None if np.isnan(v) else float(v) for v in self.F[i]]) for i in idx]
+        res = leave_one_out(per_setting, [f"{s}:{n}" for s, n in self.keys], max_fpr, "best",
+                            groups=[n for _, n in self.keys])
+        return res["miou"], res["fpr_pct"]
 
 
 def main(argv=None) -> int:
@@ -93,7 +91,6 @@ def main(argv=None) -> int:
             pd, _, _ = load_pair(n, pairs / n, _given_diffs(diffs, n), "cpu", "auto")
             data.append((k, pd))
         print(f"[fit_score_form] set {k}: {pairs} ({diffs}), {sum(1 for s, _ in data if s == k)} pairs", flush=True)
-    scenes = sorted({p.name for _, p in data})
     base = Thresholds()
     rows = []
     t0 = time.time()
@@ -112,9 +109,9 @@ def main(argv=None) -> int:
     every = table.cols()
     summary = {}
     for form in FORMS + [None]:
-        i = table.pick(args.max_fpr_pct, None, None if form is None else [form])
+        i = table.pick(args.max_fpr_pct, None if form is None else [form])
         m, f = table.means(i, every)
-        lm, lf = table.loso(scenes, args.max_fpr_pct, None if form is None else [form])
+        lm, lf = table.loso(args.max_fpr_pct, None if form is None else [form])
         name = "union of forms" if form is None else f"k={form[0]:g}, r={form[1]:g}"
         sel = rows[i]
         lines.append(f"| {name} | {sel['tau_inst']} / {sel['tau_anc']} (k={sel['score_prior']:g}, "
