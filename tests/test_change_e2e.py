@@ -264,6 +264,11 @@ def test_calibrate_writes_a_preset_the_diff_loads(calibrated):
     assert rep["plenoci"]["temperature"] == doc["plenoci"]["temperature"]
     assert rep["thresholds_provenance"]["pairs"] == ["box", "same"]
     assert (d / "evidence.pt").is_file()
+    from plenoci_ns.change.evidence import load_evidence
+
+    saved = load_evidence(d / "evidence.pt")  # each primitive's count of the other capture's training views
+    assert [int(v.shape[0]) for v in saved.other_views] == list(saved.n_gaussians)
+    assert float((saved.other_views[0] > 0).float().mean()) > 0.5  # one room seen by both trajectories
     assert 0.0 < doc["instance_check"]["max_largest_share"] <= 1.0
     assert f"{100 * doc['instance_check']['max_largest_share']:.0f} %" in rep["instance_path"][0]["reason"]
     # the fit scores what the diff writes (gating + grouping, the same collapse check): the calibrated score of the

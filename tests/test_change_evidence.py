@@ -158,3 +158,61 @@ def test_photometric_affine_recovers_an_exposure_change_despite_a_changed_object
     assert torch.equal(a, torch.ones(3)) and torch.equal(b, torch.zeros(3))
     with pytest.raises(ValueError, match="photometric"):
         EvidenceConfig(photometric="gamma")
+
+
+def test_views_containing_counts_the_cameras_a_point_projects_into():
+    from plenoci_ns.change.evidence import views_containing
+    from plenoci_ns.render import Camera
+
+    a = Camera.look_at((0.0, -3.0, 0.0), (0.0, 0.0, 0.0), width=40, height=30, fov_deg=60.0, dtype=torch.float64)
+    b = Camera.look_at((3.0, 0.0, 0.0), (0.0, 0.0, 0.0), width=40, height=30, fov_deg=60.0, dtype=torch.float64)
+    pts = torch.tensor([[0.0, 0.0, 0.0],  # both look at it
+                        [0.0, -4.0, 0.0],  # behind a, 53 deg off b's axis (half field of view 30 deg)
+                        [0.0, 0.0, 2.0],  # 34 deg above a's axis and b's; vertical half field of view 23 deg
+                        [-2.5, 0.0, 0.0]], dtype=torch.float64)  # on b's axis, 40 deg off a's
+    assert views_containing(pts, [a, b]).tolist() == [2, 0, 0, 1]
+    assert views_containing(pts, []).tolist() == [0, 0, 0, 0]
+
+
+def test_min_other_views_drops_exactly_the_rays_of_primitives_the_other_capture_did_not_see(setup, tmp_path):
+    """EvidenceConfig.min_other_views (ours): rows pool into their target primitive, so leaving out the rows of
+    primitives with too few views of the other capture zeroes those primitives' sums and leaves every other sum as
+    it was; the counts round-trip through evidence.pt, and asking for the filter without them is refused."""
+    g0, g1, cams, pcfg, ext, ev = setup
+    n0, n1 = (m.count.numel() for m in ev.models)
+    views = (torch.full((n0,), 3, dtype=torch.long), torch.full((n1,), 3, dtype=torch.long))
+    hit = ev.models[1].count > 0
+    unseen = torch.nonzero(hit).reshape(-1)[::2]  # half of model 1's primitives with evidence: seen by no before view
+    views[1][unseen] = 0
+    views[1][torch.nonzero(hit).reshape(-1)[1::4]] = 1
+    off = pool_evidence(ev.rays, n0, n1, EvidenceConfig(), other_views=views)
+    for a, b in zip(ev.models, off.models):  # min_other_views = 0: the paper's sums
+        for f in dataclasses.fields(a):
+            assert torch.equal(getattr(a, f.name), getattr(b, f.name)), f.name
+    for k in (1, 2):
+        on = pool_evidence(ev.rays, n0, n1, EvidenceConfig(min_other_views=k), other_views=views)
+        for t in (0, 1):
+            drop = views[t] < k
+            for f in dataclasses.fields(ev.models[t]):
+                x, y = getattr(ev.models[t], f.name), getattr(on.models[t], f.name)
+                assert torch.equal(y[drop], torch.zeros_like(y[drop])), f.name
+                assert torch.allclose(y[~drop], x[~drop]), f.name
+        assert on.n_edge_rays < ev.n_edge_rays and on.n_plenoci_rays <= ev.n_plenoci_rays
+        assert sum(v["edge_rays_unseen_by_other"] for v in on.per_view) == ev.n_edge_rays - on.n_edge_rays
+    assert bool((views[1][unseen] < 1).all()) and float(on.models[1].count[unseen].sum()) == 0
+    with pytest.raises(ValueError, match="min_other_views=1 needs"):
+        pool_evidence(ev.rays, n0, n1, EvidenceConfig(min_other_views=1))
+    with pytest.raises(ValueError, match="entries"):
+        pool_evidence(ev.rays, n0, n1, EvidenceConfig(min_other_views=1), other_views=(views[0][:-1], views[1]))
+    with pytest.raises(ValueError, match="min_other_views"):
+        EvidenceConfig(min_other_views=-1)
+    ev2 = pool_evidence(ev.rays, n0, n1, EvidenceConfig(), other_views=views)
+    save_evidence(tmp_path / "evidence.pt", ev2, g0, g1, EvidenceConfig(), pcfg, ["a", "b", "c"])
+    saved = load_evidence(tmp_path / "evidence.pt")
+    assert all(torch.equal(s, v) for s, v in zip(saved.other_views, views))
+    again = saved.pool(cfg=EvidenceConfig(min_other_views=1))
+    ref = pool_evidence(ev.rays, n0, n1, EvidenceConfig(min_other_views=1), other_views=views)
+    assert torch.allclose(again.models[1].delta_sum, ref.models[1].delta_sum)
+    save_evidence(tmp_path / "old.pt", ev, g0, g1, EvidenceConfig(), pcfg, ["a", "b", "c"])  # no counts
+    with pytest.raises(ValueError, match="re-run ns-plenoci-diff"):
+        load_evidence(tmp_path / "old.pt").pool(cfg=EvidenceConfig(min_other_views=1))

@@ -21,7 +21,7 @@ from ..render import Camera, Gaussians
 from ..resources import data_dir
 from ..sampling import farthest_point_sampling as _fps
 from .changes import GroupingConfig, ModelGeometry, appearance_ids, geometric_ids, group_changes
-from .evidence import Evidence, EvidenceConfig, ModelEvidence, gather_evidence
+from .evidence import Evidence, EvidenceConfig, ModelEvidence, gather_evidence, views_containing
 from .gating import PRESET_PATH, InstanceDecision, Thresholds, gate_model, indicators, read_preset_yaml
 from .instance_check import InstanceCheckConfig, gating_ids
 from .masks import render_change_masks
@@ -123,7 +123,8 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
                 progress: Optional[Callable[[str, int, int], None]] = None,
                 instance_check: Optional[InstanceCheckConfig] = None,
                 gating: Optional[Sequence[Tuple[Tensor, Dict]]] = None,
-                record: Optional[Mapping[str, Any]] = None, grouping: Optional[GroupingConfig] = None) -> DiffResult:
+                record: Optional[Mapping[str, Any]] = None, grouping: Optional[GroupingConfig] = None,
+                train_cams: Optional[Tuple[Sequence[Camera], Sequence[Camera]]] = None) -> DiffResult:
     """Detect and classify changes between ``g0`` (before) and ``g1`` (after), both in one world frame.
 
     ``sample_cams`` are the views where evidence is gathered (the paper: 20 after-capture training views by
@@ -132,13 +133,19 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
     (``change.instance_check``); the path taken is in ``DiffResult.instance_paths``. ``gating`` passes the
     (ids, record) that ``gating_ids`` already returned for both models, so they are not computed again.
     ``record`` is the pair's world-frame record (``changes.json`` boxes; identity when None), ``grouping`` how
-    decisions become physical changes: the masks show the final decision (:func:`decide`).
+    decisions become physical changes: the masks show the final decision (:func:`decide`). ``train_cams``, both
+    captures' training cameras (before, after), give each primitive its count of the other capture's views
+    (``EvidenceConfig.min_other_views``, which needs them; kept in the evidence either way).
     """
     th = thresholds or load_threshold_preset()
     pcfg = plenoci_cfg or default_config()
     t0 = time.time()
+    other_views = None
+    if train_cams is not None:  # g0 against the after capture's views, g1 against the before capture's
+        other_views = [views_containing(g.means.detach(), cams) for g, cams in ((g0, train_cams[1]), (g1, train_cams[0]))]
     ev = gather_evidence(g0, g1, sample_cams, extractor, evidence_cfg, pcfg,
-                         progress=None if progress is None else (lambda i, n: progress("evidence", i, n)))
+                         progress=None if progress is None else (lambda i, n: progress("evidence", i, n)),
+                         other_views=other_views)
     t1 = time.time()
     chk = instance_check or InstanceCheckConfig()
     picked = list(gating) if gating is not None else [gating_ids(g, chk) for g in (g0, g1)]

@@ -117,12 +117,39 @@ class EvidenceConfig:
     Measured on the suite's two calib scales (2026-12-17, BENCHMARKS.md "Grid rays"): stride 4 scored worse than
     edge rays alone (calib mIoU 0.645 vs 0.677 with each refitted, leave-one-scene-out 0.521 vs 0.545; grid rays
     on a pair with exposure and trajectory nuisances flag the background), so the default stays 0."""
+    min_other_views: int = 0
+    """Ours (0 = the paper: every ray counts): a ray's delta counts -- as an edge ray and as a PlenoCI ray -- only
+    where the primitive it pools into lies inside at least this many training views of the *other* capture
+    (:func:`views_containing`: its centre in front of the camera and inside the image; occlusion is not tested).
+    Where the two captures' trajectories differ, a surface that one capture never saw is a guess in that capture's
+    model, and the two renders differ there although nothing changed; a change there could not be told from a
+    guess anyway. The sample views are the after capture's training views, so the test only bites on the after
+    model's primitives that the before capture did not see. Needs both captures' training cameras (ns-plenoci-diff
+    reads them; evidence.pt stores each primitive's count, so ns-plenoci-calibrate can pool either way)."""
 
     def __post_init__(self):
         if self.rgb_error not in RGB_ERRORS:
             raise ValueError(f"rgb_error must be one of {RGB_ERRORS}, got {self.rgb_error!r}")
         if self.photometric not in PHOTOMETRIC:
             raise ValueError(f"photometric must be one of {PHOTOMETRIC}, got {self.photometric!r}")
+        if self.min_other_views < 0:
+            raise ValueError(f"min_other_views must be >= 0, got {self.min_other_views}")
+
+
+def views_containing(points: Tensor, cams: Sequence[Camera]) -> Tensor:
+    """[N] int64: in how many of ``cams`` each point of ``points`` [N,3] lies in front of the camera and projects
+    inside its image (pixel coordinates in [0, W) x [0, H)). Occlusion is not tested: an upper bound on the views
+    that observed it. For :attr:`EvidenceConfig.min_other_views`."""
+    count = torch.zeros(points.shape[0], dtype=torch.long, device=points.device)
+    for cam in cams:
+        cam = cam.to(device=points.device, dtype=points.dtype)
+        p = (points - cam.origin) @ cam.rotation_cv()  # camera coordinates, OpenCV axes (z forward)
+        z = p[:, 2]
+        zs = z.clamp_min(1e-9)
+        u = cam.fx * p[:, 0] / zs + cam.cx
+        v = cam.fy * p[:, 1] / zs + cam.cy
+        count += ((z > 1e-9) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)).long()
+    return count
 
 
 def rgb_scale(rgb_error: str) -> float:
@@ -232,6 +259,9 @@ class Evidence:
     """Per sample view, the tables the sums were pooled from (saved as evidence.pt by ns-plenoci-diff)."""
     settings: Dict[str, Any] = field(default_factory=dict)
     """tau2, temperature, w_rgb, w_feat, rgb_error the sums were pooled with."""
+    other_views: Optional[Tuple[Tensor, Tensor]] = None
+    """Per model, each primitive's count of the other capture's training views containing it
+    (:func:`views_containing`; None when the training cameras were not given)."""
 
 
 def displace_towards_foreground(pix_yx: Tensor, depth: Tensor, alpha: Tensor, dist_px: float,
@@ -345,6 +375,15 @@ def collect_rays(g0: Gaussians, g1: Gaussians, cam: Camera, p: Sequence[Dict], f
                     cpu(d_rgb).float(), cpu(d_feat).float(), cpu(tm), cpu(ti))
 
 
+def _covered(tm: Tensor, ti: Tensor, other_views: Sequence[Tensor], k: int) -> Tensor:
+    """[Q] bool: the row's target primitive lies in at least ``k`` of the other capture's training views."""
+    ok = torch.zeros(tm.shape[0], dtype=torch.bool)
+    for t in (0, 1):
+        sel = (tm == t) & (ti >= 0)
+        ok[sel] = other_views[t][ti[sel]] >= k
+    return ok
+
+
 def _add(ev: Sequence[ModelEvidence], tm: Tensor, ti: Tensor, delta: Tensor, weight: Optional[Tensor]) -> None:
     for t in (0, 1):
         sel = tm == t
@@ -362,10 +401,22 @@ def _add(ev: Sequence[ModelEvidence], tm: Tensor, ti: Tensor, delta: Tensor, wei
 
 
 def pool_evidence(tables: Sequence[RayTable], n0: int, n1: int, cfg: Optional[EvidenceConfig] = None,
-                  tau2: Optional[float] = None, temperature: Optional[float] = None) -> Evidence:
+                  tau2: Optional[float] = None, temperature: Optional[float] = None,
+                  other_views: Optional[Sequence[Tensor]] = None) -> Evidence:
     """Per-primitive sums from ray tables (module docstring): edge rays into count / delta_sum, PlenoCI rays for
-    (tau2, T) into plenoci_count / wgeo_sum / wgeo_delta_sum. tau2 and T default to the PlenoCI preset."""
+    (tau2, T) into plenoci_count / wgeo_sum / wgeo_delta_sum. tau2 and T default to the PlenoCI preset.
+    ``other_views`` (per model [N_t] on the CPU, :func:`views_containing` of the other capture's training cameras)
+    is needed when ``cfg.min_other_views`` > 0: rows whose target primitive has fewer are left out."""
     cfg = cfg or EvidenceConfig()
+    k_min = int(cfg.min_other_views)
+    if other_views is not None and not any(v is None for v in other_views):
+        if [int(v.shape[0]) for v in other_views] != [n0, n1]:
+            raise ValueError(f"other_views has {[int(v.shape[0]) for v in other_views]} entries, the models "
+                             f"{[n0, n1]} Gaussians")
+    elif k_min > 0:
+        raise ValueError(f"EvidenceConfig.min_other_views={k_min} needs each primitive's count of the other "
+                         "capture's training views, and none was given: evidence.pt files written before "
+                         "2026-12-18 (or by a diff without both captures' cameras) lack it; re-run ns-plenoci-diff.")
     if tau2 is None or temperature is None:
         pc = default_config()
         tau2 = pc.tau2 if tau2 is None else tau2
@@ -376,23 +427,33 @@ def pool_evidence(tables: Sequence[RayTable], n0: int, n1: int, cfg: Optional[Ev
     for k, tab in enumerate(tables):
         delta = tab.delta(cfg.w_rgb, cfg.w_feat, cfg.rgb_error)
         er = tab.edge_rays(interior=cfg.interior_stride > 0)
+        n_er = int(er.numel())
+        if k_min > 0:  # ours (EvidenceConfig.min_other_views): only primitives the other capture saw
+            er = er[_covered(tab.target_model[er], tab.target_id[er], other_views, k_min)]
         _add(ev.models, tab.target_model[er], tab.target_id[er], delta[er], None)
         ev.n_edge_rays += int(er.numel())
         view = {"view": k, "edge_rays": int(er.numel()), "mean_delta": float(delta[er].mean()) if er.numel() else 0.0}
+        if k_min > 0:
+            view["edge_rays_unseen_by_other"] = n_er - int(er.numel())
         if cfg.use_plenoci:
             pr, w = tab.plenoci_rays(tau2, temperature)
+            if k_min > 0:
+                keep = _covered(tab.target_model[pr], tab.target_id[pr], other_views, k_min)
+                pr, w = pr[keep], w[keep]
             _add(ev.models, tab.target_model[pr], tab.target_id[pr], delta[pr], w)
             ev.n_plenoci_rays += int(pr.numel())
             view["plenoci_rays"] = int(pr.numel())
         ev.per_view.append(view)
     ev.rays = list(tables)
+    ev.other_views = None if other_views is None else (other_views[0], other_views[1])
     return ev
 
 
 def gather_evidence(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], extractor,
                     cfg: Optional[EvidenceConfig] = None, plenoci_cfg: Optional[PlenoCIConfig] = None,
-                    progress=None) -> Evidence:
-    """Render both models at every sample view, collect the rays and pool them (module docstring)."""
+                    progress=None, other_views: Optional[Sequence[Tensor]] = None) -> Evidence:
+    """Render both models at every sample view, collect the rays and pool them (module docstring);
+    ``other_views``: :func:`pool_evidence`'s."""
     cfg = cfg or EvidenceConfig()
     pcfg = plenoci_cfg or default_config()
     tables: List[RayTable] = []
@@ -412,7 +473,8 @@ def gather_evidence(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera],
         if progress is not None:
             progress(k + 1, len(sample_cams))
     t = time.time()
-    ev = pool_evidence(tables, len(g0), len(g1), cfg, pcfg.tau2, pcfg.temperature)
+    ov = None if other_views is None else [v.detach().cpu().long() for v in other_views]
+    ev = pool_evidence(tables, len(g0), len(g1), cfg, pcfg.tau2, pcfg.temperature, ov)
     ev.seconds = {"render_and_plenoci": t_render, "features": t_feat, "scoring": t_score + time.time() - t}
     return ev
 
@@ -432,6 +494,7 @@ def save_evidence(path: Path, ev: Evidence, g0: Gaussians, g1: Gaussians, cfg: E
         "instance_ids_are_model_ids": [g.instance_ids is not None and i is not None and i.shape == g.instance_ids.shape
                                        and bool((i.cpu() == g.instance_ids.cpu()).all()) for i, g in zip(ids, (g0, g1))],
         "opacity": [g.opacity().detach().cpu().reshape(-1).float() for g in (g0, g1)],
+        "other_views": None if ev.other_views is None else [v.detach().cpu().to(torch.int32) for v in ev.other_views],
         "evidence_config": asdict(cfg),
         "plenoci_config": pcfg.to_dict(),
     }, path)
@@ -448,13 +511,16 @@ class SavedEvidence:
     opacity: Tuple[Tensor, Tensor]
     evidence_config: EvidenceConfig
     plenoci_config: Dict[str, Any]
+    other_views: Optional[Tuple[Tensor, Tensor]] = None
+    """Per model, each primitive's count of the other capture's training views (None in files before 2026-12-18)."""
 
     def pool(self, tau2: Optional[float] = None, temperature: Optional[float] = None,
              cfg: Optional[EvidenceConfig] = None) -> Evidence:
         """Per-primitive evidence for (tau2, T) -- defaults: the values the diff ran with."""
         return pool_evidence(self.tables, *self.n_gaussians, cfg or self.evidence_config,
                              self.plenoci_config["tau2"] if tau2 is None else tau2,
-                             self.plenoci_config["temperature"] if temperature is None else temperature)
+                             self.plenoci_config["temperature"] if temperature is None else temperature,
+                             self.other_views)
 
 
 def load_evidence(path: Path) -> SavedEvidence:
@@ -467,4 +533,7 @@ def load_evidence(path: Path) -> SavedEvidence:
         raise ValueError(f"{p}: not an evidence file of version {EVIDENCE_FILE_VERSION} (re-run ns-plenoci-diff)")
     return SavedEvidence([RayTable.from_compact(t) for t in d["rays"]], list(d["sample_views"]),
                          tuple(d["n_gaussians"]), tuple(None if i is None else i.long() for i in d["instance_ids"]),
-                         tuple(d["opacity"]), EvidenceConfig(**{k: v for k, v in d["evidence_config"].items() if k not in _RETIRED_KEYS}), dict(d["plenoci_config"]))
+                         tuple(d["opacity"]),
+                         EvidenceConfig(**{k: v for k, v in d["evidence_config"].items() if k not in _RETIRED_KEYS}),
+                         dict(d["plenoci_config"]),
+                         None if d.get("other_views") is None else tuple(v.long() for v in d["other_views"]))

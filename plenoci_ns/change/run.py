@@ -337,12 +337,13 @@ class Views:
     eval_images: Dict[str, Path]  # stem -> the after capture's photo
     sample_cams: List[Camera]
     sample_names: List[str]
+    train_cams: Tuple[List[Camera], List[Camera]] = ([], [])
+    """Both captures' training views (before, after), in the model frame: EvidenceConfig.min_other_views."""
 
 
-def eval_and_sample_cameras(after: LoadedModel, n_sample: int) -> Views:
-    """Evaluation views (the after capture's test split) and FPS-chosen sample views (its train split), in the
-    model frame, from the after model's own dataparser (so the same normalisation is applied)."""
-    dm_cfg = after.trainer_config.pipeline.datamanager
+def _dataparser_outputs(m: LoadedModel, splits: Sequence[str]) -> Dict[str, Any]:
+    """The run's own dataparser outputs (so the same normalisation is applied) for ``splits``."""
+    dm_cfg = m.trainer_config.pipeline.datamanager
     dp_cfg = dm_cfg.dataparser
     if getattr(dm_cfg, "data", None) is not None:  # nerfstudio's datamanager hands its data to the dataparser
         dp_cfg.data = dm_cfg.data
@@ -353,12 +354,26 @@ def eval_and_sample_cameras(after: LoadedModel, n_sample: int) -> Views:
                              "config.yml.")
     dp = dp_cfg.setup()
     outs = {}
-    for split in ("train", "test"):
+    for split in splits:
         try:
             outs[split] = dp.get_dataparser_outputs(split=split)
         except Exception as e:  # noqa: BLE001 - any reader error is an input error naming the capture
-            raise DiffInputError(f"{after.config_path}: cannot read the {split} views of {data} "
+            raise DiffInputError(f"{m.config_path}: cannot read the {split} views of {data} "
                                  f"({type(e).__name__}: {e}).") from e
+    return outs
+
+
+def train_cameras(m: LoadedModel) -> List[Camera]:
+    """The run's training views, in the model frame (its own dataparser)."""
+    train = _dataparser_outputs(m, ("train",))["train"]
+    return [Camera.from_nerfstudio(train.cameras, i) for i in range(len(train.image_filenames))]
+
+
+def eval_and_sample_cameras(after: LoadedModel, n_sample: int) -> Views:
+    """Evaluation views (the after capture's test split) and FPS-chosen sample views (its train split), in the
+    model frame, from the after model's own dataparser (so the same normalisation is applied)."""
+    outs = _dataparser_outputs(after, ("train", "test"))
+    data = getattr(after.trainer_config.pipeline.datamanager.dataparser, "data", None)
     test = outs["test"]
     if len(test.image_filenames) == 0:
         raise DiffInputError(f"{data}: the after capture has no evaluation (test) views.")
@@ -368,7 +383,8 @@ def eval_and_sample_cameras(after: LoadedModel, n_sample: int) -> Views:
     centres = train.cameras.camera_to_worlds[:, :3, 3]
     idx = farthest_point_sampling(centres, n_sample)
     sample = [Camera.from_nerfstudio(train.cameras, i) for i in idx]
-    return Views(eval_cams, eval_images, sample, [Path(train.image_filenames[i]).stem for i in idx])
+    return Views(eval_cams, eval_images, sample, [Path(train.image_filenames[i]).stem for i in idx],
+                 ([], [Camera.from_nerfstudio(train.cameras, i) for i in range(len(train.image_filenames))]))
 
 
 @dataclass
@@ -385,6 +401,7 @@ def load_inputs(plan: Plan, n_sample_views: int) -> Inputs:
     m0, m1 = load_model(plan.before), load_model(plan.after)
     frame = check_one_frame(m0, m1)
     views = eval_and_sample_cameras(m1, n_sample_views)
+    views.train_cams = (train_cameras(m0), views.train_cams[1])  # the before capture's too (min_other_views)
     return Inputs(m0, m1, frame, views, time.time() - t)
 
 
@@ -443,7 +460,8 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
 
             res = diff_models(g0, g1, [c.to(device=dev) for c in v.sample_cams], ecams, extractor, th, cfg.evidence,
                               pcfg, progress=progress, instance_check=chk, gating=picked,
-                              record=inp.frame, grouping=cfg.grouping)
+                              record=inp.frame, grouping=cfg.grouping,
+                              train_cams=tuple([c.to(device=dev) for c in cams] for cams in v.train_cams))
         if cfg.grid_search:
             # the ids the gating used (instance ids, or superpoints where they had collapsed): decisions refer to them
             gg0, gg1 = (dataclasses.replace(g, instance_ids=i) for g, i in zip((g0, g1), res.gating_ids))
