@@ -99,7 +99,7 @@ def time_synthetic(n: int, width: int, height: int, extractor, repeats: int, dev
             torch.cuda.synchronize()
             torch.cuda.reset_peak_memory_stats()
         t = time.time()
-        res = diff_models(g0, g1, sample, evals, extractor)
+        res = diff_models(g0, g1, sample, evals, extractor, train_cams=(sample, sample))
         for m in res.masks.values():
             m["classes"].cpu()
         if device == "cuda":

@@ -58,7 +58,8 @@ def test_moved_box_is_geometric_recoloured_box_is_appearance(extractor):
     g0, g1 = _models(change=True)
     sample = S.ring_cameras(8, radius=2.2, height=1.6, phase=0.2)
     evalc = {f"v{k}": c for k, c in enumerate(S.ring_cameras(4, radius=2.4, height=1.5, phase=0.9))}
-    res = diff_models(g0, g1, sample, evalc, extractor, plenoci_cfg=_cfgs(), backend="torch")
+    res = diff_models(g0, g1, sample, evalc, extractor, plenoci_cfg=_cfgs(), backend="torch",
+                      train_cams=(sample, sample))  # both "captures" seen from the ring
     dec = {(d.model, d.instance): d for d in res.decisions}
     for t in (0, 1):
         assert dec[(t, 1)].changed and dec[(t, 1)].geometric, dec[(t, 1)]
@@ -83,7 +84,8 @@ def test_independent_models_of_unchanged_scene_report_nothing(extractor):
     g0, g1 = _models(change=False)
     sample = S.ring_cameras(8, radius=2.2, height=1.6, phase=0.2)
     evalc = {f"v{k}": c for k, c in enumerate(S.ring_cameras(3, radius=2.4, height=1.5, phase=0.9))}
-    res = diff_models(g0, g1, sample, evalc, extractor, plenoci_cfg=_cfgs(), backend="torch")
+    res = diff_models(g0, g1, sample, evalc, extractor, plenoci_cfg=_cfgs(), backend="torch",
+                      train_cams=(sample, sample))
     assert not any(d.changed for d in res.decisions), [d for d in res.decisions if d.changed]
     fp = sum(int(m["binary"].sum()) for m in res.masks.values())
     assert fp == 0

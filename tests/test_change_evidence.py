@@ -14,6 +14,9 @@ from plenoci_ns.change.evidence import (EvidenceConfig, displace_towards_foregro
 from plenoci_ns.change.features import FeatureConfig, FeatureExtractor
 from plenoci_ns.plenoptic import default_config, plenoci
 
+PAPER = EvidenceConfig(min_other_views=0)
+"""The paper's pooling (every ray counts): these scenes have no training cameras."""
+
 
 @pytest.fixture(scope="module")
 def setup():
@@ -23,7 +26,7 @@ def setup():
     cams = S.ring_cameras(3, radius=2.2, height=1.6, phase=0.2)
     pcfg = dataclasses.replace(default_config(), backend="torch")
     ext = FeatureExtractor(FeatureConfig(backend="fallback"))
-    ev = gather_evidence(g0, g1, cams, ext, EvidenceConfig(), pcfg)
+    ev = gather_evidence(g0, g1, cams, ext, PAPER, pcfg)
     return g0, g1, cams, pcfg, ext, ev
 
 
@@ -41,7 +44,7 @@ def _direct_plenoci_pixels(g0, g1, cam, pcfg, cfg):
 
 def test_plenoci_rays_are_a_set(setup):
     g0, g1, cams, pcfg, ext, ev = setup
-    direct = [_direct_plenoci_pixels(g0, g1, c, pcfg, EvidenceConfig()) for c in cams]
+    direct = [_direct_plenoci_pixels(g0, g1, c, pcfg, PAPER) for c in cams]
     assert sum(len(d) for d in direct) > 20
     assert ev.n_plenoci_rays == sum(len(d) for d in direct)
     pooled = sum(float(m.plenoci_count.sum()) for m in ev.models)
@@ -50,8 +53,8 @@ def test_plenoci_rays_are_a_set(setup):
 
 def test_same_model_twice_counts_each_plenoci_pixel_once(setup):
     g0, _, cams, pcfg, ext, _ = setup
-    ev = gather_evidence(g0, g0, cams[:1], ext, EvidenceConfig(), pcfg)
-    one = _direct_plenoci_pixels(g0, g0, cams[0], pcfg, EvidenceConfig())
+    ev = gather_evidence(g0, g0, cams[:1], ext, PAPER, pcfg)
+    one = _direct_plenoci_pixels(g0, g0, cams[0], pcfg, PAPER)
     assert len(one) > 10 and ev.n_plenoci_rays == len(one)  # both masks hold every pixel: one ray each, not two
     assert float(ev.models[0].plenoci_count.sum()) == len(one) and float(ev.models[1].plenoci_count.sum()) == 0
 
@@ -60,7 +63,7 @@ def test_edge_rays_are_the_distinct_displaced_canny_pixels(setup):
     from plenoci_ns.plenoptic.plenoci import canny_edges
 
     g0, g1, cams, pcfg, ext, ev = setup
-    cfg = EvidenceConfig()
+    cfg = PAPER
     n = 0
     for c in cams:
         s = set()
@@ -75,7 +78,7 @@ def test_edge_rays_are_the_distinct_displaced_canny_pixels(setup):
 
 def test_saved_evidence_pools_to_the_same_sums(setup, tmp_path):
     g0, g1, cams, pcfg, ext, ev = setup
-    save_evidence(tmp_path / "evidence.pt", ev, g0, g1, EvidenceConfig(), pcfg, ["a", "b", "c"])
+    save_evidence(tmp_path / "evidence.pt", ev, g0, g1, PAPER, pcfg, ["a", "b", "c"])
     saved = load_evidence(tmp_path / "evidence.pt")
     assert saved.sample_views == ["a", "b", "c"] and saved.n_gaussians == (len(g0), len(g1))
     assert torch.equal(saved.instance_ids[1], g1.instance_ids.long())
@@ -92,8 +95,8 @@ def test_rgb_error_l1_is_three_times_the_channel_mean(setup):
     _, _, _, _, _, ev = setup
     n0, n1 = (m.count.numel() for m in ev.models)
     only_rgb = dict(w_rgb=0.5, w_feat=0.0)
-    mean = pool_evidence(ev.rays, n0, n1, EvidenceConfig(**only_rgb))
-    l1 = pool_evidence(ev.rays, n0, n1, EvidenceConfig(rgb_error="l1", **only_rgb))
+    mean = pool_evidence(ev.rays, n0, n1, EvidenceConfig(min_other_views=0, **only_rgb))
+    l1 = pool_evidence(ev.rays, n0, n1, EvidenceConfig(rgb_error="l1", min_other_views=0, **only_rgb))
     for a, b in zip(mean.models, l1.models):
         assert float(a.delta_sum.sum()) > 0
         assert torch.allclose(b.delta_sum, 3 * a.delta_sum) and torch.equal(a.count, b.count)
@@ -123,7 +126,7 @@ def test_grid_rays_add_the_distinct_grid_pixels_and_switch_off_at_pooling(setup)
     """EvidenceConfig.interior_stride (ours): the tables gain the grid pixels as detection rays, a grid pixel that an
     edge ray already reaches counting once; pooled with stride 0 the same tables give the edge-only evidence."""
     g0, g1, cams, pcfg, ext, ev = setup
-    cfg = EvidenceConfig(interior_stride=3)
+    cfg = EvidenceConfig(interior_stride=3, min_other_views=0)
     grid = gather_evidence(g0, g1, cams, ext, cfg, pcfg)
     n_expect = 0
     for tab_e, tab_g in zip(ev.rays, grid.rays):
@@ -136,7 +139,7 @@ def test_grid_rays_add_the_distinct_grid_pixels_and_switch_off_at_pooling(setup)
         assert int(tab_g.edge_rays(interior=True).numel()) == len(edge_pix | pts)
     assert grid.n_edge_rays == n_expect > ev.n_edge_rays
     n0, n1 = (m.count.numel() for m in ev.models)
-    off = pool_evidence(grid.rays, n0, n1, EvidenceConfig())
+    off = pool_evidence(grid.rays, n0, n1, PAPER)
     for a, b in zip(ev.models, off.models):
         for f in dataclasses.fields(a):
             assert torch.allclose(getattr(a, f.name), getattr(b, f.name)), f.name
@@ -185,7 +188,7 @@ def test_min_other_views_drops_exactly_the_rays_of_primitives_the_other_capture_
     unseen = torch.nonzero(hit).reshape(-1)[::2]  # half of model 1's primitives with evidence: seen by no before view
     views[1][unseen] = 0
     views[1][torch.nonzero(hit).reshape(-1)[1::4]] = 1
-    off = pool_evidence(ev.rays, n0, n1, EvidenceConfig(), other_views=views)
+    off = pool_evidence(ev.rays, n0, n1, PAPER, other_views=views)
     for a, b in zip(ev.models, off.models):  # min_other_views = 0: the paper's sums
         for f in dataclasses.fields(a):
             assert torch.equal(getattr(a, f.name), getattr(b, f.name)), f.name
@@ -206,13 +209,20 @@ def test_min_other_views_drops_exactly_the_rays_of_primitives_the_other_capture_
         pool_evidence(ev.rays, n0, n1, EvidenceConfig(min_other_views=1), other_views=(views[0][:-1], views[1]))
     with pytest.raises(ValueError, match="min_other_views"):
         EvidenceConfig(min_other_views=-1)
-    ev2 = pool_evidence(ev.rays, n0, n1, EvidenceConfig(), other_views=views)
-    save_evidence(tmp_path / "evidence.pt", ev2, g0, g1, EvidenceConfig(), pcfg, ["a", "b", "c"])
+    ev2 = pool_evidence(ev.rays, n0, n1, PAPER, other_views=views)
+    save_evidence(tmp_path / "evidence.pt", ev2, g0, g1, PAPER, pcfg, ["a", "b", "c"])
     saved = load_evidence(tmp_path / "evidence.pt")
     assert all(torch.equal(s, v) for s, v in zip(saved.other_views, views))
     again = saved.pool(cfg=EvidenceConfig(min_other_views=1))
     ref = pool_evidence(ev.rays, n0, n1, EvidenceConfig(min_other_views=1), other_views=views)
     assert torch.allclose(again.models[1].delta_sum, ref.models[1].delta_sum)
-    save_evidence(tmp_path / "old.pt", ev, g0, g1, EvidenceConfig(), pcfg, ["a", "b", "c"])  # no counts
+    save_evidence(tmp_path / "old.pt", ev, g0, g1, PAPER, pcfg, ["a", "b", "c"])  # no counts
     with pytest.raises(ValueError, match="re-run ns-plenoci-diff"):
         load_evidence(tmp_path / "old.pt").pool(cfg=EvidenceConfig(min_other_views=1))
+    # a file written before the switch existed (no key, no counts) is pooled as it was made: the paper's way
+    d = torch.load(tmp_path / "old.pt", weights_only=False)
+    del d["evidence_config"]["min_other_views"], d["other_views"]
+    torch.save(d, tmp_path / "older.pt")
+    older = load_evidence(tmp_path / "older.pt")
+    assert older.evidence_config.min_other_views == 0 and older.other_views is None
+    assert torch.equal(older.pool().models[1].delta_sum, ev.models[1].delta_sum)

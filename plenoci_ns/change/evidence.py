@@ -117,7 +117,7 @@ class EvidenceConfig:
     Measured on the suite's two calib scales (2026-12-17, BENCHMARKS.md "Grid rays"): stride 4 scored worse than
     edge rays alone (calib mIoU 0.645 vs 0.677 with each refitted, leave-one-scene-out 0.521 vs 0.545; grid rays
     on a pair with exposure and trajectory nuisances flag the background), so the default stays 0."""
-    min_other_views: int = 0
+    min_other_views: int = 1
     """Ours (0 = the paper: every ray counts): a ray's delta counts -- as an edge ray and as a PlenoCI ray -- only
     where the primitive it pools into lies inside at least this many training views of the *other* capture
     (:func:`views_containing`: its centre in front of the camera and inside the image; occlusion is not tested).
@@ -125,7 +125,11 @@ class EvidenceConfig:
     model, and the two renders differ there although nothing changed; a change there could not be told from a
     guess anyway. The sample views are the after capture's training views, so the test only bites on the after
     model's primitives that the before capture did not see. Needs both captures' training cameras (ns-plenoci-diff
-    reads them; evidence.pt stores each primitive's count, so ns-plenoci-calibrate can pool either way)."""
+    reads them; evidence.pt stores each primitive's count, so ns-plenoci-calibrate can pool either way). In-memory
+    callers pass ``train_cams`` to ``detect.diff_models`` (or ``other_views`` to :func:`gather_evidence`), or set 0.
+    Measured on the suite's two calib scales (2026-12-18, BENCHMARKS.md "Rays on surfaces both captures saw"): at
+    the global preset calib mIoU 0.633 -> 0.671 with FPR 0 (one pair changes: the removal with a trajectory
+    nuisance, 0.08 -> 0.57 at 96x72 and 0.47 -> 0.66 at 128x96), the same for every k in 1..5: the default is 1."""
 
     def __post_init__(self):
         if self.rgb_error not in RGB_ERRORS:
@@ -415,8 +419,9 @@ def pool_evidence(tables: Sequence[RayTable], n0: int, n1: int, cfg: Optional[Ev
                              f"{[n0, n1]} Gaussians")
     elif k_min > 0:
         raise ValueError(f"EvidenceConfig.min_other_views={k_min} needs each primitive's count of the other "
-                         "capture's training views, and none was given: evidence.pt files written before "
-                         "2026-12-18 (or by a diff without both captures' cameras) lack it; re-run ns-plenoci-diff.")
+                         "capture's training views, and none was given (evidence.pt: re-run ns-plenoci-diff; "
+                         "detect.diff_models: pass train_cams=(before views, after views); or set "
+                         "EvidenceConfig(min_other_views=0), the paper's pooling)")
     if tau2 is None or temperature is None:
         pc = default_config()
         tau2 = pc.tau2 if tau2 is None else tau2
@@ -534,6 +539,7 @@ def load_evidence(path: Path) -> SavedEvidence:
     return SavedEvidence([RayTable.from_compact(t) for t in d["rays"]], list(d["sample_views"]),
                          tuple(d["n_gaussians"]), tuple(None if i is None else i.long() for i in d["instance_ids"]),
                          tuple(d["opacity"]),
-                         EvidenceConfig(**{k: v for k, v in d["evidence_config"].items() if k not in _RETIRED_KEYS}),
+                         EvidenceConfig(**{"min_other_views": 0,  # files before 2026-12-18 were pooled without it
+                                           **{k: v for k, v in d["evidence_config"].items() if k not in _RETIRED_KEYS}}),
                          dict(d["plenoci_config"]),
                          None if d.get("other_views") is None else tuple(v.long() for v in d["other_views"]))

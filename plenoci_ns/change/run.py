@@ -596,6 +596,8 @@ def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out
         "grouping": dataclasses.asdict(cfg.grouping), "n_dropped_fragments": len(comp.dropped),
         "n_edge_rays": comp.res.evidence.n_edge_rays if comp.res.evidence else None,
         "n_plenoci_rays": comp.res.evidence.n_plenoci_rays if comp.res.evidence else None,
+        "n_edge_rays_unseen_by_other": (sum(v.get("edge_rays_unseen_by_other", 0) for v in comp.res.evidence.per_view)
+                                        if comp.res.evidence and cfg.evidence.min_other_views > 0 else None),
         "seconds": seconds, "device": str(dev),
         "gpu": torch.cuda.get_device_name(dev) if dev.type == "cuda" else None,
         "peak_gpu_memory_gib": (torch.cuda.max_memory_allocated(dev) / 2**30) if dev.type == "cuda" else None,

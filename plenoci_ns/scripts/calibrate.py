@@ -336,6 +336,14 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
     if not any(p.kind == "change" for p in data):
         raise CalibrateError(f"--pairs {' '.join(str(cs.pairs) for cs in sets)}: no pair has changed ground-truth "
                              "pixels; nothing to fit on")
+    # one preset is fitted for one way of gathering evidence: refuse pairs gathered differently (rgb_error excepted:
+    # it is applied at pooling and compared below)
+    ecfgs = {p.name: dataclasses.replace(p.saved.evidence_config, rgb_error="channel_mean") for p in data}
+    if len({repr(e) for e in ecfgs.values()}) > 1:
+        first = next(iter(ecfgs.items()))
+        odd = [n for n, e in ecfgs.items() if e != first[1]]
+        raise CalibrateError(f"pairs {odd[:5]} were gathered with other evidence settings than pair {first[0]} "
+                             f"({dataclasses.asdict(first[1])}); re-run their diffs with the same settings")
     base = Thresholds()
     pc = default_config()
     ecfg_name = data[0].saved.evidence_config.rgb_error
@@ -369,8 +377,7 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
         "pairs": names, "seed": cfg.seed,
         "model_settings": {n: settings[n] for n in names},
         "features": sorted({str((r.get("feature_backend") or {}).get("name")) for r in reports.values()}),
-        "evidence": {"rgb_error": ecfg_name, "w_rgb": data[0].saved.evidence_config.w_rgb,
-                     "w_feat": data[0].saved.evidence_config.w_feat},
+        "evidence": {**dataclasses.asdict(data[0].saved.evidence_config), "rgb_error": ecfg_name},
         "date": time.strftime("%Y-%m-%d %H:%M:%S"), "host": platform.node(),
         "objective": f"detection: max mean binary mIoU over change pairs s.t. mean no-change FPR <= {cfg.max_fpr_pct} %"
                      f" (selection '{cfg.selection}'); classification: max mean balanced accuracy",
