@@ -48,8 +48,14 @@ provenance:
   model_settings: "CPU plenoci-splat, 400 steps, hybrid masks; 96x72 cap 3000 Gaussians, 128x96 6000"
   date: 2026-12-17
   score: "calib (fitted on): mean mIoU over the 18 change pairs 0.633, FPR 0 % on the 6 no-change / relit pairs;
-    leave-one-scene-out 0.552. Test split: BENCHMARKS.md"
-  evidence: "EvidenceConfig defaults: rgb_error channel_mean, w_rgb = w_feat = 0.5; PlenoCI preset configs/plenoci.yaml"
+    leave-one-scene-out 0.552. With the evidence default of 2026-12-18 (min_other_views 1, thresholds unchanged):
+    0.671, FPR 0 (benchmarks/results_score_suite2026_{calib,128x96_calib}_min_other_views_2026-12-18.json). A
+    full-grid refit on that evidence (results_calibrate_suite2026_calib_both_scales_min_other_views_2026-12-18.yaml:
+    in-sample 0.697, leave-one-scene-out 0.584, against 0.547 for this preset's own procedure on the same evidence)
+    was not adopted: on the 160x120 demo pair, which it was not fitted on, it scored mIoU 0.335 against this
+    preset's 0.933. Test split: BENCHMARKS.md"
+  evidence: "EvidenceConfig defaults: rgb_error channel_mean, w_rgb = w_feat = 0.5, min_other_views 1 (since
+    2026-12-18; the fit above was made with 0 and re-checked with 1); PlenoCI preset configs/plenoci.yaml"
 # Departures from the paper in the evidence and gating this preset goes with (each switchable):
 # - score_prior, score_relative (above): the instance score s_m = (sum dbar + k mu) / (|A^m| + k) - r mu, mu the
 #   model's median anchor change; k = r = 0 is the paper's mean. Fitted with tau_inst and tau_anc (header).
@@ -61,6 +67,9 @@ provenance:
 #   3 x channel_mean). The two differ only in the relative weight of RGB vs features; every threshold here was
 #   fitted on channel_mean, so switching it alone would mis-scale them. ns-plenoci-calibrate reports the calib score
 #   of both (the ray tables let it re-pool without rendering again).
+# - min_other_views (EvidenceConfig, ours, 2026-12-18): rays count only on primitives inside >= 1 training view of
+#   the other capture; 0 is the paper's pooling. Calib at this preset: 0.633 -> 0.671 mIoU, FPR 0 (BENCHMARKS.md
+#   "Rays on surfaces both captures saw").
 # - tau_vac, vacancy_radius (gating.py `counterpart_gap`): ours, set by hand on the seed-2026 suite's calib split
 #   (CPU models, hybrid masks, 2026-12-17) with the model's spacing as the unit (median mean distance to 4
 #   neighbours): the detected geometric changes had vacancy 0.34-0.95 at radius 2, a flat added on a table 0.06,
