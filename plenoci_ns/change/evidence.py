@@ -106,7 +106,8 @@ class EvidenceConfig:
     surfaces such as walls; a changed object is a small share of the pixels and stays outside the fit.
     Measured on the suite's two calib scales (2026-12-17, BENCHMARKS.md "Photometric alignment"): no change at the
     global preset's thresholds; refitted, calib mIoU 0.687 vs 0.677 and leave-one-scene-out 0.576 vs 0.545 (FPR
-    0.068 % both, over the 0.05 % budget). Not the default yet: see there."""
+    0.068 % both, over the 0.05 % budget). With ``min_other_views`` on (2026-12-18) it no longer helps: refitted,
+    leave-one-scene-out 0.573 at FPR 0.127 % vs 0.584 at 0 % without it ("Rays on surfaces both captures saw")."""
     interior_stride: int = 0
     """Ours (0 = the paper: edge rays only): also score the pixels of a regular grid, every ``interior_stride``
     pixels in x and y, as detection rays (not displaced; pooled like edge rays into the frontmost dominant
@@ -116,7 +117,9 @@ class EvidenceConfig:
     table collected with it can be pooled either way (``interior_stride = 0`` at pooling ignores those rows).
     Measured on the suite's two calib scales (2026-12-17, BENCHMARKS.md "Grid rays"): stride 4 scored worse than
     edge rays alone (calib mIoU 0.645 vs 0.677 with each refitted, leave-one-scene-out 0.521 vs 0.545; grid rays
-    on a pair with exposure and trajectory nuisances flag the background), so the default stays 0."""
+    on a pair with exposure and trajectory nuisances flag the background), so the default stays 0. Re-measured
+    with ``min_other_views`` and the photometric alignment on (2026-12-18): leave-one-scene-out 0.591 at FPR
+    0.068 %, over the budget; still off."""
     min_other_views: int = 1
     """Ours (0 = the paper: every ray counts): a ray's delta counts -- as an edge ray and as a PlenoCI ray -- only
     where the primitive it pools into lies inside at least this many training views of the *other* capture
