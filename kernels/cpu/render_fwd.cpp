@@ -100,6 +100,11 @@ std::vector<torch::Tensor> render_fwd_impl(
         TilePack tile, packs[NBLK * NBLK];
         std::vector<int32_t> subs[NBLK * NBLK];
         std::vector<S> facc(F);
+        // this tile's per-row blend inputs by position in the tile list, gathered once per tile so that the pairs
+        // read them from cache: colour and depth [L][4]; M, gro, opacity [L][13] (derivatives or float64 inputs);
+        // dc/do [L][9] (derivatives); features [L][F]
+        std::vector<S> cz, geo, dcp, fp;
+        const bool need_geo = derivatives || !FROM_SCREEN;
         StagedPairs<S> *mine = save_pairs ? &(*stage)[omp_get_thread_num()] : nullptr;
         std::vector<int32_t> *pairs = save_pairs ? &mine->pos : nullptr;
         std::vector<S> *pair_ex = save_pairs ? &mine->ex : nullptr;
@@ -110,6 +115,32 @@ std::vector<torch::Tensor> render_fwd_impl(
             if (save_pairs) { stage_of[t] = omp_get_thread_num(); stage_at[t] = (int64_t)pairs->size(); }
             const int64_t i1 = std::min<int64_t>(H, (ty + 1) * TILE), j1 = std::min<int64_t>(W, (tx + 1) * TILE);
             tile.load(scr, ids, L);
+            cz.resize(L * 4);
+            if (need_geo) geo.resize(L * 13);
+            if (derivatives) dcp.resize(L * 9);
+            if (F) fp.resize(L * F);
+            for (int64_t k = 0; k < L; ++k) {
+                const int64_t r = ids[k];
+                if (k + 8 < L) {  // a gather from all over the row arrays: fetch ahead
+                    const int64_t rn = ids[k + 8];
+                    __builtin_prefetch(pcol + rn * 3);
+                    __builtin_prefetch(pz + rn);
+                    if (need_geo) { __builtin_prefetch(pM + rn * 9); __builtin_prefetch(pgro + rn * 3); __builtin_prefetch(pop + rn); }
+                    if (derivatives) __builtin_prefetch(pdc + rn * 9);
+                    if (F) __builtin_prefetch(pf + rn * F);
+                }
+                S *q = &cz[k * 4];
+                q[0] = pcol[r * 3]; q[1] = pcol[r * 3 + 1]; q[2] = pcol[r * 3 + 2]; q[3] = pz[r];
+                if (need_geo) {
+                    S *g = &geo[k * 13];
+                    for (int e = 0; e < 9; ++e) g[e] = pM[r * 9 + e];
+                    for (int e = 0; e < 3; ++e) g[9 + e] = pgro[r * 3 + e];
+                    g[12] = pop[r];
+                }
+                if (derivatives)
+                    for (int e = 0; e < 9; ++e) dcp[k * 9 + e] = pdc[r * 9 + e];
+                for (int64_t e = 0; e < F; ++e) fp[k * F + e] = pf[r * F + e];
+            }
             if (prange) {
                 // one sub-list per BLOCK x BLOCK block (index by * NBLK + bx) of the list entries whose pixel range
                 // meets the block, in list order
@@ -143,7 +174,8 @@ std::vector<torch::Tensor> render_fwd_impl(
                     Pair<S> p;
                     const double Ts = screen_ray(tp, d64, [&](const Hit &h) __attribute__((always_inline)) {
                         const int32_t r = h.row;
-                        const S *Mr = pM + (int64_t)r * 9, *o = pgro + (int64_t)r * 3;
+                        const int64_t kp = h.pos;  // the pair's position in the tile list: its packed inputs
+                        const S *Mr = need_geo ? &geo[kp * 13] : nullptr, *o = need_geo ? Mr + 9 : nullptr;
                         // alpha, tau = -(gro . g) / |g|^2, and (derivatives) grd = g / |g| and gro . grd
                         S a, araw, ex, tau, inv_gn = 0, e[3] = {0, 0, 0}, proj = 0;
                         double Tpair;
@@ -161,7 +193,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                                     e[j] = (S)(((double)Mr[j * 3] * d64[0] + (double)Mr[j * 3 + 1] * d64[1] + (double)Mr[j * 3 + 2] * d64[2]) * ig);
                             }
                         } else {
-                            p.eval(Mr, o, pop[r], d);
+                            p.eval(Mr, o, Mr[12], d);
                             a = p.a;
                             araw = p.araw;
                             ex = p.ex;
@@ -175,12 +207,13 @@ std::vector<torch::Tensor> render_fwd_impl(
                         const S T = (S)Tpair;
                         const S w = a * T;
                         ++cnt;
-                        const S *col = pcol + (int64_t)r * 3;
+                        const S *col = &cz[kp * 4];
                         for (int c = 0; c < 3; ++c) c_rgb[c] += w * col[c];
                         c_depth += w * tau;
-                        c_depthz += w * pz[r];
+                        c_depthz += w * col[3];
                         if (w > wmax) { wmax = w; best = r; }
-                        for (int64_t k = 0; k < F; ++k) facc[k] += w * pf[(int64_t)r * F + k];
+                        const S *fr = F ? &fp[kp * F] : nullptr;
+                        for (int64_t k = 0; k < F; ++k) facc[k] += w * fr[k];
                         if (derivatives) {
                             const S pp[3] = {o[0] - proj * e[0], o[1] - proj * e[1], o[2] - proj * e[2]};
                             S q[3];
@@ -190,7 +223,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                             const S B[5] = {-q[0] * unc, -q[1] * unc, -q[2] * unc,
                                             sd * (q[0] * u[0] + q[1] * u[1] + q[2] * u[2]) * unc,
                                             sd * (q[0] * v[0] + q[1] * v[1] + q[2] * v[2]) * unc};
-                            const S *dc = pdc + (int64_t)r * 9;
+                            const S *dc = &dcp[kp * 9];
                             for (int c = 0; c < 3; ++c)
                                 for (int k = 0; k < 5; ++k) {
                                     S geo = (B[k] - (S)Sx[k]) * col[c];
