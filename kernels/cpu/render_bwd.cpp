@@ -23,6 +23,23 @@
 
 namespace plenoci_cpu {
 
+// 4 lanes of the input dtype (GCC / Clang vector extension: SSE or NEON registers, no ISA-specific code), and the
+// float64 accumulation of such a vector into 4 consecutive doubles (each lane converted, then added, as the scalar
+// `acc += (double)x`)
+typedef float F4 __attribute__((vector_size(16)));
+typedef double D4 __attribute__((vector_size(32)));
+template <typename S> struct Vec4;
+template <> struct Vec4<float> { using type = F4; };
+template <> struct Vec4<double> { using type = D4; };
+
+template <typename V>
+__attribute__((always_inline)) inline void add_f64(double *p, V x) {
+    D4 a;
+    std::memcpy(&a, p, sizeof a);
+    a += __builtin_convertvector(x, D4);
+    std::memcpy(p, &a, sizeof a);
+}
+
 template <typename scalar_t>
 std::vector<torch::Tensor> render_bwd_impl(
     const torch::Tensor &pair_pos, const torch::Tensor &pair_ex, const torch::Tensor &pix_offsets, const torch::Tensor &tile_offsets,
@@ -31,6 +48,7 @@ std::vector<torch::Tensor> render_bwd_impl(
     const torch::Tensor &bg, const torch::Tensor &g_rgb, const torch::Tensor &g_alpha, const torch::Tensor &g_depth,
     const torch::Tensor &g_depthz, const torch::Tensor &g_feat) {
     using S = scalar_t;
+    using V4 = typename Vec4<S>::type;
     const int64_t n = M.size(0);
     const int64_t F = feats.dim() == 2 ? feats.size(1) : 0;
     // per-row gradient layout: M[9], gro[3], opacity, colors[3], z, feats[F], then bg[3] once at the end
@@ -64,16 +82,21 @@ std::vector<torch::Tensor> render_bwd_impl(
         acc.assign(n * G + 3, 0.0);
         struct Rec { S a, T, w; };
         std::vector<Rec> rec;
-        std::vector<double> loc;  // this tile's gradients, [position in the tile list][G]
-        // this tile's per-row inputs, [position in the tile list]: gathered once per tile, then read from cache
-        struct RowIn { S M[9], gro[3], op, col[3], z; };
+        // this tile's gradients, [position in the tile list][LG]: dM's three columns (dM[a][b] at b * 4 + a), dgro
+        // (lane 3 unused), colours and z, opacity, features; added into the per-row layout G at the end of the tile
+        const int64_t LG = 21 + F;
+        std::vector<double> loc;
+        // this tile's per-row inputs, [position in the tile list]: gathered once per tile, then read from cache; M by
+        // columns (Mc[b][j] = M[j][b]) and gro as 4-lane vectors (lane 3 zero), so that the per-pair arithmetic runs
+        // on (x, y, z, 0) vectors with the same operations per lane as the scalar form
+        struct RowIn { V4 Mc[3], o; S op, col[3], z; };
         std::vector<RowIn> pack;
         std::vector<S> fpack;  // [position][F]
 #pragma omp for schedule(static, 1)
         for (int64_t t = 0; t < n_tiles; ++t) {
             const int64_t ty = t / tiles_x, tx = t % tiles_x;
             const int64_t *ids = fid + toff[t], L = toff[t + 1] - toff[t];
-            loc.assign(L * G, 0.0);
+            loc.assign(L * LG, 0.0);
             pack.resize(L);
             fpack.resize(L * F);
             for (int64_t k = 0; k < L; ++k) {
@@ -81,8 +104,10 @@ std::vector<torch::Tensor> render_bwd_impl(
                 if (k + 8 < L)  // a gather from all over the row arrays: fetch ahead
                     prefetch_view_row(ids[k + 8], pM, pgro, pop, pcol, pz);
                 RowIn &P = pack[k];
-                for (int e = 0; e < 9; ++e) P.M[e] = pM[r * 9 + e];
-                for (int e = 0; e < 3; ++e) { P.gro[e] = pgro[r * 3 + e]; P.col[e] = pcol[r * 3 + e]; }
+                const S *Mr = pM + r * 9, *gr = pgro + r * 3;
+                for (int b = 0; b < 3; ++b) P.Mc[b] = V4{Mr[b], Mr[3 + b], Mr[6 + b], S(0)};
+                P.o = V4{gr[0], gr[1], gr[2], S(0)};
+                for (int e = 0; e < 3; ++e) P.col[e] = pcol[r * 3 + e];
                 P.op = pop[r];
                 P.z = pz[r];
                 for (int64_t e = 0; e < F; ++e) fpack[k * F + e] = pf[r * F + e];
@@ -111,47 +136,41 @@ std::vector<torch::Tensor> render_bwd_impl(
                     const S *gf = F ? gF + pix * F : nullptr;
                     for (int c = 0; c < 3; ++c) acc[n * G + c] += (double)(Tf * gc[c]);
                     S suffix = Tf * (gc[0] * bgc[0] + gc[1] * bgc[1] + gc[2] * bgc[2] - gA[pix]);
+                    const V4 gcz = {gc[0], gc[1], gc[2], gz};
                     for (int64_t q = K - 1; q >= 0; --q) {
                         const RowIn &P = pack[lp[q]];
                         const Rec &R = rec[q];
-                        const S *o = P.gro, *col = P.col;
-                        S g[3];
-                        for (int j = 0; j < 3; ++j) g[j] = P.M[j * 3] * d[0] + P.M[j * 3 + 1] * d[1] + P.M[j * 3 + 2] * d[2];
-                        const S og = o[0] * g[0] + o[1] * g[1] + o[2] * g[2];
-                        const S inv_den = S(1) / (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+                        const S *col = P.col;
+                        const V4 o = P.o;
+                        const V4 g = P.Mc[0] * d[0] + P.Mc[1] * d[1] + P.Mc[2] * d[2];  // g = M d, lane 3 zero
+                        const V4 og4 = o * g, gg4 = g * g;
+                        const S og = og4[0] + og4[1] + og4[2];
+                        const S inv_den = S(1) / (gg4[0] + gg4[1] + gg4[2]);
                         const S s = og * inv_den;  // -tau
                         S v = gc[0] * col[0] + gc[1] * col[1] + gc[2] * col[2] - gd * s + gz * P.z;
                         const S *fr = F ? &fpack[(int64_t)lp[q] * F] : nullptr;
                         for (int64_t k = 0; k < F; ++k) v += gf[k] * fr[k];
                         const S da = R.T * v - suffix / (S(1) - R.a);
                         suffix += R.w * v;
-                        double *gr = &loc[(int64_t)lp[q] * G];
-                        // colours, z, features
-                        for (int c = 0; c < 3; ++c) gr[13 + c] += (double)(R.w * gc[c]);
-                        gr[16] += (double)(R.w * gz);
-                        for (int64_t k = 0; k < F; ++k) gr[17 + k] += (double)(R.w * gf[k]);
+                        double *gr = &loc[(int64_t)lp[q] * LG];
+                        // colours and z, features
+                        add_f64(gr + 16, R.w * gcz);
+                        for (int64_t k = 0; k < F; ++k) gr[21 + k] += (double)(R.w * gf[k]);
                         // depth: tau = -(o . g) / |g|^2
                         const S dtau = R.w * gd;
-                        S dgo[3], dg[3];
-                        for (int k = 0; k < 3; ++k) {
-                            dgo[k] = -dtau * g[k] * inv_den;
-                            dg[k] = dtau * inv_den * (S(2) * s * g[k] - o[k]);
-                        }
+                        V4 dgo = (-dtau * g) * inv_den;
+                        V4 dg = (dtau * inv_den) * ((S(2) * s) * g - o);
                         // alpha = min(0.999, o ex); torch's clamp_max passes the gradient where araw <= max
                         const S araw = P.op * lex[q];
                         if (araw <= (S)ALPHA_MAX) {
-                            gr[12] += (double)(da * lex[q]);
+                            gr[20] += (double)(da * lex[q]);
                             const S k2 = S(2) * (S(-0.5) * da * araw);  // 2 dLoss/d d2
-                            for (int k = 0; k < 3; ++k) {
-                                const S perp = o[k] - s * g[k];
-                                dgo[k] += k2 * perp;
-                                dg[k] -= k2 * s * perp;
-                            }
+                            const V4 perp = o - s * g;
+                            dgo += k2 * perp;
+                            dg -= (k2 * s) * perp;
                         }
-                        for (int a = 0; a < 3; ++a) {
-                            gr[9 + a] += (double)dgo[a];
-                            for (int b = 0; b < 3; ++b) gr[a * 3 + b] += (double)(dg[a] * d[b]);
-                        }
+                        add_f64(gr + 12, dgo);
+                        for (int b = 0; b < 3; ++b) add_f64(gr + 4 * b, dg * d[b]);
                     }
                 }
             }
@@ -161,9 +180,14 @@ std::vector<torch::Tensor> render_bwd_impl(
                     for (int64_t e = 0; e < G; e += 8) __builtin_prefetch(dp + e, 1);
                     __builtin_prefetch(dp + G - 1, 1);
                 }
-                const double *src = &loc[k * G];
+                const double *src = &loc[k * LG];
                 double *dst = &acc[ids[k] * G];
-                for (int64_t e = 0; e < G; ++e) dst[e] += src[e];
+                for (int a = 0; a < 3; ++a)
+                    for (int b = 0; b < 3; ++b) dst[a * 3 + b] += src[b * 4 + a];
+                for (int a = 0; a < 3; ++a) dst[9 + a] += src[12 + a];
+                dst[12] += src[20];
+                for (int c = 0; c < 4; ++c) dst[13 + c] += src[16 + c];
+                for (int64_t e = 0; e < F; ++e) dst[17 + e] += src[21 + e];
             }
         }
     }
