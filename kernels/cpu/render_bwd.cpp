@@ -80,7 +80,9 @@ std::vector<torch::Tensor> render_bwd_impl(
         if (tid == 0) team = omp_get_num_threads();  // the buffers [0, team) are this call's
         std::vector<double> &acc = buf[tid];
         acc.assign(n * G + 3, 0.0);
-        struct Rec { S a, T, w; };
+        // per saved pair of the pixel: what does not depend on the back-to-front suffix, computed in a first pass
+        // (front to back, the pairs independent of each other but for T) so that its divisions and loads overlap
+        struct Rec { V4 g; S a, T, w, inv_den, s, v; };
         std::vector<Rec> rec;
         // this tile's gradients, [position in the tile list][LG]: dM's three columns (dM[a][b] at b * 4 + a), dgro
         // (lane 3 unused), colours and z, opacity, features; added into the per-row layout G at the end of the tile
@@ -120,36 +122,43 @@ std::vector<torch::Tensor> render_bwd_impl(
                     const S *lex = pex + po[pix];
                     const int64_t K = po[pix + 1] - po[pix];
                     const S d[3] = {pdir[pix * 3], pdir[pix * 3 + 1], pdir[pix * 3 + 2]};
-                    // forward again over the saved contributors: alpha, T, w
+                    const S gc[3] = {gC[pix * 3], gC[pix * 3 + 1], gC[pix * 3 + 2]};
+                    const S gd = gD[pix], gz = gZ[pix];
+                    const S *gf = F ? gF + pix * F : nullptr;
+                    // forward again over the saved contributors: alpha, T, w, and g = M d, 1 / |g|^2, -tau, the
+                    // pair's v
                     rec.resize(K);
                     double Tb = 1.0;  // as render_fwd.cpp: running float64 product of (1 - alpha)
                     for (int64_t q = 0; q < K; ++q) {
                         Rec &R = rec[q];
-                        R.a = std::min(pack[lp[q]].op * lex[q], (S)ALPHA_MAX);
+                        const RowIn &P = pack[lp[q]];
+                        R.a = std::min(P.op * lex[q], (S)ALPHA_MAX);
                         R.T = (S)Tb;
                         R.w = R.a * R.T;
                         Tb *= 1.0 - (double)R.a;
-                    }
-                    const S Tf = (S)Tb;
-                    const S gc[3] = {gC[pix * 3], gC[pix * 3 + 1], gC[pix * 3 + 2]};
-                    const S gd = gD[pix], gz = gZ[pix];
-                    const S *gf = F ? gF + pix * F : nullptr;
-                    for (int c = 0; c < 3; ++c) acc[n * G + c] += (double)(Tf * gc[c]);
-                    S suffix = Tf * (gc[0] * bgc[0] + gc[1] * bgc[1] + gc[2] * bgc[2] - gA[pix]);
-                    const V4 gcz = {gc[0], gc[1], gc[2], gz};
-                    for (int64_t q = K - 1; q >= 0; --q) {
-                        const RowIn &P = pack[lp[q]];
-                        const Rec &R = rec[q];
                         const S *col = P.col;
-                        const V4 o = P.o;
                         const V4 g = P.Mc[0] * d[0] + P.Mc[1] * d[1] + P.Mc[2] * d[2];  // g = M d, lane 3 zero
-                        const V4 og4 = o * g, gg4 = g * g;
+                        const V4 og4 = P.o * g, gg4 = g * g;
                         const S og = og4[0] + og4[1] + og4[2];
                         const S inv_den = S(1) / (gg4[0] + gg4[1] + gg4[2]);
                         const S s = og * inv_den;  // -tau
                         S v = gc[0] * col[0] + gc[1] * col[1] + gc[2] * col[2] - gd * s + gz * P.z;
                         const S *fr = F ? &fpack[(int64_t)lp[q] * F] : nullptr;
                         for (int64_t k = 0; k < F; ++k) v += gf[k] * fr[k];
+                        R.g = g;
+                        R.inv_den = inv_den;
+                        R.s = s;
+                        R.v = v;
+                    }
+                    const S Tf = (S)Tb;
+                    for (int c = 0; c < 3; ++c) acc[n * G + c] += (double)(Tf * gc[c]);
+                    S suffix = Tf * (gc[0] * bgc[0] + gc[1] * bgc[1] + gc[2] * bgc[2] - gA[pix]);
+                    const V4 gcz = {gc[0], gc[1], gc[2], gz};
+                    for (int64_t q = K - 1; q >= 0; --q) {
+                        const RowIn &P = pack[lp[q]];
+                        const Rec &R = rec[q];
+                        const V4 o = P.o, g = R.g;
+                        const S inv_den = R.inv_den, s = R.s, v = R.v;
                         const S da = R.T * v - suffix / (S(1) - R.a);
                         suffix += R.w * v;
                         double *gr = &loc[(int64_t)lp[q] * LG];
