@@ -184,6 +184,23 @@ struct Pair {
     inline scalar_t tau() const { return -(o[0] * g[0] + o[1] * g[1] + o[2] * g[2]) * (inv_gn * inv_gn); }
 };
 
+// 4 lanes of the input dtype (GCC / Clang vector extension: SSE or NEON registers, no ISA-specific code), and the
+// float64 accumulation of such a vector into 4 consecutive doubles (each lane converted, then added, as the scalar
+// `acc += (double)x`)
+typedef float F4 __attribute__((vector_size(16)));
+typedef double D4 __attribute__((vector_size(32)));
+template <typename S> struct Vec4;
+template <> struct Vec4<float> { using type = F4; };
+template <> struct Vec4<double> { using type = D4; };
+
+template <typename V>
+__attribute__((always_inline)) inline void add_f64(double *p, V x) {
+    D4 a;
+    std::memcpy(&a, p, sizeof a);
+    a += __builtin_convertvector(x, D4);
+    std::memcpy(p, &a, sizeof a);
+}
+
 inline int threads() { return std::max(1, at::get_num_threads()); }
 
 // Fetch row r of the per-row view arrays -- M [9], gro [3], opacity, colour [3], depth, or their gradients, which

@@ -23,23 +23,6 @@
 
 namespace plenoci_cpu {
 
-// 4 lanes of the input dtype (GCC / Clang vector extension: SSE or NEON registers, no ISA-specific code), and the
-// float64 accumulation of such a vector into 4 consecutive doubles (each lane converted, then added, as the scalar
-// `acc += (double)x`)
-typedef float F4 __attribute__((vector_size(16)));
-typedef double D4 __attribute__((vector_size(32)));
-template <typename S> struct Vec4;
-template <> struct Vec4<float> { using type = F4; };
-template <> struct Vec4<double> { using type = D4; };
-
-template <typename V>
-__attribute__((always_inline)) inline void add_f64(double *p, V x) {
-    D4 a;
-    std::memcpy(&a, p, sizeof a);
-    a += __builtin_convertvector(x, D4);
-    std::memcpy(p, &a, sizeof a);
-}
-
 template <typename scalar_t>
 std::vector<torch::Tensor> render_bwd_impl(
     const torch::Tensor &pair_pos, const torch::Tensor &pair_ex, const torch::Tensor &pix_offsets, const torch::Tensor &tile_offsets,

@@ -39,14 +39,18 @@ std::mutex &stage_mutex() {
     return m;
 }
 
-template <typename scalar_t>
+// DERIVATIVES: the `derivatives` argument of render_fwd, as a template parameter so that each variant is compiled
+// without the other's code in its per-pair loop
+template <typename scalar_t, bool DERIVATIVES>
 std::vector<torch::Tensor> render_fwd_impl(
     const torch::Tensor &tile_offsets, const torch::Tensor &flatten_ids, int64_t tiles_x, int64_t tiles_y, int64_t W,
     int64_t H, const torch::Tensor &M, const torch::Tensor &gro, const torch::Tensor &opacity,
     const torch::Tensor &colors, const torch::Tensor &dc_do, const torch::Tensor &zc, const torch::Tensor &feats,
     const torch::Tensor &dirs, const torch::Tensor &basis, const torch::Tensor &bg, const torch::Tensor &ranges,
-    bool derivatives, bool save_pairs) {
+    bool save_pairs) {
+    constexpr bool derivatives = DERIVATIVES;
     using S = scalar_t;
+    using V4 = typename Vec4<S>::type;
     // float32 inputs blend with alpha, tau, |g| and gro . g of the float64 screening (more accurate than their float32
     // re-evaluation, and 2 transcendentals, a division and the cross product fewer per pair); float64 inputs
     // re-evaluate them in gsplat's cross-product form (Pair::eval), as the reference's float64 blend does: the
@@ -101,10 +105,12 @@ std::vector<torch::Tensor> render_fwd_impl(
         std::vector<int32_t> subs[NBLK * NBLK];
         std::vector<S> facc(F);
         // this tile's per-row blend inputs by position in the tile list, gathered once per tile so that the pairs
-        // read them from cache: colour and depth [L][4]; M, gro, opacity [L][13] (derivatives or float64 inputs);
-        // dc/do [L][9] (derivatives); features [L][F]
-        std::vector<S> cz, geo, dcp, fp;
-        const bool need_geo = derivatives || !FROM_SCREEN;
+        // read them from cache: colour and depth [L][4]; M, gro, opacity [L][13] (float64 inputs); features [L][F];
+        // with derivatives the rows of M, gro and dc/do (per colour) as 4-lane (x, y, z, 0) vectors
+        std::vector<S> cz, geo, fp;
+        struct DerivIn { V4 Mr[3], o, dc[3]; };
+        std::vector<DerivIn> dpk;
+        const bool need_geo = !FROM_SCREEN;
         StagedPairs<S> *mine = save_pairs ? &(*stage)[omp_get_thread_num()] : nullptr;
         std::vector<int32_t> *pairs = save_pairs ? &mine->pos : nullptr;
         std::vector<S> *pair_ex = save_pairs ? &mine->ex : nullptr;
@@ -117,7 +123,7 @@ std::vector<torch::Tensor> render_fwd_impl(
             tile.load(scr, ids, L);
             cz.resize(L * 4);
             if (need_geo) geo.resize(L * 13);
-            if (derivatives) dcp.resize(L * 9);
+            if (derivatives) dpk.resize(L);
             if (F) fp.resize(L * F);
             for (int64_t k = 0; k < L; ++k) {
                 const int64_t r = ids[k];
@@ -125,7 +131,8 @@ std::vector<torch::Tensor> render_fwd_impl(
                     const int64_t rn = ids[k + 8];
                     __builtin_prefetch(pcol + rn * 3);
                     __builtin_prefetch(pz + rn);
-                    if (need_geo) { __builtin_prefetch(pM + rn * 9); __builtin_prefetch(pgro + rn * 3); __builtin_prefetch(pop + rn); }
+                    if (need_geo || derivatives) { __builtin_prefetch(pM + rn * 9); __builtin_prefetch(pgro + rn * 3); }
+                    if (need_geo) __builtin_prefetch(pop + rn);
                     if (derivatives) __builtin_prefetch(pdc + rn * 9);
                     if (F) __builtin_prefetch(pf + rn * F);
                 }
@@ -137,8 +144,15 @@ std::vector<torch::Tensor> render_fwd_impl(
                     for (int e = 0; e < 3; ++e) g[9 + e] = pgro[r * 3 + e];
                     g[12] = pop[r];
                 }
-                if (derivatives)
-                    for (int e = 0; e < 9; ++e) dcp[k * 9 + e] = pdc[r * 9 + e];
+                if (derivatives) {
+                    DerivIn &P = dpk[k];
+                    const S *Mr = pM + r * 9, *o = pgro + r * 3, *dc = pdc + r * 9;
+                    for (int j = 0; j < 3; ++j) {
+                        P.Mr[j] = V4{Mr[j * 3], Mr[j * 3 + 1], Mr[j * 3 + 2], S(0)};
+                        P.dc[j] = V4{dc[j * 3], dc[j * 3 + 1], dc[j * 3 + 2], S(0)};
+                    }
+                    P.o = V4{o[0], o[1], o[2], S(0)};
+                }
                 for (int64_t e = 0; e < F; ++e) fp[k * F + e] = pf[r * F + e];
             }
             if (prange) {
@@ -161,14 +175,19 @@ std::vector<torch::Tensor> render_fwd_impl(
                     const TilePack &tp = prange ? packs[((i - ty * TILE) / BLOCK) * NBLK + (j - tx * TILE) / BLOCK] : tile;
                     const S d[3] = {pdir[pix * 3], pdir[pix * 3 + 1], pdir[pix * 3 + 2]};
                     const double d64[3] = {(double)d[0], (double)d[1], (double)d[2]};
-                    S u[3] = {0, 0, 0}, v[3] = {0, 0, 0};
+                    V4 u4 = {0, 0, 0, 0}, v4 = {0, 0, 0, 0};
                     if (derivatives)
-                        for (int k = 0; k < 3; ++k) { u[k] = pbasis[pix * 6 + k]; v[k] = pbasis[pix * 6 + 3 + k]; }
+                        for (int k = 0; k < 3; ++k) { u4[k] = pbasis[pix * 6 + k]; v4[k] = pbasis[pix * 6 + 3 + k]; }
                     double Tb = 1.0;  // float64 inputs: running product of (1 - alpha) of the re-evaluated alphas
-                    double Sx[5] = {0, 0, 0, 0, 0};  // exclusive sum of alpha beta_* / (1 - alpha) (float64 cumsum)
-                    S Sf[5] = {0, 0, 0, 0, 0};        // the same sum, accumulated in the input dtype (index_add)
-                    S c_rgb[3] = {0, 0, 0}, c_depth = 0, c_depthz = 0, wmax = 0, c_dL[15];
-                    for (int k = 0; k < 15; ++k) c_dL[k] = 0;
+                    // exclusive sum of alpha beta_* / (1 - alpha): in float64 (the reference's cumsum; components
+                    // 0..3 in a vector, 4 beside it), and in the input dtype (index_add)
+                    D4 Sx4 = {0, 0, 0, 0};
+                    double Sx_4 = 0;
+                    V4 Sf4v = {0, 0, 0, 0};
+                    S Sf_4 = 0;
+                    S c_rgb[3] = {0, 0, 0}, c_depth = 0, c_depthz = 0, wmax = 0;
+                    V4 cdl[3] = {{0, 0, 0, 0}, {0, 0, 0, 0}, {0, 0, 0, 0}};  // dL of colour c, components 0..3
+                    S cdl4[3] = {0, 0, 0};                                  // and component 4
                     for (int64_t k = 0; k < F; ++k) facc[k] = 0;
                     int64_t best = -1, cnt = 0;
                     Pair<S> p;
@@ -189,8 +208,9 @@ std::vector<torch::Tensor> render_fwd_impl(
                                 const double ig = 1.0 / std::sqrt(h.den);
                                 inv_gn = (S)ig;
                                 proj = (S)(h.num * ig);
+                                const V4 *Mv = dpk[kp].Mr;
                                 for (int j = 0; j < 3; ++j)
-                                    e[j] = (S)(((double)Mr[j * 3] * d64[0] + (double)Mr[j * 3 + 1] * d64[1] + (double)Mr[j * 3 + 2] * d64[2]) * ig);
+                                    e[j] = (S)(((double)Mv[j][0] * d64[0] + (double)Mv[j][1] * d64[1] + (double)Mv[j][2] * d64[2]) * ig);
                             }
                         } else {
                             p.eval(Mr, o, Mr[12], d);
@@ -214,28 +234,32 @@ std::vector<torch::Tensor> render_fwd_impl(
                         if (w > wmax) { wmax = w; best = r; }
                         const S *fr = F ? &fp[kp * F] : nullptr;
                         for (int64_t k = 0; k < F; ++k) facc[k] += w * fr[k];
-                        if (derivatives) {
-                            const S pp[3] = {o[0] - proj * e[0], o[1] - proj * e[1], o[2] - proj * e[2]};
-                            S q[3];
-                            for (int k = 0; k < 3; ++k) q[k] = pp[0] * Mr[0 * 3 + k] + pp[1] * Mr[1 * 3 + k] + pp[2] * Mr[2 * 3 + k];
+                        if (derivatives) {  // on (x, y, z, 0) vectors, the same operations per lane as the scalar form
+                            const DerivIn &P = dpk[kp];
+                            const V4 e4 = {e[0], e[1], e[2], S(0)};
+                            const V4 pp = P.o - proj * e4;
+                            const V4 q = P.Mr[0] * pp[0] + P.Mr[1] * pp[1] + P.Mr[2] * pp[2];  // M^T perp
                             const S sd = proj * inv_gn;
                             const S unc = araw < (S)ALPHA_MAX ? S(1) : S(0);
-                            const S B[5] = {-q[0] * unc, -q[1] * unc, -q[2] * unc,
-                                            sd * (q[0] * u[0] + q[1] * u[1] + q[2] * u[2]) * unc,
-                                            sd * (q[0] * v[0] + q[1] * v[1] + q[2] * v[2]) * unc};
-                            const S *dc = &dcp[kp * 9];
-                            for (int c = 0; c < 3; ++c)
-                                for (int k = 0; k < 5; ++k) {
-                                    S geo = (B[k] - (S)Sx[k]) * col[c];
-                                    if (k < 3) geo += dc[c * 3 + k];
-                                    c_dL[c * 5 + k] += w * geo;
-                                }
-                            const S a_1a = a / (S(1) - a);
-                            for (int k = 0; k < 5; ++k) {
-                                const S ratio = a_1a * B[k];
-                                Sx[k] += (double)ratio;
-                                Sf[k] += ratio;
+                            const V4 qu = q * u4, qv = q * v4;
+                            // B[0..3] in a vector, B[4] beside it
+                            const V4 Bv = {-q[0] * unc, -q[1] * unc, -q[2] * unc, sd * (qu[0] + qu[1] + qu[2]) * unc};
+                            const S B4 = sd * (qv[0] + qv[1] + qv[2]) * unc;
+                            const V4 Sxf = __builtin_convertvector(Sx4, V4);
+                            const S Sxf4 = (S)Sx_4;
+                            for (int c = 0; c < 3; ++c) {
+                                // lane 3 adds dc's zero lane: the same value as the scalar form without the add
+                                const V4 geo = (Bv - Sxf) * col[c] + P.dc[c];
+                                cdl[c] += w * geo;
+                                cdl4[c] += w * ((B4 - Sxf4) * col[c]);
                             }
+                            const S a_1a = a / (S(1) - a);
+                            const V4 ratio = a_1a * Bv;
+                            const S ratio4 = a_1a * B4;
+                            Sx4 += __builtin_convertvector(ratio, D4);
+                            Sx_4 += (double)ratio4;
+                            Sf4v += ratio;
+                            Sf_4 += ratio4;
                         }
                         if (pairs) { pairs->push_back(h.pos); pair_ex->push_back(ex); }
                     });
@@ -249,8 +273,10 @@ std::vector<torch::Tensor> render_fwd_impl(
                     ocount[pix] = cnt;
                     for (int64_t k = 0; k < F; ++k) of[pix * F + k] = facc[k];
                     if (derivatives)
-                        for (int c = 0; c < 3; ++c)
-                            for (int k = 0; k < 5; ++k) odL[pix * 15 + c * 5 + k] = c_dL[c * 5 + k] - bgc[c] * (T * Sf[k]);
+                        for (int c = 0; c < 3; ++c) {
+                            for (int k = 0; k < 4; ++k) odL[pix * 15 + c * 5 + k] = cdl[c][k] - bgc[c] * (T * Sf4v[k]);
+                            odL[pix * 15 + c * 5 + 4] = cdl4[c] - bgc[c] * (T * Sf_4);
+                        }
                 }
             }
         }
@@ -307,8 +333,12 @@ std::vector<torch::Tensor> render_fwd(torch::Tensor tile_offsets, torch::Tensor 
     if (feats.dim() == 2) TORCH_CHECK(feats.scalar_type() == dt && feats.is_contiguous() && feats.size(0) == M.size(0), "feats must be [n,F] of the dtype of M");
     std::vector<torch::Tensor> out;
     AT_DISPATCH_FLOATING_TYPES(dt, "render_fwd_cpu", [&] {
-        out = render_fwd_impl<scalar_t>(tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity, colors,
-                                        dc_do, zc, feats, dirs, basis, bg, ranges, derivatives, save_pairs);
+        if (derivatives)
+            out = render_fwd_impl<scalar_t, true>(tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity,
+                                                  colors, dc_do, zc, feats, dirs, basis, bg, ranges, save_pairs);
+        else
+            out = render_fwd_impl<scalar_t, false>(tile_offsets, flatten_ids, tiles_x, tiles_y, W, H, M, gro, opacity,
+                                                   colors, dc_do, zc, feats, dirs, basis, bg, ranges, save_pairs);
     });
     return out;
 }
