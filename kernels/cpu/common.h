@@ -65,22 +65,27 @@ struct Screen {
 };
 
 // One tile's list (or a block's sub-list of it) packed as structure-of-arrays, so that the screening loop runs over
-// contiguous memory. pos[k]: the entry's position in the tile's list (what the forward saves for the backward).
+// contiguous memory. pos[k]: the entry's position in the tile's list (what the forward saves for the backward, and
+// where a sub-list's entry is in the whole-tile pack). A block's sub-list holds only what the dense screening reads
+// (A, b, ck = c - k2) and pos; the survivors read c, k2, opacity and the row from the whole-tile pack.
 struct TilePack {
-    std::vector<double> a0, a1, a2, a3, a4, a5, b0, b1, b2, c, k2, op;
+    std::vector<double> a0, a1, a2, a3, a4, a5, b0, b1, b2, ck, c, k2, op;
     std::vector<int32_t> row, pos, rg;  // rg: [L,4] pixel ranges (whole-tile packs only)
     int64_t L = 0;
 
-    void resize(int64_t n) {
+    void resize(int64_t n, bool whole) {
         L = n;
-        for (auto *v : {&a0, &a1, &a2, &a3, &a4, &a5, &b0, &b1, &b2, &c, &k2, &op}) v->resize(n);
-        row.resize(n);
+        for (auto *v : {&a0, &a1, &a2, &a3, &a4, &a5, &b0, &b1, &b2, &ck}) v->resize(n);
         pos.resize(n);
+        if (whole) {
+            for (auto *v : {&c, &k2, &op}) v->resize(n);
+            row.resize(n);
+        }
     }
 
     // the whole tile list `ids` (n entries, in order): one gather of each row from the screening table
     void load(const Screen &s, const int64_t *ids, int64_t n) {
-        resize(n);
+        resize(n, true);
         rg.resize(n * 4);
         for (int64_t k = 0; k < n; ++k) {
             const int64_t r = ids[k];
@@ -89,19 +94,19 @@ struct TilePack {
             pos[k] = (int32_t)k;
             a0[k] = w[0]; a1[k] = w[1]; a2[k] = w[2]; a3[k] = w[3]; a4[k] = w[4]; a5[k] = w[5];
             b0[k] = w[6]; b1[k] = w[7]; b2[k] = w[8]; c[k] = w[9]; k2[k] = w[10]; op[k] = w[11];
+            ck[k] = w[9] - w[10];
             std::memcpy(&rg[k * 4], &w[12], 4 * sizeof(int32_t));
         }
     }
 
     // entries sel[0..n) of a loaded tile pack (a block's sub-list), order kept; copied from cache-resident memory
     void load(const TilePack &t, const int32_t *sel, int64_t n) {
-        resize(n);
+        resize(n, false);
         for (int64_t k = 0; k < n; ++k) {
             const int32_t q = sel[k];
-            row[k] = t.row[q];
             pos[k] = t.pos[q];
             a0[k] = t.a0[q]; a1[k] = t.a1[q]; a2[k] = t.a2[q]; a3[k] = t.a3[q]; a4[k] = t.a4[q]; a5[k] = t.a5[q];
-            b0[k] = t.b0[q]; b1[k] = t.b1[q]; b2[k] = t.b2[q]; c[k] = t.c[q]; k2[k] = t.k2[q]; op[k] = t.op[q];
+            b0[k] = t.b0[q]; b1[k] = t.b1[q]; b2[k] = t.b2[q]; ck[k] = t.ck[q];
         }
     }
 };
@@ -115,9 +120,11 @@ struct Hit {
 };
 
 // Calls on_pair(const Hit &) for every contributing pair of the ray d (front to back), as reference.py
-// `_screen_tile`; returns the final transmittance.
+// `_screen_tile`; returns the final transmittance. tp: the whole-tile pack or a block's sub-list of it, whole: the
+// whole-tile pack.
 template <typename OnPair>
-__attribute__((always_inline)) inline double screen_ray(const TilePack &tp, const double d[3], OnPair &&on_pair) {
+__attribute__((always_inline)) inline double screen_ray(const TilePack &tp, const TilePack &whole, const double d[3],
+                                                        OnPair &&on_pair) {
     constexpr int BLK = 64;
     const double dd0 = d[0] * d[0], dd1 = d[1] * d[1], dd2 = d[2] * d[2];
     const double dd3 = d[0] * d[1], dd4 = d[0] * d[2], dd5 = d[1] * d[2];
@@ -135,7 +142,7 @@ __attribute__((always_inline)) inline double screen_ray(const TilePack &tp, cons
             numb[t] = num;
             denb[t] = den;
             // d_perp^2 <= k2 without the division (den = d^T A d > 0); k2's margin covers the rounding difference
-            d2b[t] = (tp.c[k] - tp.k2[k]) * den - num * num;
+            d2b[t] = tp.ck[k] * den - num * num;
         }
         int ns = 0;  // survivors of the pre-test, compacted without branches (order kept)
         for (int t = 0; t < nb; ++t) {
@@ -144,17 +151,17 @@ __attribute__((always_inline)) inline double screen_ray(const TilePack &tp, cons
         }
         for (int q = 0; q < ns; ++q) {
             const int t = surv[q];
-            const int64_t k = k0 + t;
-            const double d2x = tp.c[k] - numb[t] * numb[t] / denb[t];  // as reference.py: c - (b.d)^2 / (d^T A d)
-            if (!(d2x <= tp.k2[k])) continue;
+            const int32_t w = tp.pos[k0 + t];
+            const double d2x = whole.c[w] - numb[t] * numb[t] / denb[t];  // as reference.py: c - (b.d)^2 / (d^T A d)
+            if (!(d2x <= whole.k2[w])) continue;
             const double d2 = d2x > 0 ? d2x : 0.0;
-            const double ex = std::exp(-0.5 * d2), araw = tp.op[k] * ex;
+            const double ex = std::exp(-0.5 * d2), araw = whole.op[w] * ex;
             const double alpha = std::min(ALPHA_MAX, araw);
             if (alpha < ALPHA_THRESHOLD) continue;
             // early stop (reference: exp(cum + log1p(-alpha)) <= T_MIN): this pair and every later one are dropped
             const double Tn = T * (1.0 - alpha);
             if (Tn <= T_MIN) return T;
-            on_pair(Hit{tp.row[k], tp.pos[k], T, ex, alpha, araw, numb[t], denb[t]});
+            on_pair(Hit{whole.row[w], w, T, ex, alpha, araw, numb[t], denb[t]});
             T = Tn;
         }
     }

@@ -191,7 +191,7 @@ std::vector<torch::Tensor> render_fwd_impl(
                     for (int64_t k = 0; k < F; ++k) facc[k] = 0;
                     int64_t best = -1, cnt = 0;
                     Pair<S> p;
-                    const double Ts = screen_ray(tp, d64, [&](const Hit &h) __attribute__((always_inline)) {
+                    const double Ts = screen_ray(tp, tile, d64, [&](const Hit &h) __attribute__((always_inline)) {
                         const int32_t r = h.row;
                         const int64_t kp = h.pos;  // the pair's position in the tile list: its packed inputs
                         const S *Mr = need_geo ? &geo[kp * 13] : nullptr, *o = need_geo ? Mr + 9 : nullptr;
