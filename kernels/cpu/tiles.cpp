@@ -26,11 +26,15 @@ std::vector<torch::Tensor> expand(const int32_t *rg, const bool *on, int64_t n, 
     auto offsets = torch::zeros({n_tiles + 1}, torch::kLong);
     int64_t *off = offsets.data_ptr<int64_t>();
     auto tile_of = [tile](int32_t px) { return px < 0 ? 0 : px / tile; };
+    // each row's tile range, computed once (an integer division by the run-time tile size each)
+    std::vector<int32_t> tr(n * 4);
     for (int64_t r = 0; r < n; ++r) {
         if (!on[r]) continue;
         const int32_t *q = rg + r * 4;
-        for (int32_t ty = tile_of(q[2]); ty <= tile_of(q[3]); ++ty)
-            for (int32_t tx = tile_of(q[0]); tx <= tile_of(q[1]); ++tx) ++off[ty * tx_n + tx + 1];
+        int32_t *t = &tr[r * 4];
+        for (int k = 0; k < 4; ++k) t[k] = tile_of(q[k]);
+        for (int32_t ty = t[2]; ty <= t[3]; ++ty)
+            for (int32_t tx = t[0]; tx <= t[1]; ++tx) ++off[ty * tx_n + tx + 1];
     }
     for (int64_t t = 0; t < n_tiles; ++t) off[t + 1] += off[t];
     auto ids = torch::empty({off[n_tiles]}, torch::kLong);
@@ -38,9 +42,9 @@ std::vector<torch::Tensor> expand(const int32_t *rg, const bool *on, int64_t n, 
     std::vector<int64_t> fill(off, off + n_tiles);
     for (int64_t r = 0; r < n; ++r) {
         if (!on[r]) continue;
-        const int32_t *q = rg + r * 4;
-        for (int32_t ty = tile_of(q[2]); ty <= tile_of(q[3]); ++ty)
-            for (int32_t tx = tile_of(q[0]); tx <= tile_of(q[1]); ++tx) pid[fill[ty * tx_n + tx]++] = r;
+        const int32_t *t = &tr[r * 4];
+        for (int32_t ty = t[2]; ty <= t[3]; ++ty)
+            for (int32_t tx = t[0]; tx <= t[1]; ++tx) pid[fill[ty * tx_n + tx]++] = r;
     }
     return {offsets, ids};
 }
