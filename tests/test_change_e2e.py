@@ -9,6 +9,7 @@ are captured on different trajectories. A third capture of the unchanged scene g
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import time
 from pathlib import Path
@@ -166,7 +167,19 @@ def test_bad_inputs_fail_before_work_and_touch_nothing(pair, tmp_path):
     torch.save(state, ck)
     with pytest.raises(DiffInputError, match="not in one frame"):
         _diff(moved / "config.yml", runs["after"], tmp_path / "o4")
-    for o in ("o1", "o2", "o3", "o4"):
+    # the before capture is gone: its training views are needed (EvidenceConfig.min_other_views)
+    gone = tmp_path / "gone"
+    shutil.copytree(runs["before"].parent, gone)
+    txt = (gone / "config.yml").read_text()
+    txt, n = re.subn(r"(\n\s*- )before\n", r"\1before_moved_away\n", txt)  # every copy of the capture path
+    assert n >= 2
+    (gone / "config.yml").write_text(txt)
+    rec = json.loads((gone / "plenoci_world_frame.json").read_text())  # the path training recorded, tried next
+    rec["capture"] = rec["capture"] + "_moved_away"
+    (gone / "plenoci_world_frame.json").write_text(json.dumps(rec))
+    with pytest.raises(DiffInputError, match="before_moved_away"):
+        _diff(gone / "config.yml", runs["after"], tmp_path / "o5")
+    for o in ("o1", "o2", "o3", "o4", "o5"):
         assert not (tmp_path / o).exists()
 
 

@@ -28,7 +28,7 @@ import platform
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import cv2
 import numpy as np
@@ -349,7 +349,7 @@ def _dataparser_outputs(m: LoadedModel, splits: Sequence[str]) -> Dict[str, Any]
         dp_cfg.data = dm_cfg.data
     data = getattr(dp_cfg, "data", None)
     if data is not None and not Path(data).exists():
-        raise DiffInputError(f"{after.config_path}: its capture {data} does not exist (also looked for it relative to "
+        raise DiffInputError(f"{m.config_path}: its capture {data} does not exist (also looked for it relative to "
                              "the folder training ran in and at the path training recorded); fix `data:` in "
                              "config.yml.")
     dp = dp_cfg.setup()
