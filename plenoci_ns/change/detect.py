@@ -142,7 +142,8 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
     t0 = time.time()
     other_views = None
     if train_cams is not None:  # g0 against the after capture's views, g1 against the before capture's
-        other_views = [views_containing(g.means.detach(), cams) for g, cams in ((g0, train_cams[1]), (g1, train_cams[0]))]
+        other_views = [views_containing(g.means.detach(), cams)
+                       for g, cams in ((g0, train_cams[1]), (g1, train_cams[0]))]
     ev = gather_evidence(g0, g1, sample_cams, extractor, evidence_cfg, pcfg,
                          progress=None if progress is None else (lambda i, n: progress("evidence", i, n)),
                          other_views=other_views)

@@ -416,7 +416,7 @@ def pool_evidence(tables: Sequence[RayTable], n0: int, n1: int, cfg: Optional[Ev
     is needed when ``cfg.min_other_views`` > 0: rows whose target primitive has fewer are left out."""
     cfg = cfg or EvidenceConfig()
     k_min = int(cfg.min_other_views)
-    if other_views is not None and not any(v is None for v in other_views):
+    if other_views is not None:
         if [int(v.shape[0]) for v in other_views] != [n0, n1]:
             raise ValueError(f"other_views has {[int(v.shape[0]) for v in other_views]} entries, the models "
                              f"{[n0, n1]} Gaussians")

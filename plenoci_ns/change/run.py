@@ -337,8 +337,9 @@ class Views:
     eval_images: Dict[str, Path]  # stem -> the after capture's photo
     sample_cams: List[Camera]
     sample_names: List[str]
-    train_cams: Tuple[List[Camera], List[Camera]] = ([], [])
-    """Both captures' training views (before, after), in the model frame: EvidenceConfig.min_other_views."""
+    train_cams: Optional[Tuple[List[Camera], List[Camera]]] = None
+    """Both captures' training views (before, after), in the model frame, when the before run was given:
+    EvidenceConfig.min_other_views."""
 
 
 def _dataparser_outputs(m: LoadedModel, splits: Sequence[str]) -> Dict[str, Any]:
@@ -369,9 +370,10 @@ def train_cameras(m: LoadedModel) -> List[Camera]:
     return [Camera.from_nerfstudio(train.cameras, i) for i in range(len(train.image_filenames))]
 
 
-def eval_and_sample_cameras(after: LoadedModel, n_sample: int) -> Views:
+def eval_and_sample_cameras(after: LoadedModel, n_sample: int, before: Optional[LoadedModel] = None) -> Views:
     """Evaluation views (the after capture's test split) and FPS-chosen sample views (its train split), in the
-    model frame, from the after model's own dataparser (so the same normalisation is applied)."""
+    model frame, from the after model's own dataparser (so the same normalisation is applied); with ``before``
+    also both captures' training views (``Views.train_cams``)."""
     outs = _dataparser_outputs(after, ("train", "test"))
     data = getattr(after.trainer_config.pipeline.datamanager.dataparser, "data", None)
     test = outs["test"]
@@ -382,9 +384,10 @@ def eval_and_sample_cameras(after: LoadedModel, n_sample: int) -> Views:
     train = outs["train"]
     centres = train.cameras.camera_to_worlds[:, :3, 3]
     idx = farthest_point_sampling(centres, n_sample)
-    sample = [Camera.from_nerfstudio(train.cameras, i) for i in idx]
-    return Views(eval_cams, eval_images, sample, [Path(train.image_filenames[i]).stem for i in idx],
-                 ([], [Camera.from_nerfstudio(train.cameras, i) for i in range(len(train.image_filenames))]))
+    after_train = [Camera.from_nerfstudio(train.cameras, i) for i in range(len(train.image_filenames))]
+    return Views(eval_cams, eval_images, [after_train[i] for i in idx],
+                 [Path(train.image_filenames[i]).stem for i in idx],
+                 None if before is None else (train_cameras(before), after_train))
 
 
 @dataclass
@@ -400,8 +403,7 @@ def load_inputs(plan: Plan, n_sample_views: int) -> Inputs:
     t = time.time()
     m0, m1 = load_model(plan.before), load_model(plan.after)
     frame = check_one_frame(m0, m1)
-    views = eval_and_sample_cameras(m1, n_sample_views)
-    views.train_cams = (train_cameras(m0), views.train_cams[1])  # the before capture's too (min_other_views)
+    views = eval_and_sample_cameras(m1, n_sample_views, before=m0)
     return Inputs(m0, m1, frame, views, time.time() - t)
 
 
@@ -461,7 +463,7 @@ def compute(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, log: Callable[[str]
             res = diff_models(g0, g1, [c.to(device=dev) for c in v.sample_cams], ecams, extractor, th, cfg.evidence,
                               pcfg, progress=progress, instance_check=chk, gating=picked,
                               record=inp.frame, grouping=cfg.grouping,
-                              train_cams=tuple([c.to(device=dev) for c in cams] for cams in v.train_cams))
+                              train_cams=v.train_cams)
         if cfg.grid_search:
             # the ids the gating used (instance ids, or superpoints where they had collapsed): decisions refer to them
             gg0, gg1 = (dataclasses.replace(g, instance_ids=i) for g, i in zip((g0, g1), res.gating_ids))

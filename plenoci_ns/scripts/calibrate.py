@@ -338,12 +338,11 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
                              "pixels; nothing to fit on")
     # one preset is fitted for one way of gathering evidence: refuse pairs gathered differently (rgb_error excepted:
     # it is applied at pooling and compared below)
-    ecfgs = {p.name: dataclasses.replace(p.saved.evidence_config, rgb_error="channel_mean") for p in data}
-    if len({repr(e) for e in ecfgs.values()}) > 1:
-        first = next(iter(ecfgs.items()))
-        odd = [n for n, e in ecfgs.items() if e != first[1]]
-        raise CalibrateError(f"pairs {odd[:5]} were gathered with other evidence settings than pair {first[0]} "
-                             f"({dataclasses.asdict(first[1])}); re-run their diffs with the same settings")
+    ecfgs = [dataclasses.replace(p.saved.evidence_config, rgb_error="channel_mean") for p in data]
+    odd = [p.name for p, e in zip(data, ecfgs) if e != ecfgs[0]]
+    if odd:
+        raise CalibrateError(f"pairs {odd[:5]} were gathered with other evidence settings than pair {data[0].name} "
+                             f"({dataclasses.asdict(ecfgs[0])}); re-run their diffs with the same settings")
     base = Thresholds()
     pc = default_config()
     ecfg_name = data[0].saved.evidence_config.rgb_error
