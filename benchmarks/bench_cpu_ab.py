@@ -5,15 +5,15 @@
 
 Each of ``--procs`` worker processes loads both checkouts' ``plenoci_ns`` side by side (each as its own package,
 ``plenoci_ab0`` / ``plenoci_ab1``, with its own extension build: a checkout's extension builds on its first use and
-is cached), builds ``bench_render.py``'s random scene and camera (this file's copy of them, so both checkouts render
-the same scene), warms both up, then runs ``--rounds`` rounds: per round and measure, ``--reps`` calls with one
+is cached), builds the renderer benchmarks' random scene and camera (``_bench_scene.py``: plain tensors and arguments, so both
+checkouts render the same scene), warms both up, then runs ``--rounds`` rounds: per round and measure, ``--reps`` calls with one
 checkout, then with the other (the order alternates between rounds), timed as process CPU time (all threads; run
 with one thread on a shared machine) and wall time. Alternating inside one process puts both checkouts under the
 same process state (this VM's timings differ by up to 1.5x between processes of identical code).
 
 - ``fwd``: ``render(..., derivatives=True, backend="cpu")`` under ``torch.no_grad()``;
 - ``step``: a training step as ``bench_cpu_backend.train_step`` (forward of rgb/alpha/depth_z with autograd on every
-  parameter, then ``backward()`` of an L1 + depth + alpha loss).
+  parameter, then ``backward()`` of ``_bench_scene.step_loss``).
 
 Reported per checkout and measure: the median over all calls, and the median over (process, round) of the ratio of
 the round's medians, new / base. The workers check that both checkouts give the same outputs and gradients (max abs
@@ -26,7 +26,6 @@ import argparse
 import importlib
 import importlib.util
 import json
-import math
 import os
 import statistics
 import subprocess
@@ -37,7 +36,8 @@ from pathlib import Path
 import torch
 
 HERE = Path(__file__).resolve()
-PARAMS = ("means", "quats", "scales", "opacities", "features_dc", "features_rest")
+sys.path.insert(0, str(HERE.parent))
+from _bench_scene import CAMERA, PARAMS, scene_tensors, step_loss  # noqa: E402  (plain tensors: checkout-independent)
 
 
 def load_tree(tree: Path, alias: str):
@@ -57,22 +57,11 @@ def load_tree(tree: Path, alias: str):
     return rnd
 
 
-def scene_tensors(n: int):
-    """bench_render.random_scene's tensors (copied: the scene must not depend on the checkout)."""
-    g = torch.Generator(device="cpu").manual_seed(0)
-    means = (torch.rand(n, 3, generator=g) * 2 - 1) * torch.tensor([2.0, 1.2, 2.0])
-    quats = torch.randn(n, 4, generator=g)
-    scales = math.log(0.02 * (200_000 / n) ** (1 / 3)) + torch.randn(n, 3, generator=g) * 0.3
-    opac = torch.randn(n, 1, generator=g) * 1.5
-    dc = torch.randn(n, 3, generator=g) * 0.5
-    rest = torch.randn(n, 15, 3, generator=g) * 0.1
-    return dict(means=means, quats=quats, scales=scales, opacities=opac, features_dc=dc, features_rest=rest)
-
-
 def measures_of(rnd, tensors: dict, W: int, H: int, target):
     """{"fwd": fn, "step": fn} of one checkout's render package; fn() returns the outputs (fwd) or gradients."""
     g0 = rnd.Gaussians(**tensors)
-    cam = rnd.Camera.look_at((0.0, -1.0, 5.5), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), width=W, height=H, fov_deg=60.0)
+    c = CAMERA
+    cam = rnd.Camera.look_at(c["eye"], c["target"], c["up"], width=W, height=H, fov_deg=c["fov_deg"])
 
     def fwd():
         with torch.no_grad():
@@ -81,8 +70,7 @@ def measures_of(rnd, tensors: dict, W: int, H: int, target):
     def step():
         ps = {k: v.detach().clone().requires_grad_(True) for k, v in tensors.items()}
         out = rnd.render(rnd.Gaussians(**ps), cam, backend="cpu", scale_eps=1e-3)
-        loss = (out["rgb"] - target).abs().mean() + 0.1 * out["depth_z"].mean() + 0.01 * out["alpha"].mean()
-        loss.backward()
+        step_loss(out, target).backward()
         return {k: v.grad for k, v in ps.items()}
 
     return {"fwd": fwd, "step": step}

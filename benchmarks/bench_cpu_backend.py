@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench_render import camera as _camera, random_scene as _random_scene  # noqa: E402  (one scene, one camera)
 from plenoci_ns.render import Camera, Gaussians, render  # noqa: E402
 
-PARAMS = ("means", "quats", "scales", "opacities", "features_dc", "features_rest")
+from _bench_scene import PARAMS, step_loss  # noqa: E402  (the training step's loss of every renderer benchmark)
 
 
 def time_fn(fn, reps: int, warmup: int = 1):
@@ -50,8 +50,7 @@ def time_fn(fn, reps: int, warmup: int = 1):
 def train_step(g0: Gaussians, cam: Camera, target: torch.Tensor, backend: str):
     ps = {k: getattr(g0, k).detach().clone().requires_grad_(True) for k in PARAMS}
     out = render(Gaussians(**ps), cam, backend=backend, scale_eps=1e-3)
-    loss = (out["rgb"] - target).abs().mean() + 0.1 * out["depth_z"].mean() + 0.01 * out["alpha"].mean()
-    loss.backward()
+    step_loss(out, target).backward()
     return {k: v.grad for k, v in ps.items()}
 
 

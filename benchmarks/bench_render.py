@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import statistics
 import sys
 import time
@@ -30,24 +29,19 @@ from plenoci_ns.compat import require_gsplat  # noqa: E402
 from plenoci_ns.plenoptic import default_config, plenoci  # noqa: E402
 from plenoci_ns.render import Camera, Gaussians, render  # noqa: E402
 
+from _bench_scene import CAMERA, scene_tensors  # noqa: E402  (the scene and camera of every renderer benchmark)
+
 
 def random_scene(n: int, seed: int = 0, device="cuda") -> Gaussians:
-    """n Gaussians in a 4 m box in front of the camera; sizes so that a 1M scene is not a solid wall."""
-    g = torch.Generator(device="cpu").manual_seed(seed)
-    means = (torch.rand(n, 3, generator=g) * 2 - 1) * torch.tensor([2.0, 1.2, 2.0])
-    quats = torch.randn(n, 4, generator=g)
-    base = math.log(0.02 * (200_000 / n) ** (1 / 3))
-    scales = base + torch.randn(n, 3, generator=g) * 0.3
-    opac = torch.randn(n, 1, generator=g) * 1.5
-    dc = torch.randn(n, 3, generator=g) * 0.5
-    rest = torch.randn(n, 15, 3, generator=g) * 0.1
-    return Gaussians(means, quats, scales, opac, dc, rest).to(device)
+    """n Gaussians in a 4 m box in front of the camera (``_bench_scene.scene_tensors``)."""
+    return Gaussians(**scene_tensors(n, seed)).to(device)
 
 
 def camera(device="cuda", width: int = 1280, height: int = 720) -> Camera:
-    """The benchmark camera looking at :func:`random_scene` (also bench_cpu_backend.py's, at its sizes)."""
-    return Camera.look_at((0.0, -1.0, 5.5), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), width=width, height=height,
-                          fov_deg=60.0, device=device)
+    """The benchmark camera looking at :func:`random_scene` (``_bench_scene.CAMERA``; bench_cpu_backend.py's too)."""
+    c = CAMERA
+    return Camera.look_at(c["eye"], c["target"], c["up"], width=width, height=height, fov_deg=c["fov_deg"],
+                          device=device)
 
 
 def time_fn(fn, reps: int, warmup: int = 3):
