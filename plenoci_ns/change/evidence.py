@@ -437,7 +437,8 @@ def pool_evidence(tables: Sequence[RayTable], n0: int, n1: int, cfg: Optional[Ev
         er = tab.edge_rays(interior=cfg.interior_stride > 0)
         n_er = int(er.numel())
         if k_min > 0:  # ours (EvidenceConfig.min_other_views): only primitives the other capture saw
-            er = er[_covered(tab.target_model[er], tab.target_id[er], other_views, k_min)]
+            seen = _covered(tab.target_model, tab.target_id, other_views, k_min)  # per row, for both ray kinds
+            er = er[seen[er]]
         _add(ev.models, tab.target_model[er], tab.target_id[er], delta[er], None)
         ev.n_edge_rays += int(er.numel())
         view = {"view": k, "edge_rays": int(er.numel()), "mean_delta": float(delta[er].mean()) if er.numel() else 0.0}
@@ -446,7 +447,7 @@ def pool_evidence(tables: Sequence[RayTable], n0: int, n1: int, cfg: Optional[Ev
         if cfg.use_plenoci:
             pr, w = tab.plenoci_rays(tau2, temperature)
             if k_min > 0:
-                keep = _covered(tab.target_model[pr], tab.target_id[pr], other_views, k_min)
+                keep = seen[pr]
                 pr, w = pr[keep], w[keep]
             _add(ev.models, tab.target_model[pr], tab.target_id[pr], delta[pr], w)
             ev.n_plenoci_rays += int(pr.numel())
