@@ -75,7 +75,7 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
     row = {"pair": run_name, "train_s": round(time.time() - t, 1)}
     for method in ("plenoci", *args.baselines):
         sub = (("diff_reused" if args.reuse_runs else "diff") + (f"_{args.thresholds.stem}" if args.thresholds else "")
-               + "".join(f"_{k}-{v}" for k, v in {**args.plenoci_set, **args.evidence_set}.items()))
+               + "".join(f"_{k}-{v}" for k, v in {**args.plenoci_set, **args.evidence_set, **args.feature_set}.items()))
         out = args.out / sub / f"{run_name}_{method}"
         extra = {"thresholds": args.thresholds} if args.thresholds is not None else {}
         if args.evidence_set:
@@ -85,7 +85,8 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
 
             extra["plenoci"] = replace(default_config(), **args.plenoci_set)
         run_diff(DiffCommandConfig(before=runs["before"], after=runs["after"], output=out, overwrite=True,
-                                   device=dev, method=method, features=FeatureConfig(backend="fallback"), **extra))
+                                   device=dev, method=method, features=FeatureConfig(**{"backend": "fallback", **args.feature_set}),
+                                   **extra))
         ev = evaluate_scene(out, pair / "after" / "change")
         rep = json.loads((out / "report.json").read_text())
         r = {"kind": ev["kind"], "seconds": rep["seconds"].get("total")}
@@ -209,6 +210,9 @@ def main(argv=None) -> int:
     ap.add_argument("--evidence-set", action="append", metavar="KEY=VALUE",
                     help="an evidence setting of the PlenoCI diffs (EvidenceConfig field, repeatable; ns-plenoci-diff "
                          "--evidence.KEY), e.g. interior_stride=4; the diffs' report.json and evidence.pt record it")
+    ap.add_argument("--feature-set", action="append", metavar="KEY=VALUE",
+                    help="a feature setting of the diffs (FeatureConfig field, repeatable; ns-plenoci-diff "
+                         "--features.KEY), e.g. fallback_chroma_weight=3; backend stays 'fallback' unless given")
     ap.add_argument("--only", nargs="*", default=None, help="pair names to score (default: all; suite mode: names or split/name)")
     ap.add_argument("--max-pairs", type=int, default=None, help="suite mode: score at most this many pairs per split (the first ones)")
     ap.add_argument("--reuse-runs", action="store_true",
@@ -233,6 +237,9 @@ def main(argv=None) -> int:
     from plenoci_ns.change.evidence import EvidenceConfig
 
     args.evidence_set = {k: v for text in (args.evidence_set or []) for k, v in parse_set(text, EvidenceConfig()).items()}
+    from plenoci_ns.change.features import FeatureConfig
+
+    args.feature_set = {k: v for text in (args.feature_set or []) for k, v in parse_set(text, FeatureConfig()).items()}
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
 
     if args.suite is not None:
@@ -279,6 +286,8 @@ def main(argv=None) -> int:
         preset += f", PlenoCI settings replaced: {args.plenoci_set}"
     if args.evidence_set:
         preset += f", evidence settings: {args.evidence_set}"
+    if args.feature_set:
+        preset += f", feature settings: {args.feature_set}"
     head = [f"device: {gpu}; date: {date}; {trained}; {preset}; "
             f"fallback features ({FALLBACK_NAME}, no DINOv2 weights here); command: `{cmd}`", ""]
     if failed:
