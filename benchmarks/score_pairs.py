@@ -277,7 +277,9 @@ def main(argv=None) -> int:
         jobs = [(args.pairs / name, name, {}) for name in names]
     rows, failed = _score_all(jobs, args, dev)
     gpu, date, cmd = stamp(argv, dev == "cuda")
-    from plenoci_ns.change.features import FALLBACK_NAME
+    from plenoci_ns.change.features import FeatureExtractor
+
+    feats = FeatureExtractor(FeatureConfig(**{"backend": "fallback", **args.feature_set})).name
 
     trained = (f"trainings reused from {args.out / 'runs'} (--steps/--cap-max not applied)" if args.reuse_runs else
                f"{args.steps} training steps per capture, cap {args.cap_max} Gaussians")
@@ -289,7 +291,7 @@ def main(argv=None) -> int:
     if args.feature_set:
         preset += f", feature settings: {args.feature_set}"
     head = [f"device: {gpu}; date: {date}; {trained}; {preset}; "
-            f"fallback features ({FALLBACK_NAME}, no DINOv2 weights here); command: `{cmd}`", ""]
+            f"features {feats} (no DINOv2 weights here); command: `{cmd}`", ""]
     if failed:
         head += [f"**{len(failed)} pair(s) failed and are not in the tables:** " + "; ".join(failed), ""]
     if args.suite is not None:

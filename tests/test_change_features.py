@@ -80,7 +80,8 @@ def test_grid_size_multiples_of_patch_keep_aspect():
 
 def test_fallback_shapes_unit_norm_deterministic_and_batched():
     fe = FeatureExtractor(FeatureConfig(backend="fallback", long_side=224))
-    assert fe.name == f"fallback:{FALLBACK_NAME}" and fe.backend == "fallback" and fe.fallback_reason is None
+    assert fe.name == f"fallback:{FALLBACK_NAME}x4" and fe.backend == "fallback" and fe.fallback_reason is None
+    assert FeatureExtractor(FeatureConfig(backend="fallback", fallback_chroma_weight=1.0)).name == f"fallback:{FALLBACK_NAME}"
     img = texture(96, 128, 0)
     f = fe.dense(img)
     assert f.shape == (12, 16, 85) and f.dtype == torch.float32
@@ -108,7 +109,7 @@ def test_fallback_sees_a_repaint_of_equal_brightness_but_not_a_global_tint():
     a[60:130, 90:170] = img[60:130, 90:170] * red / 0.5  # textured red square, repainted green in b
     b[60:130, 90:170] = img[60:130, 90:170] * green / 0.5
     tint = a * torch.tensor([1.1, 1.0, 0.8])  # warmer light over the whole image
-    for w, seen in ((1.0, True), (0.0, False)):
+    for w, seen in ((FeatureConfig().fallback_chroma_weight, True), (1.0, True), (0.0, False)):
         fe = FeatureExtractor(FeatureConfig(backend="fallback", fallback_chroma_weight=w))
         fa = fe.dense(a)
         d_paint = cosine_dissimilarity(fa, fe.dense(b))
@@ -253,7 +254,7 @@ def test_auto_falls_back_with_a_warning_and_dinov2_raises_with_the_fix(tmp_path,
     monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path / "empty-hub"))
     with caplog.at_level(logging.WARNING, logger="plenoci_ns.change.features"):
         fe = FeatureExtractor(FeatureConfig(backend="auto", dinov2_model="facebook/dinov2-small"))
-    assert fe.backend == "fallback" and fe.name == f"fallback:{FALLBACK_NAME}"
+    assert fe.backend == "fallback" and fe.name == f"fallback:{FALLBACK_NAME}x4"
     assert "facebook/dinov2-small" in fe.fallback_reason
     msgs = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert any(FALLBACK_NAME in m and "DINOv2 is unavailable" in m for m in msgs)

@@ -82,11 +82,16 @@ class FeatureConfig:
     fallback_contrast_eps: float = 0.01
     """Fallback: grey-level RMS contrast (in [0, 1] units) at which a cell's texture counts half; flatter cells tend
     to the common 'flat' descriptor, so sensor-level noise on a blank wall is not amplified into a change."""
-    fallback_chroma_weight: float = 1.0
+    fallback_chroma_weight: float = 4.0
     """Fallback: weight of the colour part (grey-world normalised log-chromaticity of the cell's window). The texture
     part is grey-level only, so without it a repainted object of similar brightness is nearly invisible; grey-world
     normalisation cancels a global illuminant tint and chromaticity cancels intensity (shading, exposure).
-    0 gives the grey-only descriptor (``zncc7x7+hog2x2x8``)."""
+    0 gives the grey-only descriptor (``zncc7x7+hog2x2x8``). 4 since 2026-12-18, chosen on the seed-2026 suite's
+    calib split alone (three CPU model scales, global preset unchanged): mean mIoU 0.700 -> 0.758 over its 27 change
+    pairs against 1, FPR 0 on its 9 no-change / relit pairs (edge rays on repainted flats and retextured objects next
+    to unit-norm structure parts: weight 1 gave them a dissimilarity of ~0.06; BENCHMARKS.md "Colour weight of the
+    fallback features"). On the synthetic tint of tests/test_change_features.py it still moves the descriptor by a
+    mean dissimilarity of 0.0015."""
 
 
 resolve_device = _resolve_device  # re-exported: the package's one device resolution (plenoci_ns.devices)
