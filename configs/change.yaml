@@ -55,7 +55,12 @@ provenance:
     was not adopted: on the 160x120 demo pair, which it was not fitted on, it scored mIoU 0.335 against this
     preset's 0.933. Test split: BENCHMARKS.md"
   evidence: "EvidenceConfig defaults: rgb_error channel_mean, w_rgb = w_feat = 0.5, min_other_views 1 (since
-    2026-12-18; the fit above was made with 0 and re-checked with 1); PlenoCI preset configs/plenoci.yaml"
+    2026-12-18; the fit above was made with 0 and re-checked with 1); PlenoCI preset configs/plenoci.yaml. Features:
+    the fitted figures above used the fallback descriptor with colour weight 1; since 2026-12-18 (fourteenth
+    session) the weight is 4 (FeatureConfig.fallback_chroma_weight), thresholds unchanged and re-checked:
+    fit_score_form.py on the three calib scales (96x72, 128x96, 160x120; 36 pairs) again selects tau_inst 0.1 /
+    tau_anc 0.2 at k = 10, r = 1, mIoU 0.759 at FPR 0 (weight 1: 0.700), leave-one-scene-out 0.746 (0.631)
+    (benchmarks/results_fit_score_form_suite2026_calib_three_scales_chroma4_2026-12-18.json)"
 # Departures from the paper in the evidence and gating this preset goes with (each switchable):
 # - score_prior, score_relative (above): the instance score s_m = (sum dbar + k mu) / (|A^m| + k) - r mu, mu the
 #   model's median anchor change; k = r = 0 is the paper's mean. Fitted with tau_inst and tau_anc (header).
