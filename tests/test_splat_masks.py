@@ -173,6 +173,21 @@ def test_erode_boundaries_drops_thin_segments():
     assert 2 not in out and (out[:, :3] == 0).all() and (out[:, 6:] == 1).all() and (out[:, 3:6] == -1).all()
 
 
+def test_erode_boundaries_keep_thin_spares_only_segments_the_band_would_mostly_remove():
+    from plenoci_ns.splat.masks import erode_boundaries
+
+    ids = np.zeros((20, 20), np.int64)
+    ids[:, 10:] = 1
+    ids[4:16, 4:6] = 2  # a rod two pixels wide: the 1 px band would remove all of it
+    ids[0, 0] = -1  # unlabelled stays unlabelled
+    out = erode_boundaries(ids, 1, keep_thin=0.5)
+    assert (out[4:16, 4:6] == 2).all()  # the rod is kept whole
+    assert (out[:, 9:11] == -1).all() and (out[:, 11:] == 1).all()  # the wide segments still lose their band
+    assert (out[3, 3:7] == -1).all() and (out[4:16, 3] == -1).all() and out[0, 0] == -1 and (out[8, :3] == 0).all()
+    plain = erode_boundaries(ids, 1)
+    assert (erode_boundaries(ids, 1, keep_thin=0.0) == plain).all() and 2 not in plain
+
+
 def _raycast_room(W=96, H=72, f=90.0):
     """z-depth (metres) and object ids of a floor (1), a box (2) and a sphere (3) seen from above at an angle."""
     eye = np.array([0.0, -1.6, 1.2])

@@ -89,6 +89,12 @@ class InstanceMaskConfig:
     geometric_depth_jump: float = 1.0
     """geometric: neighbours whose distance off each other's tangent plane exceeds this many pixel footprints
     (depth / focal length) are split (a depth discontinuity; a flat object lying on the floor is about 2 high)."""
+    geometric_keep_thin: float = 0.0
+    """geometric (ours, experimental): a depth segment that the ``classical_boundary_px`` band would leave with fewer
+    than this share of its pixels (a rod a few pixels wide) keeps them all; 0 = every segment loses its band (the
+    default). Depth edges are sharp, so the band's reason (blurred colour edges forming slivers) does not apply there;
+    colour segments always lose it (in colour mode, keeping thin segments took the demo pair from mIoU 0.898 to
+    0.715)."""
     geometric_crease_deg: float = 15.0
     """geometric: neighbours whose normals differ by more than this are split unless the junction is convex."""
     geometric_convex_tolerance: float = 0.05
@@ -309,7 +315,7 @@ def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float
         comp = merged[comp]
     comp = comp.reshape(H, W).astype(np.int64)
     comp[~valid] = UNLABELLED
-    return erode_boundaries(comp, cfg.classical_boundary_px)
+    return erode_boundaries(comp, cfg.classical_boundary_px, cfg.geometric_keep_thin)
 
 
 def split_surfaces_by_colour(ids: np.ndarray, image: np.ndarray, cfg: InstanceMaskConfig) -> np.ndarray:
@@ -360,14 +366,22 @@ def segment_depth_frame(image: np.ndarray, depth_m: np.ndarray, intrinsics: Tupl
     return split_surfaces_by_colour(ids, image, cfg)
 
 
-def erode_boundaries(ids: np.ndarray, px: int) -> np.ndarray:
-    """Set pixels within ``px`` pixels of a label change to unlabelled (-1)."""
+def erode_boundaries(ids: np.ndarray, px: int, keep_thin: float = 0.0) -> np.ndarray:
+    """Set pixels within ``px`` pixels of a label change to unlabelled (-1), except in segments that would keep
+    fewer than ``keep_thin`` of their pixels (those are left whole)."""
     if px <= 0:
         return ids
     ids = ids.astype(np.int64)
     k = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
     f = ids.astype(np.float32)
     same = cv2.erode(f, k, borderType=cv2.BORDER_REPLICATE) == cv2.dilate(f, k, borderType=cv2.BORDER_REPLICATE)
+    if keep_thin > 0:
+        lab, inv = np.unique(ids, return_inverse=True)
+        inv = inv.reshape(ids.shape)
+        total = np.bincount(inv.ravel(), minlength=lab.size)
+        kept = np.bincount(inv[same], minlength=lab.size)
+        thin = (kept < keep_thin * total) & (lab >= 0)
+        same = same | thin[inv]
     return np.where(same, ids, UNLABELLED)
 
 
