@@ -11,16 +11,18 @@
 #include <c10/cuda/CUDAStream.h>
 #include <c10/cuda/CUDAException.h>
 
+#include "sh_constants.h"
+
 namespace plenoci {
 
 __device__ __forceinline__ void sh_basis_and_grad(int degree, float x, float y, float z, float *b, float (*gb)[3],
                                                   bool grad) {
-    constexpr float C0 = 0.2820947917738781f, C1 = 0.48860251190292f;
-    constexpr float A2 = 0.5462742152960395f, B2 = -1.092548430592079f;
-    constexpr float C2a = 0.9461746957575601f, C2b = 0.3153915652525201f;
-    constexpr float D3 = -0.5900435899266435f, E3 = 1.445305721320277f;
-    constexpr float F3a = 2.285228997322329f, F3b = 0.4570457994644658f;
-    constexpr float G3a = 1.865881662950577f, G3b = 1.119528997770346f;
+    constexpr float C0 = (float)plenoci_sh::C0, C1 = (float)plenoci_sh::C1;  // kernels/sh_constants.h
+    constexpr float A2 = (float)plenoci_sh::A2, B2 = (float)plenoci_sh::B2;
+    constexpr float C2a = (float)plenoci_sh::C2a, C2b = (float)plenoci_sh::C2b;
+    constexpr float D3 = (float)plenoci_sh::D3, E3 = (float)plenoci_sh::E3;
+    constexpr float F3a = (float)plenoci_sh::F3a, F3b = (float)plenoci_sh::F3b;
+    constexpr float G3a = (float)plenoci_sh::G3a, G3b = (float)plenoci_sh::G3b;
     b[0] = C0;
     if (grad) { gb[0][0] = gb[0][1] = gb[0][2] = 0.f; }
     if (degree >= 1) {

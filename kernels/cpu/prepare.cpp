@@ -9,15 +9,14 @@
 // the reference (tests/test_render_cpu.py compares both, forward and gradients).
 
 #include "common.h"
+#include "../sh_constants.h"
 
 #include <type_traits>
 
 namespace plenoci_cpu {
 
 namespace sh {
-constexpr double C0 = 0.28209479177387814, C1 = 0.48860251190292, A2 = 0.5462742152960395, B2 = -1.092548430592079;
-constexpr double C2a = 0.9461746957575601, C2b = 0.3153915652525201, D3 = -0.5900435899266435, E3 = 1.445305721320277;
-constexpr double F3a = 2.285228997322329, F3b = 0.4570457994644658, G3a = 1.865881662950577, G3b = 1.119528997770346;
+using namespace plenoci_sh;  // C0 ... G3b: kernels/sh_constants.h
 
 // basis values b[(deg+1)^2] at the unit direction (x, y, z): sh.sh_basis, gsplat's ordering and signs
 template <typename S>

@@ -50,7 +50,7 @@ from .reference import finish_outputs
 
 KERNEL_DIR = data_dir("kernels") / "cpu"
 _SOURCES = ["render_fwd.cpp", "render_bwd.cpp", "prepare.cpp", "tiles.cpp", "ext.cpp"]
-_HEADERS = ["common.h"]
+_HEADERS = ["common.h", "../sh_constants.h"]  # relative to KERNEL_DIR (kernels/cpu); the SH constants are shared with CUDA
 EXTENSION_NAME = "plenoci_cpu_render"
 FIX = ("install a C++ compiler (Debian/Ubuntu: `sudo apt-get install g++`) and ninja (`pip install ninja`), "
        "reinstall plenoci-ns if plenoci_ns/kernels/cpu is missing, or pass backend='torch' to use the reference "
