@@ -65,7 +65,6 @@ METHOD_LABEL = {"plenoci": "PlenoCI", "pairwise2d": "2D", "primitive": "primitiv
 def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
     """Train both captures of one pair, diff with each method, score against after/change."""
     from plenoci_ns.change.evidence import EvidenceConfig
-    from plenoci_ns.change.features import FeatureConfig
     from plenoci_ns.change.run import DiffCommandConfig, run_diff
     from plenoci_ns.eval.metrics import evaluate_scene
 
@@ -85,8 +84,7 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
 
             extra["plenoci"] = replace(default_config(), **args.plenoci_set)
         run_diff(DiffCommandConfig(before=runs["before"], after=runs["after"], output=out, overwrite=True,
-                                   device=dev, method=method, features=FeatureConfig(**{"backend": "fallback", **args.feature_set}),
-                                   **extra))
+                                   device=dev, method=method, features=args.features, **extra))
         ev = evaluate_scene(out, pair / "after" / "change")
         rep = json.loads((out / "report.json").read_text())
         r = {"kind": ev["kind"], "seconds": rep["seconds"].get("total")}
@@ -240,6 +238,7 @@ def main(argv=None) -> int:
     from plenoci_ns.change.features import FeatureConfig
 
     args.feature_set = {k: v for text in (args.feature_set or []) for k, v in parse_set(text, FeatureConfig()).items()}
+    args.features = FeatureConfig(**{"backend": "fallback", **args.feature_set})  # every diff's features
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
 
     if args.suite is not None:
@@ -279,7 +278,7 @@ def main(argv=None) -> int:
     gpu, date, cmd = stamp(argv, dev == "cuda")
     from plenoci_ns.change.features import FeatureExtractor
 
-    feats = FeatureExtractor(FeatureConfig(**{"backend": "fallback", **args.feature_set})).name
+    feats = FeatureExtractor(args.features).name
 
     trained = (f"trainings reused from {args.out / 'runs'} (--steps/--cap-max not applied)" if args.reuse_runs else
                f"{args.steps} training steps per capture, cap {args.cap_max} Gaussians")
