@@ -219,6 +219,22 @@ def test_backward_is_deterministic():
         assert torch.equal(a[k], b[k]), k
 
 
+def test_kept_buffers_are_released_and_rebuilt():
+    # forward with pair saving + backward keep per-thread buffers between calls; release_buffers frees them all,
+    # and a render after it allocates them again with the same result
+    g, cam = _scene(6, 1, torch.float32), _camera(6, torch.float32)
+    weights = {"rgb": torch.randn(cam.height, cam.width, 3, generator=torch.Generator().manual_seed(1))}
+    a = _grads(g, cam, "cpu", weights, "exact")
+    kept = cpu_backend.kept_buffer_bytes()
+    assert kept > 0
+    assert cpu_backend.release_buffers() == kept
+    assert cpu_backend.kept_buffer_bytes() == 0 and cpu_backend.release_buffers() == 0
+    b = _grads(g, cam, "cpu", weights, "exact")
+    assert cpu_backend.kept_buffer_bytes() > 0  # (capacities follow vector growth: not always the same bytes)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
 def test_errors_for_wrong_inputs():
     g, cam = _scene(0, 0, torch.float32), _camera(0, torch.float32)
     with pytest.raises(ValueError, match="float32 or float64"):

@@ -30,6 +30,10 @@ std::vector<torch::Tensor> ellipsoid_ranges(torch::Tensor means, torch::Tensor R
                                             double cy, int64_t W, int64_t H);
 std::vector<torch::Tensor> expand_tiles(torch::Tensor ranges, torch::Tensor onscreen, int64_t tile, int64_t tiles_x,
                                         int64_t tiles_y);
+int64_t fwd_buffer_bytes();
+int64_t release_fwd_buffers();
+int64_t bwd_buffer_bytes();
+int64_t release_bwd_buffers();
 }  // namespace plenoci_cpu
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
@@ -48,4 +52,10 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
           "per-row pixel ranges of the 1/255 ellipsoids and their onscreen mask (intersect.ellipsoid_pixel_ranges)");
     m.def("expand_tiles", &plenoci_cpu::expand_tiles,
           "per-tile lists of rows, depth order kept, from per-row pixel or tile ranges (intersect._expand_tiles)");
+    m.def("kept_buffer_bytes",
+          [] { return plenoci_cpu::fwd_buffer_bytes() + plenoci_cpu::bwd_buffer_bytes(); },
+          "bytes held by the buffers kept between calls (forward pair staging, backward gradients; capacity)");
+    m.def("release_buffers",
+          [] { return plenoci_cpu::release_fwd_buffers() + plenoci_cpu::release_bwd_buffers(); },
+          "free the buffers kept between calls; returns the bytes freed (the next call allocates them again)");
 }

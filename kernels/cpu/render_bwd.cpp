@@ -23,6 +23,33 @@
 
 namespace plenoci_cpu {
 
+// The backward's per-thread gradient buffers (one set for both dtypes: they are float64), kept between calls.
+std::vector<std::vector<double>> &grad_buffers() {
+    static std::vector<std::vector<double>> b;
+    return b;
+}
+
+std::mutex &grad_mutex() {
+    static std::mutex m;
+    return m;
+}
+
+// Bytes the kept gradient buffers hold (capacity), and freeing them (returns the bytes freed).
+int64_t bwd_buffer_bytes() {
+    std::lock_guard<std::mutex> lock(grad_mutex());
+    int64_t n = 0;
+    for (const auto &v : grad_buffers()) n += (int64_t)(v.capacity() * sizeof(double));
+    return n;
+}
+
+int64_t release_bwd_buffers() {
+    std::lock_guard<std::mutex> lock(grad_mutex());
+    int64_t n = 0;
+    for (const auto &v : grad_buffers()) n += (int64_t)(v.capacity() * sizeof(double));
+    std::vector<std::vector<double>>().swap(grad_buffers());
+    return n;
+}
+
 template <typename scalar_t>
 std::vector<torch::Tensor> render_bwd_impl(
     const torch::Tensor &pair_pos, const torch::Tensor &pair_ex, const torch::Tensor &pix_offsets, const torch::Tensor &tile_offsets,
@@ -38,10 +65,9 @@ std::vector<torch::Tensor> render_bwd_impl(
     const int64_t G = 9 + 3 + 1 + 3 + 1 + F;
     const int nt = threads();
     // per-thread float64 gradient buffers [n * G + 3], kept from call to call (a fresh 2.7 MB per thread and call at
-    // 160x120/20k was hundreds of page faults per training step); guarded by a mutex
-    static std::mutex buf_mutex;
-    static std::vector<std::vector<double>> buf;
-    std::lock_guard<std::mutex> buf_lock(buf_mutex);
+    // 160x120/20k was hundreds of page faults per training step); guarded by a mutex; release_bwd_buffers frees them
+    std::vector<std::vector<double>> &buf = grad_buffers();
+    std::lock_guard<std::mutex> buf_lock(grad_mutex());
     if ((int)buf.size() < nt) buf.resize(nt);
     int team = 1;
 

@@ -39,6 +39,20 @@ std::mutex &stage_mutex() {
     return m;
 }
 
+template <typename S>
+int64_t staged_bytes(bool release) {
+    std::lock_guard<std::mutex> lock(stage_mutex<S>());
+    int64_t n = 0;
+    for (const auto &t : staged_pairs<S>())
+        n += (int64_t)(t.pos.capacity() * sizeof(int32_t) + t.ex.capacity() * sizeof(S));
+    if (release) std::vector<StagedPairs<S>>().swap(staged_pairs<S>());
+    return n;
+}
+
+// Bytes the kept staging buffers of both dtypes hold (capacity), and freeing them (returns the bytes freed).
+int64_t fwd_buffer_bytes() { return staged_bytes<float>(false) + staged_bytes<double>(false); }
+int64_t release_fwd_buffers() { return staged_bytes<float>(true) + staged_bytes<double>(true); }
+
 // DERIVATIVES: the `derivatives` argument of render_fwd, as a template parameter so that each variant is compiled
 // without the other's code in its per-pair loop
 template <typename scalar_t, bool DERIVATIVES>

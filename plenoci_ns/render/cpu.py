@@ -104,6 +104,24 @@ def build_error() -> Optional[BaseException]:
     return None
 
 
+def kept_buffer_bytes() -> int:
+    """Bytes the compiled backend keeps allocated between calls (per-thread pair staging of the forward, per-thread
+    float64 gradients of the backward; they grow to the largest frame and model rendered and are reused so that a
+    training step does not fault in fresh pages). 0 when the extension was not loaded in this process."""
+    if _extension.cache_info().currsize == 0:  # never loaded (a failed build is not cached either)
+        return 0
+    return int(_extension().kept_buffer_bytes())
+
+
+def release_buffers() -> int:
+    """Free the buffers of :func:`kept_buffer_bytes` (the next render allocates them again); returns the bytes
+    freed. Called when a training ends (``splat.trainer``), so that a process that goes on (a diff after training,
+    a notebook, the viewer) does not hold a training's high-water mark."""
+    if _extension.cache_info().currsize == 0:
+        return 0
+    return int(_extension().release_buffers())
+
+
 def _grad_or_zeros(g: Optional[Tensor], shape, dtype) -> Tensor:
     """An upstream gradient as the C++ backward passes take it: contiguous, zeros where autograd gave none."""
     return torch.zeros(shape, dtype=dtype) if g is None else g.contiguous()

@@ -22,6 +22,8 @@ import torch
 from nerfstudio.engine.trainer import Trainer, TrainerConfig
 from nerfstudio.utils.rich_utils import CONSOLE
 
+from plenoci_ns.render import cpu as cpu_backend
+
 
 @dataclass
 class PlenociTrainerConfig(TrainerConfig):
@@ -50,7 +52,12 @@ class PlenociTrainer(Trainer):
         if rec is not None:
             self.base_dir.mkdir(parents=True, exist_ok=True)
             (self.base_dir / "plenoci_world_frame.json").write_text(json.dumps(rec, indent=2))
-        super().train()
+        try:
+            super().train()
+        finally:  # the compiled CPU backend's kept buffers hold the training's largest frame: free them
+            freed = cpu_backend.release_buffers()
+            if freed:
+                CONSOLE.log(f"plenoci-splat: released {freed / 2**20:.1f} MiB of CPU render buffers")
 
     def save_checkpoint(self, step: int) -> None:
         model = self._model()
