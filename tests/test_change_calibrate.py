@@ -118,3 +118,28 @@ def test_a_repeated_grid_flag_keeps_every_key():
                                           "tau_mask", "0.5"])
     assert cfg.grid == {"tau_inst": (0.1, 0.2), "tau_mask": (0.5,)}
     assert [str(p) for p in cfg.pairs] == ["a", "b"]
+
+
+def test_pair_data_memo_follows_a_changed_grouping(monkeypatch):
+    # PairData.evaluate memoises per setting; a caller that swaps the grouping (pd.grouping = ...) must get the
+    # new grouping's decision, not the memoised one of the old (the decision itself is stubbed: what it returns
+    # depends on the grouping it is given)
+    import types
+
+    from plenoci_ns.change import grid
+    from plenoci_ns.change.changes import GroupingConfig
+    from plenoci_ns.change.gating import Thresholds
+
+    pd = object.__new__(grid.PairData)
+    pd.kind, pd.masks_2d, pd.largest_share, pd.saved = "change", None, 0.0, types.SimpleNamespace(opacity=None)
+    pd._memo, pd._soft, pd._pooled = {}, grid.OrderedDict(), {}
+    pd.evidence = lambda *a: types.SimpleNamespace(models=None)
+    pd.variant = lambda s: (None, None, None, (None, None), None)
+    monkeypatch.setattr(grid, "decide", lambda *a: types.SimpleNamespace(changed=a[-1].min_primitives, geometric=None))
+    monkeypatch.setattr(grid, "soft_masks_from_coverage", lambda c0, c1, g0, g1, changed, geo: changed)
+    monkeypatch.setattr(grid, "classes_from_soft", lambda soft, tau_mask: soft)
+    pd._score = lambda cls: {"kind": "change", "miou": float(cls)}
+    pd.grouping = GroupingConfig(min_primitives=32)
+    assert pd.evaluate(Thresholds(), 0.5, 0.1, "channel_mean")["miou"] == 32
+    pd.grouping = GroupingConfig(min_primitives=8)
+    assert pd.evaluate(Thresholds(), 0.5, 0.1, "channel_mean")["miou"] == 8

@@ -246,7 +246,10 @@ class PairData:
             if self._scores_2d is None:
                 self._scores_2d = {**self._score(self.masks_2d), "path": "pairwise2d"}  # type: ignore[arg-type]
             return self._scores_2d
-        key = (tuple(th.to_dict().items()), tau2, temperature, rgb_error, float(split_large_share))
+        # the memo keys on everything a decision reads that can change between calls (also the grouping, which a
+        # caller may swap: ``pd.grouping = ...``); the saved evidence itself is fixed at construction
+        grouping = None if self.grouping is None else tuple(dataclasses.astuple(self.grouping))
+        key = (tuple(th.to_dict().items()), tau2, temperature, rgb_error, float(split_large_share), grouping)
         if key not in self._memo:
             # the decision does not depend on tau_mask: one decide + soft masks for every tau_mask
             skey = (tuple(dataclasses.replace(th, tau_mask=0.0).to_dict().items()),) + key[1:]
