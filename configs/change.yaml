@@ -45,7 +45,10 @@ provenance:
     tests/test_change_e2e.py and the six ns-plenoci-synth --small pairs -- the same cases the tests and figures
     report, i.e. not a held-out calibration split"
   seed: 2026
-  model_settings: "CPU plenoci-splat, 400 steps, hybrid masks; 96x72 cap 3000 Gaussians, 128x96 6000"
+  model_settings: "CPU plenoci-splat, 400 steps, hybrid masks; 96x72 cap 3000 Gaussians, 128x96 6000. Re-checked
+    on the benchmark's current models (160x120, 12000 Gaussians, 800 steps, 2026-12-18, fifteenth session): in
+    this form fit_score_form.py again selects tau_inst 0.1, and the preset scores 0.806 on calib, FPR 0
+    (benchmarks/results_fit_score_form_suite2026_160x120_calib_800steps_2026-12-18.json)"
   date: 2026-12-17
   score: "calib (fitted on): mean mIoU over the 18 change pairs 0.633, FPR 0 % on the 6 no-change / relit pairs;
     leave-one-scene-out 0.552. With the evidence default of 2026-12-18 (min_other_views 1, thresholds unchanged):

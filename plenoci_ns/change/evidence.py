@@ -146,7 +146,9 @@ class EvidenceConfig:
 def views_containing(points: Tensor, cams: Sequence[Camera]) -> Tensor:
     """[N] int64: in how many of ``cams`` each point of ``points`` [N,3] lies in front of the camera and projects
     inside its image (pixel coordinates in [0, W) x [0, H)). Occlusion is not tested: an upper bound on the views
-    that observed it. For :attr:`EvidenceConfig.min_other_views`."""
+    that observed it. For :attr:`EvidenceConfig.min_other_views`. An occlusion test (the primitive's own model's
+    depth at those views, benchmarks/occlusion_other_views.py) changed no calib figure at min_other_views 1, on
+    any of the three calib scales (BENCHMARKS.md "Occlusion in min_other_views"), so the count stays this simple."""
     count = torch.zeros(points.shape[0], dtype=torch.long, device=points.device)
     for cam in cams:
         cam = cam.to(device=points.device, dtype=points.dtype)
