@@ -33,7 +33,7 @@ from _report import publish, stamp
 
 
 def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse: bool = False, name: str | None = None,
-          mask_mode: str | None = None, mask_set: dict | None = None) -> Path:
+          mask_mode: str | None = None, mask_set: dict | None = None, seed: int = 0) -> Path:
     from plenoci_ns.splat.config import tiny_trainer_config, train as run
 
     name = name or f"{capture.parent.name}_{capture.name}"
@@ -46,6 +46,7 @@ def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse
             return done[-1]
     cfg = tiny_trainer_config(capture, out, steps, device=device, renderer="auto")
     cfg.pipeline.model.cap_max = cap_max
+    cfg.pipeline.model.seed = seed
     if mask_mode is not None:
         cfg.pipeline.datamanager.masks.classical_mode = mask_mode
     for k, v in (mask_set or {}).items():
@@ -70,7 +71,7 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
 
     t = time.time()
     runs = {s: train(pair / s, args.out / "runs", args.steps, args.cap_max, dev, args.reuse_runs, name=f"{run_name}_{s}",
-                     mask_mode=args.mask_mode, mask_set=args.mask_set) for s in ("before", "after")}
+                     mask_mode=args.mask_mode, mask_set=args.mask_set, seed=args.train_seed) for s in ("before", "after")}
     row = {"pair": run_name, "train_s": round(time.time() - t, 1)}
     for method in ("plenoci", *args.baselines):
         sub = (("diff_reused" if args.reuse_runs else "diff") + (f"_{args.thresholds.stem}" if args.thresholds else "")
@@ -196,6 +197,9 @@ def main(argv=None) -> int:
     ap.add_argument("--report", type=Path, default=None)
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--cap-max", type=int, default=50_000)
+    ap.add_argument("--train-seed", type=int, default=0,
+                    help="PlenociSplatModelConfig.seed of every training (initialisation, instance-loss sampling); "
+                         "another seed measures the run-to-run spread of the figures at the same settings")
     ap.add_argument("--mask-mode", choices=("auto", "geometric", "hybrid", "colour"), default=None,
                     help="classical mask mode of the trainings (default: the preset's, auto = geometric with depth)")
     ap.add_argument("--mask-set", action="append", default=None, metavar="KEY=VALUE",
@@ -281,7 +285,7 @@ def main(argv=None) -> int:
     feats = FeatureExtractor(args.features).name
 
     trained = (f"trainings reused from {args.out / 'runs'} (--steps/--cap-max not applied)" if args.reuse_runs else
-               f"{args.steps} training steps per capture, cap {args.cap_max} Gaussians")
+               f"{args.steps} training steps per capture, cap {args.cap_max} Gaussians, training seed {args.train_seed}")
     preset = f"preset {args.thresholds}" if args.thresholds else "global preset"
     if args.plenoci_set:
         preset += f", PlenoCI settings replaced: {args.plenoci_set}"
@@ -298,7 +302,7 @@ def main(argv=None) -> int:
         head[0] += f"; suite {args.suite} (seed {suite.manifest['seed']})"
         publish("\n".join(head) + table, args.report, "score_suite.md", "score_suite.json",
                 {"rows": rows, "summary": summary, "suite": str(args.suite), "seed": suite.manifest["seed"], "splits": splits,
-                 "steps": args.steps, "cap_max": args.cap_max, "mask_mode": args.mask_mode, "mask_set": args.mask_set, "device": gpu, "date": date, "command": cmd,
+                 "steps": args.steps, "cap_max": args.cap_max, "train_seed": args.train_seed, "mask_mode": args.mask_mode, "mask_set": args.mask_set, "device": gpu, "date": date, "command": cmd,
                  "failed": failed})
         return 1 if failed else 0
     lines = head + ["| pair | PlenoCI mIoU | F1 | balanced acc. | FPR % | pairwise2d mIoU / FPR % | primitive mIoU / FPR % | diff s |",
