@@ -25,14 +25,17 @@ def main(argv=None) -> int:
     ap.add_argument("--split", default="train", choices=("train", "test"), help="views whose maps vote (default train)")
     ap.add_argument("--recluster", action="store_true", help="also score the current clustering of the same features")
     ap.add_argument("--report", type=Path, default=None, help="folder for instances.md / instances.json")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="--recluster with this InstanceClusteringConfig field changed (repeatable), e.g. "
+                         "merge_by_masks=True")
     args = ap.parse_args(argv)
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
     import torch
 
     from plenoci_ns.change.run import open_run
     from plenoci_ns.eval.instances import (background_ids_of_pair, evaluate_run_instances, instance_report,
-                                           report_markdown)
-    from plenoci_ns.splat.instance import InstanceClusteringConfig, cluster_instances
+                                           report_markdown, run_mask_views)
+    from plenoci_ns.splat.instance import InstanceClusteringConfig, cluster_instances, mask_votes
 
     device, date, cmd = stamp(argv, torch.cuda.is_available())
     dev = "cuda" if torch.cuda.is_available() else "cpu"
@@ -48,11 +51,21 @@ def main(argv=None) -> int:
         if args.recluster:
             ccfg = m.trainer_config.pipeline.model.clustering
             fresh = InstanceClusteringConfig()  # the current defaults, not the (possibly older) saved ones
-            ids = cluster_instances(g.means, g.features, g.opacity(), fresh)
+            for kv in args.set:  # e.g. merge_by_masks=True
+                k, v = kv.split("=", 1)
+                if not hasattr(fresh, k):
+                    raise SystemExit(f"--set {kv}: InstanceClusteringConfig has no field {k}")
+                cur = getattr(fresh, k)
+                setattr(fresh, k, (v.lower() in ("1", "true", "yes")) if isinstance(cur, bool) else type(cur)(v))
+            votes = None
+            if fresh.merge_by_masks:
+                votes = mask_votes(g, run_mask_views(m.trainer_config), backend="auto", culling="gsplat", sh_degree=0)
+            ids = cluster_instances(g.means, g.features, g.opacity(), fresh, votes=votes)
             bg, names = background_ids_of_pair(Path(rep["capture"]).parent)
             rep2 = instance_report(ids, labels, bg, names=names)
             parts.append(report_markdown(rep2, f"{rep['capture']} (current clustering)"))
             entry["recluster"] = rep2
+            entry["recluster_set"] = list(args.set)
             entry["saved_clustering_config"] = {k: getattr(ccfg, k) for k in vars(ccfg) if not k.startswith("_")}
         payload.append(entry)
     publish("\n".join(parts), args.report, "instances.md", "instances.json", payload)

@@ -112,3 +112,104 @@ def test_boundary_features_do_not_chain_objects_into_one():
     assert ia != ib, "the two boxes were chained into one instance"
     assert (box_a == ia).float().mean() > 0.95 and (box_b == ib).float().mean() > 0.95
     assert ids.unique().numel() <= 3
+
+
+def _rod_on_floor(seed=0):
+    """A floor slab (feature 0) and a rod lying just above it whose two halves learnt different features (1.2 and
+    2.4 on one axis): feature distances alone split the rod into two instances."""
+    g = torch.Generator().manual_seed(seed)
+    floor = torch.rand(600, 3, generator=g) * torch.tensor([2.0, 2.0, 0.02])
+    t = torch.linspace(0.2, 1.8, 120)
+    rod = torch.stack([t, torch.full_like(t, 1.0), torch.full_like(t, 0.05)], 1) + 0.01 * torch.randn(120, 3, generator=g)
+    feats = torch.zeros(720, 4)
+    feats[600:660, 0] = 1.2
+    feats[660:, 0] = 2.4
+    feats += 0.02 * torch.randn(720, 4, generator=g)
+    labels = torch.cat([torch.zeros(600, dtype=torch.long), torch.ones(120, dtype=torch.long)])
+    return torch.cat([floor, rod]), feats, labels
+
+
+def _votes_from_labels(labels, n_views=4, pixels_each=2, drop=None):
+    """MaskVotes as if every Gaussian dominated ``pixels_each`` pixels of each view, with the view's mask id of its
+    true object (ids differ from view to view, as masks of independent images do). ``drop``: Gaussian indices
+    whose pixels are unlabelled (-1) in every view."""
+    from plenoci_ns.splat.instance import MaskVotes
+
+    lab = labels.numpy()
+    out = []
+    for v in range(n_views):
+        dom = np.repeat(np.arange(lab.size), pixels_each)
+        mask = np.repeat((lab + 3 * v + 1) % 7, pixels_each).astype(np.int64)
+        if drop is not None:
+            mask[np.isin(dom, drop)] = -1
+        out.append(MaskVotes(dom.astype(np.int64), mask))
+    return out
+
+
+def test_mask_affinity_merges_an_object_the_features_split():
+    means, feats, labels = _rod_on_floor()
+    opa = torch.full((len(means),), 0.9)
+    base = InstanceClusteringConfig()
+    ids0 = cluster_instances(means, feats, opa, base)
+    rod0 = ids0[600:]
+    assert (rod0 == rod0.mode().values).float().mean() < 0.8, "the features alone should split the rod"
+    cfg = InstanceClusteringConfig(merge_by_masks=True)
+    votes = _votes_from_labels(labels)
+    ids = cluster_instances(means, feats, opa, cfg, votes=votes)
+    rod, floor = ids[600:], ids[:600]
+    ir, fl = int(rod.mode().values), int(floor.mode().values)
+    assert ir != fl
+    assert (rod == ir).float().mean() > 0.95 and (floor == fl).float().mean() > 0.95
+    assert torch.equal(ids, cluster_instances(means, feats, opa, cfg, votes=votes))  # deterministic
+    # without votes, or with the switch off, the clustering is the feature-only one
+    assert torch.equal(cluster_instances(means, feats, opa, cfg), ids0)
+    assert torch.equal(cluster_instances(means, feats, opa, base, votes=votes), ids0)
+
+
+def test_masks_keep_apart_what_the_features_would_merge():
+    """An object whose features equal the floor's merges into it by features; masks that separate them in every
+    view keep it apart (cannot-link), and unlabelled pixels give no evidence either way."""
+    means, feats, labels = _rod_on_floor()
+    feats = feats.clone()
+    feats[600:, 0] = 0.0  # the rod learnt the floor's feature
+    opa = torch.full((len(means),), 0.9)
+    ids0 = cluster_instances(means, feats, opa, InstanceClusteringConfig())
+    assert (ids0[600:] == int(ids0[:600].mode().values)).float().mean() > 0.5, "features alone merge rod and floor"
+    cfg = InstanceClusteringConfig(merge_by_masks=True)
+    ids = cluster_instances(means, feats, opa, cfg, votes=_votes_from_labels(labels))
+    assert not bool((ids[600:] == int(ids[:600].mode().values)).any())
+    # the rod's pixels unlabelled in every view: no evidence, the feature merge decides as before
+    ids_u = cluster_instances(means, feats, opa, cfg, votes=_votes_from_labels(labels, drop=np.arange(600, 720)))
+    assert torch.equal(ids_u, ids0)
+
+
+def test_superpoint_mask_affinity_counts_only_covisible_labelled_views():
+    from plenoci_ns.splat.instance import MaskVotes, superpoint_mask_affinity
+
+    sp_of = np.array([0, 0, 1, 1, 2, -1])
+    pairs = np.array([[0, 1], [0, 2], [1, 2]])
+    # view 1: superpoints 0 and 1 in mask 5, superpoint 2 in mask 9; view 2: superpoint 2 unlabelled
+    v1 = MaskVotes(np.array([0, 1, 2, 3, 4, 4, 5, -1]), np.array([5, 5, 5, 5, 9, 9, 9, 9]))
+    v2 = MaskVotes(np.array([0, 1, 2, 3, 4, 4]), np.array([1, 1, 2, 2, -1, -1]))
+    sim, conf = superpoint_mask_affinity(sp_of, 3, [v1, v2], pairs, min_pixels=2)
+    np.testing.assert_allclose(conf, [2, 1, 1])
+    np.testing.assert_allclose(sim, [1.0, 0.0, 0.0])
+
+
+def test_mask_votes_pair_dominant_primitives_with_mask_ids():
+    import pytest
+
+    from plenoci_ns.render import render
+    from plenoci_ns.splat.instance import mask_votes
+    from scenes import orbit_camera, random_scene
+
+    g = random_scene(150, sh_degree=0, seed=4)
+    cam = orbit_camera(0.5, width=24, height_px=18)
+    mask = torch.arange(18 * 24).reshape(18, 24) % 5 - 1  # -1 = unlabelled
+    (v,) = mask_votes(g, [(cam, mask)], backend="torch", culling="exact")
+    dom = render(g, cam, backend="torch", culling="exact")["dominant_id"].reshape(-1).numpy()
+    np.testing.assert_array_equal(v.dominant, dom)
+    np.testing.assert_array_equal(v.mask, mask.reshape(-1).numpy())
+    assert (v.dominant >= 0).any()
+    with pytest.raises(ValueError, match="resolution"):
+        mask_votes(g, [(cam, mask[:-1])], backend="torch")

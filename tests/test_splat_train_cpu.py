@@ -46,7 +46,8 @@ def trained(tmp_path_factory):
     trainer.train()
     seconds, cpu = time.time() - t0, time.process_time() - c0
     print(f"\nplenoci-splat CPU training: {STEPS} steps in {seconds:.1f} s wall, {cpu:.1f} s CPU (2 threads)")
-    return {"cap": cap, "run": cfg.get_base_dir(), "cfg": cfg, "seconds": seconds, "cpu": cpu, "root": root}
+    return {"cap": cap, "run": cfg.get_base_dir(), "cfg": cfg, "seconds": seconds, "cpu": cpu, "root": root,
+            "trainer": trainer}
 
 
 def _test_cameras(cap: Path, record):
@@ -119,6 +120,49 @@ def test_heldout_psnr_and_instance_ari(trained):
           f"ARI {np.round(aris, 3)} mean {np.mean(aris):.3f}")
     assert len(psnrs) == 4
     assert np.mean(psnrs) >= 25.0
+    assert np.mean(aris) >= 0.8
+
+
+def test_mask_affinity_clustering_same_from_trainer_and_saved_run(trained):
+    """clustering.merge_by_masks: the trainer's path (its cached training masks) and the saved-run path
+    (`run_mask_views`, the capture's mask cache; what bench_instances / recluster_runs use) give the same ids, and
+    they still follow the boxes (ARI on the held-out views' ground-truth maps)."""
+    from dataclasses import replace
+
+    from sklearn.metrics import adjusted_rand_score
+
+    from plenoci_ns.eval.instances import run_mask_views
+    from plenoci_ns.render import Gaussians, render
+    from plenoci_ns.splat.instance import cluster_instances, mask_votes
+
+    import cv2
+
+    trainer = trained["trainer"]
+    model = trainer._model()
+    saved_cfg = model.config.clustering
+    assert trainer._mask_views(model) is None  # off by default: no views rendered
+    model.config.clustering = replace(saved_cfg, merge_by_masks=True)
+    try:
+        views = trainer._mask_views(model)
+        assert views is not None and len(views) == len(trainer.pipeline.datamanager.cached_train)
+        ids_trainer = model.cluster_instances(views=views).cpu()
+    finally:
+        model.config.clustering = saved_cfg
+        model.cluster_instances()
+    g = Gaussians.from_nerfstudio_checkpoint(trained["run"])
+    votes = mask_votes(g, run_mask_views(trained["cfg"]), backend="auto", culling="gsplat", sh_degree=0)
+    ids_run = cluster_instances(g.means, g.features, g.opacity(), replace(saved_cfg, merge_by_masks=True), votes=votes)
+    assert (ids_run == ids_trainer).float().mean() > 0.99
+    ck = torch.load(_ckpt(trained["run"]), map_location="cpu", weights_only=False)
+    aris = []
+    for fr, cam in _test_cameras(trained["cap"], ck["plenoci"]["world_frame"]):
+        with torch.no_grad():
+            dom = render(g, cam, backend="torch", scale_eps=1e-3)["dominant_id"]
+        gt_ids = cv2.imread(str(trained["cap"] / fr["instance_path"]), cv2.IMREAD_UNCHANGED).astype(np.int64) - 1
+        pred = torch.where(dom >= 0, ids_run[dom.clamp(min=0)], torch.full_like(dom, -1)).numpy()
+        ok = (gt_ids >= 0) & (pred >= 0)
+        aris.append(adjusted_rand_score(gt_ids[ok], pred[ok]))
+    print(f"\nmerge_by_masks: ARI {np.round(aris, 3)} mean {np.mean(aris):.3f}")
     assert np.mean(aris) >= 0.8
 
 

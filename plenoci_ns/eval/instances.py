@@ -221,6 +221,33 @@ def run_views(config_path: Path, split: str = "train") -> Tuple[Path, Dict[str, 
     return trainer_views(load_run_config(Path(config_path))[1], split)
 
 
+def run_mask_views(trainer_config, log=lambda msg: None) -> List[Tuple[Camera, np.ndarray]]:
+    """The training views of a run with the instance masks its training used, as (camera, [H, W] mask) pairs, for
+    re-clustering a checkpoint with ``clustering.merge_by_masks`` (``bench_instances.py --recluster``). The masks
+    come from the capture's mask cache (the run's own mask settings), computed again where the cache lacks them."""
+    from ..splat.masks import compute_masks
+
+    dm_cfg = trainer_config.pipeline.datamanager
+    dp_cfg = dm_cfg.dataparser
+    if getattr(dm_cfg, "data", None) is not None:
+        dp_cfg.data = dm_cfg.data
+    outs = dp_cfg.setup().get_dataparser_outputs(split="train")
+    cams = outs.cameras
+    files = [Path(f) for f in outs.image_filenames]
+    meta = outs.metadata or {}
+
+    def image(i: int) -> np.ndarray:
+        im = cv2.imread(str(files[i]), cv2.IMREAD_COLOR)
+        if im is None:
+            raise FileNotFoundError(f"{files[i]}: training image cannot be read")
+        return cv2.cvtColor(im, cv2.COLOR_BGR2RGB)
+
+    intr = [(float(cams.fx[i]), float(cams.fy[i]), float(cams.cx[i]), float(cams.cy[i])) for i in range(len(files))]
+    ms = compute_masks(dm_cfg.masks, Path(dp_cfg.data), files, image, instance_paths=meta.get("instance_filenames"),
+                       depth_paths=meta.get("depth_filenames"), intrinsics=intr, log=log)
+    return [(Camera.from_nerfstudio(cams, i), ms.masks[i]) for i in range(len(files))]
+
+
 def evaluate_run_instances(config_path: Path, *, split: str = "train", pred_ids: Optional[Tensor] = None,
                            gaussians: Optional[Gaussians] = None, backend: str = "auto") -> Dict:
     """Instance report of a trained run against its capture's ground-truth instance maps (``split`` views).

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass, field
-from typing import Dict, Literal, Optional, Tuple, Type
+from typing import Dict, List, Literal, Optional, Sequence, Tuple, Type
 
 import numpy as np
 import torch
@@ -121,6 +121,19 @@ class InstanceClusteringConfig:
     """Two superpoints are adjacent when at least this many k-NN pairs connect them."""
     min_cluster_size: int = 10
     """Groups with fewer Gaussians are merged into the adjacent group with the closest mean feature."""
+    merge_by_masks: bool = False
+    """Ours after SAI3D (arXiv 2312.11557), whose multi-view mask affinity public Gaussian-segmentation code uses to
+    merge superpoints: before the feature merge, adjacent superpoints are merged by how often the training views'
+    instance masks put their pixels in the same mask (`superpoint_mask_affinity`, average linkage), and two groups
+    the masks separate in at least ``mask_min_views`` views are never merged by features. Needs the training views
+    (the trainer passes them; without them the clustering is feature-only and says so)."""
+    mask_affinity_threshold: float = 0.5
+    """tau_mask: adjacent groups merge while their mask affinity (mean over co-visible views of the overlap of their
+    mask histograms, in [0, 1]) is at least this (SAI3D's thres_connect default, 0.5)."""
+    mask_min_views: int = 2
+    """Views in which both groups show at least ``mask_min_pixels`` labelled pixels before the affinity counts."""
+    mask_min_pixels: int = 2
+    """Labelled pixels a superpoint must dominate in a view to take part in that view's affinity."""
     min_opacity: float = 0.05
     """Gaussians below this opacity do not seed or shape clusters; they take the id of the nearest cluster."""
     max_points: int = 200_000
@@ -152,10 +165,11 @@ def _farthest_point_sample(x: np.ndarray, k: int, first: int) -> np.ndarray:
     return farthest_point_sampling(x, k, first)  # the package's one implementation (plenoci_ns.sampling)
 
 
-def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max_dist: float) -> np.ndarray:
+def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max_dist: float,
+                      cannot_link: Optional[np.ndarray] = None) -> np.ndarray:
     """Agglomerate nodes along ``edges`` [E,2], closest group means first, while the distance of the two groups'
     mean features is below ``max_dist``; after a merge the group's mean is the size-weighted mean of its members.
-    Returns each node's group root."""
+    Two groups containing a ``cannot_link`` [C,2] pair are never merged. Returns each node's group root."""
     K = size.shape[0]
     fsum, size = fsum.copy(), size.astype(np.float64).copy()
     parent = np.arange(K)
@@ -165,6 +179,12 @@ def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max
         if i != j:
             nbrs[i].add(j)
             nbrs[j].add(i)
+    forbid = [set() for _ in range(K)]
+    if cannot_link is not None:
+        for i, j in np.asarray(cannot_link).reshape(-1, 2).tolist():
+            if i != j:
+                forbid[i].add(j)
+                forbid[j].add(i)
 
     def dist(i, j):
         return float(np.linalg.norm(fsum[i] / size[i] - fsum[j] / size[j]))
@@ -181,11 +201,18 @@ def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max
             break
         if parent[i] != i or parent[j] != j or version[i] != vi or version[j] != vj:
             continue  # stale: one side was merged or changed since this pair was pushed
+        if j in forbid[i]:
+            continue  # the masks keep these two groups apart
         a, b = (i, j) if i < j else (j, i)  # keep the smaller index as the root (deterministic)
         parent[b] = a
         fsum[a] += fsum[b]
         size[a] += size[b]
         version[a] += 1
+        forbid[a] |= forbid[b]
+        for c in forbid[b]:
+            forbid[c].discard(b)
+            forbid[c].add(a)
+        forbid[b] = set()
         nbrs[a] |= nbrs[b]
         nbrs[a].discard(a)
         nbrs[a].discard(b)
@@ -205,9 +232,171 @@ def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max
     return roots
 
 
+@dataclass
+class MaskVotes:
+    """One training view for mask-affinity merging: per pixel the dominant Gaussian (``argmax alpha_i T_i``, -1:
+    none) and the view's instance-mask id (-1: unlabelled). Both [P] int64 (the view's pixels, flattened)."""
+
+    dominant: np.ndarray
+    mask: np.ndarray
+
+
+@torch.no_grad()
+def mask_votes(gaussians, views, *, backend: str = "auto", culling: str = "gsplat", **render_kw) -> List[MaskVotes]:
+    """`MaskVotes` of ``views`` (pairs of a `plenoci_ns.render.Camera` and its [H, W] instance mask, -1 unlabelled)
+    for ``gaussians``: one render per view for the dominant primitive of every pixel."""
+    from plenoci_ns.render import render  # deferred: the renderer imports this package's siblings
+
+    out = []
+    for cam, mask in views:
+        m = mask.detach().cpu().numpy() if isinstance(mask, Tensor) else np.asarray(mask)
+        if m.shape != (cam.height, cam.width):
+            raise ValueError(f"instance mask is {m.shape[1]}x{m.shape[0]}, its view {cam.width}x{cam.height}: the "
+                             "mask-affinity merge needs masks at the views' resolution")
+        r = render(gaussians, cam.to(gaussians.device), backend=backend, culling=culling, **render_kw)
+        out.append(MaskVotes(r["dominant_id"].reshape(-1).cpu().numpy().astype(np.int64), m.reshape(-1).astype(np.int64)))
+    return out
+
+
+def superpoint_mask_affinity(sp_of: np.ndarray, K: int, votes: Sequence[MaskVotes], pairs: np.ndarray,
+                             min_pixels: int = 2) -> Tuple[np.ndarray, np.ndarray]:
+    """Per view, each superpoint's histogram over the view's masks (pixels it dominates, unlabelled pixels left
+    out); for each superpoint pair [E,2] the summed overlap ``sum_k min(p_a(k), p_b(k))`` over the views where
+    both have at least ``min_pixels`` labelled pixels, and the number of those views (SAI3D's similarity and
+    confidence sums, with a histogram overlap for the label agreement). ``sp_of`` [N]: superpoint of each
+    Gaussian (-1: none). Returns (similarity sum [E], co-visible views [E])."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    sim = np.zeros(pairs.shape[0])
+    conf = np.zeros(pairs.shape[0])
+    if pairs.shape[0] == 0:
+        return sim, conf
+    for v in votes:
+        ok = (v.dominant >= 0) & (v.mask >= 0)
+        s = sp_of[v.dominant[ok]]
+        k = v.mask[ok][s >= 0]
+        s = s[s >= 0]
+        if s.size == 0:
+            continue
+        uk, kinv = np.unique(k, return_inverse=True)
+        hist = np.zeros((K, uk.size))
+        np.add.at(hist, (s, kinv), 1.0)
+        n = hist.sum(1)
+        seen = n >= max(min_pixels, 1)
+        both = seen[pairs[:, 0]] & seen[pairs[:, 1]]
+        if not both.any():
+            continue
+        p = hist / np.maximum(n, 1.0)[:, None]
+        a, b = pairs[both, 0], pairs[both, 1]
+        sim[both] += np.minimum(p[a], p[b]).sum(1)
+        conf[both] += 1.0
+    return sim, conf
+
+
+def split_superpoints_by_masks(sp_of: np.ndarray, K: int, votes: Sequence[MaskVotes], min_views: int = 2,
+                               min_agreement: float = 0.5) -> Tuple[np.ndarray, int]:
+    """Superpoints are drawn from features and position, so one can straddle two objects that learnt the same
+    feature (a flat object on the floor). Per view, each Gaussian's mask (the mode of the labelled pixels it
+    dominates) is compared with its superpoint's majority mask; Gaussians that disagree in more than
+    ``1 - min_agreement`` of at least ``min_views`` views leave their superpoint for a new one (one per superpoint).
+    ``sp_of`` [N]: superpoint per Gaussian (-1: none). Returns (new sp_of, new number of superpoints)."""
+    N = sp_of.shape[0]
+    agree = np.zeros(N)
+    seen = np.zeros(N)
+    for v in votes:
+        ok = (v.dominant >= 0) & (v.mask >= 0)
+        g = v.dominant[ok]
+        k = v.mask[ok]
+        keep = sp_of[g] >= 0
+        g, k = g[keep], k[keep]
+        if g.size == 0:
+            continue
+        uk, kinv = np.unique(k, return_inverse=True)
+        M = uk.size
+        # each Gaussian's mode mask in this view
+        gk, cnt = np.unique(g * M + kinv, return_counts=True)
+        gg, kk = gk // M, gk % M
+        order = np.lexsort((-cnt, gg))
+        first = np.ones(order.size, bool)
+        first[1:] = gg[order][1:] != gg[order][:-1]
+        g_mode = np.full(N, -1, dtype=np.int64)
+        g_mode[gg[order][first]] = kk[order][first]
+        # each superpoint's majority mask in this view (pixel counts)
+        s = sp_of[g]
+        sk, scnt = np.unique(s * M + kinv, return_counts=True)
+        ss, skk = sk // M, sk % M
+        order = np.lexsort((-scnt, ss))
+        first = np.ones(order.size, bool)
+        first[1:] = ss[order][1:] != ss[order][:-1]
+        s_major = np.full(K, -1, dtype=np.int64)
+        s_major[ss[order][first]] = skk[order][first]
+        has = g_mode >= 0
+        seen[has] += 1.0
+        agree[has] += (g_mode[has] == s_major[sp_of[has]])
+    move = (seen >= max(min_views, 1)) & (agree < min_agreement * np.maximum(seen, 1.0)) & (sp_of >= 0)
+    out = sp_of.copy()
+    out[move] = K + sp_of[move]
+    used, inv = np.unique(out[out >= 0], return_inverse=True)
+    res = np.full(N, -1, dtype=np.int64)
+    res[out >= 0] = inv
+    return res, int(used.size)
+
+
+def _affinity_linkage(sim: np.ndarray, conf: np.ndarray, pairs: np.ndarray, K: int, tau: float,
+                      min_conf: float) -> np.ndarray:
+    """Average linkage on a graph: merge the adjacent pair of groups with the highest affinity ``S_AB / C_AB`` while
+    it is at least ``tau`` and ``C_AB >= min_conf``; a merged group's sums with a neighbour are the sums of its two
+    parts (so the affinity stays the mean over all member pairs that saw each other). Returns each node's root."""
+    parent = np.arange(K)
+    version = np.zeros(K, dtype=np.int64)
+    S = [dict() for _ in range(K)]
+    C = [dict() for _ in range(K)]
+    for (i, j), sv, cv in zip(pairs.tolist(), sim.tolist(), conf.tolist()):
+        if i == j:
+            continue
+        for x, y in ((i, j), (j, i)):
+            S[x][y] = S[x].get(y, 0.0) + sv
+            C[x][y] = C[x].get(y, 0.0) + cv
+    heap = []
+    for i in range(K):
+        for j, c in C[i].items():
+            if i < j and c >= min_conf:
+                heap.append((-S[i][j] / c, i, j, 0, 0))
+    heapq.heapify(heap)
+    while heap:
+        na, i, j, vi, vj = heapq.heappop(heap)
+        if -na < tau:
+            break
+        if parent[i] != i or parent[j] != j or version[i] != vi or version[j] != vj:
+            continue
+        a, b = (i, j) if i < j else (j, i)
+        parent[b] = a
+        version[a] += 1
+        for c in list(C[b].keys()):
+            if c == a:
+                continue
+            S[a][c] = S[a].get(c, 0.0) + S[b][c]
+            C[a][c] = C[a].get(c, 0.0) + C[b][c]
+            S[c][a], C[c][a] = S[a][c], C[a][c]
+            del S[c][b], C[c][b]
+        S[a].pop(b, None), C[a].pop(b, None)
+        S[b], C[b] = {}, {}
+        for c, cv in C[a].items():
+            if cv >= min_conf:
+                heapq.heappush(heap, (-S[a][c] / cv, min(a, c), max(a, c), version[min(a, c)], version[max(a, c)]))
+    roots = np.arange(K)
+    for i in range(K):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        roots[i] = r
+    return roots
+
+
 def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
-                      config: Optional[InstanceClusteringConfig] = None) -> Tensor:
-    """Cluster Gaussians into instance ids (see `InstanceClusteringConfig`). Deterministic for fixed inputs/seed."""
+                      config: Optional[InstanceClusteringConfig] = None,
+                      votes: Optional[Sequence[MaskVotes]] = None) -> Tensor:
+    """Cluster Gaussians into instance ids (see `InstanceClusteringConfig`). Deterministic for fixed inputs/seed.
+    ``votes``: the training views' `MaskVotes`, used when ``config.merge_by_masks`` is on."""
     from scipy.spatial import cKDTree  # deferred: scipy.spatial is slow to import (change.* imports this module)
 
     cfg = config or InstanceClusteringConfig()
@@ -247,6 +436,11 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
         label = cand[np.arange(core.size), d_joint.argmin(axis=1)]
     used, label = np.unique(label, return_inverse=True)  # drop centres nobody joined
     K = used.size
+    if cfg.merge_by_masks and votes:  # superpoints that straddle two masks are split first
+        sp_of = np.full(N, -1, dtype=np.int64)
+        sp_of[core] = label
+        sp_of, K = split_superpoints_by_masks(sp_of, K, votes, cfg.mask_min_views)
+        label = sp_of[core]
 
     # 2. superpoint statistics and spatial adjacency (k-NN pairs across superpoints)
     counts = np.bincount(label, minlength=K).astype(np.float64)
@@ -265,8 +459,29 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
         pairs, npairs = np.zeros((0, 2), int), np.zeros(0, int)
     adjacent = pairs[npairs >= cfg.min_adjacent_pairs]
 
-    # 3. bottom-up aggregation: centroid linkage over adjacent superpoints
-    roots = _centroid_linkage(fsum, counts, adjacent, cfg.merge_feature_distance)
+    # 3. bottom-up aggregation: centroid linkage over adjacent superpoints; with mask votes, first average linkage
+    #    of the masks' affinity, then the feature merge over the resulting groups, never across a mask separation
+    if cfg.merge_by_masks and votes:
+        sp_of = np.full(N, -1, dtype=np.int64)
+        sp_of[core] = label
+        sim, conf = superpoint_mask_affinity(sp_of, K, votes, adjacent, cfg.mask_min_pixels)
+        r1 = _affinity_linkage(sim, conf, adjacent, K, cfg.mask_affinity_threshold, cfg.mask_min_views)
+        g1, ginv = np.unique(r1, return_inverse=True)  # stage-1 groups; g1[g] is the group's root superpoint
+        gsum = np.zeros((g1.size, feat.shape[1]))
+        np.add.at(gsum, ginv, fsum)
+        gcnt = np.bincount(ginv, weights=counts, minlength=g1.size)
+        ga, gb = ginv[adjacent[:, 0]], ginv[adjacent[:, 1]]
+        key = np.minimum(ga, gb) * g1.size + np.maximum(ga, gb)
+        inter = ga != gb
+        uk, kinv = np.unique(key[inter], return_inverse=True)
+        s_g = np.bincount(kinv, weights=sim[inter], minlength=uk.size)
+        c_g = np.bincount(kinv, weights=conf[inter], minlength=uk.size)
+        gpairs = np.stack([uk // g1.size, uk % g1.size], 1)
+        apart = (c_g >= cfg.mask_min_views) & (s_g < cfg.mask_affinity_threshold * np.maximum(c_g, 1e-12))
+        r2 = _centroid_linkage(gsum, gcnt, gpairs, cfg.merge_feature_distance, cannot_link=gpairs[apart])
+        roots = g1[r2[ginv]]
+    else:
+        roots = _centroid_linkage(fsum, counts, adjacent, cfg.merge_feature_distance)
 
     # 4. small groups join their adjacent group of closest mean feature (any k-NN contact counts here)
     for _ in range(4):

@@ -16,7 +16,7 @@ is applied to the scales handed to either renderer (``scale_eps``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Literal, Optional, Tuple, Type, Union
+from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple, Type, Union
 
 import torch
 from gsplat.rendering import rasterization
@@ -45,6 +45,7 @@ from plenoci_ns.render.cpu import wait_policy_note
 from plenoci_ns.splat.instance import (
     InstanceClusteringConfig,
     cluster_instances,
+    mask_votes,
     colorize_ids,
     contrastive_instance_loss,
     feature_projection,
@@ -289,12 +290,25 @@ class PlenociSplatModel(SplatfactoModel):
 
     # --------------------------------------------------------------------------------------------- clustering
     @torch.no_grad()
-    def cluster_instances(self) -> Optional[Tensor]:
-        """Group the Gaussians into instance ids (features + position) and store them (``_model.instance_ids``)."""
+    def cluster_instances(self, views: Optional[Sequence[Tuple[Camera, Tensor]]] = None) -> Optional[Tensor]:
+        """Group the Gaussians into instance ids (features + position) and store them (``_model.instance_ids``).
+
+        ``views``: the training views as (camera, [H, W] instance mask) pairs; with ``clustering.merge_by_masks``
+        the masks' multi-view affinity merges superpoints first (`cluster_instances`)."""
         feats = self.instance_features
         if feats is None:
             return None
-        ids = cluster_instances(self.means, feats, torch.sigmoid(self.opacities).reshape(-1), self.config.clustering)
+        ccfg = self.config.clustering
+        votes = None
+        if ccfg.merge_by_masks:
+            if views:
+                backend = self._render_backend() if self.device.type == "cpu" else "auto"
+                votes = mask_votes(self._reference_gaussians(self.gauss_params), views, backend=backend,
+                                   culling=self.config.reference_culling, scale_eps=self.config.scale_eps, sh_degree=0)
+            else:
+                CONSOLE.log("plenoci-splat: clustering.merge_by_masks is on but no training views with instance masks "
+                            "were given: the instance ids are clustered by features only")
+        ids = cluster_instances(self.means, feats, torch.sigmoid(self.opacities).reshape(-1), ccfg, votes=votes)
         self.instance_ids = ids.to(self.device)
         self._ids_valid_for = self.num_points
         self._feature_view = None

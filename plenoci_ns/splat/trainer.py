@@ -22,6 +22,7 @@ import torch
 from nerfstudio.engine.trainer import Trainer, TrainerConfig
 from nerfstudio.utils.rich_utils import CONSOLE
 
+from plenoci_ns.render import Camera
 from plenoci_ns.render import cpu as cpu_backend
 
 
@@ -59,10 +60,22 @@ class PlenociTrainer(Trainer):
             if freed:
                 CONSOLE.log(f"plenoci-splat: released {freed / 2**20:.1f} MiB of CPU render buffers")
 
+    def _mask_views(self, model):
+        """The training views and their instance masks, as (camera, mask) pairs, for the mask-affinity merge of the
+        clustering (only when ``clustering.merge_by_masks`` is on; None otherwise or without masks)."""
+        if not getattr(model.config.clustering, "merge_by_masks", False):
+            return None
+        dm = self.pipeline.module.datamanager if hasattr(self.pipeline, "module") else self.pipeline.datamanager
+        cached = getattr(dm, "cached_train", None)
+        if not cached or "instance_mask" not in cached[0]:
+            return None
+        cams = dm.train_dataset.cameras
+        return [(Camera.from_nerfstudio(cams, i), cached[i]["instance_mask"]) for i in range(len(cached))]
+
     def save_checkpoint(self, step: int) -> None:
         model = self._model()
         if hasattr(model, "cluster_instances") and model.instance_features is not None:
-            ids = model.cluster_instances()
+            ids = model.cluster_instances(views=self._mask_views(model))
             if ids is not None:
                 CONSOLE.log(f"plenoci-splat: {int(ids.max()) + 1 if ids.numel() else 0} instances from "
                             f"{ids.numel()} Gaussians at step {step}")

@@ -1,0 +1,98 @@
+"""Copy trained runs with their instance ids re-clustered under another clustering setting (issue 10, item 1).
+
+Training does not depend on the clustering: the ids are computed from the trained Gaussians and features when a
+checkpoint is saved. So a clustering change can be scored on the very same models, with no training noise: this
+script copies every run of ``--src`` (a ``score_pairs.py --out`` folder's ``runs/``) to ``--dest/runs/``, with
+``_model.instance_ids`` re-clustered by `plenoci_ns.splat.instance.cluster_instances` (the run's saved clustering
+config with ``--set`` applied; with ``merge_by_masks`` the masks are the run's own training masks, read from the
+capture's mask cache) and the config.yml recording the setting. ``score_pairs.py --reuse-runs --out <dest>`` then
+diffs and scores them.
+
+    python benchmarks/recluster_runs.py --src /tmp/calib/runs --dest /tmp/calib_masks --set merge_by_masks=True
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+
+def parse_value(cur, text: str):
+    if isinstance(cur, bool):
+        if text.lower() not in ("1", "0", "true", "false", "yes", "no"):
+            raise SystemExit(f"--set: {text!r} is not a boolean")
+        return text.lower() in ("1", "true", "yes")
+    return type(cur)(text)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--src", type=Path, required=True, help="folder of runs (<name>/plenoci-splat/<stamp>/config.yml)")
+    ap.add_argument("--dest", type=Path, required=True, help="new --out folder; the runs go to DEST/runs/")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="InstanceClusteringConfig field to change (repeatable), e.g. merge_by_masks=True")
+    ap.add_argument("--overwrite", action="store_true", help="replace runs already in DEST/runs")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+    import torch
+
+    from plenoci_ns.change.run import open_run
+    from plenoci_ns.eval.instances import run_mask_views
+    from plenoci_ns.render.gaussians import INSTANCE_IDS_KEY
+    from plenoci_ns.splat.instance import cluster_instances, mask_votes
+
+    configs = sorted(c for c in args.src.glob("*/plenoci-splat/*/config.yml")
+                     if any((c.parent / "nerfstudio_models").glob("*.ckpt")))
+    if not configs:
+        raise SystemExit(f"{args.src}: no trained runs (*/plenoci-splat/*/config.yml with a checkpoint)")
+    for c in configs:
+        dst = args.dest / "runs" / c.parent.relative_to(args.src)
+        if dst.exists() and not args.overwrite:
+            raise SystemExit(f"{dst} exists: pass --overwrite to replace it")
+    for c in configs:
+        t0 = time.time()
+        m = open_run(c)
+        ccfg = m.trainer_config.pipeline.model.clustering
+        changes = {}
+        for kv in args.set:
+            k, v = kv.split("=", 1)
+            if not hasattr(ccfg, k):
+                raise SystemExit(f"--set {kv}: InstanceClusteringConfig has no field {k}")
+            changes[k] = parse_value(getattr(ccfg, k), v)
+        ccfg = replace(ccfg, **changes)
+        g = m.gaussians
+        votes = None
+        if ccfg.merge_by_masks:
+            votes = mask_votes(g, run_mask_views(m.trainer_config), backend="auto", culling="gsplat", sh_degree=0)
+        ids = cluster_instances(g.means, g.features, g.opacity(), ccfg, votes=votes)
+        dst = args.dest / "runs" / c.parent.relative_to(args.src)
+        if dst.exists():
+            shutil.rmtree(dst)
+        shutil.copytree(c.parent, dst)
+        ck = m.ckpt_path
+        new_ck = dst / ck.relative_to(c.parent)
+        state = torch.load(ck, map_location="cpu", weights_only=False)
+        state["pipeline"][INSTANCE_IDS_KEY] = ids.to(state["pipeline"][INSTANCE_IDS_KEY].device)
+        torch.save(state, new_ck)
+        text = (dst / "config.yml").read_text()
+        for k, v in changes.items():  # record the setting the ids were made with (the YAML of the dataclass)
+            old_line = f"{k}: {str(getattr(m.trainer_config.pipeline.model.clustering, k)).lower()}"
+            new_line = f"{k}: {str(v).lower()}"
+            if old_line in text:
+                text = text.replace(old_line, new_line, 1)
+            else:
+                text += f"# recluster_runs.py: clustering.{k} = {v}\n"
+        (dst / "config.yml").write_text(text)
+        old = m.gaussians.instance_ids
+        print(f"[recluster] {c.parent.relative_to(args.src)}: {int(old.max()) + 1} -> {int(ids.max()) + 1} instances, "
+              f"{time.time() - t0:.1f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
