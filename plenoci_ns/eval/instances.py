@@ -221,10 +221,15 @@ def run_views(config_path: Path, split: str = "train") -> Tuple[Path, Dict[str, 
     return trainer_views(load_run_config(Path(config_path))[1], split)
 
 
-def run_mask_views(trainer_config, log=lambda msg: None) -> List[Tuple[Camera, np.ndarray]]:
-    """The training views of a run with the instance masks its training used, as (camera, [H, W] mask) pairs, for
-    re-clustering a checkpoint with ``clustering.merge_by_masks`` (``bench_instances.py --recluster``). The masks
-    come from the capture's mask cache (the run's own mask settings), computed again where the cache lacks them."""
+def run_mask_views(trainer_config, log=lambda msg: None, vote_masks: Optional[str] = None
+                   ) -> List[Tuple[Camera, np.ndarray]]:
+    """The training views of a run with its instance masks, as (camera, [H, W] mask) pairs, for re-clustering a
+    checkpoint with ``clustering.merge_by_masks`` (``bench_instances.py --recluster``, ``recluster_runs.py``): the
+    masks the trainer's clustering votes with (``vote_masks``, default the run's ``clustering.vote_masks``:
+    'unbanded' = its classical segmentation without the boundary band, 'training' = the loss's masks). They come
+    from the capture's mask cache, computed again where the cache lacks them."""
+    from dataclasses import replace
+
     from ..splat.masks import compute_masks
 
     dm_cfg = trainer_config.pipeline.datamanager
@@ -243,7 +248,9 @@ def run_mask_views(trainer_config, log=lambda msg: None) -> List[Tuple[Camera, n
         return cv2.cvtColor(im, cv2.COLOR_BGR2RGB)
 
     intr = [(float(cams.fx[i]), float(cams.fy[i]), float(cams.cx[i]), float(cams.cy[i])) for i in range(len(files))]
-    ms = compute_masks(dm_cfg.masks, Path(dp_cfg.data), files, image, instance_paths=meta.get("instance_filenames"),
+    which = vote_masks or getattr(trainer_config.pipeline.model.clustering, "vote_masks", "unbanded")
+    mcfg = replace(dm_cfg.masks, classical_boundary_px=0) if which == "unbanded" else dm_cfg.masks
+    ms = compute_masks(mcfg, Path(dp_cfg.data), files, image, instance_paths=meta.get("instance_filenames"),
                        depth_paths=meta.get("depth_filenames"), intrinsics=intr, log=log)
     return [(Camera.from_nerfstudio(cams, i), ms.masks[i]) for i in range(len(files))]
 

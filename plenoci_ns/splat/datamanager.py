@@ -57,6 +57,18 @@ class PlenociDataManager(FullImageDatamanager):
                 f"{self.config.dataparser.data}: the cameras are distorted; nerfstudio undistorts the images but "
                 "precomputed mask PNGs would not match. Undistort the masks first or use source=classical/sam")
         cached = self.cached_train  # loads (and undistorts) the training images
+        ms = self.compute_train_masks(self.config.masks)
+        for i, m in enumerate(ms.masks):
+            cached[i]["instance_mask"] = torch.from_numpy(m).to(cached[i]["image"].device)
+        meta["masks"] = ms.metadata()
+        if ms.oracle:
+            meta["oracle"] = True
+
+    def compute_train_masks(self, cfg: InstanceMaskConfig):
+        """Masks of the training images under the mask settings ``cfg`` (computed once per setting and cached, see
+        `compute_masks`); the training itself uses ``self.config.masks``."""
+        ds = self.train_dataset
+        cached = self.cached_train
 
         def image(i: int) -> np.ndarray:
             im = cached[i]["image"]
@@ -69,10 +81,5 @@ class PlenociDataManager(FullImageDatamanager):
         # depth maps are not undistorted with the images: no geometric segmentation of distorted captures
         intr = None if distorted else [(float(cams.fx[i]), float(cams.fy[i]), float(cams.cx[i]), float(cams.cy[i]))
                                        for i in range(len(cams))]
-        ms = compute_masks(self.config.masks, Path(self.config.dataparser.data), ds.image_filenames, image,
-                           instance_paths=inst, depth_paths=depth, intrinsics=intr, log=CONSOLE.log)
-        for i, m in enumerate(ms.masks):
-            cached[i]["instance_mask"] = torch.from_numpy(m).to(cached[i]["image"].device)
-        meta["masks"] = ms.metadata()
-        if ms.oracle:
-            meta["oracle"] = True
+        return compute_masks(cfg, Path(self.config.dataparser.data), ds.image_filenames, image,
+                             instance_paths=inst, depth_paths=depth, intrinsics=intr, log=CONSOLE.log)

@@ -134,6 +134,10 @@ class InstanceClusteringConfig:
     """Views in which both groups show at least ``mask_min_pixels`` labelled pixels before the affinity counts."""
     mask_min_pixels: int = 2
     """Labelled pixels a superpoint must dominate in a view to take part in that view's affinity."""
+    vote_masks: Literal["unbanded", "training"] = "unbanded"
+    """Which masks vote: 'unbanded' (classical masks: the training masks' segmentation without the unlabelled
+    ``classical_boundary_px`` band, which erases most pixels of a thin object; computed once and cached beside the
+    training masks; SAM and folder masks are used as they are) or 'training' (the masks the loss used)."""
     min_opacity: float = 0.05
     """Gaussians below this opacity do not seed or shape clusters; they take the id of the nearest cluster."""
     max_points: int = 200_000

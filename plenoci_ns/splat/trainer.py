@@ -13,7 +13,7 @@ Differences from nerfstudio 1.1.5's `Trainer`:
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Type
 
@@ -70,7 +70,13 @@ class PlenociTrainer(Trainer):
         if not cached or "instance_mask" not in cached[0]:
             return None
         cams = dm.train_dataset.cameras
-        return [(Camera.from_nerfstudio(cams, i), cached[i]["instance_mask"]) for i in range(len(cached))]
+        if model.config.clustering.vote_masks == "unbanded":
+            if getattr(self, "_vote_masks", None) is None:  # computed (or read from the cache) once per training
+                self._vote_masks = dm.compute_train_masks(replace(dm.config.masks, classical_boundary_px=0)).masks
+            masks = self._vote_masks
+        else:
+            masks = [cached[i]["instance_mask"] for i in range(len(cached))]
+        return [(Camera.from_nerfstudio(cams, i), masks[i]) for i in range(len(cached))]
 
     def save_checkpoint(self, step: int) -> None:
         model = self._model()
