@@ -59,7 +59,8 @@ def main(argv=None) -> int:
                 setattr(fresh, k, (v.lower() in ("1", "true", "yes")) if isinstance(cur, bool) else type(cur)(v))
             votes = None
             if fresh.merge_by_masks:
-                votes = mask_votes(g, run_mask_views(m.trainer_config), backend="auto", culling="gsplat", sh_degree=0)
+                votes = mask_votes(g, run_mask_views(m.trainer_config, vote_masks=fresh.vote_masks), backend="auto",
+                                   culling="gsplat", sh_degree=0)
             ids = cluster_instances(g.means, g.features, g.opacity(), fresh, votes=votes)
             bg, names = background_ids_of_pair(Path(rep["capture"]).parent)
             rep2 = instance_report(ids, labels, bg, names=names)

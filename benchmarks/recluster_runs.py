@@ -68,7 +68,8 @@ def main(argv=None) -> int:
         g = m.gaussians
         votes = None
         if ccfg.merge_by_masks:
-            votes = mask_votes(g, run_mask_views(m.trainer_config), backend="auto", culling="gsplat", sh_degree=0)
+            votes = mask_votes(g, run_mask_views(m.trainer_config, vote_masks=ccfg.vote_masks), backend="auto",
+                               culling="gsplat", sh_degree=0)
         ids = cluster_instances(g.means, g.features, g.opacity(), ccfg, votes=votes)
         dst = args.dest / "runs" / c.parent.relative_to(args.src)
         if dst.exists():
