@@ -36,6 +36,7 @@ def main(argv=None) -> int:
     from plenoci_ns.eval.instances import (background_ids_of_pair, evaluate_run_instances, instance_report,
                                            report_markdown, run_mask_views)
     from plenoci_ns.splat.instance import InstanceClusteringConfig, cluster_instances, mask_votes
+    from recluster_runs import parse_value
 
     device, date, cmd = stamp(argv, torch.cuda.is_available())
     dev = "cuda" if torch.cuda.is_available() else "cpu"
@@ -56,7 +57,7 @@ def main(argv=None) -> int:
                 if not hasattr(fresh, k):
                     raise SystemExit(f"--set {kv}: InstanceClusteringConfig has no field {k}")
                 cur = getattr(fresh, k)
-                setattr(fresh, k, (v.lower() in ("1", "true", "yes")) if isinstance(cur, bool) else type(cur)(v))
+                setattr(fresh, k, parse_value(cur, v))
             votes = None
             if fresh.merge_by_masks:
                 votes = mask_votes(g, run_mask_views(m.trainer_config, vote_masks=fresh.vote_masks), backend="auto",

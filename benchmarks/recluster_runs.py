@@ -23,6 +23,9 @@ from pathlib import Path
 
 
 def parse_value(cur, text: str):
+    """``text`` as the type of the field's current value ``cur`` (None: a float, or 'none')."""
+    if cur is None:
+        return None if text.lower() == "none" else float(text)
     if isinstance(cur, bool):
         if text.lower() not in ("1", "0", "true", "false", "yes", "no"):
             raise SystemExit(f"--set: {text!r} is not a boolean")
@@ -76,7 +79,7 @@ def main(argv=None) -> int:
             shutil.rmtree(dst)
         shutil.copytree(c.parent, dst)
         ck = m.ckpt_path
-        new_ck = dst / ck.relative_to(c.parent)
+        new_ck = dst / Path(ck).resolve().relative_to(c.parent.resolve())
         state = torch.load(ck, map_location="cpu", weights_only=False)
         state["pipeline"][INSTANCE_IDS_KEY] = ids.to(state["pipeline"][INSTANCE_IDS_KEY].device)
         torch.save(state, new_ck)

@@ -134,6 +134,11 @@ class InstanceClusteringConfig:
     """Views in which both groups show at least ``mask_min_pixels`` labelled pixels before the affinity counts."""
     mask_min_pixels: int = 2
     """Labelled pixels a superpoint must dominate in a view to take part in that view's affinity."""
+    mask_split_superpoints: bool = True
+    """Split superpoints whose Gaussians the masks put in different masks (`split_superpoints_by_masks`)."""
+    mask_apart_threshold: Optional[float] = None
+    """Groups whose mask affinity is below this (over >= ``mask_min_views`` views) are never merged by features
+    (None: ``mask_affinity_threshold``). Lower keeps apart only what the masks clearly separate."""
     vote_masks: Literal["unbanded", "training"] = "unbanded"
     """Which masks vote: 'unbanded' (classical masks: the training masks' segmentation without the unlabelled
     ``classical_boundary_px`` band, which erases most pixels of a thin object; computed once and cached beside the
@@ -440,7 +445,7 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
         label = cand[np.arange(core.size), d_joint.argmin(axis=1)]
     used, label = np.unique(label, return_inverse=True)  # drop centres nobody joined
     K = used.size
-    if cfg.merge_by_masks and votes:  # superpoints that straddle two masks are split first
+    if cfg.merge_by_masks and votes and cfg.mask_split_superpoints:  # superpoints straddling two masks: split
         sp_of = np.full(N, -1, dtype=np.int64)
         sp_of[core] = label
         sp_of, K = split_superpoints_by_masks(sp_of, K, votes, cfg.mask_min_views)
@@ -481,7 +486,8 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
         s_g = np.bincount(kinv, weights=sim[inter], minlength=uk.size)
         c_g = np.bincount(kinv, weights=conf[inter], minlength=uk.size)
         gpairs = np.stack([uk // g1.size, uk % g1.size], 1)
-        apart = (c_g >= cfg.mask_min_views) & (s_g < cfg.mask_affinity_threshold * np.maximum(c_g, 1e-12))
+        t_apart = cfg.mask_affinity_threshold if cfg.mask_apart_threshold is None else cfg.mask_apart_threshold
+        apart = (c_g >= cfg.mask_min_views) & (s_g < t_apart * np.maximum(c_g, 1e-12))
         r2 = _centroid_linkage(gsum, gcnt, gpairs, cfg.merge_feature_distance, cannot_link=gpairs[apart])
         roots = g1[r2[ginv]]
     else:
