@@ -178,6 +178,10 @@ def test_masks_keep_apart_what_the_features_would_merge():
     cfg = InstanceClusteringConfig(merge_by_masks=True)
     ids = cluster_instances(means, feats, opa, cfg, votes=_votes_from_labels(labels))
     assert not bool((ids[600:] == int(ids[:600].mode().values)).any())
+    # mask_apart_threshold 0: nothing is kept apart, the feature merge joins them again
+    ids_0 = cluster_instances(means, feats, opa, InstanceClusteringConfig(merge_by_masks=True, mask_apart_threshold=0.0),
+                              votes=_votes_from_labels(labels))
+    assert (ids_0[600:] == int(ids_0[:600].mode().values)).float().mean() > 0.5
     # the rod's pixels unlabelled in every view: no evidence, the feature merge decides as before
     ids_u = cluster_instances(means, feats, opa, cfg, votes=_votes_from_labels(labels, drop=np.arange(600, 720)))
     assert torch.equal(ids_u, ids0)
