@@ -149,11 +149,11 @@ def _votes_from_labels(labels, n_views=4, pixels_each=2, drop=None):
 def test_mask_affinity_merges_an_object_the_features_split():
     means, feats, labels = _rod_on_floor()
     opa = torch.full((len(means),), 0.9)
-    base = InstanceClusteringConfig()
+    base = InstanceClusteringConfig(merge_by_masks=False)
     ids0 = cluster_instances(means, feats, opa, base)
     rod0 = ids0[600:]
     assert (rod0 == rod0.mode().values).float().mean() < 0.8, "the features alone should split the rod"
-    cfg = InstanceClusteringConfig(merge_by_masks=True)
+    cfg = InstanceClusteringConfig(merge_by_masks=True, mask_apart_threshold=None)
     votes = _votes_from_labels(labels)
     ids = cluster_instances(means, feats, opa, cfg, votes=votes)
     rod, floor = ids[600:], ids[:600]
@@ -173,9 +173,9 @@ def test_masks_keep_apart_what_the_features_would_merge():
     feats = feats.clone()
     feats[600:, 0] = 0.0  # the rod learnt the floor's feature
     opa = torch.full((len(means),), 0.9)
-    ids0 = cluster_instances(means, feats, opa, InstanceClusteringConfig())
+    ids0 = cluster_instances(means, feats, opa, InstanceClusteringConfig(merge_by_masks=False))
     assert (ids0[600:] == int(ids0[:600].mode().values)).float().mean() > 0.5, "features alone merge rod and floor"
-    cfg = InstanceClusteringConfig(merge_by_masks=True)
+    cfg = InstanceClusteringConfig(merge_by_masks=True, mask_apart_threshold=None)
     ids = cluster_instances(means, feats, opa, cfg, votes=_votes_from_labels(labels))
     assert not bool((ids[600:] == int(ids[:600].mode().values)).any())
     # mask_apart_threshold 0: nothing is kept apart, the feature merge joins them again
@@ -217,3 +217,16 @@ def test_mask_votes_pair_dominant_primitives_with_mask_ids():
     assert (v.dominant >= 0).any()
     with pytest.raises(ValueError, match="resolution"):
         mask_votes(g, [(cam, mask[:-1])], backend="torch")
+
+
+def test_default_apart_threshold_keeps_a_clear_separation():
+    """The default (merge_by_masks on, mask_apart_threshold 0.15): masks that separate rod and floor in every view
+    (affinity 0) still keep them apart."""
+    means, feats, labels = _rod_on_floor()
+    feats = feats.clone()
+    feats[600:, 0] = 0.0
+    opa = torch.full((len(means),), 0.9)
+    cfg = InstanceClusteringConfig()
+    assert cfg.merge_by_masks and cfg.mask_apart_threshold == 0.15
+    ids = cluster_instances(means, feats, opa, cfg, votes=_votes_from_labels(labels))
+    assert not bool((ids[600:] == int(ids[:600].mode().values)).any())

@@ -140,18 +140,19 @@ def test_mask_affinity_clustering_same_from_trainer_and_saved_run(trained):
     trainer = trained["trainer"]
     model = trainer._model()
     saved_cfg = model.config.clustering
-    assert trainer._mask_views(model) is None  # off by default: no views rendered
-    model.config.clustering = replace(saved_cfg, merge_by_masks=True)
+    assert saved_cfg.merge_by_masks  # the default
+    model.config.clustering = replace(saved_cfg, merge_by_masks=False)
     try:
-        views = trainer._mask_views(model)
-        assert views is not None and len(views) == len(trainer.pipeline.datamanager.cached_train)
-        ids_trainer = model.cluster_instances(views=views).cpu()
+        assert trainer._mask_views(model) is None  # off: no views rendered
     finally:
         model.config.clustering = saved_cfg
-        model.cluster_instances()
+    views = trainer._mask_views(model)
+    assert views is not None and len(views) == len(trainer.pipeline.datamanager.cached_train)
+    ids_trainer = model.cluster_instances(views=views).cpu()
     g = Gaussians.from_nerfstudio_checkpoint(trained["run"])
+    assert torch.equal(g.instance_ids.cpu(), ids_trainer)  # what the checkpoint holds: clustered with the masks
     votes = mask_votes(g, run_mask_views(trained["cfg"]), backend="auto", culling="gsplat", sh_degree=0)
-    ids_run = cluster_instances(g.means, g.features, g.opacity(), replace(saved_cfg, merge_by_masks=True), votes=votes)
+    ids_run = cluster_instances(g.means, g.features, g.opacity(), saved_cfg, votes=votes)
     assert (ids_run == ids_trainer).float().mean() > 0.99
     ck = torch.load(_ckpt(trained["run"]), map_location="cpu", weights_only=False)
     aris = []

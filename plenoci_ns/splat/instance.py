@@ -121,12 +121,14 @@ class InstanceClusteringConfig:
     """Two superpoints are adjacent when at least this many k-NN pairs connect them."""
     min_cluster_size: int = 10
     """Groups with fewer Gaussians are merged into the adjacent group with the closest mean feature."""
-    merge_by_masks: bool = False
+    merge_by_masks: bool = True
     """Ours after SAI3D (arXiv 2312.11557), whose multi-view mask affinity public Gaussian-segmentation code uses to
     merge superpoints: before the feature merge, adjacent superpoints are merged by how often the training views'
     instance masks put their pixels in the same mask (`superpoint_mask_affinity`, average linkage), and two groups
     the masks separate in at least ``mask_min_views`` views are never merged by features. Needs the training views
-    (the trainer passes them; without them the clustering is feature-only and says so)."""
+    (the trainer passes them; without them the clustering is feature-only and says so). On by default: on the
+    benchmark's calib split (same models) objects ok 68 -> 79 of 130 and mean mIoU 0.868 -> 0.893 with
+    ``mask_apart_threshold`` 0.15 (BENCHMARKS.md, "masks' multi-view affinity"); False = features only."""
     mask_affinity_threshold: float = 0.5
     """tau_mask: adjacent groups merge while their mask affinity (mean over co-visible views of the overlap of their
     mask histograms, in [0, 1]) is at least this (SAI3D's thres_connect default, 0.5)."""
@@ -136,9 +138,11 @@ class InstanceClusteringConfig:
     """Labelled pixels a superpoint must dominate in a view to take part in that view's affinity."""
     mask_split_superpoints: bool = True
     """Split superpoints whose Gaussians the masks put in different masks (`split_superpoints_by_masks`)."""
-    mask_apart_threshold: Optional[float] = None
+    mask_apart_threshold: Optional[float] = 0.15
     """Groups whose mask affinity is below this (over >= ``mask_min_views`` views) are never merged by features
-    (None: ``mask_affinity_threshold``). Lower keeps apart only what the masks clearly separate."""
+    (None: ``mask_affinity_threshold``). Lower keeps apart only what the masks clearly separate: the classical masks
+    cut textured objects into colour pieces whose affinity is partial (0.43 for one box), and keeping those apart
+    split the objects (calib: tau_mask as the apart threshold gained nothing, 0.15 gained 11 objects)."""
     vote_masks: Literal["unbanded", "training"] = "unbanded"
     """Which masks vote: 'unbanded' (classical masks: the training masks' segmentation without the unlabelled
     ``classical_boundary_px`` band, which erases most pixels of a thin object; computed once and cached beside the
