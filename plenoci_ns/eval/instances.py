@@ -20,7 +20,7 @@ into them (issue 10's goal: purity >= 0.8 and recall >= 0.8 per object, none mer
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
@@ -31,6 +31,7 @@ from torch import Tensor
 
 from ..change.run import open_run
 from ..render import Camera, Gaussians, render
+from ..splat.masks import compute_masks
 from ..splat.runs import load_run_config
 
 
@@ -228,10 +229,6 @@ def run_mask_views(trainer_config, log=lambda msg: None, vote_masks: Optional[st
     masks the trainer's clustering votes with (``vote_masks``, default the run's ``clustering.vote_masks``:
     'unbanded' = its classical segmentation without the boundary band, 'training' = the loss's masks). They come
     from the capture's mask cache, computed again where the cache lacks them."""
-    from dataclasses import replace
-
-    from ..splat.masks import compute_masks
-
     dm_cfg = trainer_config.pipeline.datamanager
     dp_cfg = dm_cfg.dataparser
     if getattr(dm_cfg, "data", None) is not None:

@@ -305,6 +305,8 @@ class PlenociSplatModel(SplatfactoModel):
                 backend = self._render_backend() if self.device.type == "cpu" else "auto"
                 votes = mask_votes(self._reference_gaussians(self.gauss_params), views, backend=backend,
                                    culling=self.config.reference_culling, scale_eps=self.config.scale_eps, sh_degree=0)
+                CONSOLE.log(f"plenoci-splat: clustering with the instance masks' votes of {len(votes)} training views "
+                            f"({ccfg.vote_masks} masks, clustering.merge_by_masks)")
             else:
                 CONSOLE.log("plenoci-splat: clustering.merge_by_masks is on but no training views with instance masks "
                             "were given: the instance ids are clustered by features only")
