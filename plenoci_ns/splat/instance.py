@@ -178,6 +178,17 @@ def _farthest_point_sample(x: np.ndarray, k: int, first: int) -> np.ndarray:
     return farthest_point_sampling(x, k, first)  # the package's one implementation (plenoci_ns.sampling)
 
 
+def _roots(parent: np.ndarray) -> np.ndarray:
+    """Each node's root in a union-find ``parent`` array (both linkages below)."""
+    roots = np.arange(parent.size)
+    for i in range(parent.size):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        roots[i] = r
+    return roots
+
+
 def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max_dist: float,
                       cannot_link: Optional[np.ndarray] = None) -> np.ndarray:
     """Agglomerate nodes along ``edges`` [E,2], closest group means first, while the distance of the two groups'
@@ -236,13 +247,7 @@ def _centroid_linkage(fsum: np.ndarray, size: np.ndarray, edges: np.ndarray, max
         nbrs[b] = set()
         for c in nbrs[a]:
             heapq.heappush(heap, (dist(a, c), min(a, c), max(a, c), version[min(a, c)], version[max(a, c)]))
-    roots = np.arange(K)
-    for i in range(K):
-        r = i
-        while parent[r] != r:
-            r = parent[r]
-        roots[i] = r
-    return roots
+    return _roots(parent)
 
 
 @dataclass
@@ -305,6 +310,20 @@ def superpoint_mask_affinity(sp_of: np.ndarray, K: int, votes: Sequence[MaskVote
     return sim, conf
 
 
+def _mode_per_row(rows: np.ndarray, cols: np.ndarray, n_rows: int) -> np.ndarray:
+    """[n_rows] the most frequent ``cols`` value of each row over the pairs (rows[i], cols[i]) (ties: the smallest
+    value; -1 for rows with no pair). ``cols`` are small non-negative ints (e.g. a view's compacted mask ids)."""
+    M = int(cols.max()) + 1
+    key, cnt = np.unique(rows * M + cols, return_counts=True)
+    r, c = key // M, key % M
+    order = np.lexsort((-cnt, r))
+    first = np.ones(order.size, bool)
+    first[1:] = r[order][1:] != r[order][:-1]
+    out = np.full(n_rows, -1, dtype=np.int64)
+    out[r[order][first]] = c[order][first]
+    return out
+
+
 def split_superpoints_by_masks(sp_of: np.ndarray, K: int, votes: Sequence[MaskVotes], min_views: int = 2,
                                min_agreement: float = 0.5) -> Tuple[np.ndarray, int]:
     """Superpoints are drawn from features and position, so one can straddle two objects that learnt the same
@@ -323,25 +342,9 @@ def split_superpoints_by_masks(sp_of: np.ndarray, K: int, votes: Sequence[MaskVo
         g, k = g[keep], k[keep]
         if g.size == 0:
             continue
-        uk, kinv = np.unique(k, return_inverse=True)
-        M = uk.size
-        # each Gaussian's mode mask in this view
-        gk, cnt = np.unique(g * M + kinv, return_counts=True)
-        gg, kk = gk // M, gk % M
-        order = np.lexsort((-cnt, gg))
-        first = np.ones(order.size, bool)
-        first[1:] = gg[order][1:] != gg[order][:-1]
-        g_mode = np.full(N, -1, dtype=np.int64)
-        g_mode[gg[order][first]] = kk[order][first]
-        # each superpoint's majority mask in this view (pixel counts)
-        s = sp_of[g]
-        sk, scnt = np.unique(s * M + kinv, return_counts=True)
-        ss, skk = sk // M, sk % M
-        order = np.lexsort((-scnt, ss))
-        first = np.ones(order.size, bool)
-        first[1:] = ss[order][1:] != ss[order][:-1]
-        s_major = np.full(K, -1, dtype=np.int64)
-        s_major[ss[order][first]] = skk[order][first]
+        _, kinv = np.unique(k, return_inverse=True)
+        g_mode = _mode_per_row(g, kinv, N)  # each Gaussian's mode mask in this view
+        s_major = _mode_per_row(sp_of[g], kinv, K)  # each superpoint's majority mask (pixel counts)
         has = g_mode >= 0
         seen[has] += 1.0
         agree[has] += (g_mode[has] == s_major[sp_of[has]])
@@ -396,13 +399,7 @@ def _affinity_linkage(sim: np.ndarray, conf: np.ndarray, pairs: np.ndarray, K: i
         for c, cv in C[a].items():
             if cv >= min_conf:
                 heapq.heappush(heap, (-S[a][c] / cv, min(a, c), max(a, c), version[min(a, c)], version[max(a, c)]))
-    roots = np.arange(K)
-    for i in range(K):
-        r = i
-        while parent[r] != r:
-            r = parent[r]
-        roots[i] = r
-    return roots
+    return _roots(parent)
 
 
 def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
@@ -449,11 +446,13 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
         label = cand[np.arange(core.size), d_joint.argmin(axis=1)]
     used, label = np.unique(label, return_inverse=True)  # drop centres nobody joined
     K = used.size
-    if cfg.merge_by_masks and votes and cfg.mask_split_superpoints:  # superpoints straddling two masks: split
-        sp_of = np.full(N, -1, dtype=np.int64)
+    use_masks = cfg.merge_by_masks and bool(votes)
+    if use_masks:
+        sp_of = np.full(N, -1, dtype=np.int64)  # superpoint of every Gaussian (-1: not a core Gaussian)
         sp_of[core] = label
-        sp_of, K = split_superpoints_by_masks(sp_of, K, votes, cfg.mask_min_views)
-        label = sp_of[core]
+        if cfg.mask_split_superpoints:  # superpoints straddling two masks: split
+            sp_of, K = split_superpoints_by_masks(sp_of, K, votes, cfg.mask_min_views)
+            label = sp_of[core]
 
     # 2. superpoint statistics and spatial adjacency (k-NN pairs across superpoints)
     counts = np.bincount(label, minlength=K).astype(np.float64)
@@ -474,9 +473,7 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
 
     # 3. bottom-up aggregation: centroid linkage over adjacent superpoints; with mask votes, first average linkage
     #    of the masks' affinity, then the feature merge over the resulting groups, never across a mask separation
-    if cfg.merge_by_masks and votes:
-        sp_of = np.full(N, -1, dtype=np.int64)
-        sp_of[core] = label
+    if use_masks:
         sim, conf = superpoint_mask_affinity(sp_of, K, votes, adjacent, cfg.mask_min_pixels)
         r1 = _affinity_linkage(sim, conf, adjacent, K, cfg.mask_affinity_threshold, cfg.mask_min_views)
         g1, ginv = np.unique(r1, return_inverse=True)  # stage-1 groups; g1[g] is the group's root superpoint
