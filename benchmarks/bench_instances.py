@@ -34,9 +34,9 @@ def main(argv=None) -> int:
 
     from plenoci_ns.change.run import open_run
     from plenoci_ns.eval.instances import (background_ids_of_pair, evaluate_run_instances, instance_report,
-                                           report_markdown, run_mask_views)
-    from plenoci_ns.splat.instance import InstanceClusteringConfig, cluster_instances, mask_votes
-    from recluster_runs import parse_value
+                                           report_markdown)
+    from plenoci_ns.splat.instance import InstanceClusteringConfig
+    from recluster_runs import apply_sets, recluster
 
     device, date, cmd = stamp(argv, torch.cuda.is_available())
     dev = "cuda" if torch.cuda.is_available() else "cpu"
@@ -51,18 +51,9 @@ def main(argv=None) -> int:
         entry = {"run": str(run), "checkpoint": rep}
         if args.recluster:
             ccfg = m.trainer_config.pipeline.model.clustering
-            fresh = InstanceClusteringConfig()  # the current defaults, not the (possibly older) saved ones
-            for kv in args.set:  # e.g. merge_by_masks=True
-                k, v = kv.split("=", 1)
-                if not hasattr(fresh, k):
-                    raise SystemExit(f"--set {kv}: InstanceClusteringConfig has no field {k}")
-                cur = getattr(fresh, k)
-                setattr(fresh, k, parse_value(cur, v))
-            votes = None
-            if fresh.merge_by_masks:
-                votes = mask_votes(g, run_mask_views(m.trainer_config, vote_masks=fresh.vote_masks), backend="auto",
-                                   culling="gsplat", sh_degree=0)
-            ids = cluster_instances(g.means, g.features, g.opacity(), fresh, votes=votes)
+            # the current defaults (not the possibly older saved ones), with --set applied
+            fresh, _ = apply_sets(InstanceClusteringConfig(), args.set)
+            ids = recluster(m, fresh, gaussians=g)
             bg, names = background_ids_of_pair(Path(rep["capture"]).parent)
             rep2 = instance_report(ids, labels, bg, names=names)
             parts.append(report_markdown(rep2, f"{rep['capture']} (current clustering)"))

@@ -208,13 +208,18 @@ def background_ids_of_pair(pair_dir: Path) -> Tuple[List[int], Dict[int, str]]:
 def trainer_views(trainer_config, split: str = "train") -> Tuple[Path, Dict[str, Camera]]:
     """(capture folder, stem -> camera in the model's frame) of a run's ``split`` views, through the run's own
     dataparser (the normalisation training applied). ``trainer_config`` is the run's loaded config.yml."""
+    capture, outs = _split_outputs(trainer_config, split)
+    cams = {Path(f).stem: Camera.from_nerfstudio(outs.cameras, i) for i, f in enumerate(outs.image_filenames)}
+    return capture, cams
+
+
+def _split_outputs(trainer_config, split: str):
+    """(capture folder, dataparser outputs of ``split``) through the run's own dataparser."""
     dm_cfg = trainer_config.pipeline.datamanager
     dp_cfg = dm_cfg.dataparser
     if getattr(dm_cfg, "data", None) is not None:  # nerfstudio's datamanager hands its data to the dataparser
         dp_cfg.data = dm_cfg.data
-    outs = dp_cfg.setup().get_dataparser_outputs(split=split)
-    cams = {Path(f).stem: Camera.from_nerfstudio(outs.cameras, i) for i, f in enumerate(outs.image_filenames)}
-    return Path(dp_cfg.data), cams
+    return Path(dp_cfg.data), dp_cfg.setup().get_dataparser_outputs(split=split)
 
 
 def run_views(config_path: Path, split: str = "train") -> Tuple[Path, Dict[str, Camera]]:
@@ -230,10 +235,7 @@ def run_mask_views(trainer_config, log=lambda msg: None, vote_masks: Optional[st
     'unbanded' = its classical segmentation without the boundary band, 'training' = the loss's masks). They come
     from the capture's mask cache, computed again where the cache lacks them."""
     dm_cfg = trainer_config.pipeline.datamanager
-    dp_cfg = dm_cfg.dataparser
-    if getattr(dm_cfg, "data", None) is not None:
-        dp_cfg.data = dm_cfg.data
-    outs = dp_cfg.setup().get_dataparser_outputs(split="train")
+    capture, outs = _split_outputs(trainer_config, "train")
     cams = outs.cameras
     files = [Path(f) for f in outs.image_filenames]
     meta = outs.metadata or {}
@@ -247,7 +249,7 @@ def run_mask_views(trainer_config, log=lambda msg: None, vote_masks: Optional[st
     intr = [(float(cams.fx[i]), float(cams.fy[i]), float(cams.cx[i]), float(cams.cy[i])) for i in range(len(files))]
     which = vote_masks or getattr(trainer_config.pipeline.model.clustering, "vote_masks", "unbanded")
     mcfg = replace(dm_cfg.masks, classical_boundary_px=0) if which == "unbanded" else dm_cfg.masks
-    ms = compute_masks(mcfg, Path(dp_cfg.data), files, image, instance_paths=meta.get("instance_filenames"),
+    ms = compute_masks(mcfg, capture, files, image, instance_paths=meta.get("instance_filenames"),
                        depth_paths=meta.get("depth_filenames"), intrinsics=intr, log=log)
     return [(Camera.from_nerfstudio(cams, i), ms.masks[i]) for i in range(len(files))]
 
