@@ -270,3 +270,28 @@ def test_structure_tensor_kernels_match_pytorch():
     err = float((a - b).abs().max()) / float(b.abs().max())
     print(f"structure tensor CUDA vs PyTorch: max abs / max {err:.2e}")
     assert err <= 1e-5
+
+
+def test_mask_votes_and_clustering_on_cuda_match_the_torch_backend():
+    """The trainer's path on a GPU: `mask_votes` with backend auto (CUDA) gives the torch backend's dominant
+    primitives, and `cluster_instances` with those votes gives the same ids."""
+    import numpy as np
+
+    from plenoci_ns.splat.instance import InstanceClusteringConfig, cluster_instances, mask_votes
+
+    g = _scene(7, n=2000, feats=8)
+    views = []
+    for s in range(4):
+        cam = _cam(s, 64, 48)
+        views.append((cam, (torch.arange(48 * 64, device=DEV).reshape(48, 64) // 700 + s) % 4))
+    cu = mask_votes(g, views, backend="auto", culling="exact")
+    ref = mask_votes(g, views, backend="torch", culling="exact")
+    same = np.mean(np.concatenate([a.dominant == b.dominant for a, b in zip(cu, ref)]))
+    print(f"mask votes: dominant ids identical on {100 * same:.3f}% of pixels")
+    assert same >= 0.999
+    cfg = InstanceClusteringConfig()
+    ids_cu = cluster_instances(g.means, g.features, torch.sigmoid(g.opacities), cfg, votes=cu)
+    ids_ref = cluster_instances(g.means, g.features, torch.sigmoid(g.opacities), cfg, votes=ref)
+    agree = float((ids_cu == ids_ref).double().mean())
+    print(f"cluster ids from CUDA votes equal to the torch backend's on {100 * agree:.2f}% of Gaussians")
+    assert agree >= 0.99
