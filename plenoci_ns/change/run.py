@@ -342,15 +342,17 @@ class Views:
     EvidenceConfig.min_other_views."""
 
 
-def _dataparser_outputs(m: LoadedModel, splits: Sequence[str]) -> Dict[str, Any]:
-    """The run's own dataparser outputs (so the same normalisation is applied) for ``splits``."""
-    dm_cfg = m.trainer_config.pipeline.datamanager
+def run_dataparser_outputs(trainer_config, splits: Sequence[str], source: Any = "the run") -> Dict[str, Any]:
+    """A trained run's own dataparser outputs (so the same normalisation is applied) for ``splits``, from its
+    ``trainer_config``; ``source`` (its config.yml) names it in the errors. Used by the diff and by
+    `plenoci_ns.eval.instances`."""
+    dm_cfg = trainer_config.pipeline.datamanager
     dp_cfg = dm_cfg.dataparser
     if getattr(dm_cfg, "data", None) is not None:  # nerfstudio's datamanager hands its data to the dataparser
         dp_cfg.data = dm_cfg.data
     data = getattr(dp_cfg, "data", None)
     if data is not None and not Path(data).exists():
-        raise DiffInputError(f"{m.config_path}: its capture {data} does not exist (also looked for it relative to "
+        raise DiffInputError(f"{source}: its capture {data} does not exist (also looked for it relative to "
                              "the folder training ran in and at the path training recorded); fix `data:` in "
                              "config.yml.")
     dp = dp_cfg.setup()
@@ -359,9 +361,13 @@ def _dataparser_outputs(m: LoadedModel, splits: Sequence[str]) -> Dict[str, Any]
         try:
             outs[split] = dp.get_dataparser_outputs(split=split)
         except Exception as e:  # noqa: BLE001 - any reader error is an input error naming the capture
-            raise DiffInputError(f"{m.config_path}: cannot read the {split} views of {data} "
+            raise DiffInputError(f"{source}: cannot read the {split} views of {data} "
                                  f"({type(e).__name__}: {e}).") from e
     return outs
+
+
+def _dataparser_outputs(m: LoadedModel, splits: Sequence[str]) -> Dict[str, Any]:
+    return run_dataparser_outputs(m.trainer_config, splits, m.config_path)
 
 
 def train_cameras(m: LoadedModel) -> List[Camera]:

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..change.run import open_run
+from ..change.run import open_run, run_dataparser_outputs
 from ..render import Camera, Gaussians, render
 from ..splat.masks import compute_masks
 from ..splat.runs import load_run_config
@@ -214,12 +214,9 @@ def trainer_views(trainer_config, split: str = "train") -> Tuple[Path, Dict[str,
 
 
 def _split_outputs(trainer_config, split: str):
-    """(capture folder, dataparser outputs of ``split``) through the run's own dataparser."""
-    dm_cfg = trainer_config.pipeline.datamanager
-    dp_cfg = dm_cfg.dataparser
-    if getattr(dm_cfg, "data", None) is not None:  # nerfstudio's datamanager hands its data to the dataparser
-        dp_cfg.data = dm_cfg.data
-    return Path(dp_cfg.data), dp_cfg.setup().get_dataparser_outputs(split=split)
+    """(capture folder, dataparser outputs of ``split``) through the run's own dataparser (`run_dataparser_outputs`)."""
+    outs = run_dataparser_outputs(trainer_config, (split,))[split]
+    return Path(trainer_config.pipeline.datamanager.dataparser.data), outs
 
 
 def run_views(config_path: Path, split: str = "train") -> Tuple[Path, Dict[str, Camera]]:
