@@ -56,7 +56,10 @@ provenance:
     full-grid refit on that evidence (results_calibrate_suite2026_calib_both_scales_min_other_views_2026-12-18.yaml:
     in-sample 0.697, leave-one-scene-out 0.584, against 0.547 for this preset's own procedure on the same evidence)
     was not adopted: on the 160x120 demo pair, which it was not fitted on, it scored mIoU 0.335 against this
-    preset's 0.933. Test split: BENCHMARKS.md"
+    preset's 0.933. Re-checked 2026-12-18 (seventeenth session) on 160x120 calib models with the mask-affinity
+    instance ids: a refit of tau_inst x tau_anc x tau_mask ties this preset (calib and leave-one-pair-out mIoU
+    0.893, FPR 0; results_calibrate_suite2026_160x120_calib_mask_affinity_detection_2026-12-18.yaml), so it is
+    kept. Test split: BENCHMARKS.md"
   evidence: "EvidenceConfig defaults: rgb_error channel_mean, w_rgb = w_feat = 0.5, min_other_views 1 (since
     2026-12-18; the fit above was made with 0 and re-checked with 1); PlenoCI preset configs/plenoci.yaml. Features:
     the fitted figures above used the fallback descriptor with colour weight 1; since 2026-12-18 (fourteenth
