@@ -27,3 +27,4 @@ def publish(table: str, report: Optional[Path], md_name: str, json_name: str, pa
         report.mkdir(parents=True, exist_ok=True)
         (report / md_name).write_text(table + "\n")
         (report / json_name).write_text(json.dumps(payload, indent=2, default=str))
+        print(f"written: {report / md_name}, {report / json_name}", flush=True)

@@ -16,7 +16,8 @@ not an oracle; gsplat on CUDA, the reference renderer on CPU), runs ``ns-plenoci
 preset (``configs/change.yaml``) and the weight-free fallback features (no DINOv2 weights can be had here), runs
 the baselines ``pairwise2d`` and ``primitive`` on the same models and views, and scores all three with
 ``evaluate_scene`` (``ns-plenoci-eval``). Pairs whose ground truth has no changed pixel are scored by their false
-positive rate. Writes ``score_pairs.md`` and ``score_pairs.json`` into ``--report``.
+positive rate. Writes ``score_pairs.md`` and ``score_pairs.json`` (suite mode: ``score_suite.md`` / ``.json``) into
+``--report`` (default ``<out>/report``, ``<out>/report_reused...`` for a rescore, named as its diffs' folder).
 """
 
 from __future__ import annotations
@@ -74,9 +75,7 @@ def score_pair(pair: Path, run_name: str, args, dev: str) -> dict:
                      mask_mode=args.mask_mode, mask_set=args.mask_set, seed=args.train_seed) for s in ("before", "after")}
     row = {"pair": run_name, "train_s": round(time.time() - t, 1)}
     for method in ("plenoci", *args.baselines):
-        sub = (("diff_reused" if args.reuse_runs else "diff") + (f"_{args.thresholds.stem}" if args.thresholds else "")
-               + "".join(f"_{k}-{v}" for k, v in {**args.plenoci_set, **args.evidence_set, **args.feature_set}.items()))
-        out = args.out / sub / f"{run_name}_{method}"
+        out = args.out / _variant_dir(args, "diff") / f"{run_name}_{method}"
         extra = {"thresholds": args.thresholds} if args.thresholds is not None else {}
         if args.evidence_set:
             extra["evidence"] = EvidenceConfig(**args.evidence_set)
@@ -187,6 +186,13 @@ def suite_tables(rows: list[dict], splits: list[str]) -> tuple[str, dict]:
     return "\n".join(lines + bal_lines + per), summary
 
 
+def _variant_dir(args, kind: str) -> str:
+    """Folder name under --out for this run's diffs (kind 'diff') or default report (kind 'report'): the kind, then
+    '_reused' with --reuse-runs, the preset's stem and the --*-set settings, so a rescore never writes over another."""
+    return ((f"{kind}_reused" if args.reuse_runs else kind) + (f"_{args.thresholds.stem}" if args.thresholds else "")
+            + "".join(f"_{k}-{v}" for k, v in {**args.plenoci_set, **args.evidence_set, **args.feature_set}.items()))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     src = ap.add_mutually_exclusive_group(required=True)
@@ -194,7 +200,8 @@ def main(argv=None) -> int:
     src.add_argument("--suite", type=Path, help="a suite folder written by ns-plenoci-synth --suite (validated first)")
     ap.add_argument("--split", choices=("calib", "test", "both"), default="both", help="suite mode: which split(s) to score")
     ap.add_argument("--out", type=Path, default=Path("outputs/score_pairs"))
-    ap.add_argument("--report", type=Path, default=None)
+    ap.add_argument("--report", type=Path, default=None,
+                    help="folder for the markdown tables and the JSON of every score (default: <out>/report, or <out>/report_reused[_<preset>][_<settings>] as the diffs' folder is named)")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--cap-max", type=int, default=50_000)
     ap.add_argument("--train-seed", type=int, default=0,
@@ -244,6 +251,8 @@ def main(argv=None) -> int:
     args.feature_set = {k: v for text in (args.feature_set or []) for k, v in parse_set(text, FeatureConfig()).items()}
     args.features = FeatureConfig(**{"backend": "fallback", **args.feature_set})  # every diff's features
     os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+    if args.report is None:  # the scores are always written, not only printed
+        args.report = args.out / _variant_dir(args, "report")
 
     if args.suite is not None:
         from plenoci_ns.data.suite import SuiteError, pair_summary, validate_suite

@@ -259,6 +259,23 @@ def test_score_pairs_validates_before_training(fake_suite, tmp_path, monkeypatch
     assert trained == []
 
 
+def test_score_pairs_report_folder_is_named_like_its_diffs():
+    """Without --report the scores go to <out>/report; a rescore (--reuse-runs, a preset, --*-set) gets its own
+    folder, named as its diffs' folder, so it never writes over the first run's report."""
+    import argparse
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import score_pairs
+
+    a = argparse.Namespace(reuse_runs=False, thresholds=None, plenoci_set={}, evidence_set={}, feature_set={})
+    assert score_pairs._variant_dir(a, "report") == "report" and score_pairs._variant_dir(a, "diff") == "diff"
+    b = argparse.Namespace(reuse_runs=True, thresholds=Path("/x/cal.yaml"), plenoci_set={"tau2": 0.25},
+                           evidence_set={}, feature_set={})
+    assert score_pairs._variant_dir(b, "report") == "report_reused_cal_tau2-0.25"
+    assert score_pairs._variant_dir(b, "diff") == "diff_reused_cal_tau2-0.25"
+
+
 # --------------------------------------------------------------------------------------------------------------
 # Rendering tiny pairs (Mitsuba)
 # --------------------------------------------------------------------------------------------------------------
