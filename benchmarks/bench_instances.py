@@ -34,9 +34,9 @@ def main(argv=None) -> int:
 
     from plenoci_ns.change.run import open_run
     from plenoci_ns.eval.instances import (background_ids_of_pair, evaluate_run_instances, instance_report,
-                                           report_markdown)
+                                           recluster_run, report_markdown)
     from plenoci_ns.splat.instance import InstanceClusteringConfig
-    from recluster_runs import apply_sets, recluster
+    from recluster_runs import apply_sets
 
     device, date, cmd = stamp(argv, torch.cuda.is_available())
     dev = "cuda" if torch.cuda.is_available() else "cpu"
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
             ccfg = m.trainer_config.pipeline.model.clustering
             # the current defaults (not the possibly older saved ones), with --set applied
             fresh, _ = apply_sets(InstanceClusteringConfig(), args.set)
-            ids = recluster(m, fresh, gaussians=g)
+            ids = recluster_run(g, m.trainer_config, fresh)
             bg, names = background_ids_of_pair(Path(rep["capture"]).parent)
             rep2 = instance_report(ids, labels, bg, names=names)
             parts.append(report_markdown(rep2, f"{rep['capture']} (current clustering)"))

@@ -44,21 +44,6 @@ def apply_sets(ccfg, sets):
     return replace(ccfg, **changes), changes
 
 
-def recluster(m, ccfg, gaussians=None):
-    """[N] instance ids of the loaded run ``m``'s Gaussians (``gaussians``: the same, e.g. moved to the GPU) under
-    the clustering config ``ccfg``, with the run's own training views and masks voting when ``ccfg.merge_by_masks``
-    (what the trainer does at a checkpoint)."""
-    from plenoci_ns.eval.instances import run_mask_views  # deferred, as in main: slow imports after parsing
-    from plenoci_ns.splat.instance import cluster_instances, mask_votes
-
-    g = m.gaussians if gaussians is None else gaussians
-    votes = None
-    if ccfg.merge_by_masks:
-        votes = mask_votes(g, run_mask_views(m.trainer_config, vote_masks=ccfg.vote_masks), backend="auto",
-                           culling="gsplat", sh_degree=0)
-    return cluster_instances(g.means, g.features, g.opacity(), ccfg, votes=votes)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--src", type=Path, required=True, help="folder of runs (<name>/plenoci-splat/<stamp>/config.yml)")
@@ -71,6 +56,7 @@ def main(argv=None) -> int:
     import torch
 
     from plenoci_ns.change.run import open_run
+    from plenoci_ns.eval.instances import recluster_run
     from plenoci_ns.render.gaussians import INSTANCE_IDS_KEY
 
     configs = sorted(c for c in args.src.glob("*/plenoci-splat/*/config.yml")
@@ -85,7 +71,7 @@ def main(argv=None) -> int:
         t0 = time.time()
         m = open_run(c)
         ccfg, changes = apply_sets(m.trainer_config.pipeline.model.clustering, args.set)
-        ids = recluster(m, ccfg)
+        ids = recluster_run(m.gaussians, m.trainer_config, ccfg)
         dst = args.dest / "runs" / c.parent.relative_to(args.src)
         if dst.exists():
             shutil.rmtree(dst)

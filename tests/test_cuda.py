@@ -290,8 +290,8 @@ def test_mask_votes_and_clustering_on_cuda_match_the_torch_backend():
     print(f"mask votes: dominant ids identical on {100 * same:.3f}% of pixels")
     assert same >= 0.999
     cfg = InstanceClusteringConfig()
-    ids_cu = cluster_instances(g.means, g.features, torch.sigmoid(g.opacities), cfg, votes=cu)
-    ids_ref = cluster_instances(g.means, g.features, torch.sigmoid(g.opacities), cfg, votes=ref)
+    ids_cu = cluster_instances(g.means, g.features, g.opacity(), cfg, votes=cu)
+    ids_ref = cluster_instances(g.means, g.features, g.opacity(), cfg, votes=ref)
     agree = float((ids_cu == ids_ref).double().mean())
     print(f"cluster ids from CUDA votes equal to the torch backend's on {100 * agree:.2f}% of Gaussians")
     assert agree >= 0.99

@@ -131,9 +131,8 @@ def test_mask_affinity_clustering_same_from_trainer_and_saved_run(trained):
 
     from sklearn.metrics import adjusted_rand_score
 
-    from plenoci_ns.eval.instances import run_mask_views
+    from plenoci_ns.eval.instances import recluster_run
     from plenoci_ns.render import Gaussians, render
-    from plenoci_ns.splat.instance import cluster_instances, mask_votes
 
     import cv2
 
@@ -151,8 +150,7 @@ def test_mask_affinity_clustering_same_from_trainer_and_saved_run(trained):
     ids_trainer = model.cluster_instances(views=views).cpu()
     g = Gaussians.from_nerfstudio_checkpoint(trained["run"])
     assert torch.equal(g.instance_ids.cpu(), ids_trainer)  # what the checkpoint holds: clustered with the masks
-    votes = mask_votes(g, run_mask_views(trained["cfg"]), backend="auto", culling="gsplat", sh_degree=0)
-    ids_run = cluster_instances(g.means, g.features, g.opacity(), saved_cfg, votes=votes)
+    ids_run = recluster_run(g, trained["cfg"], saved_cfg)  # the saved-run path: the run's own views and masks vote
     assert (ids_run == ids_trainer).float().mean() > 0.99
     ck = torch.load(_ckpt(trained["run"]), map_location="cpu", weights_only=False)
     aris = []

@@ -31,6 +31,7 @@ from torch import Tensor
 
 from ..change.run import open_run, run_dataparser_outputs
 from ..render import Camera, Gaussians, render
+from ..splat.instance import cluster_instances, mask_votes
 from ..splat.masks import compute_masks
 from ..splat.runs import load_run_config
 
@@ -249,6 +250,19 @@ def run_mask_views(trainer_config, log=lambda msg: None, vote_masks: Optional[st
     ms = compute_masks(mcfg, capture, files, image, instance_paths=meta.get("instance_filenames"),
                        depth_paths=meta.get("depth_filenames"), intrinsics=intr, log=log)
     return [(Camera.from_nerfstudio(cams, i), ms.masks[i]) for i in range(len(files))]
+
+
+def recluster_run(gaussians: Gaussians, trainer_config, config=None) -> Tensor:
+    """[N] instance ids of a trained run's ``gaussians`` under the clustering ``config`` (default: the run's saved
+    ``clustering``), with the run's own training views and masks (`run_mask_views`) voting when
+    ``config.merge_by_masks``: the saved-run path of what the trainer does when it saves a checkpoint
+    (``bench_instances.py --recluster``, ``recluster_runs.py``)."""
+    ccfg = config if config is not None else trainer_config.pipeline.model.clustering
+    votes = None
+    if ccfg.merge_by_masks:
+        votes = mask_votes(gaussians, run_mask_views(trainer_config, vote_masks=ccfg.vote_masks), backend="auto",
+                           culling="gsplat", sh_degree=0)
+    return cluster_instances(gaussians.means, gaussians.features, gaussians.opacity(), ccfg, votes=votes)
 
 
 def evaluate_run_instances(config_path: Path, *, split: str = "train", pred_ids: Optional[Tensor] = None,
