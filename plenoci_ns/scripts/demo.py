@@ -60,8 +60,9 @@ class DemoConfig:
     overwrite: bool = False
     """Replace an existing output folder."""
     steps: int = 800
-    """Training steps per capture. (The defaults, 160x120 and 800 steps, give binary mIoU 0.898 and balanced
-    accuracy 0.997 in about 3 min on 2 CPU cores: BENCHMARKS.md, "Colour weight of the fallback features".)"""
+    """Training steps per capture. (The defaults, 160x120 and 800 steps, give binary mIoU 0.935 and balanced
+    accuracy 0.905 in about 8 min on 2 CPU cores beside other jobs: BENCHMARKS.md, "The instance layer with the
+    masks' multi-view affinity", demo veto.)"""
     width: int = 160
     """Capture image width (height = 3/4 of it)."""
     views: int = 20
