@@ -59,7 +59,12 @@ provenance:
     preset's 0.933. Re-checked 2026-12-18 (seventeenth session) on 160x120 calib models with the mask-affinity
     instance ids: a refit of tau_inst x tau_anc x tau_mask ties this preset (calib and leave-one-pair-out mIoU
     0.893, FPR 0; results_calibrate_suite2026_160x120_calib_mask_affinity_detection_2026-12-18.yaml), so it is
-    kept. Test split: BENCHMARKS.md"
+    kept. Re-checked 2026-12-18 (eighteenth session) on the calib split extended to 24 pairs (calib_12..23 new):
+    this preset scores 0.789 (FPR 0, balanced accuracy 0.930), 0.686 on the 12 new pairs alone; a detection refit
+    scored 0.806 in-sample but 0.754 leave-one-pair-out, so it is kept
+    (results_calibrate_suite2026_160x120_calib24_detection_2026-12-18.yaml). A classification refit on the same 24
+    pairs (0.992 leave-one-pair-out) was vetoed by the demo pair, whose balanced accuracy it took from 0.905 to 0.5
+    (results_calibrate_suite2026_160x120_calib24_classification_2026-12-18.yaml). Test split: BENCHMARKS.md"
   evidence: "EvidenceConfig defaults: rgb_error channel_mean, w_rgb = w_feat = 0.5, min_other_views 1 (since
     2026-12-18; the fit above was made with 0 and re-checked with 1); PlenoCI preset configs/plenoci.yaml. Features:
     the fitted figures above used the fallback descriptor with colour weight 1; since 2026-12-18 (fourteenth
