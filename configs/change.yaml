@@ -9,25 +9,25 @@
 # there within the budget (0.552 at tau_inst 0.25 / tau_anc 0.2, FPR 0.07 %); this form 0.633 at FPR 0, with
 # zero FPR from tau_inst 0.08 up. Leave-one-scene-out on calib (both scales held out together): 0.552.
 # Until 2026-12-17 detection was hand-set: tau_inst 0.25, tau_anc 0.02 with the paper's absolute score.
-# The classification thresholds were set before, by hand, and are unchanged. ns-plenoci-calibrate fitted them on the
-# same two calib scales (2026-12-17, eleventh session, detection held at this preset): balanced accuracy 0.923 (these
-# hand-set values, not fitted on that split) -> 0.986 in-sample, but its held-out estimate was 0.870, so by the
-# calib-only rule these stay (BENCHMARKS.md "ns-plenoci-calibrate on both calib scales"). Set by hand: calibrated once, then fixed, on the
-# in-memory scenes of tests/test_change_core.py and on the trained box pair of tests/test_change_e2e.py (CPU, 64x48,
-# classical masks). Measured mean w_geo over an instance's PlenoCI rays: moved box 0.77-0.86, repainted box
-# 0.08-0.34 -> tau_wgeo = 0.5. Checked on the six path-traced Mitsuba pairs of ns-plenoci-synth --small (CPU models,
-# 400 steps, 2026-12-15): tau_inst_geo lowered 0.2 -> 0.1, because the moved block of mixed_move_recolor (mean w_geo
-# 0.54, mass 4.9) scored geo 0.14 and came out appearance (balanced accuracy 0.06 -> 0.5); the mean w_geo gate, not
-# geo, is what keeps repaints appearance (gating.py).
+# Classification (tau_inst_geo, tau_anc_geo, tau_geo, tau_wgeo, tau_vac, vacancy_radius) was fitted by
+# ns-plenoci-calibrate on the seed-2026 suite's calib split extended to 24 pairs (160x120, 800-step CPU models,
+# mask-affinity ids; 2026-12-18, eighteenth session), detection held at the values above and PlenoCI's tau2, T held
+# at configs/plenoci.yaml: geo/app balanced accuracy 0.930 (the earlier hand-set values) -> 0.992 in-sample, 0.986
+# leave-one-pair-out; the demo pair keeps mIoU 0.935 and balanced accuracy 0.905
+# (benchmarks/results_calibrate_suite2026_160x120_calib24_classification_tau2_held_2026-12-18.yaml; BENCHMARKS.md
+# "The calib split extended to 24 pairs"). A fit that also moved tau2 to 2.0 scored 0.992 held out but took the demo
+# to 0.5 and was not adopted. Until then these were hand-set (tau_inst_geo 0.1, tau_anc_geo 0.02, tau_geo 1.0,
+# tau_vac 0.2, vacancy_radius 2.0; tau_wgeo 0.5 is unchanged) on the in-memory scenes of tests/test_change_core.py,
+# the trained box pair of tests/test_change_e2e.py and the six Mitsuba --small pairs.
 thresholds:
   tau_inst: 0.1       # instance score s_m (gating.py; with the forms below: relative, with a prior)
-  tau_inst_geo: 0.1   # mean PlenoCI-weighted change of an instance (geometric)
+  tau_inst_geo: 0.05  # mean PlenoCI-weighted change of an instance (geometric)
   tau_anc: 0.2        # occupancy gate psi = anchors / primitives of the instance
-  tau_anc_geo: 0.02   # occupancy gate of the geometric anchors (the paper: = tau_anc; gating.py)
-  tau_geo: 1.0        # minimum geometric mass sum w_geo (the paper's value)
+  tau_anc_geo: 0.1    # occupancy gate of the geometric anchors (the paper: = tau_anc; gating.py)
+  tau_geo: 0.5        # minimum geometric mass sum w_geo (the paper's value: 1.0)
   tau_wgeo: 0.5       # mean w_geo over the instance's PlenoCI rays (our addition, gating.py; 0 = paper's rule)
-  tau_vac: 0.2        # vacancy that makes a changed instance geometric (our addition, gating.py; > 1 = paper's rule)
-  vacancy_radius: 2.0 # a Gaussian is vacant beyond this many of its own sigmas from the other model (gating.py)
+  tau_vac: 0.3        # vacancy that makes a changed instance geometric (our addition, gating.py; > 1 = paper's rule)
+  vacancy_radius: 1.0 # a Gaussian is vacant beyond this many of its own sigmas from the other model (gating.py)
   tau_mask: 0.5       # rendered change masks threshold (the paper's value)
   min_opacity: 0.05   # primitives below this opacity are not counted in psi's denominator
   score_prior: 10.0   # k pseudo-anchors at the model's median anchor change (ours, gating.py; 0 = the paper's mean)
@@ -36,11 +36,13 @@ instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper
   max_largest_share: 0.9  # ids count as collapsed (-> 2D fallback) when one id holds more of the opaque Gaussians
   split_large_share: 1.0  # instances holding more are gated as spatial superpoints (1.0 = never: the paper)
 provenance:
-  fitted_by: "detection: benchmarks/fit_score_form.py (ns-plenoci-calibrate's off-line re-gating, both calib scales
+  fitted_by: "classification (2026-12-18, eighteenth session): ns-plenoci-calibrate on the 24-pair calib split,
+    detection, tau2 and T held. detection: benchmarks/fit_score_form.py (ns-plenoci-calibrate's off-line re-gating, both calib scales
     at once); classification: hand (before ns-plenoci-calibrate existed), kept after ns-plenoci-calibrate's fit on
     both calib scales (benchmarks/results_calibrate_suite2026_calib_both_scales_classification_2026-12-17.yaml:
     in-sample 0.986, held-out 0.870, these values 0.923)"
-  split: "detection: the calib split of the seed-2026 suite (ns-plenoci-synth --suite), 12 pairs, at 96x72 and at
+  split: "classification: calib_00..calib_23 of the seed-2026 suite at 160x120 (24 pairs; calib_12..23 added
+    2026-12-18); the test split was not used. detection: the calib split of the seed-2026 suite (ns-plenoci-synth --suite), 12 pairs, at 96x72 and at
     128x96; the test split was not used. Classification: the scenes of tests/test_change_core.py,
     tests/test_change_e2e.py and the six ns-plenoci-synth --small pairs -- the same cases the tests and figures
     report, i.e. not a held-out calibration split"
@@ -64,7 +66,10 @@ provenance:
     scored 0.806 in-sample but 0.754 leave-one-pair-out, so it is kept
     (results_calibrate_suite2026_160x120_calib24_detection_2026-12-18.yaml). A classification refit on the same 24
     pairs (0.992 leave-one-pair-out) was vetoed by the demo pair, whose balanced accuracy it took from 0.905 to 0.5
-    (results_calibrate_suite2026_160x120_calib24_classification_2026-12-18.yaml). Test split: BENCHMARKS.md"
+    (results_calibrate_suite2026_160x120_calib24_classification_2026-12-18.yaml). The same fit with tau2 and T
+    held (0.986 held out, demo unchanged) was adopted: the classification thresholds above
+    (results_calibrate_suite2026_160x120_calib24_classification_tau2_held_2026-12-18.yaml). Test split:
+    BENCHMARKS.md"
   evidence: "EvidenceConfig defaults: rgb_error channel_mean, w_rgb = w_feat = 0.5, min_other_views 1 (since
     2026-12-18; the fit above was made with 0 and re-checked with 1); PlenoCI preset configs/plenoci.yaml. Features:
     the fitted figures above used the fallback descriptor with colour weight 1; since 2026-12-18 (fourteenth
@@ -75,10 +80,9 @@ provenance:
 # Departures from the paper in the evidence and gating this preset goes with (each switchable):
 # - score_prior, score_relative (above): the instance score s_m = (sum dbar + k mu) / (|A^m| + k) - r mu, mu the
 #   model's median anchor change; k = r = 0 is the paper's mean. Fitted with tau_inst and tau_anc (header).
-# - tau_wgeo (above): our gate; 0 is the paper's rule (sec. 4.2 has only tau_inst_geo, tau_anc, tau_geo). Kept at
-#   0.5 because with the paper's rule the repainted box of tests/test_change_e2e.py comes out geometric (its w_geo
-#   mass comes from the many PlenoCI rays on its unmoved outline); no calibration-split figures exist yet --
-#   ns-plenoci-calibrate searches 0 among its values and will settle it on the calib split.
+# - tau_wgeo (above): our gate; 0 is the paper's rule (sec. 4.2 has only tau_inst_geo, tau_anc, tau_geo). The
+#   24-pair calib fit of 2026-12-18 kept 0.5; with the paper's rule (tau_wgeo 0) its best balanced accuracy was
+#   0.815 (0.876 when tau2 was searched too) against 0.992.
 # - delta_rgb (EvidenceConfig.rgb_error, eq. 10): 'channel_mean' (ours, default) vs 'l1' (the paper's L1 error =
 #   3 x channel_mean). The two differ only in the relative weight of RGB vs features; every threshold here was
 #   fitted on channel_mean, so switching it alone would mis-scale them. ns-plenoci-calibrate reports the calib score
@@ -92,6 +96,7 @@ provenance:
 #   the repainted panel 0.00 on both sides; 0.2 is the middle of the gap (0.06, 0.34). Test-split figures were not
 #   used to set it. Since the tenth session the unit is each Gaussian's own largest sigma (the spacing collapsed on
 #   the 160x120 demo models, gating.py says how); radius and tau_vac kept, re-checked on calib (BENCHMARKS.md).
-#   tau_vac > 1 switches it off.
+#   tau_vac > 1 switches it off. Since 2026-12-18 both are fitted by ns-plenoci-calibrate on the 24-pair calib split
+#   (tau_vac 0.3, radius 1.0) with the other classification thresholds.
 # - PlenoCI rays R_0 u R_1 are a set (one ray per displaced pixel, as edge rays); before 2026-12-15 pixels in both
 #   models' masks were counted twice in the mass and mean w_geo. A bug fix, not a switch.
