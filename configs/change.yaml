@@ -36,22 +36,22 @@ instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper
   max_largest_share: 0.9  # ids count as collapsed (-> 2D fallback) when one id holds more of the opaque Gaussians
   split_large_share: 1.0  # instances holding more are gated as spatial superpoints (1.0 = never: the paper)
 provenance:
-  fitted_by: "classification (2026-12-18, eighteenth session): ns-plenoci-calibrate on the 24-pair calib split,
-    detection, tau2 and T held. detection: benchmarks/fit_score_form.py (ns-plenoci-calibrate's off-line re-gating, both calib scales
-    at once); classification: hand (before ns-plenoci-calibrate existed), kept after ns-plenoci-calibrate's fit on
-    both calib scales (benchmarks/results_calibrate_suite2026_calib_both_scales_classification_2026-12-17.yaml:
-    in-sample 0.986, held-out 0.870, these values 0.923)"
-  split: "classification: calib_00..calib_23 of the seed-2026 suite at 160x120 (24 pairs; calib_12..23 added
-    2026-12-18); the test split was not used. detection: the calib split of the seed-2026 suite (ns-plenoci-synth --suite), 12 pairs, at 96x72 and at
-    128x96; the test split was not used. Classification: the scenes of tests/test_change_core.py,
-    tests/test_change_e2e.py and the six ns-plenoci-synth --small pairs -- the same cases the tests and figures
-    report, i.e. not a held-out calibration split"
+  fitted_by: "detection: benchmarks/fit_score_form.py (ns-plenoci-calibrate's off-line re-gating, both calib scales
+    at once). Classification (2026-12-18, eighteenth session): ns-plenoci-calibrate on the 24-pair calib split,
+    detection, tau2 and T held. Until then classification was hand-set (before ns-plenoci-calibrate existed) and
+    kept after ns-plenoci-calibrate's fit on both calib scales
+    (benchmarks/results_calibrate_suite2026_calib_both_scales_classification_2026-12-17.yaml: in-sample 0.986,
+    held-out 0.870, those values 0.923)"
+  split: "detection: the calib split of the seed-2026 suite (ns-plenoci-synth --suite), 12 pairs, at 96x72 and at
+    128x96. Classification: calib_00..calib_23 of the same suite at 160x120 (24 pairs; calib_12..23 added
+    2026-12-18); until then the scenes of tests/test_change_core.py, tests/test_change_e2e.py and the six
+    ns-plenoci-synth --small pairs. The test split was used for neither"
   seed: 2026
   model_settings: "CPU plenoci-splat, 400 steps, hybrid masks; 96x72 cap 3000 Gaussians, 128x96 6000. Re-checked
     on the benchmark's current models (160x120, 12000 Gaussians, 800 steps, 2026-12-18, fifteenth session): in
     this form fit_score_form.py again selects tau_inst 0.1, and the preset scores 0.806 on calib, FPR 0
     (benchmarks/results_fit_score_form_suite2026_160x120_calib_800steps_2026-12-18.json)"
-  date: 2026-12-17
+  date: "detection 2026-12-17, classification 2026-12-18"
   score: "calib (fitted on): mean mIoU over the 18 change pairs 0.633, FPR 0 % on the 6 no-change / relit pairs;
     leave-one-scene-out 0.552. With the evidence default of 2026-12-18 (min_other_views 1, thresholds unchanged):
     0.671, FPR 0 (benchmarks/results_score_suite2026_{calib,128x96_calib}_min_other_views_2026-12-18.json). A

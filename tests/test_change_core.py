@@ -92,15 +92,12 @@ def test_independent_models_of_unchanged_scene_report_nothing(extractor):
 
 
 def test_preset_loads():
-    # the global preset's values are fitted (configs/change.yaml provenance); the loader must give the file's values,
-    # and tau_mask stays the paper's 0.5
-    import yaml
-
-    from plenoci_ns.change.gating import PRESET_PATH
+    # the global preset's values are fitted (configs/change.yaml provenance): the loader gives Thresholds(), whose
+    # defaults are the file's (checked in the next test); tau_mask stays the paper's 0.5
+    from plenoci_ns.change.gating import Thresholds
 
     th = load_threshold_preset()
-    assert th.to_dict() == {k: float(v) for k, v in yaml.safe_load(PRESET_PATH.read_text())["thresholds"].items()}
-    assert th.tau_mask == 0.5
+    assert th == Thresholds() and th.tau_mask == 0.5
 
 
 def test_thresholds_are_read_from_the_one_preset(tmp_path):

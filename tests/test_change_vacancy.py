@@ -99,12 +99,13 @@ def test_a_repainted_floor_stays_appearance():
     gap = _gap(m0, m1)[1]
     n = len(m1)
     ev = _evidence(n, torch.arange(0, nf))  # the floor changed colour; the cube did not
-    th = Thresholds(tau_inst=0.25, tau_vac=0.2, vacancy_radius=2.0, score_prior=0.0, score_relative=0.0)  # absolute score, as above
+    # absolute score, as above
+    th = Thresholds(tau_inst=0.25, tau_vac=0.2, vacancy_radius=2.0, score_prior=0.0, score_relative=0.0)
     changed, geometric, dec = gate_model(ev, torch.as_tensor(ids1), torch.ones(n), th, 1, gap=gap)
     floor = next(d for d in dec if d.instance == 0)
     assert floor.changed and not floor.geometric and floor.vacancy < 0.05
-    # the preset's vacancy test (tau_vac, vacancy_radius fitted on calib): the two models' jittered floors are
-    # further apart in units of a Gaussian's own sigma at the tighter radius, but stay below tau_vac
+    # the preset's vacancy test (tau_vac, vacancy_radius fitted on calib): at its tighter radius more of the two
+    # models' jittered floor counts as vacant, but the floor stays below tau_vac
     preset = Thresholds(tau_inst=0.25, score_prior=0.0, score_relative=0.0)
     _, _, dec_p = gate_model(ev, torch.as_tensor(ids1), torch.ones(n), preset, 1, gap=gap)
     floor_p = next(d for d in dec_p if d.instance == 0)
