@@ -8,7 +8,8 @@
 #   .gpu_stage/preset.yaml (optional): a calibrated preset; the split(s) are then also scored with it (--reuse-runs)
 #   .gpu_stage/prepass.patch (optional): kernels not yet on main (git show 0021329 -- kernels plenoci_ns tests), applied
 #     here before the build; reversed and rebuilt if the build fails; tests/test_cuda.py then checks them
-#   env: SPLITS="test" (or "calib test"), JOBS=6, REUSE=1 (a second call on the warm machine: trainings that finished
+#   env: SPLITS="test" (or "calib test"), DIAGNOSE=1 (ns-plenoci-eval --diagnose of every PlenoCI diff, into
+#     $OUT/diag.tar.gz; DIAG_LIMIT=90), JOBS=6, REUSE=1 (a second call on the warm machine: trainings that finished
 #     in the first are reused, the rest trained), PAIR_STEPS=2000, CAP_MAX=20000, SKIP_RENDER=1 (suite only)
 # Results packed into $OUT/results.tar.gz after every stage, so a call cut short still brings back what finished.
 set -uo pipefail
@@ -41,4 +42,11 @@ fi
 stage instances "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances" \
   --runs $(ls /tmp/suite_runs/runs/*/plenoci-splat/*/config.yml)'
 grep -E "^###|largest|objects ok" "$OUT/instances.log" | head -30
+if [ -n "${DIAGNOSE:-}" ]; then  # stage diagnostics of every PlenoCI diff (ns-plenoci-eval --diagnose), in their own archive
+  D=/tmp/plenoci_diag; mkdir -p "$D"; t=$(date +%s); echo "=== diagnose (limit ${DIAG_LIMIT:-90}s) $(date -u +%H:%M:%S)"
+  timeout "${DIAG_LIMIT:-90}" bash -c 'for d in /tmp/suite_runs/diff/*_plenoci; do n=$(basename "$d" _plenoci)
+      python3 -m plenoci_ns.scripts.eval --pred "$d" --gt "$1/${n%%_*}/$n/after/change" --out "$2/$n/eval.json" \
+        --diagnose > "$2/$n.log" 2>&1 || echo "diagnose $n failed (log $n.log)"; done' _ "$SUITE" "$D"
+  echo "=== diagnose rc=$? in $(( $(date +%s) - t )) s"; tar -C "$D" -czf "$FINAL_OUT/diag.tar.gz" . ; ls -la "$FINAL_OUT"
+fi
 echo "all done $(date -u +%H:%M:%S)"
