@@ -287,3 +287,25 @@ def test_hybrid_splits_a_flat_coloured_object_off_the_floor_and_keeps_the_floor_
     assert cnt.max() > 0.8 * inner.sum() and ((hyb == bseg) & ~book).sum() <= 0.1 * (hyb == bseg).sum()
     rest = (gt == 1) & ~book & (hyb >= 0)
     assert np.bincount(hyb[rest]).max() > 0.95 * rest.sum()  # the textured floor is not fragmented
+
+
+def test_mask_cache_writes_from_concurrent_writers_do_not_collide(tmp_path):
+    """Two trainings of one capture at once fill the same cache (the benchmark's --jobs): each writer's temporary
+    file is its own, so no writer renames another's away, and the file left is one writer's complete mask."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from plenoci_ns.splat.masks import _read_png_ids, _write_png_ids
+
+    path = tmp_path / "frame_0000.png"
+    arrays = [np.full((120, 160), k, dtype=np.int64) for k in range(8)]
+
+    def write(k):
+        for _ in range(25):
+            _write_png_ids(path, arrays[k])
+
+    with ThreadPoolExecutor(8) as ex:
+        for f in [ex.submit(write, k) for k in range(8)]:
+            f.result()  # raised FileNotFoundError when the writers shared one temporary name
+    got = _read_png_ids(path) - 1
+    assert any(np.array_equal(got, a) for a in arrays)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frame_0000.png"]  # no temporary file left behind

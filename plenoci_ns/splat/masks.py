@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import threading
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Literal, Optional, Sequence, Tuple
@@ -162,7 +163,9 @@ def _write_png_ids(path: Path, ids: np.ndarray) -> None:
     v = ids.astype(np.int64) + 1
     if v.max(initial=0) > 65535:
         raise MaskSourceError(f"{path}: more than 65534 instances in one image")
-    tmp = path.with_name(path.stem + ".tmp.png")
+    # a temporary name of this process and thread alone: two trainings of one capture (benchmarks run several at
+    # once) may fill the same cache, and with a shared name one renamed the other's file away (FileNotFoundError)
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.{threading.get_ident()}.tmp.png")
     if not cv2.imwrite(str(tmp), v.astype(np.uint16)):
         raise MaskSourceError(f"{path}: cannot write (is the folder writable? set --pipeline.datamanager.masks."
                               "cache-dir to a writable folder)")
