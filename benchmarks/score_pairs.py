@@ -23,6 +23,7 @@ positive rate. Writes ``score_pairs.md`` and ``score_pairs.json`` (suite mode: `
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 from dataclasses import replace
 import os
@@ -188,9 +189,16 @@ def suite_tables(rows: list[dict], splits: list[str]) -> tuple[str, dict]:
 
 def _variant_dir(args, kind: str) -> str:
     """Folder name under --out for this run's diffs (kind 'diff') or default report (kind 'report'): the kind, then
-    '_reused' with --reuse-runs, the preset's stem and the --*-set settings, so a rescore never writes over another."""
-    return ((f"{kind}_reused" if args.reuse_runs else kind) + (f"_{args.thresholds.stem}" if args.thresholds else "")
+    '_reused' with --reuse-runs, the preset's stem and the --*-set settings, so a rescore never writes over another.
+    A report of a subset of the pairs (--only, --max-pairs) also gets '_only-<8 hex digits of the subset>': two runs
+    on different subsets sharing one --out (e.g. two processes, one per half of a split) write two reports, where
+    before the second overwrote the first's tables (the diffs are per pair and do not collide)."""
+    name = ((f"{kind}_reused" if args.reuse_runs else kind) + (f"_{args.thresholds.stem}" if args.thresholds else "")
             + "".join(f"_{k}-{v}" for k, v in {**args.plenoci_set, **args.evidence_set, **args.feature_set}.items()))
+    subset = sorted(getattr(args, "only", None) or []), getattr(args, "max_pairs", None)
+    if kind == "report" and (subset[0] or subset[1] is not None):
+        name += "_only-" + hashlib.sha1(repr(subset).encode()).hexdigest()[:8]
+    return name
 
 
 def main(argv=None) -> int:
@@ -201,7 +209,7 @@ def main(argv=None) -> int:
     ap.add_argument("--split", choices=("calib", "test", "both"), default="both", help="suite mode: which split(s) to score")
     ap.add_argument("--out", type=Path, default=Path("outputs/score_pairs"))
     ap.add_argument("--report", type=Path, default=None,
-                    help="folder for the markdown tables and the JSON of every score (default: <out>/report, or <out>/report_reused[_<preset>][_<settings>] as the diffs' folder is named)")
+                    help="folder for the markdown tables and the JSON of every score (default: <out>/report, or <out>/report_reused[_<preset>][_<settings>] as the diffs' folder is named; with --only / --max-pairs a suffix _only-<hash of the subset>)")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--cap-max", type=int, default=50_000)
     ap.add_argument("--train-seed", type=int, default=0,

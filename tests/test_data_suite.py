@@ -274,6 +274,12 @@ def test_score_pairs_report_folder_is_named_like_its_diffs():
                            evidence_set={}, feature_set={})
     assert score_pairs._variant_dir(b, "report") == "report_reused_cal_tau2-0.25"
     assert score_pairs._variant_dir(b, "diff") == "diff_reused_cal_tau2-0.25"
+    # two subsets of one split under one --out: two reports (the second overwrote the first's before), one diffs folder
+    h1, h2 = (argparse.Namespace(**vars(a), only=only, max_pairs=None) for only in (["calib_00"], ["calib_01"]))
+    r1, r2 = score_pairs._variant_dir(h1, "report"), score_pairs._variant_dir(h2, "report")
+    assert r1.startswith("report_only-") and r2.startswith("report_only-") and r1 != r2
+    assert score_pairs._variant_dir(h1, "diff") == score_pairs._variant_dir(h2, "diff") == "diff"
+    assert score_pairs._variant_dir(argparse.Namespace(**vars(a), only=None, max_pairs=None), "report") == "report"
 
 
 # --------------------------------------------------------------------------------------------------------------
