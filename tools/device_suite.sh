@@ -42,11 +42,13 @@ fi
 stage instances "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances" \
   --runs $(ls /tmp/suite_runs/runs/*/plenoci-splat/*/config.yml)'
 grep -E "^###|largest|objects ok" "$OUT/instances.log" | head -30
-if [ -n "${DIAGNOSE:-}" ]; then  # stage diagnostics of every PlenoCI diff (ns-plenoci-eval --diagnose), in their own archive
+# stage diagnostics of every PlenoCI diff of the suite run (score_pairs' diffs folder: diff, or diff_reused with REUSE),
+# timed like stage() but archived apart: stage() packs $OUT into results.tar.gz, which must stay under 16 MiB
+if [ -n "${DIAGNOSE:-}" ]; then
   D=/tmp/plenoci_diag; mkdir -p "$D"; t=$(date +%s); echo "=== diagnose (limit ${DIAG_LIMIT:-90}s) $(date -u +%H:%M:%S)"
-  timeout "${DIAG_LIMIT:-90}" bash -c 'for d in /tmp/suite_runs/diff/*_plenoci; do n=$(basename "$d" _plenoci)
+  timeout "${DIAG_LIMIT:-90}" bash -c 'for d in /tmp/suite_runs/$3/*_plenoci; do n=$(basename "$d" _plenoci)
       python3 -m plenoci_ns.scripts.eval --pred "$d" --gt "$1/${n%%_*}/$n/after/change" --out "$2/$n/eval.json" \
-        --diagnose > "$2/$n.log" 2>&1 || echo "diagnose $n failed (log $n.log)"; done' _ "$SUITE" "$D"
+        --diagnose > "$2/$n.log" 2>&1 || echo "diagnose $n failed (log $n.log)"; done' _ "$SUITE" "$D" "diff${REUSE:+_reused}"
   echo "=== diagnose rc=$? in $(( $(date +%s) - t )) s"; tar -C "$D" -czf "$FINAL_OUT/diag.tar.gz" . ; ls -la "$FINAL_OUT"
 fi
 echo "all done $(date -u +%H:%M:%S)"
