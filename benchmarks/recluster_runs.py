@@ -14,6 +14,7 @@ diffs and scores them.
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import os
 import shutil
 import sys
@@ -44,55 +45,80 @@ def apply_sets(ccfg, sets):
     return replace(ccfg, **changes), changes
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--src", type=Path, required=True, help="folder of runs (<name>/plenoci-splat/<stamp>/config.yml)")
-    ap.add_argument("--dest", type=Path, required=True, help="new --out folder; the runs go to DEST/runs/")
-    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="InstanceClusteringConfig field to change (repeatable), e.g. merge_by_masks=True")
-    ap.add_argument("--overwrite", action="store_true", help="replace runs already in DEST/runs")
-    args = ap.parse_args(argv)
-    os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+def recluster_one(c: Path, src: Path, dest: Path, sets) -> str:
+    """Copy the run of ``c`` (its config.yml) under ``dest/runs`` with re-clustered ids; returns a log line."""
     import torch
 
     from plenoci_ns.change.run import open_run
     from plenoci_ns.eval.instances import recluster_run
     from plenoci_ns.render.gaussians import INSTANCE_IDS_KEY
 
+    t0 = time.time()
+    m = open_run(c)
+    ccfg, changes = apply_sets(m.trainer_config.pipeline.model.clustering, sets)
+    ids = recluster_run(m.gaussians, m.trainer_config, ccfg)
+    dst = dest / "runs" / c.parent.relative_to(src)
+    if dst.exists():
+        shutil.rmtree(dst)
+    shutil.copytree(c.parent, dst)
+    ck = m.ckpt_path
+    new_ck = dst / Path(ck).resolve().relative_to(c.parent.resolve())
+    state = torch.load(ck, map_location="cpu", weights_only=False)
+    state["pipeline"][INSTANCE_IDS_KEY] = ids.to(state["pipeline"][INSTANCE_IDS_KEY].device)
+    torch.save(state, new_ck)
+    text = (dst / "config.yml").read_text()
+    for k, v in changes.items():  # record the setting the ids were made with (the YAML of the dataclass)
+        old_line = f"{k}: {str(getattr(m.trainer_config.pipeline.model.clustering, k)).lower()}"
+        new_line = f"{k}: {str(v).lower()}"
+        if old_line in text:
+            text = text.replace(old_line, new_line, 1)
+        else:
+            text += f"# recluster_runs.py: clustering.{k} = {v}\n"
+    (dst / "config.yml").write_text(text)
+    old = m.gaussians.instance_ids
+    return (f"[recluster] {c.parent.relative_to(src)}: {int(old.max()) + 1} -> {int(ids.max()) + 1} instances, "
+            f"{time.time() - t0:.1f} s")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--src", type=Path, required=True, help="folder of runs (<name>/plenoci-splat/<stamp>/config.yml)")
+    ap.add_argument("--dest", type=Path, required=True, help="new --out folder; the runs go to DEST/runs/")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="InstanceClusteringConfig field to change (repeatable), e.g. merge_by_masks=True")
+    ap.add_argument("--only", nargs="*", default=None, metavar="PATTERN",
+                    help="re-cluster only the runs whose name (the folder under --src) matches one of these shell "
+                         "patterns, e.g. 'test_*' (default: all)")
+    ap.add_argument("--jobs", type=int, default=1, help="runs re-clustered at once (separate processes; default 1)")
+    ap.add_argument("--overwrite", action="store_true", help="replace runs already in DEST/runs")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+    from plenoci_ns.splat.instance import InstanceClusteringConfig
+
+    apply_sets(InstanceClusteringConfig(), args.set)  # a wrong --set fails here, before any run is opened
     configs = sorted(c for c in args.src.glob("*/plenoci-splat/*/config.yml")
                      if any((c.parent / "nerfstudio_models").glob("*.ckpt")))
+    if args.only is not None:
+        configs = [c for c in configs if any(fnmatch.fnmatch(c.relative_to(args.src).parts[0], p) for p in args.only)]
     if not configs:
-        raise SystemExit(f"{args.src}: no trained runs (*/plenoci-splat/*/config.yml with a checkpoint)")
+        raise SystemExit(f"{args.src}: no trained runs (*/plenoci-splat/*/config.yml with a checkpoint)"
+                         + (f" matching --only {' '.join(args.only)}" if args.only is not None else ""))
     for c in configs:
         dst = args.dest / "runs" / c.parent.relative_to(args.src)
         if dst.exists() and not args.overwrite:
             raise SystemExit(f"{dst} exists: pass --overwrite to replace it")
-    for c in configs:
-        t0 = time.time()
-        m = open_run(c)
-        ccfg, changes = apply_sets(m.trainer_config.pipeline.model.clustering, args.set)
-        ids = recluster_run(m.gaussians, m.trainer_config, ccfg)
-        dst = args.dest / "runs" / c.parent.relative_to(args.src)
-        if dst.exists():
-            shutil.rmtree(dst)
-        shutil.copytree(c.parent, dst)
-        ck = m.ckpt_path
-        new_ck = dst / Path(ck).resolve().relative_to(c.parent.resolve())
-        state = torch.load(ck, map_location="cpu", weights_only=False)
-        state["pipeline"][INSTANCE_IDS_KEY] = ids.to(state["pipeline"][INSTANCE_IDS_KEY].device)
-        torch.save(state, new_ck)
-        text = (dst / "config.yml").read_text()
-        for k, v in changes.items():  # record the setting the ids were made with (the YAML of the dataclass)
-            old_line = f"{k}: {str(getattr(m.trainer_config.pipeline.model.clustering, k)).lower()}"
-            new_line = f"{k}: {str(v).lower()}"
-            if old_line in text:
-                text = text.replace(old_line, new_line, 1)
-            else:
-                text += f"# recluster_runs.py: clustering.{k} = {v}\n"
-        (dst / "config.yml").write_text(text)
-        old = m.gaussians.instance_ids
-        print(f"[recluster] {c.parent.relative_to(args.src)}: {int(old.max()) + 1} -> {int(ids.max()) + 1} instances, "
-              f"{time.time() - t0:.1f} s", flush=True)
+    if args.jobs <= 1:
+        for c in configs:
+            print(recluster_one(c, args.src, args.dest, args.set), flush=True)
+        return 0
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    # spawn, not fork: the parent may hold a CUDA context (gsplat renders the mask votes on the GPU machine)
+    with ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn")) as ex:
+        futs = [ex.submit(recluster_one, c, args.src, args.dest, args.set) for c in configs]
+        for f in futs:
+            print(f.result(), flush=True)
     return 0
 
 

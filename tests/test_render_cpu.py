@@ -72,6 +72,27 @@ def test_no_compiler_error_names_the_package(monkeypatch):
         _build.require_cxx()
 
 
+def test_require_ninja_prefers_the_interpreters_own(monkeypatch, tmp_path):
+    """Another ninja first on PATH (e.g. /usr/bin/ninja, when the venv's python runs without the venv activated)
+    loses to the interpreter's own: two ninja versions cannot read each other's build log, and alternating them
+    recompiled the CPU renderer in every fresh process. The version returned names the build folder."""
+    import os
+    import shutil
+    import sys
+
+    own = os.path.join(os.path.dirname(sys.executable), "ninja")
+    if not os.path.exists(own):
+        pytest.skip("no ninja next to the interpreter (the pip package is a dependency; here it is on PATH only)")
+    other = tmp_path / "ninja"
+    other.write_text("#!/bin/sh\necho 0.0.1\n")
+    other.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{tmp_path}{os.pathsep}{os.environ.get('PATH', '')}")
+    assert shutil.which("ninja") == str(other)
+    version = _build.require_ninja()
+    assert shutil.which("ninja") == own
+    assert version and version != "0.0.1"
+
+
 def test_extension_builds():
     """The backend builds here (CI has g++): a failure here is the compiler's error, not a skip."""
     err = cpu_backend.build_error()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+import subprocess
 import sys
 import warnings
 from typing import Dict
@@ -36,17 +37,29 @@ def require_cxx() -> str:
     return path
 
 
-def require_ninja() -> None:
-    """torch's JIT builder runs ``ninja`` from PATH; the pip package (a dependency) puts it next to the interpreter,
-    which is not on PATH when the venv's python is called directly (as ``make test`` does)."""
-    if shutil.which("ninja") is not None:
-        return
+def require_ninja() -> str:
+    """The ``ninja`` torch's JIT builder will run (from PATH), made the same for every process of one environment;
+    returns its version (part of the build folder's name, `plenoci_ns.render.cpu`).
+
+    The pip package (a dependency) puts ninja next to the interpreter, which is not on PATH when the venv's python is
+    called directly (as ``make test`` does); another ninja may be on PATH instead (e.g. /usr/bin/ninja). Two ninja
+    versions do not read each other's build log (1.13 hashes commands differently from 1.11): each saw the other's
+    objects as built by another command line and recompiled everything, so every fresh process alternately run with
+    and without the venv activated spent 3-4 minutes rebuilding the CPU renderer. The interpreter's own ninja, where
+    it exists, therefore goes first on PATH."""
     here = os.path.dirname(sys.executable)
-    if os.path.exists(os.path.join(here, "ninja")):
+    own = os.path.join(here, "ninja")
+    if os.path.exists(own) and shutil.which("ninja") != own:
         os.environ["PATH"] = here + os.pathsep + os.environ.get("PATH", "")
-        return
-    raise BuildError("the compiled renderers are built with ninja, which is not installed: `pip install ninja` "
-                     "(or `sudo apt-get install ninja-build`), or render with backend='torch'.")
+    path = shutil.which("ninja")
+    if path is None:
+        raise BuildError("the compiled renderers are built with ninja, which is not installed: `pip install ninja` "
+                         "(or `sudo apt-get install ninja-build`), or render with backend='torch'.")
+    try:
+        out = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=30)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
 
 
 def compiler_excerpt(exc: BaseException, max_lines: int = 25) -> str:

@@ -66,12 +66,14 @@ def _extension():
                          "plenoci_ns/kernels/cpu; reinstall plenoci-ns (`pip install .` or the wheel) or use a checkout "
                          "that has kernels/cpu/ (`pip install -e .`).")
     require_cxx()
-    require_ninja()
+    ninja_version = require_ninja()
     from torch.utils.cpp_extension import load  # deferred: slow import, only to build or load the extension
 
-    # One cache folder per checkout and source version (name + hash of the sources and their folder): two checkouts
-    # sharing ~/.cache/torch_extensions would otherwise rebuild over each other on every first call of a process.
+    # One cache folder per checkout, source version and ninja version (name + hash of the sources, their folder and
+    # ninja's version): two checkouts, or two ninjas (which cannot read each other's build log), sharing
+    # ~/.cache/torch_extensions would otherwise rebuild over each other on every first call of a process.
     h = hashlib.sha1(str(KERNEL_DIR).encode())
+    h.update(ninja_version.encode())
     for s in _SOURCES + _HEADERS:
         h.update((KERNEL_DIR / s).read_bytes())
     return load(name=f"{EXTENSION_NAME}_{h.hexdigest()[:10]}", sources=[str(KERNEL_DIR / s) for s in _SOURCES],

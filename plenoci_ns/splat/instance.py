@@ -402,6 +402,42 @@ def _affinity_linkage(sim: np.ndarray, conf: np.ndarray, pairs: np.ndarray, K: i
     return _roots(parent)
 
 
+def _absorb_small_groups(roots: np.ndarray, label: np.ndarray, f_core: np.ndarray, pairs: np.ndarray,
+                         min_size: int) -> Tuple[np.ndarray, bool]:
+    """One pass of `cluster_instances`' step 4: every group (``roots[label]``) of fewer than ``min_size`` core
+    Gaussians joins the group of closest mean feature among those it touches through a k-NN ``pairs`` [P,2] row
+    of superpoints (ties: the first row). The choices are made on this pass's groups; they are applied in order of
+    the small groups' ids, so a small group that chose another small group follows it where that one goes.
+    Returns (new roots, whether anything moved)."""
+    g_ids, g_inv = np.unique(roots[label], return_inverse=True)
+    g_cnt = np.bincount(g_inv)
+    is_small = g_cnt < min_size
+    if not is_small.any() or g_ids.size == 1 or pairs.size == 0:
+        return roots, False
+    g_mean = np.zeros((g_ids.size, f_core.shape[1]))
+    np.add.at(g_mean, g_inv, f_core)
+    g_mean /= g_cnt[:, None]
+    rp = np.searchsorted(g_ids, roots[pairs])  # [P,2] group index of each pair's two superpoints
+    rows = np.arange(rp.shape[0])
+    cand = []  # (small group, other group, row) for both directions of every row between two groups
+    for a, b in ((0, 1), (1, 0)):
+        sel = is_small[rp[:, a]] & (rp[:, a] != rp[:, b])
+        cand.append(np.stack([rp[sel, a], rp[sel, b], rows[sel]], 1))
+    cand = np.concatenate(cand, 0)
+    if cand.size == 0:
+        return roots, False
+    d = np.linalg.norm(g_mean[cand[:, 0]] - g_mean[cand[:, 1]], axis=1)
+    order = np.lexsort((cand[:, 2], d, cand[:, 0]))  # per small group: the closest, then the first row
+    first = np.ones(order.size, bool)
+    first[1:] = cand[order[1:], 0] != cand[order[:-1], 0]
+    best = cand[order[first]]
+    gmap = g_ids.copy()  # group index -> its root superpoint id after the moves
+    for g, other in best[:, :2].tolist():  # ascending small-group ids, as the moves are chained
+        gmap[gmap == g_ids[g]] = g_ids[other]
+    pos = np.clip(np.searchsorted(g_ids, roots), 0, g_ids.size - 1)
+    return np.where(g_ids[pos] == roots, gmap[pos], roots), True
+
+
 def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
                       config: Optional[InstanceClusteringConfig] = None,
                       votes: Optional[Sequence[MaskVotes]] = None) -> Tensor:
@@ -496,29 +532,7 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
 
     # 4. small groups join their adjacent group of closest mean feature (any k-NN contact counts here)
     for _ in range(4):
-        g_ids, g_inv = np.unique(roots[label], return_inverse=True)
-        g_cnt = np.bincount(g_inv)
-        small = g_ids[g_cnt < cfg.min_cluster_size]
-        if small.size == 0 or g_ids.size == 1:
-            break
-        g_mean = np.zeros((g_ids.size, feat.shape[1]))
-        np.add.at(g_mean, g_inv, f_core)
-        g_mean /= g_cnt[:, None]
-        pos_of = {g: i for i, g in enumerate(g_ids)}
-        changed = False
-        rp = roots[pairs] if pairs.size else np.zeros((0, 2), int)
-        for g in small:
-            best, best_d = None, np.inf
-            for ri, rj in rp.tolist():
-                other = rj if ri == g else ri if rj == g else None
-                if other is None or other == g:
-                    continue
-                d = np.linalg.norm(g_mean[pos_of[g]] - g_mean[pos_of[other]])
-                if d < best_d:
-                    best, best_d = other, d
-            if best is not None:
-                roots[roots == g] = best
-                changed = True
+        roots, changed = _absorb_small_groups(roots, label, f_core, pairs, cfg.min_cluster_size)
         if not changed:
             break
 
