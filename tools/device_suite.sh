@@ -4,20 +4,25 @@
 # global preset against the 2D and primitive baselines (benchmarks/score_pairs.py --jobs: several pairs share the GPU),
 # and the instance layer of those GPU models against the ground-truth instance maps (benchmarks/bench_instances.py).
 #   carry: [".whl", ".gpu_stage"]    .whl: tools/prepare_device_wheels.sh
-#   .gpu_stage/suite.tgz: tar -czf .gpu_stage/suite.tgz -C <parent of suite> <suite folder name>  (SUITE_DIR names it)
+#   .gpu_stage/suite.tgz: tar -czf .gpu_stage/suite.tgz -C <parent of suite> <suite folder name>  (SUITE_DIR names it;
+#     SUITE_TGZ=<archive> for another one, e.g. a calib archive: carry only the archive the call needs, 64 MiB in all)
 #   .gpu_stage/preset.yaml (optional): a calibrated preset; the split(s) are then also scored with it (--reuse-runs)
 #   .gpu_stage/prepass.patch (optional): kernels not yet on main (git show 0021329 -- kernels plenoci_ns tests), applied
 #     here before the build; reversed and rebuilt if the build fails; tests/test_cuda.py then checks them
 #   env: SPLITS="test" (or "calib test"), DIAGNOSE=1 (ns-plenoci-eval --diagnose of every PlenoCI diff, into
 #     $OUT/diag.tar.gz; DIAG_LIMIT=90), JOBS=6, REUSE=1 (a second call on the warm machine: trainings that finished
-#     in the first are reused, the rest trained), PAIR_STEPS=2000, CAP_MAX=20000, SKIP_RENDER=1 (suite only)
+#     in the first are reused, the rest trained), PAIR_STEPS=2000, CAP_MAX=20000, SKIP_RENDER=1 (suite only),
+#     CANDIDATES="NAME:FIELD=V,FIELD=V ..." (clustering candidates: the split's runs re-clustered with
+#     benchmarks/recluster_runs.py --set FIELD=V into /tmp/cand_NAME, scored with --reuse-runs into
+#     $OUT/suite_<split>_NAME and their instances into $OUT/instances_NAME; same models, no retraining)
 # Results packed into $OUT/results.tar.gz after every stage, so a call cut short still brings back what finished.
 set -uo pipefail
 source tools/device_env.sh || exit $?
 plenoci_results_dir /tmp/plenoci_suite
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
-if [ ! -d /tmp/suite ]; then mkdir -p /tmp/suite && tar -xzf .gpu_stage/suite.tgz -C /tmp/suite || exit 4; fi
 SUITE=/tmp/suite/${SUITE_DIR:-suite_data}
+if [ ! -d "$SUITE" ]; then mkdir -p /tmp/suite && tar -xzf "${SUITE_TGZ:-.gpu_stage/suite.tgz}" -C /tmp/suite || exit 4; fi
+[ -d "$SUITE" ] || { echo "no $SUITE in ${SUITE_TGZ:-.gpu_stage/suite.tgz} (SUITE_DIR names the folder inside)"; exit 4; }
 plenoci_patch_and_build
 tail -3 "$OUT/builds.log"
 if [ -z "${SKIP_RENDER:-}" ]; then
@@ -39,9 +44,25 @@ if [ -f .gpu_stage/preset.yaml ]; then  # the same models with a preset fitted o
     grep -E "^\| (all|move|add|remove|repaint|retexture|multi|none|relit)" "$OUT/suite_${sp}_calibrated.log" | head -14
   done
 fi
+for sp in ${SPLITS:-test}; do  # clustering candidates on the same models (recluster_runs.py: no retraining)
+  for cand in ${CANDIDATES:-}; do
+    name=${cand%%:*}; sets=""; IFS=, read -ra kv <<< "${cand#*:}"; for x in "${kv[@]}"; do sets="$sets --set $x"; done
+    stage recluster_${sp}_$name "${RECLUSTER_LIMIT:-120}" python3 benchmarks/recluster_runs.py --src /tmp/suite_runs/runs \
+      --dest /tmp/cand_$name --only "${sp}_*" --jobs "${RECLUSTER_JOBS:-8}" --overwrite $sets
+    stage suite_${sp}_$name "${CAND_LIMIT:-120}" python3 benchmarks/score_pairs.py --suite "$SUITE" --split $sp \
+      --jobs "${JOBS:-6}" --out /tmp/cand_$name --reuse-runs --report "$OUT/suite_${sp}_$name"
+    grep -E "^\| (all|move|add|remove|repaint|retexture|multi|none|relit)" "$OUT/suite_${sp}_$name.log" | head -14
+  done
+done
 stage instances "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances" \
   --runs $(ls /tmp/suite_runs/runs/*/plenoci-splat/*/config.yml)'
 grep -E "^###|largest|objects ok" "$OUT/instances.log" | head -30
+for cand in ${CANDIDATES:-}; do
+  name=${cand%%:*}
+  stage instances_$name "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances_$1" \
+    --runs $(ls /tmp/cand_$1/runs/*/plenoci-splat/*/config.yml)' _ "$name"
+  grep -E "objects ok" "$OUT/instances_$name.log" | head -30
+done
 # stage diagnostics of every PlenoCI diff of the suite run (score_pairs' diffs folder: diff, or diff_reused with REUSE),
 # timed like stage() but archived apart: stage() packs $OUT into results.tar.gz, which must stay under 16 MiB
 if [ -n "${DIAGNOSE:-}" ]; then
