@@ -56,7 +56,10 @@ def recluster_one(c: Path, src: Path, dest: Path, sets) -> str:
     t0 = time.time()
     m = open_run(c)
     ccfg, changes = apply_sets(m.trainer_config.pipeline.model.clustering, sets)
-    ids = recluster_run(m.gaussians, m.trainer_config, ccfg)
+    # the mask votes render on the GPU where there is one (the checkpoint loads on the CPU, where 'auto' would pick
+    # the compiled CPU renderer: built on first use in every worker, and slow at 20k Gaussians)
+    g = m.gaussians.to("cuda" if torch.cuda.is_available() else "cpu")
+    ids = recluster_run(g, m.trainer_config, ccfg).cpu()
     dst = dest / "runs" / c.parent.relative_to(src)
     if dst.exists():
         shutil.rmtree(dst)

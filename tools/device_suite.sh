@@ -55,12 +55,12 @@ for sp in ${SPLITS:-test}; do  # clustering candidates on the same models (reclu
   done
 done
 stage instances "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances" \
-  --runs $(ls /tmp/suite_runs/runs/*/plenoci-splat/*/config.yml)'
+  --runs $(ls /tmp/suite_runs/runs/*/plenoci-splat/*/nerfstudio_models/*.ckpt | sed "s#/nerfstudio_models/.*#/config.yml#" | sort -u)'
 grep -E "^###|largest|objects ok" "$OUT/instances.log" | head -30
 for cand in ${CANDIDATES:-}; do
   name=${cand%%:*}
   stage instances_$name "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances_$1" \
-    --runs $(ls /tmp/cand_$1/runs/*/plenoci-splat/*/config.yml)' _ "$name"
+    --runs $(ls /tmp/cand_$1/runs/*/plenoci-splat/*/nerfstudio_models/*.ckpt | sed "s#/nerfstudio_models/.*#/config.yml#" | sort -u)' _ "$name"
   grep -E "objects ok" "$OUT/instances_$name.log" | head -30
 done
 # stage diagnostics of every PlenoCI diff of the suite run (score_pairs' diffs folder: diff, or diff_reused with REUSE),
