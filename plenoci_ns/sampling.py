@@ -18,8 +18,25 @@ def farthest_point_sampling(points: Union[np.ndarray, torch.Tensor], k: int, sta
     if k == 0:
         return idx
     idx[0] = start
-    d = np.linalg.norm(x - x[start], axis=1)
+    # Exact, but only the points a new centre can move are updated: squared distances (same argmax and minimum as
+    # the distances), and a new centre c picked at distance r = sqrt(d_max) can only lower d_i for points closer to
+    # c than d_i <= r, so a k-d tree's ball of radius r (slightly widened against rounding) holds all of them. The
+    # plain O(N k) loop took 375 s for 16k centres among 200k points (the instance superpoints of a large model).
+    from scipy.spatial import cKDTree  # deferred: slow import
+
+    tree = cKDTree(x)
+
+    def sqdist(rows):
+        diff = x[rows] - x_c
+        return np.add.reduce(diff * diff, axis=1)
+
+    x_c = x[start]
+    d = sqdist(slice(None))
     for j in range(1, k):
-        idx[j] = int(np.argmax(d))
-        d = np.minimum(d, np.linalg.norm(x - x[idx[j]], axis=1))
+        i = int(np.argmax(d))
+        idx[j] = i
+        x_c = x[i]
+        near = np.asarray(tree.query_ball_point(x_c, float(np.sqrt(d[i])) * (1 + 1e-6) + 1e-12), dtype=np.int64)
+        if near.size:
+            d[near] = np.minimum(d[near], sqdist(near))
     return idx
