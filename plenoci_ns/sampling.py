@@ -26,17 +26,15 @@ def farthest_point_sampling(points: Union[np.ndarray, torch.Tensor], k: int, sta
 
     tree = cKDTree(x)
 
-    def sqdist(rows):
-        diff = x[rows] - x_c
+    def sqdist(rows, c):
+        diff = x[rows] - c
         return np.add.reduce(diff * diff, axis=1)
 
-    x_c = x[start]
-    d = sqdist(slice(None))
+    d = sqdist(slice(None), x[start])
     for j in range(1, k):
         i = int(np.argmax(d))
         idx[j] = i
-        x_c = x[i]
-        near = np.asarray(tree.query_ball_point(x_c, float(np.sqrt(d[i])) * (1 + 1e-6) + 1e-12), dtype=np.int64)
-        if near.size:
-            d[near] = np.minimum(d[near], sqdist(near))
+        # the ball always holds i itself (distance 0)
+        near = np.asarray(tree.query_ball_point(x[i], float(np.sqrt(d[i])) * (1 + 1e-6) + 1e-12), dtype=np.int64)
+        d[near] = np.minimum(d[near], sqdist(near, x[i]))
     return idx

@@ -21,6 +21,9 @@ source tools/device_env.sh || exit $?
 plenoci_results_dir /tmp/plenoci_suite
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 SUITE=/tmp/suite/${SUITE_DIR:-suite_data}
+# config.yml of every run under $1 that has a checkpoint (a training cut short leaves a config.yml alone)
+runs_with_ckpt() { ls "$1"/*/plenoci-splat/*/nerfstudio_models/*.ckpt | sed "s#/nerfstudio_models/.*#/config.yml#" | sort -u; }
+export -f runs_with_ckpt
 if [ ! -d "$SUITE" ]; then mkdir -p /tmp/suite && tar -xzf "${SUITE_TGZ:-.gpu_stage/suite.tgz}" -C /tmp/suite || exit 4; fi
 [ -d "$SUITE" ] || { echo "no $SUITE in ${SUITE_TGZ:-.gpu_stage/suite.tgz} (SUITE_DIR names the folder inside)"; exit 4; }
 plenoci_patch_and_build
@@ -55,12 +58,12 @@ for sp in ${SPLITS:-test}; do  # clustering candidates on the same models (reclu
   done
 done
 stage instances "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances" \
-  --runs $(ls /tmp/suite_runs/runs/*/plenoci-splat/*/nerfstudio_models/*.ckpt | sed "s#/nerfstudio_models/.*#/config.yml#" | sort -u)'
+  --runs $(runs_with_ckpt /tmp/suite_runs/runs)'
 grep -E "^###|largest|objects ok" "$OUT/instances.log" | head -30
 for cand in ${CANDIDATES:-}; do
   name=${cand%%:*}
   stage instances_$name "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances_$1" \
-    --runs $(ls /tmp/cand_$1/runs/*/plenoci-splat/*/nerfstudio_models/*.ckpt | sed "s#/nerfstudio_models/.*#/config.yml#" | sort -u)' _ "$name"
+    --runs $(runs_with_ckpt /tmp/cand_$1/runs)' _ "$name"
   grep -E "objects ok" "$OUT/instances_$name.log" | head -30
 done
 # stage diagnostics of every PlenoCI diff of the suite run (score_pairs' diffs folder: diff, or diff_reused with REUSE),
