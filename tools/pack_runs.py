@@ -82,7 +82,7 @@ def main(argv=None) -> int:
     p = sub.add_parser("pack", help="runs -> runs_<i>.pt bundles")
     p.add_argument("--runs-dir", type=Path, required=True, help="folder of <name>/plenoci-splat/<stamp>/ runs")
     p.add_argument("--out", type=Path, required=True, help="folder for the bundles")
-    p.add_argument("--per-file", type=int, default=8, help="runs per bundle (a 20k-Gaussian run is ~1.4 MiB)")
+    p.add_argument("--per-file", type=int, default=8, help="runs per bundle (a 12k-Gaussian run packs to about 0.9 MiB)")
     u = sub.add_parser("unpack", help="bundles -> runs")
     u.add_argument("files", type=Path, nargs="+", help="runs_<i>.pt bundles")
     u.add_argument("--dest", type=Path, required=True, help="folder the runs are written to (<dest>/<name>/...)")
