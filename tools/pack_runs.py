@@ -54,6 +54,36 @@ def pack(runs_dir: Path, out: Path, per_file: int) -> int:
     return 0
 
 
+def _replace_paths(text: str, subs) -> str:
+    """``text`` with every OLD=NEW of ``subs`` applied: as plain text (JSON files), and to the paths a nerfstudio
+    config.yml stores as ``!!python/object/apply:pathlib.PosixPath`` followed by one ``- part`` line per path part
+    (``/tmp/suite`` is written there as ``- /``, ``- tmp``, ``- suite``, so a plain text replacement misses it)."""
+    for old, new in subs:
+        text = text.replace(old, new)
+    lines, out, i = text.split("\n"), [], 0
+    while i < len(lines):
+        out.append(lines[i])
+        if lines[i].rstrip().endswith("pathlib.PosixPath"):
+            j = i + 1
+            indent = None
+            while j < len(lines) and lines[j].lstrip().startswith("- ") and (
+                    indent is None or lines[j][:len(lines[j]) - len(lines[j].lstrip())] == indent):
+                indent = lines[j][:len(lines[j]) - len(lines[j].lstrip())]
+                j += 1
+            parts = [ln.strip()[2:] for ln in lines[i + 1:j]]
+            if parts:
+                path = str(Path(*parts))
+                for old, new in subs:
+                    if path == old or path.startswith(old.rstrip("/") + "/"):
+                        path = new + path[len(old):]
+                p = Path(path)
+                out.extend(f"{indent}- {part}" for part in ((p.anchor,) if p.anchor else ()) + p.parts[1 if p.anchor else 0:])
+            i = j
+            continue
+        i += 1
+    return "\n".join(out)
+
+
 def unpack(files, dest: Path, replace, overwrite: bool) -> int:
     import torch
 
@@ -66,9 +96,7 @@ def unpack(files, dest: Path, replace, overwrite: bool) -> int:
                 raise SystemExit(f"{run} exists: pass --overwrite to replace it")
             (run / "nerfstudio_models").mkdir(parents=True, exist_ok=True)
             for fn, text in r["files"].items():
-                for old, new in subs:
-                    text = text.replace(old, new)
-                (run / fn).write_text(text)
+                (run / fn).write_text(_replace_paths(text, subs))
             pipe = {k: (v.float() if torch.is_floating_point(v) else v) for k, v in r["pipeline"].items()}
             torch.save({"step": r["step"], "pipeline": pipe, "optimizers": {}, "schedulers": {}, "scalers": {},
                         "plenoci": r["plenoci"]}, run / "nerfstudio_models" / r["ckpt"])
