@@ -99,12 +99,17 @@ class InstanceClusteringConfig:
     """
 
     _target: Type = field(default_factory=lambda: InstanceClusterer)
-    points_per_superpoint: int = 40
-    """About this many Gaussians per superpoint (the over-segmentation follows the model's size)."""
+    points_per_superpoint: int = 8
+    """About this many Gaussians per superpoint (the over-segmentation follows the model's size). 8, not the 40 of
+    sessions 7-20: with 40 a small object is one or two superpoints that also hold floor Gaussians, and at longer
+    training those objects merge into the background (GPU calib models at 2000 steps: 33 of 130 objects ok, 46
+    merged; at 8: 74 ok, 4 merged; calib mIoU 0.467 -> 0.895). Smaller still (2-6) holds more objects on large
+    models but breaks small ones (the 844-Gaussian box scene's held-out ARI 0.51-0.64). Chosen on calib only by a
+    rule written first (BENCHMARKS.md, "Superpoints of 8", benchmarks/results_decision_rules_clustering_s21_*)."""
     min_superpoints: int = 32
     """At least this many superpoints (small models)."""
-    max_superpoints: int = 2048
-    """At most this many superpoints (large models)."""
+    max_superpoints: int = 16384
+    """At most this many superpoints (large models: 131k Gaussians at 8 per superpoint; beyond, superpoints grow)."""
     superpoint_space: Literal["joint", "position"] = "joint"
     """Where the farthest-point centres are drawn: 'joint' (features and position: a small object with its own
     feature gets its own centres however few Gaussians it has) or 'position' (space only)."""
