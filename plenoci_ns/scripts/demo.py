@@ -60,9 +60,9 @@ class DemoConfig:
     overwrite: bool = False
     """Replace an existing output folder."""
     steps: int = 800
-    """Training steps per capture. (The defaults, 160x120 and 800 steps, give binary mIoU 0.935 and balanced
-    accuracy 0.905 in about 8 min on 2 CPU cores beside other jobs: BENCHMARKS.md, "The instance layer with the
-    masks' multi-view affinity", demo veto.)"""
+    """Training steps per capture. (The defaults, 160x120 and 800 steps, give binary mIoU 0.929 and balanced
+    accuracy 0.998, measured 2026-12-23 with superpoints of 8: 140 s on 2 CPU cores beside one other job;
+    BENCHMARKS.md, "Superpoints of 8".)"""
     width: int = 160
     """Capture image width (height = 3/4 of it)."""
     views: int = 20
