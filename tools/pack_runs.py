@@ -60,27 +60,25 @@ def _replace_paths(text: str, subs) -> str:
     (``/tmp/suite`` is written there as ``- /``, ``- tmp``, ``- suite``, so a plain text replacement misses it)."""
     for old, new in subs:
         text = text.replace(old, new)
+    def indent(line: str) -> str:
+        return line[:len(line) - len(line.lstrip())]
+
     lines, out, i = text.split("\n"), [], 0
     while i < len(lines):
         out.append(lines[i])
-        if lines[i].rstrip().endswith("pathlib.PosixPath"):
-            j = i + 1
-            indent = None
-            while j < len(lines) and lines[j].lstrip().startswith("- ") and (
-                    indent is None or lines[j][:len(lines[j]) - len(lines[j].lstrip())] == indent):
-                indent = lines[j][:len(lines[j]) - len(lines[j].lstrip())]
-                j += 1
-            parts = [ln.strip()[2:] for ln in lines[i + 1:j]]
-            if parts:
-                path = str(Path(*parts))
-                for old, new in subs:
-                    if path == old or path.startswith(old.rstrip("/") + "/"):
-                        path = new + path[len(old):]
-                p = Path(path)
-                out.extend(f"{indent}- {part}" for part in ((p.anchor,) if p.anchor else ()) + p.parts[1 if p.anchor else 0:])
-            i = j
-            continue
         i += 1
+        if not out[-1].rstrip().endswith("pathlib.PosixPath") or i == len(lines) or \
+                not lines[i].lstrip().startswith("- "):
+            continue
+        pad, j = indent(lines[i]), i
+        while j < len(lines) and lines[j].lstrip().startswith("- ") and indent(lines[j]) == pad:
+            j += 1
+        path = str(Path(*(ln.strip()[2:] for ln in lines[i:j])))
+        for old, new in subs:
+            if path == old or path.startswith(old.rstrip("/") + "/"):
+                path = new + path[len(old):]
+        out.extend(f"{pad}- {part}" for part in Path(path).parts)  # parts[0] is "/" for an absolute path
+        i = j
     return "\n".join(out)
 
 
@@ -110,7 +108,7 @@ def main(argv=None) -> int:
     p = sub.add_parser("pack", help="runs -> runs_<i>.pt bundles")
     p.add_argument("--runs-dir", type=Path, required=True, help="folder of <name>/plenoci-splat/<stamp>/ runs")
     p.add_argument("--out", type=Path, required=True, help="folder for the bundles")
-    p.add_argument("--per-file", type=int, default=8, help="runs per bundle (a 12k-Gaussian run packs to about 0.9 MiB)")
+    p.add_argument("--per-file", type=int, default=8, help="runs per bundle (a 12k-Gaussian run packs to about 0.9 MiB, a 20k one to 1.5 MiB)")
     u = sub.add_parser("unpack", help="bundles -> runs")
     u.add_argument("files", type=Path, nargs="+", help="runs_<i>.pt bundles")
     u.add_argument("--dest", type=Path, required=True, help="folder the runs are written to (<dest>/<name>/...)")
