@@ -22,7 +22,8 @@
 # These thresholds were fitted on models clustered with superpoints of 40 Gaussians. Since 2026-12-23 (twenty-first
 # session) the default clustering is superpoints of 8; the thresholds were kept, and on calib the pair scored 0.860
 # (calib_04..11), 0.698 (calib_12..23), 0.854 (calib_00..03 at 1600 steps), 0.895 (GPU calib_00..11 at 2000 steps)
-# at FPR 0 (BENCHMARKS.md "Superpoints of 8"). A refit on superpoint-8 models has not been made.
+# at FPR 0 (BENCHMARKS.md "Superpoints of 8"). Two refits of tau_inst / tau_anc (and score_prior) on superpoint-8
+# calib models gained too little to adopt (candidates F and G, same section).
 thresholds:
   tau_inst: 0.1       # instance score s_m (gating.py; with the forms below: relative, with a prior)
   tau_inst_geo: 0.05  # mean PlenoCI-weighted change of an instance (geometric)
