@@ -22,6 +22,15 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   high elsewhere. The reference is the median over all of the model's anchors, so it assumes that most of the
   scene's edges did not change: a change that covers more than half of them (a whole room repainted) sets the
   reference to its own level and is not detected in the relative form (``score_relative = 0`` then).
+- A third switchable departure, the noise-scaled threshold (ours, 2026-12-23; ``tau_snr = 0`` is off): an
+  instance is changed when ``s_m >= min(tau_inst, tau_snr sigma_t)`` (and psi passes), with ``sigma_t`` the robust
+  spread of the model's anchor changes, 1.4826 x the median absolute deviation of dbar from mu_t
+  (:func:`anchor_noise`). ``s_m`` is already measured from mu_t, so ``s_m / sigma_t`` is how many noise units an
+  instance stands above the scene. A fixed tau_inst serves the noisy pairs (relighting, exposure: sigma_t 0.017-0.04
+  on the suite's calib split, where tau_inst is the binding gate) but is too high on plain pairs, where sigma_t is
+  0.008-0.012 and a small retextured object (a few dozen anchors, mean change 0.11 against mu_t 0.011) scores 0.085:
+  noise units put its threshold at tau_snr sigma_t instead. tau_inst stays the ceiling, so no pair gets a higher
+  threshold than before.
 - Changed primitives ``Delta G^all_t``: every primitive of a changed instance.
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
@@ -98,7 +107,7 @@ def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
 
 _PRESET = _read_preset()
 _FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_anc_geo", "tau_geo", "tau_wgeo", "tau_vac", "vacancy_radius",
-           "tau_mask", "min_opacity", "score_prior", "score_relative")
+           "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr")
 _missing = [k for k in _FIELDS if k not in _PRESET]
 if _missing:
     raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
@@ -137,6 +146,10 @@ class Thresholds:
     score_relative: float = float(_PRESET["score_relative"])
     """r: the instance score minus r mu_t, i.e. measured against the pair's own nuisance level (ours, module
     docstring; 0 = the paper's absolute score, 1 = relative)."""
+    tau_snr: float = float(_PRESET["tau_snr"])
+    """Noise-scaled threshold: an instance is changed from ``score >= min(tau_inst, tau_snr * sigma_t)``, sigma_t the
+    robust spread of the model's anchor changes (:func:`anchor_noise`; ours, module docstring; 0 = off, tau_inst
+    alone as the paper)."""
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
@@ -158,6 +171,8 @@ class InstanceDecision:
     n_plenoci_rays: int
     geometric: bool
     vacancy: float = 0.0
+    noise: float = 0.0
+    """sigma_t of the instance's model (:func:`anchor_noise`), which the noise-scaled threshold reads."""
 
     @property
     def cls(self) -> str:
@@ -168,7 +183,7 @@ class InstanceDecision:
         out = []
         if self.n_anchors == 0:
             out.append("no anchors")
-        if self.score < th.tau_inst:
+        if self.score < effective_tau_inst(th, self.noise):  # tau_inst, or min(tau_inst, tau_snr sigma_t)
             out.append("score < tau_inst")
         if self.psi < th.tau_anc:
             out.append("psi < tau_anc")
@@ -249,6 +264,19 @@ def typical_anchor_change(dbar: Tensor) -> float:
     return float(dbar.median()) if dbar.numel() else 0.0
 
 
+def anchor_noise(dbar: Tensor, mu: float) -> float:
+    """sigma_t of the noise-scaled threshold (module docstring): 1.4826 x the median absolute deviation of the
+    per-anchor mean changes dbar [A] from mu_t (the standard deviation for Gaussian noise; robust to the changed
+    anchors, a minority); 0 without anchors."""
+    return 1.4826 * float((dbar - mu).abs().median()) if dbar.numel() else 0.0
+
+
+def effective_tau_inst(th: "Thresholds", noise: float) -> float:
+    """The score threshold of an instance: tau_inst, or ``min(tau_inst, tau_snr * sigma_t)`` with the noise-scaled
+    threshold on (``tau_snr > 0``; module docstring)."""
+    return min(th.tau_inst, th.tau_snr * noise) if th.tau_snr > 0 else th.tau_inst
+
+
 def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds, model: int,
                all_instances: bool = False, gap: Optional[np.ndarray] = None):
     """Decide changed / geometric per instance of one model. ``gap`` [N]: :func:`counterpart_gap` of this model
@@ -270,10 +298,11 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
                                                                                             dtype=torch.float64))
     s_sum = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[anchor], dbar[anchor])
     mu = typical_anchor_change(dbar[anchor])
+    noise = anchor_noise(dbar[anchor], mu)
     score = (s_sum + th.score_prior * mu) / (n_anc + th.score_prior).clamp_min(1e-12) - th.score_relative * mu
     score = torch.where(n_anc > 0, score, torch.zeros_like(score))  # module docstring (paper: k = r = 0)
     psi = n_anc / size.clamp_min(1)
-    changed_inst = (n_anc > 0) & (score >= th.tau_inst) & (psi >= th.tau_anc)
+    changed_inst = (n_anc > 0) & (score >= effective_tau_inst(th, noise)) & (psi >= th.tau_anc)
     geo_anchor = valid & (ev.wgeo_sum > 0)
     dgeo = torch.where(ev.wgeo_sum > 0, ev.wgeo_delta_sum / ev.wgeo_sum.clamp_min(1e-12), torch.zeros_like(ev.wgeo_sum))
     n_ganc = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[geo_anchor],
@@ -305,7 +334,7 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
         decisions.append(InstanceDecision(
             model=model, instance=m, n_primitives=int(npr), n_anchors=int(na), score=sc, psi=ps, changed=bool(ch),
             geo_score=gs, geo_psi=gp, geo_mass=ms, mean_wgeo=mw, n_plenoci_rays=int(npl), geometric=bool(gi),
-            vacancy=vc))
+            vacancy=vc, noise=noise))
     return changed, geometric, decisions
 
 
