@@ -31,6 +31,14 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   0.008-0.012 and a small retextured object (a few dozen anchors, mean change 0.11 against mu_t 0.011) scores 0.085:
   noise units put its threshold at tau_snr sigma_t instead. tau_inst stays the ceiling, so no pair gets a higher
   threshold than before.
+- A fourth switchable departure, the changed-anchor fraction (ours, 2026-12-23; ``tau_phi = 0`` is off):
+  ``phi_m`` is the share of the instance's anchors whose own change stands more than ``phi_sigmas`` sigma_t above
+  mu_t (``dbar_i - mu_t > phi_sigmas sigma_t``), and a changed instance needs ``phi_m >= tau_phi``. The score is a
+  mean, so an instance whose surface changed only in part -- a transparent or mirror-like object showing a moved or
+  removed neighbour, a surface under a new shadow -- reaches tau_inst from a minority of strongly changed anchors,
+  while a repainted, moved, added or removed object changes along all of its outline. On the suite's calib split
+  (superpoint-8 models) the flagged instances that the ground truth calls unchanged had phi 0.05-0.47 on the
+  transparent sphere and its neighbours of calib_14 and the walls of calib_23, the changed objects mostly >= 0.88.
 - Changed primitives ``Delta G^all_t``: every primitive of a changed instance.
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
@@ -107,7 +115,7 @@ def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
 
 _PRESET = _read_preset()
 _FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_anc_geo", "tau_geo", "tau_wgeo", "tau_vac", "vacancy_radius",
-           "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr")
+           "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "phi_sigmas")
 _missing = [k for k in _FIELDS if k not in _PRESET]
 if _missing:
     raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
@@ -150,6 +158,10 @@ class Thresholds:
     """Noise-scaled threshold: an instance is changed from ``score >= min(tau_inst, tau_snr * sigma_t)``, sigma_t the
     robust spread of the model's anchor changes (:func:`anchor_noise`; ours, module docstring; 0 = off, tau_inst
     alone as the paper)."""
+    tau_phi: float = float(_PRESET["tau_phi"])
+    """Minimum changed-anchor fraction phi_m of a changed instance (ours, module docstring; 0 = off, the paper)."""
+    phi_sigmas: float = float(_PRESET["phi_sigmas"])
+    """An anchor counts as changed in phi_m when its dbar exceeds mu_t by more than this many sigma_t."""
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
@@ -173,6 +185,8 @@ class InstanceDecision:
     vacancy: float = 0.0
     noise: float = 0.0
     """sigma_t of the instance's model (:func:`anchor_noise`), which the noise-scaled threshold reads."""
+    phi: float = 1.0
+    """Changed-anchor fraction phi_m (module docstring): share of the anchors more than phi_sigmas sigma_t above mu_t."""
 
     @property
     def cls(self) -> str:
@@ -187,6 +201,8 @@ class InstanceDecision:
             out.append("score < tau_inst")
         if self.psi < th.tau_anc:
             out.append("psi < tau_anc")
+        if th.tau_phi > 0 and self.phi < th.tau_phi:
+            out.append("phi < tau_phi")
         return out
 
     def failed_geo_gates(self, th: "Thresholds") -> List[str]:
@@ -302,7 +318,13 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     score = (s_sum + th.score_prior * mu) / (n_anc + th.score_prior).clamp_min(1e-12) - th.score_relative * mu
     score = torch.where(n_anc > 0, score, torch.zeros_like(score))  # module docstring (paper: k = r = 0)
     psi = n_anc / size.clamp_min(1)
+    hot = anchor & (dbar - mu > th.phi_sigmas * noise)  # phi_m's changed anchors (module docstring)
+    phi = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[hot], torch.ones(int(hot.sum()),
+                                                                                      dtype=torch.float64))
+    phi = phi / n_anc.clamp_min(1)
     changed_inst = (n_anc > 0) & (score >= effective_tau_inst(th, noise)) & (psi >= th.tau_anc)
+    if th.tau_phi > 0:
+        changed_inst &= phi >= th.tau_phi
     geo_anchor = valid & (ev.wgeo_sum > 0)
     dgeo = torch.where(ev.wgeo_sum > 0, ev.wgeo_delta_sum / ev.wgeo_sum.clamp_min(1e-12), torch.zeros_like(ev.wgeo_sum))
     n_ganc = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[geo_anchor],
@@ -329,12 +351,12 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     n_prim = torch.bincount(idv[valid], minlength=n_inst)
     rows = torch.nonzero((n_prim > 0) if all_instances else (n_anc > 0)).reshape(-1).tolist()
     cols = [x[rows].tolist() for x in (n_prim, n_anc, score, psi, changed_inst, geo_score, geo_psi, mass, mean_wgeo,
-                                        n_pl, geo_inst, vacancy)]  # one conversion per column, not per instance
-    for m, npr, na, sc, ps, ch, gs, gp, ms, mw, npl, gi, vc in zip(rows, *cols):
+                                        n_pl, geo_inst, vacancy, phi)]  # one conversion per column, not per instance
+    for m, npr, na, sc, ps, ch, gs, gp, ms, mw, npl, gi, vc, ph in zip(rows, *cols):
         decisions.append(InstanceDecision(
             model=model, instance=m, n_primitives=int(npr), n_anchors=int(na), score=sc, psi=ps, changed=bool(ch),
             geo_score=gs, geo_psi=gp, geo_mass=ms, mean_wgeo=mw, n_plenoci_rays=int(npl), geometric=bool(gi),
-            vacancy=vc, noise=noise))
+            vacancy=vc, noise=noise, phi=ph))
     return changed, geometric, decisions
 
 

@@ -62,6 +62,7 @@ MISS_COLOURS = {  # BGR for OpenCV
     "score < tau_inst": (0, 128, 255),
     "psi < tau_anc": (255, 160, 0),
     "score < tau_inst, psi < tau_anc": (180, 105, 255),
+    "phi < tau_phi": (0, 80, 160),
     "dropped as a fragment (grouping)": (255, 255, 255),
 }
 MIN_COVER = 0.05
