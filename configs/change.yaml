@@ -39,7 +39,8 @@ thresholds:
   score_relative: 1.0 # 1 = instance score minus the model's median anchor change (ours, gating.py; 0 = paper)
   tau_snr: 0.0        # noise-scaled threshold min(tau_inst, tau_snr sigma_t) (ours, gating.py; 0 = off: tau_inst alone)
   tau_phi: 0.0        # minimum changed-anchor fraction phi of a changed instance (ours, gating.py; 0 = off)
-  phi_sigmas: 4.0     # an anchor counts in phi when its change exceeds mu_t by this many sigma_t (ours, gating.py)
+  phi_sigmas: 4.0     # an anchor counts in phi when its change exceeds mu_t by min(phi_level, phi_sigmas sigma_t)
+  phi_level: 1.0      # ... (ours, gating.py; 1.0: no cap in practice, anchor changes are below 1)
 instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper's)
   max_largest_share: 0.9  # ids count as collapsed (-> 2D fallback) when one id holds more of the opaque Gaussians
   split_large_share: 1.0  # instances holding more are gated as spatial superpoints (1.0 = never: the paper)

@@ -32,8 +32,11 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   noise units put its threshold at tau_snr sigma_t instead. tau_inst stays the ceiling, so no pair gets a higher
   threshold than before.
 - A fourth switchable departure, the changed-anchor fraction (ours, 2026-12-23; ``tau_phi = 0`` is off):
-  ``phi_m`` is the share of the instance's anchors whose own change stands more than ``phi_sigmas`` sigma_t above
-  mu_t (``dbar_i - mu_t > phi_sigmas sigma_t``), and a changed instance needs ``phi_m >= tau_phi``. The score is a
+  ``phi_m`` is the share of the instance's anchors whose own change stands above mu_t by more than
+  ``min(phi_level, phi_sigmas sigma_t)`` (noise units, capped by an absolute level as the score's threshold is with
+  tau_snr), and a changed instance needs ``phi_m >= tau_phi``. The cap matters where the changes are a large share
+  of the scene's anchors: there mu_t and sigma_t measure the changes, not the noise (the box demo: mu_t 0.21, sigma_t
+  0.20), and noise units alone put the level out of reach of every changed anchor. The score is a
   mean, so an instance whose surface changed only in part -- a transparent or mirror-like object showing a moved or
   removed neighbour, a surface under a new shadow -- reaches tau_inst from a minority of strongly changed anchors,
   while a repainted, moved, added or removed object changes along all of its outline. On the suite's calib split
@@ -115,7 +118,7 @@ def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
 
 _PRESET = _read_preset()
 _FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_anc_geo", "tau_geo", "tau_wgeo", "tau_vac", "vacancy_radius",
-           "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "phi_sigmas")
+           "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "phi_sigmas", "phi_level")
 _missing = [k for k in _FIELDS if k not in _PRESET]
 if _missing:
     raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
@@ -161,7 +164,10 @@ class Thresholds:
     tau_phi: float = float(_PRESET["tau_phi"])
     """Minimum changed-anchor fraction phi_m of a changed instance (ours, module docstring; 0 = off, the paper)."""
     phi_sigmas: float = float(_PRESET["phi_sigmas"])
-    """An anchor counts as changed in phi_m when its dbar exceeds mu_t by more than this many sigma_t."""
+    """An anchor counts as changed in phi_m when its dbar exceeds mu_t by more than min(phi_level, phi_sigmas
+    sigma_t)."""
+    phi_level: float = float(_PRESET["phi_level"])
+    """The cap of that level (an absolute change; module docstring)."""
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
@@ -186,7 +192,8 @@ class InstanceDecision:
     noise: float = 0.0
     """sigma_t of the instance's model (:func:`anchor_noise`), which the noise-scaled threshold reads."""
     phi: float = 1.0
-    """Changed-anchor fraction phi_m (module docstring): share of the anchors more than phi_sigmas sigma_t above mu_t."""
+    """Changed-anchor fraction phi_m (module docstring): share of the anchors more than min(phi_level, phi_sigmas
+    sigma_t) above mu_t."""
 
     @property
     def cls(self) -> str:
@@ -318,7 +325,7 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     score = (s_sum + th.score_prior * mu) / (n_anc + th.score_prior).clamp_min(1e-12) - th.score_relative * mu
     score = torch.where(n_anc > 0, score, torch.zeros_like(score))  # module docstring (paper: k = r = 0)
     psi = n_anc / size.clamp_min(1)
-    hot = anchor & (dbar - mu > th.phi_sigmas * noise)  # phi_m's changed anchors (module docstring)
+    hot = anchor & (dbar - mu > min(th.phi_level, th.phi_sigmas * noise))  # phi_m's changed anchors (docstring)
     phi = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[hot], torch.ones(int(hot.sum()),
                                                                                       dtype=torch.float64))
     phi = phi / n_anc.clamp_min(1)
