@@ -150,6 +150,8 @@ CALIB_GRID = {
     "min_opacity": [0.0, 0.05],
     "score_prior": [0.0, 5.0, 10.0],
     "score_relative": [0.0, 1.0],
+    "tau_snr": [0.0],
+    "tau_phi": [0.0],
     "tau2": [0.25, 0.5, 1.0, 2.0],
     "temperature": [0.05, 0.1, 0.2],
     "tau_inst_geo": [0.05, 0.1, 0.2, 0.3],
@@ -161,8 +163,9 @@ CALIB_GRID = {
     "max_largest_share": [0.8, 0.9, 1.0],
     "split_large_share": [1.0, 0.5],
 }
-"""Values ns-plenoci-calibrate searches (tau_inst..score_relative and instance_check's max_largest_share, 1.0 = never
-fall back to the 2D baseline, and split_large_share, 1.0 = never split: detection; tau2..tau_wgeo:
+"""Values ns-plenoci-calibrate searches (tau_inst..tau_phi -- tau_snr and tau_phi only at 0, i.e. off; `--grid tau_phi
+0 0.6` searches the changed-anchor gate, its phi_sigmas / phi_level held at the preset -- and instance_check's
+max_largest_share, 1.0 = never fall back to the 2D baseline, and split_large_share, 1.0 = never split: detection; tau2..tau_wgeo:
 classification; then tau_anc_geo x tau_inst_geo x tau_vac x vacancy_radius, tau_vac 1.01 = no vacancy test).
 Every value of the global preset is on it, so the fit cannot score below the preset on the split it is fitted on.
 Sized for a CPU (2026-12-17): 1,296 detection decisions (x 3 tau_mask, x 3 collapse shares, which reuse them) and
@@ -395,7 +398,7 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
     if selection not in SELECTIONS:
         raise ValueError(f"selection {selection!r}: one of {SELECTIONS}")
     # tau_mask last: the settings that differ only in it share one decision and its soft masks (PairData cache)
-    det_keys = ("tau_inst", "tau_anc", "min_opacity", "score_prior", "score_relative", "tau_mask")
+    det_keys = ("tau_inst", "tau_anc", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "tau_mask")
     shares = list(grid.get("max_largest_share", [None]))
     splits = list(grid.get("split_large_share", [1.0]))
     rows_a = []
