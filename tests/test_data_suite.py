@@ -59,7 +59,7 @@ def _overlap(a: S.SceneObject, b: S.SceneObject) -> bool:
 @pytest.mark.parametrize("split", U.SPLITS)
 def test_a_split_covers_every_change_type_nuisance_material_and_shape(split):
     specs = U.split_specs(SEED, split, 12)
-    assert {s.change_type for s in specs} == set(U.CHANGE_TYPES)
+    assert {s.change_type for s in specs} == {ct for ct, _ in U.SCHEDULE} == set(U.CHANGE_TYPES) - {"dense"}
     assert {n for s in specs for n in s.nuisances} == set(U.NUISANCES)
     objs = [o for s in specs for o in s.before.objects]
     assert {o.category.split(", ")[1] for o in objs} == set(U.MATERIALS)
@@ -79,9 +79,27 @@ def test_a_split_covers_every_change_type_nuisance_material_and_shape(split):
                     assert not _overlap(a, b), (s.name, a.name, b.name)
 
 
-def test_changes_are_what_the_labels_say():
+def test_dense_schedule_changes_most_objects_and_leaves_the_standard_suite_alone():
+    dense = U.split_specs(SEED, "calib", 8, schedule="dense")
+    assert [U.spec_json(s) for s in dense] == [U.spec_json(s) for s in U.split_specs(SEED, "calib", 8, "dense")]
+    assert {s.change_type for s in dense} == {"dense"}
+    assert {n for s in dense for n in s.nuisances} == set(U.NUISANCES)
+    for s in dense:
+        assert s.name.endswith("_dense")
+        assert len(s.changes) >= max(3, math.ceil(U.DENSE_MIN_SHARE * len(s.before.objects)))
+        assert {c.kind for c in s.changes} == {"geometric", "appearance"}
+        assert len({c.instance_id for c in s.changes}) == len(s.changes)  # one change per object
+    # the standard schedule's pairs are what they were (the default argument and the name agree)
+    assert [U.spec_json(s) for s in U.split_specs(SEED, "calib", 12)] == \
+        [U.spec_json(s) for s in U.split_specs(SEED, "calib", 12, schedule="standard")]
+    with pytest.raises(ValueError, match="unknown schedule"):
+        U.suite_pair(SEED, "calib", 0, schedule="sparse")
+
+
+@pytest.mark.parametrize("schedule", ["standard", "dense"])
+def test_changes_are_what_the_labels_say(schedule):
     for sp in U.SPLITS:
-        for s in U.split_specs(SEED, sp, 12):
+        for s in U.split_specs(SEED, sp, 12, schedule=schedule):
             b = {o.instance_id: o for o in s.before.objects}
             a = {o.instance_id: o for o in s.after.objects}
             changed = {c.instance_id for c in s.changes}
@@ -100,7 +118,7 @@ def test_changes_are_what_the_labels_say():
                     assert replace(b[c.instance_id], material=a[c.instance_id].material) == a[c.instance_id]
             if s.change_type in ("none", "relit"):
                 assert not s.changes and s.before.objects == s.after.objects
-            elif s.change_type == "multi":
+            elif s.change_type in ("multi", "dense"):
                 assert len(s.changes) >= 2 and {c.kind for c in s.changes} == {"geometric", "appearance"}
             else:
                 assert [c.op for c in s.changes] == [s.change_type]
@@ -379,8 +397,10 @@ def test_cli_suite_options_are_checked(tmp_path):
         main(tyro.cli(SynthConfig, args=["--suite", "--output-dir", str(tmp_path / "x"), "--pairs", "nochange"]))
     with pytest.raises(SystemExit, match="not both 0"):
         main(tyro.cli(SynthConfig, args=["--suite", "--output-dir", str(tmp_path / "x"), "--n-calib", "0", "--n-test", "0"]))
-    with pytest.raises(SystemExit, match="--resume and --add-points apply to --suite only"):
+    with pytest.raises(SystemExit, match="--resume, --add-points and --schedule apply to --suite only"):
         main(tyro.cli(SynthConfig, args=["--output-dir", str(tmp_path / "x"), "--resume"]))
+    with pytest.raises(SystemExit, match="--schedule apply to --suite only"):
+        main(tyro.cli(SynthConfig, args=["--output-dir", str(tmp_path / "x"), "--schedule", "dense"]))
     assert not (tmp_path / "x").exists()
 
 

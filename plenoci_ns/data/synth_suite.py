@@ -15,6 +15,12 @@ appearance kind), ``none`` (no change) and ``relit`` (no change, new lighting). 
 change): ``relight`` (light moved and re-coloured, sky rotated and dimmed), ``exposure`` (the after capture's
 exposure scaled by 0.55-0.75 or 1.3-1.6) and ``trajectory`` (a strongly different after path). Every pair has two
 independently sampled trajectories; ``trajectory`` makes the difference large.
+
+Schedules: ``standard`` (:data:`SCHEDULE`, the project's suite) and ``dense`` (:data:`DENSE_SCHEDULE`, every pair of
+change type ``dense``: most of the room's objects change -- as many changes as 60 % of its objects at least,
+geometric and appearance mixed -- so that the changed surfaces are a large share of the scene's, as on a shelf restocked between two rounds;
+a regime the standard schedule lacks and that every statistic taken over the whole scene, such as the gating's
+median anchor change, has to survive). A dense suite is an extra set: render it with its own seed and folder.
 """
 
 from __future__ import annotations
@@ -48,7 +54,7 @@ SPLITS = ("calib", "test")
 SPLIT_KEYS = {"calib": 0, "test": 1}
 #: The documented seed of the project's suite (docs/data.md, BENCHMARKS.md).
 DEFAULT_SUITE_SEED = 2026
-CHANGE_TYPES = ("move", "add", "remove", "repaint", "retexture", "multi", "none", "relit")
+CHANGE_TYPES = ("move", "add", "remove", "repaint", "retexture", "multi", "dense", "none", "relit")
 NUISANCES = ("relight", "exposure", "trajectory")
 #: Pair ``index % 12`` of every split gets this (change type, nuisances): both splits have the same composition,
 #: and every split of >= 12 pairs covers every change type and nuisance. Indices >= 12 repeat the cycle.
@@ -66,6 +72,16 @@ SCHEDULE: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("none", ("exposure", "trajectory")),
     ("remove", ("trajectory", "exposure")),
 )
+#: The ``dense`` schedule (module docstring): most objects change, with each nuisance in turn.
+DENSE_SCHEDULE: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("dense", ()),
+    ("dense", ("relight",)),
+    ("dense", ("exposure",)),
+    ("dense", ("trajectory",)),
+)
+SCHEDULES = {"standard": SCHEDULE, "dense": DENSE_SCHEDULE}
+#: ``dense`` pairs make at least this many changes per object of the room (and at least 3).
+DENSE_MIN_SHARE = 0.6
 MAX_ATTEMPTS = 8
 
 PLACE_RADIUS = 0.6  # object centres lie within this radius of the room centre
@@ -86,8 +102,15 @@ def stream(seed: int, split: str, index: int, attempt: int = 0) -> np.random.See
     return np.random.SeedSequence(entropy=int(seed), spawn_key=(SPLIT_KEYS[split], int(index), int(attempt)))
 
 
-def pair_name(split: str, index: int) -> str:
-    ct, _ = SCHEDULE[index % len(SCHEDULE)]
+def _schedule(schedule: str) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    if schedule not in SCHEDULES:
+        raise ValueError(f"unknown schedule {schedule!r}; choose from {', '.join(SCHEDULES)}")
+    return SCHEDULES[schedule]
+
+
+def pair_name(split: str, index: int, schedule: str = "standard") -> str:
+    sch = _schedule(schedule)
+    ct, _ = sch[index % len(sch)]
     return f"{split}_{index:02d}_{ct}"
 
 
@@ -261,13 +284,14 @@ def _mat_json(m: S.Material) -> dict:
     return asdict(m)
 
 
-def suite_pair(seed: int, split: str, index: int, attempt: int = 0) -> S.PairSpec:
-    """Pair ``index`` of ``split`` of the suite ``seed`` (no rendering; deterministic)."""
+def suite_pair(seed: int, split: str, index: int, attempt: int = 0, schedule: str = "standard") -> S.PairSpec:
+    """Pair ``index`` of ``split`` of the suite ``seed`` under ``schedule`` (no rendering; deterministic)."""
+    sch = _schedule(schedule)
     ss = stream(seed, split, index, attempt)
     rng = np.random.default_rng(ss)
     pair_seed = int(ss.generate_state(1, dtype=np.uint32)[0] % (2**31 - 1))
-    change_type, nuisances = SCHEDULE[index % len(SCHEDULE)]
-    if index >= len(SCHEDULE):  # later cycles: random nuisances on top of the schedule's change type
+    change_type, nuisances = sch[index % len(sch)]
+    if index >= len(sch):  # later cycles: random nuisances on top of the schedule's change type
         nuisances = tuple(n for n in NUISANCES if rng.random() < 0.3 and not (change_type == "relit" and n == "relight"))
         if change_type == "relit":
             nuisances = ("relight", *nuisances)
@@ -361,6 +385,19 @@ def suite_pair(seed: int, split: str, index: int, attempt: int = 0) -> S.PairSpe
             do(op, used)
         if len({c.kind for c in changes}) < 2:
             raise RuntimeError(f"internal: {split}/{index}: 'multi' needs a geometric and an appearance change")
+    elif change_type == "dense":  # most objects change (module docstring); an add counts as one more changed object
+        n_before = len(after.objects)
+        want = max(3, math.ceil(DENSE_MIN_SHARE * n_before))
+        ops = [str(rng.choice(["move", "remove"])), str(rng.choice(["repaint", "retexture"]))]
+        ops += [str(rng.choice(["move", "add", "remove", "repaint", "retexture"])) for _ in range(want - 2)]
+        for op in ops:
+            do(op, used)
+        for _ in range(4 * n_before):  # an op can fail (no free spot, nothing of that material): draw others
+            if len(changes) >= want:
+                break
+            do(str(rng.choice(["move", "repaint", "retexture"])), used)
+        if len({c.kind for c in changes}) < 2 or len(changes) < want:
+            raise RuntimeError(f"internal: {split}/{index}: 'dense' made {len(changes)} of {want} changes")
     if "relight" in nuisances:
         after.lighting = _relight(rng, before.lighting)
     if "exposure" in nuisances:
@@ -377,7 +414,7 @@ def suite_pair(seed: int, split: str, index: int, attempt: int = 0) -> S.PairSpe
     kind = "mixed" if len(kinds) == 2 else (kinds.pop() if kinds else ("lighting" if "relight" in nuisances else "none"))
     desc = "; ".join(f"{c.op} {c.object}" for c in changes) or "no change"
     notes = f"suite pair {split}/{index} (seed {seed}, attempt {attempt}): {desc}" + (f"; nuisances: {', '.join(nuisances)}" if nuisances else "")
-    return S.PairSpec(name=pair_name(split, index), kind=kind, notes=notes, before=before, after=after, changes=changes,
+    return S.PairSpec(name=pair_name(split, index, schedule), kind=kind, notes=notes, before=before, after=after, changes=changes,
                       seed=pair_seed, orbits=(ob, oa), change_type=change_type, nuisances=list(nuisances))
 
 
@@ -390,9 +427,9 @@ def spec_digest(spec: S.PairSpec) -> str:
     return hashlib.sha256(spec_json(spec).encode()).hexdigest()[:16]
 
 
-def split_specs(seed: int, split: str, n: int) -> list[S.PairSpec]:
+def split_specs(seed: int, split: str, n: int, schedule: str = "standard") -> list[S.PairSpec]:
     """The first ``n`` pairs of a split at attempt 0 (what the generator renders unless the pre-check rejects one)."""
-    return [suite_pair(seed, split, i) for i in range(n)]
+    return [suite_pair(seed, split, i, schedule=schedule) for i in range(n)]
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -436,8 +473,10 @@ def _entry(spec: S.PairSpec, split: str, index: int, attempt: int, info: dict) -
 
 
 def generate_suite(out, seed: int = DEFAULT_SUITE_SEED, counts: dict[str, int] | None = None, settings=None,
-                   overwrite: bool = False, resume: bool = False, progress=None, log=print) -> dict:
-    """Render a suite into ``out``: ``<out>/<split>/<pair>/`` (scene-pair layout) and ``<out>/suite.json``.
+                   overwrite: bool = False, resume: bool = False, progress=None, log=print,
+                   schedule: str = "standard") -> dict:
+    """Render a suite into ``out``: ``<out>/<split>/<pair>/`` (scene-pair layout) and ``<out>/suite.json``, its pairs
+    drawn under ``schedule`` (module docstring).
 
     Each pair is written atomically (temporary sibling, moved into place when complete); ``suite.json`` is written
     last, so a folder without it is an unfinished suite: ``resume=True`` keeps its finished pairs (same spec digest
@@ -449,6 +488,7 @@ def generate_suite(out, seed: int = DEFAULT_SUITE_SEED, counts: dict[str, int] |
     for sp, n in counts.items():
         if sp not in SPLITS or n < 0:
             raise ValueError(f"bad split count {sp}={n}; splits are {', '.join(SPLITS)}")
+    sch = _schedule(schedule)
     st = settings or suite_settings()
     st.validate()
     if out.exists() and not (overwrite or resume):
@@ -468,10 +508,10 @@ def generate_suite(out, seed: int = DEFAULT_SUITE_SEED, counts: dict[str, int] |
     entries: dict[str, list[dict]] = {sp: [] for sp in counts}
     for sp, n in counts.items():
         for i in range(n):
-            pdir = out / sp / pair_name(sp, i)
+            pdir = out / sp / pair_name(sp, i, schedule)
             if resume and (pdir / "pair.json").is_file():
                 old = json.loads((pdir / "pair.json").read_text()).get("suite", {})
-                spec = suite_pair(seed, sp, i, int(old.get("attempt", 0)))
+                spec = suite_pair(seed, sp, i, int(old.get("attempt", 0)), schedule)
                 if old.get("spec_digest") == spec_digest(spec) and old.get("settings") == settings_json:
                     info = json.loads((pdir / "pair.json").read_text())
                     entries[sp].append(_entry(spec, sp, i, int(old["attempt"]), info))
@@ -480,7 +520,7 @@ def generate_suite(out, seed: int = DEFAULT_SUITE_SEED, counts: dict[str, int] |
                     continue
                 raise FileExistsError(f"{pdir}: was rendered with another spec or settings; remove it or use --overwrite")
             for attempt in range(MAX_ATTEMPTS):
-                spec = suite_pair(seed, sp, i, attempt)
+                spec = suite_pair(seed, sp, i, attempt, schedule)
                 t = time.time()
                 try:
                     with AtomicOutputDir(pdir, overwrite=False) as tmp:
@@ -495,7 +535,7 @@ def generate_suite(out, seed: int = DEFAULT_SUITE_SEED, counts: dict[str, int] |
                 log(f"  {sp}/{spec.name}: {time.time() - t:.1f} s ({spec.notes})")
                 break
             else:
-                raise RuntimeError(f"{sp}/{pair_name(sp, i)}: {MAX_ATTEMPTS} sampled scenes rejected; try another --seed")
+                raise RuntimeError(f"{sp}/{pair_name(sp, i, schedule)}: {MAX_ATTEMPTS} sampled scenes rejected; try another --seed")
     manifest = {
         "format": SUITE_FORMAT,
         "generator": "ns-plenoci-synth --suite (plenoci_ns.data.synth_suite)",
@@ -503,9 +543,10 @@ def generate_suite(out, seed: int = DEFAULT_SUITE_SEED, counts: dict[str, int] |
         "splits": {sp: {"stream": f"SeedSequence(entropy={seed}, spawn_key=({SPLIT_KEYS[sp]}, index, attempt))",
                         "n_pairs": len(entries[sp]), "pairs": entries[sp]} for sp in counts},
         "render": settings_json,
-        "change_types": list(CHANGE_TYPES),
+        "change_types": [ct for ct in CHANGE_TYPES if any(ct == c for c, _ in sch)],
         "nuisances": list(NUISANCES),
-        "schedule": [list(x) for x in SCHEDULE],
+        "schedule_name": schedule,
+        "schedule": [list(x) for x in sch],
         "seconds": round(time.time() - t0, 1),
     }
     (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")

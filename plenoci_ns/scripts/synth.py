@@ -7,7 +7,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import tyro
 from tqdm import tqdm
@@ -44,6 +44,11 @@ class SynthConfig:
     """--suite: number of pairs of the calib split (the only data thresholds may be fitted on)."""
     n_test: int = 12
     """--suite: number of pairs of the test split (reported, never tuned on)."""
+    schedule: Literal["standard", "dense"] = "standard"
+    """--suite: which change types the pairs get. 'standard': the project's suite (move, add, remove, repaint,
+    retexture, multi, none, relit, with nuisances). 'dense': every pair changes at least 60 % of its room's objects
+    (moves, adds, removes, repaints, retextures mixed), a scene where the changes dominate; render it as an extra
+    set with its own --seed and output folder."""
     resume: bool = False
     """--suite: finish an interrupted suite in OUTPUT_DIR (keeps its finished pairs, renders the rest)."""
     add_points: int = 0
@@ -121,14 +126,16 @@ def main_suite(cfg: SynthConfig) -> Path:
     except ValueError as e:
         raise SystemExit(f"bad render settings: {e}") from e
     counts = {"calib": cfg.n_calib, "test": cfg.n_test}
-    total = sum(count_renders(U.suite_pair(seed, sp, i), st) for sp, n in counts.items() for i in range(n))
-    print(f"Rendering suite seed {seed}: {cfg.n_calib} calib + {cfg.n_test} test pairs at {st.width}x{st.height}, {st.spp} spp, "
+    total = sum(count_renders(U.suite_pair(seed, sp, i, schedule=cfg.schedule), st) for sp, n in counts.items()
+                for i in range(n))
+    print(f"Rendering suite seed {seed} ({cfg.schedule} schedule): {cfg.n_calib} calib + {cfg.n_test} test pairs at "
+          f"{st.width}x{st.height}, {st.spp} spp, "
           f"{st.n_before}+{st.n_after} views -> {out}")
     t = time.time()
     with tqdm(total=total, unit="render", desc="suite", file=sys.stderr) as bar:
         try:
             U.generate_suite(out, seed, counts, st, overwrite=cfg.overwrite, resume=cfg.resume, progress=bar.update,
-                             log=lambda m: tqdm.write(m, file=sys.stderr))
+                             log=lambda m: tqdm.write(m, file=sys.stderr), schedule=cfg.schedule)
         except FileExistsError as e:
             raise SystemExit(str(e)) from e
     validate_suite(out)
@@ -139,8 +146,8 @@ def main_suite(cfg: SynthConfig) -> Path:
 def main(cfg: SynthConfig) -> list[Path]:
     if cfg.suite:
         return [main_suite(cfg)]
-    if cfg.resume or cfg.add_points:
-        raise SystemExit("--resume and --add-points apply to --suite only")
+    if cfg.resume or cfg.add_points or cfg.schedule != "standard":
+        raise SystemExit("--resume, --add-points and --schedule apply to --suite only")
     cfg.output_dir = cfg.output_dir or Path("data/synth")
     cfg.seed = 0 if cfg.seed is None else cfg.seed
     # validate everything before rendering anything
