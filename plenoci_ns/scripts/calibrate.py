@@ -44,8 +44,11 @@ class CalibrateConfig:
 
     Each pair's evidence is gathered once (one ns-plenoci-diff per pair, which saves its ray tables as evidence.pt)
     and re-gated off-line for every setting (plenoci_ns/change/grid.py: calibrate_offline): first tau_inst, tau_anc,
-    min_opacity, the score's form (score_prior, score_relative), tau_mask for the mean binary mIoU over change pairs under a false-positive budget on no-change
-    pairs, then tau2, T, tau_inst_geo, tau_geo, tau_wgeo for the mean geometric/appearance balanced accuracy.
+    min_opacity, the score's form (score_prior, score_relative), tau_mask -- and the switches tau_snr, tau_phi, held
+    off unless --grid gives them values -- for the mean binary mIoU over change pairs under a false-positive budget
+    on no-change pairs, then tau2, T, tau_inst_geo, tau_geo, tau_wgeo for the mean geometric/appearance balanced
+    accuracy. The switches' own constants (phi_sigmas, phi_level) are held at the preset (benchmarks/fit_gate.py
+    searches any key off-line).
     Models come from --diffs (ns-plenoci-diff outputs), --runs (trained plenoci-splat runs, e.g. what
     benchmarks/score_pairs.py writes and reuses with --reuse-runs), or are trained here (--train-steps, --cap-max).
     Writes the preset YAML (load it with ns-plenoci-diff --thresholds FILE) with its provenance: split, pairs, seed,
