@@ -32,7 +32,8 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   noise units put its threshold at tau_snr sigma_t instead. tau_inst stays the ceiling, so no pair gets a higher
   threshold than before.
 - A fourth switchable departure, the changed-anchor fraction (ours, 2026-12-23; ``tau_phi = 0`` is off):
-  ``phi_m`` is the share of the instance's anchors whose own change stands above mu_t by more than
+  ``phi_m`` is the share of the instance's anchors whose own change stands above the score's reference
+  ``r mu_t`` (``score_relative`` r: mu_t in the preset's relative form, 0 in the paper's absolute one) by more than
   ``min(phi_level, phi_sigmas sigma_t)`` (noise units, capped by an absolute level as the score's threshold is with
   tau_snr), and a changed instance needs ``phi_m >= tau_phi``. The cap matters where the changes are a large share
   of the scene's anchors: there mu_t and sigma_t measure the changes, not the noise (the box demo: mu_t 0.21, sigma_t
@@ -325,7 +326,8 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     score = (s_sum + th.score_prior * mu) / (n_anc + th.score_prior).clamp_min(1e-12) - th.score_relative * mu
     score = torch.where(n_anc > 0, score, torch.zeros_like(score))  # module docstring (paper: k = r = 0)
     psi = n_anc / size.clamp_min(1)
-    hot = anchor & (dbar - mu > min(th.phi_level, th.phi_sigmas * noise))  # phi_m's changed anchors (docstring)
+    # phi_m's changed anchors (module docstring), measured from the score's own reference r mu_t
+    hot = anchor & (dbar - th.score_relative * mu > min(th.phi_level, th.phi_sigmas * noise))
     phi = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[hot], torch.ones(int(hot.sum()),
                                                                                       dtype=torch.float64))
     phi = phi / n_anc.clamp_min(1)
