@@ -24,6 +24,10 @@
 # (calib_04..11), 0.698 (calib_12..23), 0.854 (calib_00..03 at 1600 steps), 0.895 (GPU calib_00..11 at 2000 steps)
 # at FPR 0 (BENCHMARKS.md "Superpoints of 8"). Two refits of tau_inst / tau_anc (and score_prior) on superpoint-8
 # calib models gained too little to adopt (candidates F and G, same section).
+# Since 2026-12-23 (twenty-second session) the changed-anchor gate is on (tau_phi 0.7, phi_sigmas 3, phi_level 0.1;
+# candidate P5): chosen by a maximin rule over the standard calib diffs, a dense calib set (seed 2027) and the demo
+# (benchmarks/results_decision_rules_phimaximin_s22_2026-12-23.md), confirmed on a dense calib set rendered after
+# the rule (seed 2028) and on GPU calib_12..23; every other threshold was kept (BENCHMARKS.md, "Candidate P5").
 thresholds:
   tau_inst: 0.1       # instance score s_m (gating.py; with the forms below: relative, with a prior)
   tau_inst_geo: 0.05  # mean PlenoCI-weighted change of an instance (geometric)
@@ -38,9 +42,9 @@ thresholds:
   score_prior: 10.0   # k pseudo-anchors at the model's median anchor change (ours, gating.py; 0 = the paper's mean)
   score_relative: 1.0 # 1 = instance score minus the model's median anchor change (ours, gating.py; 0 = paper)
   tau_snr: 0.0        # noise-scaled threshold min(tau_inst, tau_snr sigma_t) (ours, gating.py; 0 = off: tau_inst alone)
-  tau_phi: 0.0        # minimum changed-anchor fraction phi of a changed instance (ours, gating.py; 0 = off)
-  phi_sigmas: 4.0     # an anchor counts in phi when its change exceeds mu_t by min(phi_level, phi_sigmas sigma_t)
-  phi_level: 1.0      # ... (ours, gating.py; 1.0: no cap in practice, anchor changes are below 1)
+  tau_phi: 0.7        # minimum changed-anchor fraction phi of a changed instance (ours, gating.py; 0 = off)
+  phi_sigmas: 3.0     # an anchor counts in phi when its change exceeds r mu_t by min(phi_level, phi_sigmas sigma_t)
+  phi_level: 0.1      # ... (ours, gating.py; candidate P5, BENCHMARKS.md)
 instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper's)
   max_largest_share: 0.9  # ids count as collapsed (-> 2D fallback) when one id holds more of the opaque Gaussians
   split_large_share: 1.0  # instances holding more are gated as spatial superpoints (1.0 = never: the paper)
