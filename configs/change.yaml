@@ -111,5 +111,8 @@ provenance:
 #   the 160x120 demo models, gating.py says how); radius and tau_vac kept, re-checked on calib (BENCHMARKS.md).
 #   tau_vac > 1 switches it off. Since 2026-12-18 both are fitted by ns-plenoci-calibrate on the 24-pair calib split
 #   (tau_vac 0.3, radius 1.0) with the other classification thresholds.
+# - tau_phi, phi_sigmas, phi_level (gating.py, ours, 2026-12-23): a changed instance needs tau_phi of its anchors
+#   above r mu_t by min(phi_level, phi_sigmas sigma_t); tau_phi 0 is the paper's rule. Header and BENCHMARKS.md
+#   ("Candidate P5") say how it was chosen. tau_snr (ours) is off: it failed its rule ("candidate S").
 # - PlenoCI rays R_0 u R_1 are a set (one ray per displaced pixel, as edge rays); before 2026-12-15 pixels in both
 #   models' masks were counted twice in the mass and mean w_geo. A bug fix, not a switch.
