@@ -151,7 +151,7 @@ CALIB_GRID = {
     "score_prior": [0.0, 5.0, 10.0],
     "score_relative": [0.0, 1.0],
     "tau_snr": [0.0],
-    "tau_phi": [0.0],
+    "tau_phi": [0.0, 0.7],
     "tau2": [0.25, 0.5, 1.0, 2.0],
     "temperature": [0.05, 0.1, 0.2],
     "tau_inst_geo": [0.05, 0.1, 0.2, 0.3],
@@ -163,14 +163,15 @@ CALIB_GRID = {
     "max_largest_share": [0.8, 0.9, 1.0],
     "split_large_share": [1.0, 0.5],
 }
-"""Values ns-plenoci-calibrate searches (tau_inst..tau_phi -- tau_snr and tau_phi only at 0, i.e. off; `--grid tau_phi
-0 0.6` searches the changed-anchor gate, its phi_sigmas / phi_level held at the preset -- and instance_check's
-max_largest_share, 1.0 = never fall back to the 2D baseline, and split_large_share, 1.0 = never split: detection; tau2..tau_wgeo:
-classification; then tau_anc_geo x tau_inst_geo x tau_vac x vacancy_radius, tau_vac 1.01 = no vacancy test).
-Every value of the global preset is on it, so the fit cannot score below the preset on the split it is fitted on.
-Sized for a CPU (2026-12-17): 1,296 detection decisions (x 3 tau_mask, x 3 collapse shares, which reuse them) and
-768 + 360 classification settings per rgb_error; on the 24 pairs of the suite's two calib scales (96x72 and 128x96
-CPU models) 16 minutes with one thread, 2.9 GB resident (2026-12-17, beside another job). The grid of the fifth to
+"""Values ns-plenoci-calibrate searches (tau_inst..tau_phi -- tau_snr only at 0, i.e. off; tau_phi off and at the
+preset's 0.7, its phi_sigmas / phi_level held at the preset, `--grid tau_phi 0 0.6 0.7` searches more -- and
+instance_check's max_largest_share, 1.0 = never fall back to the 2D baseline, and split_large_share, 1.0 = never
+split: detection; tau2..tau_wgeo: classification; then tau_anc_geo x tau_inst_geo x tau_vac x vacancy_radius,
+tau_vac 1.01 = no vacancy test). Every value of the global preset is on it, so the fit cannot score below the preset
+on the split it is fitted on. Sized for a CPU (2026-12-17, before tau_phi's two values doubled the detection part;
+not re-timed since): 1,296 detection decisions (x 3 tau_mask, x 3 collapse shares, which reuse them) and 768 + 360
+classification settings per rgb_error; on the 24 pairs of the suite's two calib scales (96x72 and 128x96 CPU
+models) 16 minutes with one thread, 2.9 GB resident (2026-12-17, beside another job). The grid of the fifth to
 tenth sessions (10 x 9 x 4 x 3 x 2 x 6 x 3 x 5 detection cells, 30x the decisions) ran for hours on CPU."""
 
 SELECTIONS = ("smoothed", "best")
