@@ -117,3 +117,16 @@ def test_thresholds_are_read_from_the_one_preset(tmp_path):
     p.write_text("thresholds:\n  tau_nope: 1\n")
     with pytest.raises(ValueError, match="unknown threshold keys"):
         load_threshold_preset(p)
+
+
+def test_an_older_reports_thresholds_read_with_the_later_switches_off():
+    """A diff report written before tau_snr / tau_phi existed ran without them: reading its thresholds must not turn
+    today's preset values of those gates on (ns-plenoci-eval --diagnose re-gates with what the diff ran with)."""
+    from plenoci_ns.change.gating import SWITCHES_OFF, Thresholds, thresholds_of_report
+
+    old = {k: v for k, v in Thresholds().to_dict().items() if k not in ("tau_snr", "tau_phi", "phi_sigmas", "phi_level")}
+    th = thresholds_of_report(old)
+    assert th.tau_phi == SWITCHES_OFF["tau_phi"] == 0.0 and th.tau_snr == 0.0
+    assert th.tau_inst == old["tau_inst"]
+    # a report that records the switches keeps them
+    assert thresholds_of_report({**old, "tau_phi": 0.7}).tau_phi == 0.7

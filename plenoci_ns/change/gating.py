@@ -174,6 +174,17 @@ class Thresholds:
         return asdict(self)
 
 
+SWITCHES_OFF = {"tau_snr": 0.0, "tau_phi": 0.0}
+"""The values that turn the gates added on 2026-12-23 off (the paper's rule). A diff report written before they
+existed lacks their keys and ran without them: :func:`thresholds_of_report` reads it so."""
+
+
+def thresholds_of_report(recorded: Dict[str, float]) -> "Thresholds":
+    """The thresholds a diff ran with, from its report.json ``thresholds`` mapping: keys an older report lacks are
+    the switches of :data:`SWITCHES_OFF` (off, as that diff ran), not today's preset."""
+    return Thresholds(**{**SWITCHES_OFF, **recorded})
+
+
 @dataclass
 class InstanceDecision:
     model: int

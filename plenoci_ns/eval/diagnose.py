@@ -43,7 +43,7 @@ import torch
 
 from ..change.evidence import collect_rays, load_evidence, render_pair
 from ..change.features import FeatureConfig, FeatureExtractor
-from ..change.gating import Thresholds, gate_model, models_gap
+from ..change.gating import gate_model, models_gap, thresholds_of_report
 from ..change.grid import instance_coverage
 from ..change.run import DiffInputError, _run_ref, eval_and_sample_cameras, load_model
 from ..data.scene_pair import AtomicOutputDir, read_change_mask
@@ -140,7 +140,7 @@ def load_inputs(pred: Path, gt: Path, device: str = "auto") -> DiagnoseInputs:
     if sample_names != saved.sample_views:
         warnings.append(f"sample views chosen now {sample_names[:4]}... differ from the diff's "
                         f"{saved.sample_views[:4]}...; sample-view pictures use the diff's order where names match")
-    th = Thresholds(**report["thresholds"])
+    th = thresholds_of_report(report["thresholds"])  # an older diff's report lacks the later switches: off
     src = _resolve_gt(gt)
     gt_masks = {s: (read_change_mask(p) if p is not None else np.zeros(src.size_of[s], np.uint8))
                 for s, p in src.paths.items()}
@@ -693,16 +693,17 @@ def markdown(r: Dict[str, Any]) -> str:
               f"{o['plenoci_rays_pooled']} | {_f(o['w_geo_mass'], 2)} |" for o in r["evidence_by_object"]]
     L += ["", "## Instances: evidence, gates and truth", "",
           f"Instance verdicts (changed vs >= 50 % of its dominant evaluation pixels GT-changed): {r['instance_verdicts']}",
-          "", "| model:id | primitives | anchors | score | psi | changed | failed gates | geo score | mass | mean w_geo "
-          "| geometric | eval px | GT changed share | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "", "| model:id | primitives | anchors | score | psi | phi | changed | failed gates | geo score | mass | "
+          "mean w_geo | geometric | eval px | GT changed share | verdict |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     rows = sorted(r["instances"], key=lambda x: (-(x["eval_px"] or 0)))
     L += [f"| {x['model']}:{x['instance']} | {x['n_primitives']} | {x['n_anchors']} | {_f(x['score'])} | {_f(x['psi'])} | "
-          f"{x['changed']} | {', '.join(x['failed_gates']) or '-'} | {_f(x['geo_score'])} | {_f(x['geo_mass'], 2)} | "
+          f"{_f(x.get('phi'))} | {x['changed']} | {', '.join(x['failed_gates']) or '-'} | {_f(x['geo_score'])} | {_f(x['geo_mass'], 2)} | "
           f"{_f(x['mean_wgeo'])} | {x['geometric']} | {x['eval_px']} | {_f(x['gt_changed_share'])} | {x['verdict'] or '-'} |"
           for x in rows if x["eval_px"] or x["n_anchors"]]
     L += ["", "Pictures: `views/<stem>.png` (outcome colours: green hit, magenta false alarm; misses: grey nothing "
           "rendered, yellow changed instance below tau_mask, red no anchors, orange score < tau_inst, blue psi < tau_anc, "
-          "pink both), `sample_views/<name>.png` (the diff's saved rays)."]
+          "pink both, brown phi < tau_phi; a miss failing several gates with phi among them: white), `sample_views/<name>.png` (the diff's saved rays)."]
     if r["warnings"]:
         L += ["", "## Warnings", ""] + [f"- {w}" for w in r["warnings"]]
     return "\n".join(L) + "\n"
