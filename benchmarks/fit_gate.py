@@ -24,6 +24,22 @@ from plenoci_ns.change.gating import Thresholds  # noqa: E402
 from plenoci_ns.scripts.calibrate import _given_diffs, _pair_names, load_pair  # noqa: E402
 
 
+def load_sets(sets, skip_missing: bool):
+    """[(tag, grid.PairData)] of every pair of each ``(tag, pairs folder, diffs folder)`` in ``sets``, loaded as
+    ns-plenoci-calibrate loads them (``load_pair``). ``skip_missing``: a pair without a PlenoCI diff in its set's
+    folder is not in the set (a set may hold a subset of the split); otherwise it is an error (``_given_diffs``)."""
+    data = []
+    for tag, pairs, diffs in sets:
+        pairs, diffs = Path(pairs), Path(diffs)
+        for n in _pair_names(pairs):
+            if skip_missing and not (diffs / f"{n}_plenoci" / "evidence.pt").is_file():
+                continue
+            pd, _, _ = load_pair(n, pairs / n, _given_diffs(diffs, n), "cpu", "auto")
+            data.append((tag, pd))
+        print(f"{tag}: {sum(1 for t, _ in data if t == tag)} pairs from {pairs} ({diffs})", flush=True)
+    return data
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", type=Path)
@@ -40,16 +56,7 @@ def main(argv=None) -> int:
         grid[k] = [float(v) for v in vals.split(",")]
     if not grid:
         ap.error("give at least one --grid KEY=V1,V2,...")
-    data = []
-    for spec in args.sets:
-        tag, pairs, diffs = spec.split("=")
-        pairs, diffs = Path(pairs), Path(diffs)
-        for n in _pair_names(pairs):
-            if not (diffs / f"{n}_plenoci" / "evidence.pt").is_file():
-                continue  # the set holds a subset of the split
-            pd, _, _ = load_pair(n, pairs / n, _given_diffs(diffs, n), "cpu", "auto")
-            data.append((tag, pd))
-        print(f"{tag}: {sum(1 for t, _ in data if t == tag)} pairs from {diffs}", flush=True)
+    data = load_sets([spec.split("=") for spec in args.sets], skip_missing=True)
     base = Thresholds()
     rows = []
     t0 = time.time()

@@ -32,7 +32,7 @@ from _report import publish, stamp  # noqa: E402 - the benchmarks folder is not 
 
 from plenoci_ns.change.gating import Thresholds  # noqa: E402
 from plenoci_ns.change.grid import _score_arrays, _select, leave_one_out  # noqa: E402
-from plenoci_ns.scripts.calibrate import _given_diffs, _pair_names, load_pair  # noqa: E402
+from fit_gate import load_sets  # noqa: E402 - same folder
 
 FORMS = [(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (0.0, 1.0), (5.0, 1.0), (10.0, 1.0)]
 """(score_prior, score_relative) searched; (0, 0) is the paper's plain mean over anchors."""
@@ -84,13 +84,7 @@ def main(argv=None) -> int:
     ap.add_argument("--report", type=Path, default=None)
     args = ap.parse_args(argv)
     device, date, cmd = stamp(argv, False)
-    data = []  # (set index, PairData)
-    for k, (pairs, diffs) in enumerate(args.set):
-        pairs, diffs = Path(pairs), Path(diffs)
-        for n in _pair_names(pairs):
-            pd, _, _ = load_pair(n, pairs / n, _given_diffs(diffs, n), "cpu", "auto")
-            data.append((k, pd))
-        print(f"[fit_score_form] set {k}: {pairs} ({diffs}), {sum(1 for s, _ in data if s == k)} pairs", flush=True)
+    data = load_sets([(k, pairs, diffs) for k, (pairs, diffs) in enumerate(args.set)], skip_missing=False)
     base = Thresholds()
     rows = []
     t0 = time.time()

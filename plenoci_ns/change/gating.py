@@ -165,8 +165,8 @@ class Thresholds:
     tau_phi: float = float(_PRESET["tau_phi"])
     """Minimum changed-anchor fraction phi_m of a changed instance (ours, module docstring; 0 = off, the paper)."""
     phi_sigmas: float = float(_PRESET["phi_sigmas"])
-    """An anchor counts as changed in phi_m when its dbar exceeds mu_t by more than min(phi_level, phi_sigmas
-    sigma_t)."""
+    """An anchor counts as changed in phi_m when its dbar exceeds the score's reference r mu_t by more than
+    min(phi_level, phi_sigmas sigma_t)."""
     phi_level: float = float(_PRESET["phi_level"])
     """The cap of that level (an absolute change; module docstring)."""
 
@@ -205,7 +205,7 @@ class InstanceDecision:
     """sigma_t of the instance's model (:func:`anchor_noise`), which the noise-scaled threshold reads."""
     phi: float = 1.0
     """Changed-anchor fraction phi_m (module docstring): share of the anchors more than min(phi_level, phi_sigmas
-    sigma_t) above mu_t."""
+    sigma_t) above r mu_t."""
 
     @property
     def cls(self) -> str:

@@ -18,9 +18,9 @@ independently sampled trajectories; ``trajectory`` makes the difference large.
 
 Schedules: ``standard`` (:data:`SCHEDULE`, the project's suite) and ``dense`` (:data:`DENSE_SCHEDULE`, every pair of
 change type ``dense``: most of the room's objects change -- as many changes as 60 % of its objects at least,
-geometric and appearance mixed -- so that the changed surfaces are a large share of the scene's, as on a shelf restocked between two rounds;
-a regime the standard schedule lacks and that every statistic taken over the whole scene, such as the gating's
-median anchor change, has to survive). A dense suite is an extra set: render it with its own seed and folder.
+geometric and appearance mixed -- so that the changed surfaces are a large share of the scene's, as on a shelf
+restocked between two rounds; a regime the standard schedule lacks and that every statistic taken over the whole
+scene, such as the gating's median anchor change, has to survive). A dense suite is an extra set: render it with its own seed and folder.
 """
 
 from __future__ import annotations

@@ -698,12 +698,13 @@ def markdown(r: Dict[str, Any]) -> str:
           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     rows = sorted(r["instances"], key=lambda x: (-(x["eval_px"] or 0)))
     L += [f"| {x['model']}:{x['instance']} | {x['n_primitives']} | {x['n_anchors']} | {_f(x['score'])} | {_f(x['psi'])} | "
-          f"{_f(x.get('phi'))} | {x['changed']} | {', '.join(x['failed_gates']) or '-'} | {_f(x['geo_score'])} | {_f(x['geo_mass'], 2)} | "
-          f"{_f(x['mean_wgeo'])} | {x['geometric']} | {x['eval_px']} | {_f(x['gt_changed_share'])} | {x['verdict'] or '-'} |"
+          f"{_f(x['phi'])} | {x['changed']} | {', '.join(x['failed_gates']) or '-'} | {_f(x['geo_score'])} | "
+          f"{_f(x['geo_mass'], 2)} | {_f(x['mean_wgeo'])} | {x['geometric']} | {x['eval_px']} | {_f(x['gt_changed_share'])} | {x['verdict'] or '-'} |"
           for x in rows if x["eval_px"] or x["n_anchors"]]
     L += ["", "Pictures: `views/<stem>.png` (outcome colours: green hit, magenta false alarm; misses: grey nothing "
           "rendered, yellow changed instance below tau_mask, red no anchors, orange score < tau_inst, blue psi < tau_anc, "
-          "pink both, brown phi < tau_phi; a miss failing several gates with phi among them: white), `sample_views/<name>.png` (the diff's saved rays)."]
+          "pink both, brown phi < tau_phi; a miss failing several gates with phi among them: white), "
+          "`sample_views/<name>.png` (the diff's saved rays)."]
     if r["warnings"]:
         L += ["", "## Warnings", ""] + [f"- {w}" for w in r["warnings"]]
     return "\n".join(L) + "\n"
