@@ -15,7 +15,8 @@
 #     CANDIDATES="NAME:FIELD=V,FIELD=V ..." (clustering candidates: the split's runs re-clustered with
 #     benchmarks/recluster_runs.py --set FIELD=V into /tmp/cand_NAME, scored with --reuse-runs into
 #     $OUT/suite_<split>_NAME and their instances into $OUT/instances_NAME; same models, no retraining),
-#   PACK_LIMIT=90 (the trained runs packed into $OUT/runs_<i>.pt after the suite stages; tools/pack_runs.py unpack here)
+#   PACK_LIMIT=90 (the trained runs packed into $OUT/runs_<i>.pt after the suite stages, PACK_PER_FILE=8 runs a file:
+#     fewer for large models, each returned file must stay under 16 MiB; tools/pack_runs.py unpack here)
 # Results packed into $OUT/results.tar.gz after every stage, so a call cut short still brings back what finished.
 set -uo pipefail
 source tools/device_env.sh || exit $?
@@ -43,7 +44,7 @@ for sp in ${SPLITS:-test}; do
 done
 # the trained models, packed to come back (tools/pack_runs.py: no optimiser state, fp16 but the means; 8 runs a file),
 # written beside results.tar.gz so that a re-clustering or rescoring can run here later on the same models
-stage pack_runs "${PACK_LIMIT:-90}" python3 tools/pack_runs.py pack --runs-dir /tmp/suite_runs/runs --out "$FINAL_OUT" --per-file 8
+stage pack_runs "${PACK_LIMIT:-90}" python3 tools/pack_runs.py pack --runs-dir /tmp/suite_runs/runs --out "$FINAL_OUT" --per-file "${PACK_PER_FILE:-8}"
 tail -4 "$OUT/pack_runs.log"
 if [ -f .gpu_stage/preset.yaml ]; then  # the same models with a preset fitted on the calib split (ns-plenoci-calibrate)
   for sp in ${SPLITS:-test}; do
