@@ -237,6 +237,86 @@ def test_geometric_segmentation_separates_objects_from_the_floor():
     assert np.array_equal(segment_geometric(z, K, InstanceMaskConfig()), seg)
 
 
+def _raycast_pole(W=96, H=72, f=90.0, radius=0.025):
+    """The room of `_raycast_room` with a thin vertical pole (id 4, ``radius`` metres, 0.6 m high, 1-3 pixels wide)
+    standing on the floor behind the objects."""
+    z, ids, K = _raycast_room(W, H, f)
+    eye = np.array([0.0, -1.6, 1.2])
+    fwd = -eye / np.linalg.norm(eye)
+    right = np.cross(fwd, [0, 0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    dirs = ((u - W / 2) / f)[..., None] * right - ((v - H / 2) / f)[..., None] * up + fwd
+    c = np.array([0.15, 0.45])
+    oc = eye[:2] - c
+    a = (dirs[..., :2] ** 2).sum(-1)
+    b = (dirs[..., :2] * oc).sum(-1)
+    disc = b * b - a * ((oc * oc).sum() - radius ** 2)
+    t = (-b - np.sqrt(np.clip(disc, 0, None))) / np.maximum(a, 1e-12)
+    zc = eye[2] + t * dirs[..., 2]
+    zdepth = t * (dirs * fwd).sum(-1)
+    hit = (disc > 0) & (t > 0) & (zc >= 0) & (zc <= 0.6) & ((z == 0) | (zdepth < z))
+    z, ids = z.copy(), ids.copy()
+    z[hit], ids[hit] = np.round(zdepth[hit] * 1000) / 1000, 4
+    return z, ids, K
+
+
+def test_geometric_thin_px_makes_a_thin_pole_one_segment():
+    """A pole 1-3 pixels wide has no usable normals (every difference across it meets a depth jump): without
+    geometric_thin_px it breaks into fragments that min_mask_fraction erases; with it, one segment of its own."""
+    from plenoci_ns.splat.masks import relabel, segment_geometric
+
+    z, gt, K = _raycast_pole()
+    pole = gt == 4
+    width = pole.sum(1)
+    assert pole.sum() >= 40 and width[width > 0].max() <= 3  # the scene is what the test is about
+
+    def share(cfg):
+        seg = relabel(segment_geometric(z, K, cfg), 0.001)
+        vals, cnt = np.unique(seg[pole & (seg >= 0)], return_counts=True)
+        if vals.size == 0:
+            return 0.0, 0.0
+        main = vals[cnt.argmax()]
+        return cnt.max() / pole.sum(), ((seg == main) & pole).sum() / (seg == main).sum()
+
+    jump = InstanceMaskConfig().hybrid_depth_jump  # the geometric stage of the default (hybrid) masks
+    off_share, _ = share(InstanceMaskConfig(classical_boundary_px=0, geometric_depth_jump=jump))
+    on_share, on_purity = share(InstanceMaskConfig(classical_boundary_px=0, geometric_depth_jump=jump, geometric_thin_px=3))
+    assert off_share < 0.5, off_share  # fragmented without it
+    assert on_share > 0.8 and on_purity > 0.9, (on_share, on_purity)
+    # with the training masks' 1 px band, geometric_keep_thin keeps the pole's segment whole
+    band_share, _ = share(InstanceMaskConfig(geometric_depth_jump=jump, geometric_thin_px=3, geometric_keep_thin=0.5))
+    assert band_share > 0.8, band_share
+    # the other objects' segments are those without it
+    for dj in (1.0, jump):
+        base = segment_geometric(z, K, InstanceMaskConfig(geometric_depth_jump=dj))
+        seg = segment_geometric(z, K, InstanceMaskConfig(geometric_depth_jump=dj, geometric_thin_px=3))
+        for o in (1, 2, 3):
+            sel = gt == o
+            assert np.array_equal(seg[sel] >= 0, base[sel] >= 0), (dj, o)
+            pairs = np.unique(np.stack([seg[sel], base[sel]]), axis=1)  # a one-to-one relabelling
+            assert np.unique(pairs[0]).size == np.unique(pairs[1]).size == pairs.shape[1], (dj, o)
+
+
+def test_geometric_thin_px_off_keeps_the_mask_cache_of_earlier_versions(tmp_path):
+    """The switch at 0 leaves the cache folder's hash as it was before the switch existed (same masks)."""
+    import cv2
+
+    z, _, K = _raycast_room()
+    img = np.zeros((*z.shape, 3), np.uint8)
+    p, d = tmp_path / "images" / "f0.png", tmp_path / "depth" / "f0.png"
+    p.parent.mkdir()
+    d.parent.mkdir()
+    cv2.imwrite(str(p), img)
+    cv2.imwrite(str(d), (z * 1000).astype(np.uint16))
+    kw = dict(depth_paths=[d], intrinsics=[K])
+    off = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, [p], lambda i: img, **kw)
+    on = compute_masks(InstanceMaskConfig(source="classical", geometric_thin_px=3), tmp_path, [p], lambda i: img, **kw)
+    assert off.cache != on.cache
+    assert Path(off.cache).name == "classical-55a8fd2777"  # the settings hash from before geometric_thin_px existed
+
+
 def test_classical_auto_picks_hybrid_with_depth_maps(tmp_path):
     import cv2
 

@@ -96,6 +96,13 @@ class InstanceMaskConfig:
     default). Depth edges are sharp, so the band's reason (blurred colour edges forming slivers) does not apply there;
     colour segments always lose it (in colour mode, keeping thin segments took the demo pair from mIoU 0.898 to
     0.715)."""
+    geometric_thin_px: int = 0
+    """geometric (ours): foreground structures at most this many pixels across (a pole, a cable, a chair leg), whose
+    normals a depth map cannot give, are joined along their length by depth alone (`_thin_structure_pairs`), so that
+    they form a segment instead of pixel fragments that ``min_mask_fraction`` erases; 0 = off."""
+    geometric_thin_jump: float = 3.0
+    """geometric_thin_px: neighbours of a thin structure are continuous when their depths differ by at most this many
+    pixel footprints (depth / focal length)."""
     geometric_crease_deg: float = 15.0
     """geometric: neighbours whose normals differ by more than this are split unless the junction is convex."""
     geometric_convex_tolerance: float = 0.05
@@ -295,6 +302,12 @@ def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float
         pb.append(idx[sb][both])
         smooth_l.append(((na * nb).sum(-1) >= cos_crease)[both])
         convex_l.append((((na - nb) * dvec).sum(-1) / dist > cfg.geometric_convex_tolerance)[both])
+    if int(cfg.geometric_thin_px) > 0:  # thin foreground structures: joined along their length (smooth, not convex)
+        ta, tb = _thin_structure_pairs(z, valid, footprint, int(cfg.geometric_thin_px), float(cfg.geometric_thin_jump))
+        pa.append(ta)
+        pb.append(tb)
+        smooth_l.append(np.ones(ta.size, bool))
+        convex_l.append(np.zeros(ta.size, bool))
     pa, pb = np.concatenate(pa), np.concatenate(pb)
     smooth, convex = np.concatenate(smooth_l), np.concatenate(convex_l)
     # stage 1: smooth surface patches (depth-continuous, normals within the crease angle)
@@ -319,6 +332,50 @@ def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float
     comp = comp.reshape(H, W).astype(np.int64)
     comp[~valid] = UNLABELLED
     return erode_boundaries(comp, cfg.classical_boundary_px, cfg.geometric_keep_thin)
+
+
+def _thin_structure_pairs(z: np.ndarray, valid: np.ndarray, footprint: np.ndarray, max_px: int, jump: float
+                          ) -> Tuple[np.ndarray, np.ndarray]:
+    """Pixel pairs (flat indices a [E], b [E]) that join thin foreground structures of a z-depth map (ours).
+
+    Along each row (then each column), a *run* is a maximal stretch of neighbours whose depths differ by at most
+    ``jump`` footprints. A run of at most ``max_px`` pixels whose both ends border something farther away (or no
+    surface, or the image edge) is a cross-section of a thin structure in front of its background: a pole 1-3 pixels
+    wide. Its normals are noise (every difference across it meets a depth jump), so `segment_geometric`'s smooth test
+    fragments it; here its pixels are joined across the run and to the thin pixels of the next row (same or
+    diagonal column) within ``jump`` footprints."""
+    H, W = z.shape
+    idx = np.arange(H * W).reshape(H, W)
+    out_a, out_b = [], []
+    for zz, vv, fp, ii in ((z, valid, footprint, idx), (z.T, valid.T, footprint.T, idx.T)):
+        h, w = zz.shape
+        near = vv[:, :-1] & vv[:, 1:] & (np.abs(zz[:, 1:] - zz[:, :-1]) <= jump * np.minimum(fp[:, :-1], fp[:, 1:]))
+        start = np.ones((h, w), bool)
+        start[:, 1:] = ~near
+        last = np.ones((h, w), bool)
+        last[:, :-1] = ~near
+        run = np.cumsum(start.ravel()).reshape(h, w) - 1
+        length = np.bincount(run.ravel())[run]
+        before_far = np.ones((h, w), bool)  # the pixel before is farther, or no surface (image edge: True)
+        before_far[:, 1:] = ~vv[:, :-1] | (zz[:, :-1] > zz[:, 1:])
+        after_far = np.ones((h, w), bool)
+        after_far[:, :-1] = ~vv[:, 1:] | (zz[:, 1:] > zz[:, :-1])
+        nrun = int(run.max()) + 1
+        ok_first = np.zeros(nrun, bool)
+        ok_first[run[start]] = before_far[start]
+        ok_last = np.zeros(nrun, bool)
+        ok_last[run[last]] = after_far[last]
+        thin = vv & (length <= max_px) & ok_first[run] & ok_last[run]
+        across = near & thin[:, :-1] & thin[:, 1:]
+        out_a.append(ii[:, :-1][across])
+        out_b.append(ii[:, 1:][across])
+        for dc in (-1, 0, 1):  # along the structure: the next row, same or diagonal column
+            c0, c1 = slice(max(0, -dc), w - max(0, dc)), slice(max(0, dc), w - max(0, -dc))
+            za, zb = zz[:-1, c0], zz[1:, c1]
+            ok = thin[:-1, c0] & thin[1:, c1] & (np.abs(zb - za) <= jump * np.minimum(fp[:-1, c0], fp[1:, c1]))
+            out_a.append(ii[:-1, c0][ok])
+            out_b.append(ii[1:, c1][ok])
+    return np.concatenate(out_a), np.concatenate(out_b)
 
 
 def split_surfaces_by_colour(ids: np.ndarray, image: np.ndarray, cfg: InstanceMaskConfig) -> np.ndarray:
@@ -546,6 +603,9 @@ def compute_masks(
                 if k.startswith(source + "_") or k in ("min_mask_fraction",)
                 or (classical_mode in ("geometric", "hybrid") and k.startswith("geometric_"))
                 or (classical_mode == "hybrid" and k.startswith("hybrid_"))}
+    if not cfg.geometric_thin_px:  # off: the hash of the masks cached before the switch existed (they are the same)
+        settings.pop("geometric_thin_px", None)
+        settings.pop("geometric_thin_jump", None)
     if classical_mode is not None:
         settings["classical_mode"] = classical_mode
     if source == "sam":
