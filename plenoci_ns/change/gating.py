@@ -119,7 +119,8 @@ def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
 
 _PRESET = _read_preset()
 _FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_anc_geo", "tau_geo", "tau_wgeo", "tau_vac", "vacancy_radius",
-           "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "phi_sigmas", "phi_level")
+           "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "phi_sigmas", "phi_level",
+           "anchor_fraction_ref")
 _missing = [k for k in _FIELDS if k not in _PRESET]
 if _missing:
     raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
@@ -169,13 +170,17 @@ class Thresholds:
     min(phi_level, phi_sigmas sigma_t)."""
     phi_level: float = float(_PRESET["phi_level"])
     """The cap of that level (an absolute change; module docstring)."""
+    anchor_fraction_ref: float = float(_PRESET["anchor_fraction_ref"])
+    """f_ref: on a model whose anchor fraction f_t (anchors / counted primitives) is below this, both occupancy gates
+    scale with it: tau_anc f_t / f_ref and tau_anc_geo f_t / f_ref (:func:`occupancy_scale`; ours, module docstring;
+    0 = off, the paper's fixed tau_anc)."""
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
 
 
-SWITCHES_OFF = {"tau_snr": 0.0, "tau_phi": 0.0}
-"""The values that turn the gates added on 2026-12-23 off (the paper's rule). A diff report written before they
+SWITCHES_OFF = {"tau_snr": 0.0, "tau_phi": 0.0, "anchor_fraction_ref": 0.0}
+"""The values that turn the gates added since 2026-12-23 off (the paper's rule). A diff report written before they
 existed lacks their keys and ran without them: :func:`thresholds_of_report` reads it so."""
 
 
@@ -206,6 +211,8 @@ class InstanceDecision:
     phi: float = 1.0
     """Changed-anchor fraction phi_m (module docstring): share of the anchors more than min(phi_level, phi_sigmas
     sigma_t) above r mu_t."""
+    occupancy: float = 1.0
+    """The factor on tau_anc and tau_anc_geo of the instance's model (:func:`occupancy_scale`; 1 = the fixed gates)."""
 
     @property
     def cls(self) -> str:
@@ -218,7 +225,7 @@ class InstanceDecision:
             out.append("no anchors")
         if self.score < effective_tau_inst(th, self.noise):  # tau_inst, or min(tau_inst, tau_snr sigma_t)
             out.append("score < tau_inst")
-        if self.psi < th.tau_anc:
+        if self.psi < th.tau_anc * self.occupancy:
             out.append("psi < tau_anc")
         if th.tau_phi > 0 and self.phi < th.tau_phi:
             out.append("phi < tau_phi")
@@ -232,7 +239,7 @@ class InstanceDecision:
         out = [] if self.changed else ["not changed"]
         if self.geo_score < th.tau_inst_geo:
             out.append("geo score < tau_inst_geo")
-        if self.geo_psi < th.tau_anc_geo:
+        if self.geo_psi < th.tau_anc_geo * self.occupancy:
             out.append("geo psi < tau_anc_geo")
         if self.geo_mass < th.tau_geo:
             out.append("mass < tau_geo")
@@ -312,6 +319,15 @@ def effective_tau_inst(th: "Thresholds", noise: float) -> float:
     return min(th.tau_inst, th.tau_snr * noise) if th.tau_snr > 0 else th.tau_inst
 
 
+def occupancy_scale(n_anchors: float, n_counted: float, anchor_fraction_ref: float) -> float:
+    """The factor on tau_anc and tau_anc_geo for a model with ``n_anchors`` anchors among ``n_counted`` primitives of
+    opacity >= min_opacity: ``min(1, f_t / f_ref)`` with f_t = n_anchors / n_counted (module docstring); 1 when
+    ``anchor_fraction_ref`` is 0 (off) or the model has no primitives."""
+    if anchor_fraction_ref <= 0 or n_counted <= 0:
+        return 1.0
+    return min(1.0, (n_anchors / n_counted) / anchor_fraction_ref)
+
+
 def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds, model: int,
                all_instances: bool = False, gap: Optional[np.ndarray] = None):
     """Decide changed / geometric per instance of one model. ``gap`` [N]: :func:`counterpart_gap` of this model
@@ -337,12 +353,14 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     score = (s_sum + th.score_prior * mu) / (n_anc + th.score_prior).clamp_min(1e-12) - th.score_relative * mu
     score = torch.where(n_anc > 0, score, torch.zeros_like(score))  # module docstring (paper: k = r = 0)
     psi = n_anc / size.clamp_min(1)
+    occ = occupancy_scale(float((anchor & counted).sum()), float(counted.sum()), th.anchor_fraction_ref)
+    tau_anc, tau_anc_geo = th.tau_anc * occ, th.tau_anc_geo * occ  # the occupancy gates on this model
     # phi_m's changed anchors (module docstring), measured from the score's own reference r mu_t
     hot = anchor & (dbar - th.score_relative * mu > min(th.phi_level, th.phi_sigmas * noise))
     phi = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[hot], torch.ones(int(hot.sum()),
                                                                                       dtype=torch.float64))
     phi = phi / n_anc.clamp_min(1)
-    changed_inst = (n_anc > 0) & (score >= effective_tau_inst(th, noise)) & (psi >= th.tau_anc)
+    changed_inst = (n_anc > 0) & (score >= effective_tau_inst(th, noise)) & (psi >= tau_anc)
     if th.tau_phi > 0:
         changed_inst &= phi >= th.tau_phi
     geo_anchor = valid & (ev.wgeo_sum > 0)
@@ -355,7 +373,7 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     mass = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[valid], ev.wgeo_sum[valid])
     n_pl = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[valid], ev.plenoci_count[valid])
     mean_wgeo = mass / n_pl.clamp_min(1)
-    geo_plenoci = (n_ganc > 0) & (geo_score >= th.tau_inst_geo) & (geo_psi >= th.tau_anc_geo) & \
+    geo_plenoci = (n_ganc > 0) & (geo_score >= th.tau_inst_geo) & (geo_psi >= tau_anc_geo) & \
         (mass >= th.tau_geo) & (mean_wgeo >= th.tau_wgeo)  # sec. 4.2 (+ tau_wgeo)
     vacancy = torch.zeros(n_inst, dtype=torch.float64)
     if gap is not None:  # opacity-weighted share of the instance's counted Gaussians without a counterpart (ours)
@@ -376,7 +394,7 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
         decisions.append(InstanceDecision(
             model=model, instance=m, n_primitives=int(npr), n_anchors=int(na), score=sc, psi=ps, changed=bool(ch),
             geo_score=gs, geo_psi=gp, geo_mass=ms, mean_wgeo=mw, n_plenoci_rays=int(npl), geometric=bool(gi),
-            vacancy=vc, noise=noise, phi=ph))
+            vacancy=vc, noise=noise, phi=ph, occupancy=occ))
     return changed, geometric, decisions
 
 
