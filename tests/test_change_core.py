@@ -130,3 +130,34 @@ def test_an_older_reports_thresholds_read_with_the_later_switches_off():
     assert th.tau_inst == old["tau_inst"]
     # a report that records the switches keeps them
     assert thresholds_of_report({**old, "tau_phi": 0.7}).tau_phi == 0.7
+
+
+def test_anchor_fraction_ref_scales_the_occupancy_gate_on_models_sparser_in_anchors():
+    """anchor_fraction_ref (gating.occupancy_scale): a model with fewer anchors per primitive than f_ref gets
+    tau_anc f_t / f_ref; at or above f_ref, or with the switch off, the gate is tau_anc."""
+    from plenoci_ns.change.evidence import ModelEvidence
+    from plenoci_ns.change.gating import Thresholds, gate_model, occupancy_scale
+
+    assert occupancy_scale(10, 100, 0.0) == 1.0 and occupancy_scale(30, 100, 0.2) == 1.0
+    assert abs(occupancy_scale(10, 100, 0.2) - 0.5) < 1e-12 and occupancy_scale(5, 0, 0.2) == 1.0
+    # instance 0: 100 primitives, 18 of them anchors that changed (psi 0.18 < tau_anc 0.2); instance 1: a large
+    # unchanged background of 900 primitives, 72 anchors at the scene's level. f_t = 90 / 1000 = 0.09.
+    N = 1000
+    ids = torch.cat([torch.zeros(100, dtype=torch.long), torch.ones(900, dtype=torch.long)])
+    ev = ModelEvidence.zeros(N)
+    a0, a1 = torch.arange(18), 100 + torch.arange(72)
+    ev.count[a0], ev.delta_sum[a0] = 1.0, 0.6
+    ev.count[a1], ev.delta_sum[a1] = 1.0, 0.02 + 0.001 * torch.arange(72, dtype=torch.float64) / 72
+    opacity = torch.full((N,), 0.9)
+    base = Thresholds(tau_inst=0.1, tau_anc=0.2, tau_phi=0.0, tau_snr=0.0, score_prior=0.0)
+    off, _, d_off = gate_model(ev, ids, opacity, base, 0)
+    assert not bool(off[:100].any())  # psi 0.18 < 0.2
+    assert "psi < tau_anc" in next(d for d in d_off if d.instance == 0).failed_gates(base)
+    on_th = dataclasses.replace(base, anchor_fraction_ref=0.1)  # scale 0.9: the gate is 0.18
+    on, _, d_on = gate_model(ev, ids, opacity, on_th, 0)
+    assert bool(on[:100].all()) and not bool(on[100:].any())
+    d0 = next(d for d in d_on if d.instance == 0)
+    assert abs(d0.occupancy - 0.9) < 1e-12 and d0.failed_gates(on_th) == []
+    # a reference at or below the model's own anchor fraction changes nothing
+    same, _, _ = gate_model(ev, ids, opacity, dataclasses.replace(base, anchor_fraction_ref=0.09), 0)
+    assert torch.equal(same, off)
