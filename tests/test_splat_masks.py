@@ -281,7 +281,7 @@ def test_geometric_thin_px_makes_a_thin_pole_one_segment():
         return cnt.max() / pole.sum(), ((seg == main) & pole).sum() / (seg == main).sum()
 
     jump = InstanceMaskConfig().hybrid_depth_jump  # the geometric stage of the default (hybrid) masks
-    off_share, _ = share(InstanceMaskConfig(classical_boundary_px=0, geometric_depth_jump=jump))
+    off_share, _ = share(InstanceMaskConfig(classical_boundary_px=0, geometric_depth_jump=jump, geometric_thin_px=0))
     on_share, on_purity = share(InstanceMaskConfig(classical_boundary_px=0, geometric_depth_jump=jump, geometric_thin_px=3))
     assert off_share < 0.5, off_share  # fragmented without it
     assert on_share > 0.8 and on_purity > 0.9, (on_share, on_purity)
@@ -290,7 +290,7 @@ def test_geometric_thin_px_makes_a_thin_pole_one_segment():
     assert band_share > 0.8, band_share
     # the other objects' segments are those without it
     for dj in (1.0, jump):
-        base = segment_geometric(z, K, InstanceMaskConfig(geometric_depth_jump=dj))
+        base = segment_geometric(z, K, InstanceMaskConfig(geometric_depth_jump=dj, geometric_thin_px=0))
         seg = segment_geometric(z, K, InstanceMaskConfig(geometric_depth_jump=dj, geometric_thin_px=3))
         for o in (1, 2, 3):
             sel = gt == o
@@ -300,7 +300,8 @@ def test_geometric_thin_px_makes_a_thin_pole_one_segment():
 
 
 def test_geometric_thin_px_off_keeps_the_mask_cache_of_earlier_versions(tmp_path):
-    """The switch at 0 leaves the cache folder's hash as it was before the switch existed (same masks)."""
+    """The switch at 0 (with keep_thin 0: the masks before 2026-12-24) leaves the cache folder's hash as it was
+    before the switch existed (same masks); the defaults get a cache of their own."""
     import cv2
 
     z, _, K = _raycast_room()
@@ -311,8 +312,9 @@ def test_geometric_thin_px_off_keeps_the_mask_cache_of_earlier_versions(tmp_path
     cv2.imwrite(str(p), img)
     cv2.imwrite(str(d), (z * 1000).astype(np.uint16))
     kw = dict(depth_paths=[d], intrinsics=[K])
-    off = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, [p], lambda i: img, **kw)
-    on = compute_masks(InstanceMaskConfig(source="classical", geometric_thin_px=3), tmp_path, [p], lambda i: img, **kw)
+    before = InstanceMaskConfig(source="classical", geometric_thin_px=0, geometric_keep_thin=0.0)  # pre-2026-12-24
+    off = compute_masks(before, tmp_path, [p], lambda i: img, **kw)
+    on = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, [p], lambda i: img, **kw)
     assert off.cache != on.cache
     assert Path(off.cache).name == "classical-55a8fd2777"  # the settings hash from before geometric_thin_px existed
 
@@ -337,7 +339,14 @@ def test_classical_auto_picks_hybrid_with_depth_maps(tmp_path):
                        intrinsics=[K, K], log=logs.append)
     assert ms.details["classical_mode"] == "hybrid" and "hybrid" in ms.reason
     box = (gt == 2) & (ms.masks[0] >= 0)
-    assert np.unique(ms.masks[0][box]).size <= 3  # random texture does not fragment the box
+    # random texture does not fragment the box: no more segments than the depth alone gives it (its faces; with
+    # geometric_keep_thin the narrow ones keep their band pixels)
+    from dataclasses import replace
+
+    from plenoci_ns.splat.masks import relabel, segment_geometric
+    cfg = InstanceMaskConfig(source="classical")
+    geo = relabel(segment_geometric(z, K, replace(cfg, geometric_depth_jump=cfg.hybrid_depth_jump)), cfg.min_mask_fraction)
+    assert np.unique(ms.masks[0][box]).size <= max(3, np.unique(geo[(gt == 2) & (geo >= 0)]).size)
     ms2 = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, paths, lambda i: img, log=logs.append)
     assert ms2.details["classical_mode"] == "colour" and ms2.cache != ms.cache
 

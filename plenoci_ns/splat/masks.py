@@ -90,16 +90,20 @@ class InstanceMaskConfig:
     geometric_depth_jump: float = 1.0
     """geometric: neighbours whose distance off each other's tangent plane exceeds this many pixel footprints
     (depth / focal length) are split (a depth discontinuity; a flat object lying on the floor is about 2 high)."""
-    geometric_keep_thin: float = 0.0
-    """geometric (ours, experimental): a depth segment that the ``classical_boundary_px`` band would leave with fewer
-    than this share of its pixels (a rod a few pixels wide) keeps them all; 0 = every segment loses its band (the
-    default). Depth edges are sharp, so the band's reason (blurred colour edges forming slivers) does not apply there;
-    colour segments always lose it (in colour mode, keeping thin segments took the demo pair from mIoU 0.898 to
-    0.715)."""
-    geometric_thin_px: int = 0
+    geometric_keep_thin: float = 0.5
+    """geometric (ours): a depth segment that the ``classical_boundary_px`` band would leave with fewer than this share
+    of its pixels (a pole a few pixels wide) keeps them all; 0 = every segment loses its band. Depth edges are sharp,
+    so the band's reason (blurred colour edges forming slivers) does not apply there; colour segments always lose it
+    (in colour mode, keeping thin segments took the demo pair from mIoU 0.898 to 0.715). Default 0.5 since
+    2026-12-24, with ``geometric_thin_px`` (candidate T, below); alone it had not gained (BENCHMARKS.md)."""
+    geometric_thin_px: int = 3
     """geometric (ours): foreground structures at most this many pixels across (a pole, a cable, a chair leg), whose
     normals a depth map cannot give, are joined along their length by depth alone (`_thin_structure_pairs`), so that
-    they form a segment instead of pixel fragments that ``min_mask_fraction`` erases; 0 = off."""
+    they form a segment instead of pixel fragments that ``min_mask_fraction`` erases; 0 = off (the masks before
+    2026-12-24). Default 3 with ``geometric_keep_thin`` 0.5 (candidate T), chosen on calib by a rule written first
+    (benchmarks/results_decision_rules_thin_s23_2026-12-24.md): calib_12..23 retrained 0.735 -> 0.817 mIoU (the
+    retextured rod 0 -> 0.67), FPR 0, objects ok 79 -> 83 of 136; calib_04..11 0.870 -> 0.870 (BENCHMARKS.md,
+    "Thin structures in the masks")."""
     geometric_thin_jump: float = 3.0
     """geometric_thin_px: neighbours of a thin structure are continuous when their depths differ by at most this many
     pixel footprints (depth / focal length)."""
