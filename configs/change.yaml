@@ -28,6 +28,10 @@
 # candidate P5): chosen by a maximin rule over the standard calib diffs, a dense calib set (seed 2027) and the demo
 # (benchmarks/results_decision_rules_phimaximin_s22_2026-12-23.md), confirmed on a dense calib set rendered after
 # the rule (seed 2028) and on GPU calib_12..23; every other threshold was kept (BENCHMARKS.md, "Candidate P5").
+# Since 2026-12-24 (twenty-third session) the training masks join thin structures (InstanceMaskConfig
+# geometric_thin_px 3, geometric_keep_thin 0.5; candidate T): every threshold here was kept; with the new masks the
+# preset scores 0.817 on calib_12..23 and 0.870 on calib_04..11 (CPU 800 steps, FPR 0; BENCHMARKS.md "Thin structures
+# in the masks"). anchor_fraction_ref (below) stays off: its fit failed leave-one-scene-out ("candidates O, O2").
 thresholds:
   tau_inst: 0.1       # instance score s_m (gating.py; with the forms below: relative, with a prior)
   tau_inst_geo: 0.05  # mean PlenoCI-weighted change of an instance (geometric)
@@ -115,5 +119,8 @@ provenance:
 # - tau_phi, phi_sigmas, phi_level (gating.py, ours, 2026-12-23): a changed instance needs tau_phi of its anchors
 #   above r mu_t by min(phi_level, phi_sigmas sigma_t); tau_phi 0 is the paper's rule. Header and BENCHMARKS.md
 #   ("Candidate P5") say how it was chosen. tau_snr (ours) is off: it failed its rule ("candidate S").
+# - anchor_fraction_ref (gating.py occupancy_scale, ours, 2026-12-24): on a model with fewer anchors per counted
+#   primitive than f_ref, tau_anc and tau_anc_geo scale by f_t / f_ref; 0 is the paper's fixed gate. Off: 0.25 took
+#   GPU models of 50,000 Gaussians from 0.501 to 0.656 on six calib pairs but failed leave-one-scene-out.
 # - PlenoCI rays R_0 u R_1 are a set (one ray per displaced pixel, as edge rays); before 2026-12-15 pixels in both
 #   models' masks were counted twice in the mass and mean w_geo. A bug fix, not a switch.
