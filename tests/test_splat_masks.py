@@ -188,8 +188,8 @@ def test_erode_boundaries_keep_thin_spares_only_segments_the_band_would_mostly_r
     assert (erode_boundaries(ids, 1, keep_thin=0.0) == plain).all() and 2 not in plain
 
 
-def _raycast_room(W=96, H=72, f=90.0):
-    """z-depth (metres) and object ids of a floor (1), a box (2) and a sphere (3) seen from above at an angle."""
+def _room_camera(W, H, f):
+    """(eye [3], forward axis [3], per-pixel ray directions [H, W, 3]) of the camera `_raycast_room` looks through."""
     eye = np.array([0.0, -1.6, 1.2])
     fwd = -eye / np.linalg.norm(eye)
     right = np.cross(fwd, [0, 0, 1.0])
@@ -197,6 +197,12 @@ def _raycast_room(W=96, H=72, f=90.0):
     up = np.cross(right, fwd)
     u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
     dirs = ((u - W / 2) / f)[..., None] * right - ((v - H / 2) / f)[..., None] * up + fwd
+    return eye, fwd, dirs
+
+
+def _raycast_room(W=96, H=72, f=90.0):
+    """z-depth (metres) and object ids of a floor (1), a box (2) and a sphere (3) seen from above at an angle."""
+    eye, fwd, dirs = _room_camera(W, H, f)
     t = np.full((H, W), np.inf)
     ids = np.zeros((H, W), np.int64)
     tf = -eye[2] / dirs[..., 2]  # floor z = 0
@@ -241,13 +247,7 @@ def _raycast_pole(W=96, H=72, f=90.0, radius=0.025):
     """The room of `_raycast_room` with a thin vertical pole (id 4, ``radius`` metres, 0.6 m high, 1-3 pixels wide)
     standing on the floor behind the objects."""
     z, ids, K = _raycast_room(W, H, f)
-    eye = np.array([0.0, -1.6, 1.2])
-    fwd = -eye / np.linalg.norm(eye)
-    right = np.cross(fwd, [0, 0, 1.0])
-    right /= np.linalg.norm(right)
-    up = np.cross(right, fwd)
-    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
-    dirs = ((u - W / 2) / f)[..., None] * right - ((v - H / 2) / f)[..., None] * up + fwd
+    eye, fwd, dirs = _room_camera(W, H, f)
     c = np.array([0.15, 0.45])
     oc = eye[:2] - c
     a = (dirs[..., :2] ** 2).sum(-1)
