@@ -299,6 +299,75 @@ def test_geometric_thin_px_makes_a_thin_pole_one_segment():
             assert np.unique(pairs[0]).size == np.unique(pairs[1]).size == pairs.shape[1], (dj, o)
 
 
+def _raycast_based_pole(W=160, H=120, f=150.0, radius=0.02, base_radius=0.07, base_height=0.015):
+    """`_raycast_room` with a pole (4) standing on a disk base of the same material (5): z-depth, ids, intrinsics,
+    and an image: floor and walls grey with a mild texture, box red, sphere blue, pole and base one green, the
+    base's top lit brighter than the pole's side."""
+    z, ids, _ = _raycast_room(W, H, f)
+    eye, fwd, dirs = _room_camera(W, H, f)
+    c = np.array([0.15, 0.45])
+    oc = eye[:2] - c
+    a = (dirs[..., :2] ** 2).sum(-1)
+    b = (dirs[..., :2] * oc).sum(-1)
+    for oid, r, z0, z1 in ((5, base_radius, 0.0, base_height), (4, radius, base_height, 0.5)):
+        disc = b * b - a * ((oc * oc).sum() - r ** 2)
+        t = (-b - np.sqrt(np.clip(disc, 0, None))) / np.maximum(a, 1e-12)  # the side
+        zc = eye[2] + t * dirs[..., 2]
+        side = (disc > 0) & (t > 0) & (zc >= z0) & (zc <= z1)
+        tc = (z1 - eye[2]) / dirs[..., 2]  # the top cap
+        pc = eye[:2] + tc[..., None] * dirs[..., :2]
+        cap = (tc > 0) & (((pc - c) ** 2).sum(-1) <= r ** 2)
+        t = np.where(cap & (~side | (tc < t)), tc, np.where(side, t, np.inf))
+        zdepth = t * (dirs * fwd).sum(-1)
+        hit = np.isfinite(t) & ((z == 0) | (zdepth < z))
+        z, ids = z.copy(), ids.copy()
+        z[hit], ids[hit] = np.round(zdepth[hit] * 1000) / 1000, oid
+    rng = np.random.default_rng(2)
+    img = np.full((H, W, 3), 0.55) + rng.normal(0, 0.02, (H, W, 3))
+    img[ids == 2] = (0.75, 0.2, 0.15)
+    img[ids == 3] = (0.15, 0.25, 0.7)
+    img[ids == 4] = (0.12, 0.42, 0.2)
+    img[ids == 5] = (0.17, 0.6, 0.28)  # the same material, brighter on a face turned to the light
+    return z, ids, (f, f, W / 2, H / 2), np.clip(img, 0, 1)
+
+
+def test_geometric_contact_chroma_joins_a_pole_to_its_base_and_nothing_else():
+    """A pole meets its disk base at a concave crease, which the convexity test keeps apart as it keeps an object
+    from the floor: two segments. geometric_contact_chroma joins them (one material, the same chromaticity under
+    different shading); the floor, the box and the sphere keep their segments, and with the switch off the masks
+    are those of before."""
+    from plenoci_ns.splat.masks import segment_depth_frame
+
+    z, gt, K, img = _raycast_based_pole()
+    obj = (gt == 4) | (gt == 5)
+    assert (gt == 4).sum() >= 60 and (gt == 5).sum() >= 25  # the scene is what the test is about
+
+    def best(seg, sel):
+        vals, cnt = np.unique(seg[sel & (seg >= 0)], return_counts=True)
+        main = vals[cnt.argmax()]
+        return cnt.max() / sel.sum(), ((seg == main) & sel).sum() / (seg == main).sum(), main
+
+    off = relabel(segment_depth_frame(img, z, K, InstanceMaskConfig(classical_boundary_px=0)), 0.001)
+    on_cfg = InstanceMaskConfig(classical_boundary_px=0, geometric_contact_chroma=0.05)
+    on = relabel(segment_depth_frame(img, z, K, on_cfg), 0.001)
+    share_off, _, _ = best(off, obj)
+    share_on, purity_on, main = best(on, obj)
+    assert share_off < 0.75, share_off  # two segments without it
+    assert share_on > 0.85 and purity_on > 0.95, (share_on, purity_on)
+    for o in (1, 2, 3):  # the others keep their segments, and none joins the pole's
+        s_off, p_off, _ = best(off, gt == o)
+        s_on, p_on, m = best(on, gt == o)
+        assert m != main and abs(s_on - s_off) < 0.02 and p_on >= p_off - 0.02, (o, s_off, s_on, p_off, p_on)
+    # a base of another colour (a red foot under a green pole) stays its own segment
+    img2 = img.copy()
+    img2[gt == 5] = (0.6, 0.15, 0.12)
+    two = relabel(segment_depth_frame(img2, z, K, on_cfg), 0.001)
+    assert best(two, obj)[0] < 0.75
+    # off is the masks before the switch existed, and a geometric segmentation without the image ignores it
+    assert np.array_equal(segment_depth_frame(img, z, K, InstanceMaskConfig()),
+                          segment_depth_frame(img, z, K, InstanceMaskConfig(geometric_contact_chroma=0.0)))
+
+
 def test_geometric_thin_px_off_keeps_the_mask_cache_of_earlier_versions(tmp_path):
     """The switch at 0 (with keep_thin 0: the masks before 2026-12-24) leaves the cache folder's hash as it was
     before the switch existed (same masks); the defaults get a cache of their own."""

@@ -107,6 +107,15 @@ class InstanceMaskConfig:
     geometric_thin_jump: float = 3.0
     """geometric_thin_px: neighbours of a thin structure are continuous when their depths differ by at most this many
     pixel footprints (depth / focal length)."""
+    geometric_contact_chroma: float = 0.0
+    """geometric, with the image (ours): two segments of at least ``min_mask_fraction`` and at most
+    ``hybrid_piece_max_fraction`` of the image that touch (4-neighbours within ``geometric_contact_jump`` footprints)
+    across a concave crease or a small step -- which stages 1-2 keep apart, as they keep an object from the floor --
+    are joined when their mean chromaticities (rgb / (r+g+b)) differ by at most this: a pole and the disk base it
+    stands on, one material under different shading. 0 = off (the masks before 2026-12-24). Large segments (floors,
+    walls) and fragments below ``min_mask_fraction`` are never joined this way."""
+    geometric_contact_jump: float = 5.0
+    """geometric_contact_chroma: the largest depth step (pixel footprints, depth / focal length) of a contact."""
     geometric_crease_deg: float = 15.0
     """geometric: neighbours whose normals differ by more than this are split unless the junction is convex."""
     geometric_convex_tolerance: float = 0.05
@@ -338,6 +347,58 @@ def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float
     return erode_boundaries(comp, cfg.classical_boundary_px, cfg.geometric_keep_thin)
 
 
+def join_contacts(ids: np.ndarray, depth_m: np.ndarray, intrinsics: Tuple[float, float, float, float],
+                  image: np.ndarray, cfg: InstanceMaskConfig) -> np.ndarray:
+    """``geometric_contact_chroma`` (ours): the segments ``ids`` [H,W] (-1 unlabelled) of one frame, with those joined
+    that are both between ``min_mask_fraction`` and ``hybrid_piece_max_fraction`` of the image, touch, and have mean
+    chromaticities (rgb / (r+g+b) of their mean colour ``image`` [H,W,3]) within ``geometric_contact_chroma``.
+    Two segments touch where a pixel of one and a pixel of the other, at most ``classical_boundary_px + 1`` apart
+    (across the unlabelled band), differ in depth ``depth_m`` [H,W] by at most ``geometric_contact_jump`` footprints
+    (depth / focal length) per pixel of distance. Returns the joined ids (each group takes its smallest id; the band
+    between them stays unlabelled). Chosen on calib images (BENCHMARKS.md, "Poles joined to their bases"): among such
+    contacts one object's two segments pass far more often than an object and a support surface, two objects never."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    H, W = ids.shape
+    lab = ids >= 0
+    if not lab.any():
+        return ids
+    n = int(ids.max()) + 1
+    img = image[..., :3].astype(np.float64)
+    if img.max() > 1.0:
+        img = img / 255.0
+    flat = ids[lab]
+    size = np.bincount(flat, minlength=n).astype(np.float64)
+    col = np.stack([np.bincount(flat, weights=img[..., k][lab], minlength=n) for k in range(3)], -1) / size.clip(1)[:, None]
+    chroma = col / col.sum(-1, keepdims=True).clip(min=1e-6)
+    small = (size >= max(1.0, cfg.min_mask_fraction * H * W)) & (size <= cfg.hybrid_piece_max_fraction * H * W)
+    z = depth_m.astype(np.float64)
+    fp = z / max(float(intrinsics[0]), float(intrinsics[1]))
+    r = int(cfg.classical_boundary_px) + 1
+    ja, jb = [], []
+    for dy in range(0, r + 1):
+        for dx in range(-r, r + 1):
+            if dy == 0 and dx <= 0:
+                continue  # each offset once
+            sa = (slice(0, H - dy), slice(max(0, -dx), W - max(0, dx)))
+            sb = (slice(dy, H), slice(max(0, dx), W - max(0, -dx)))
+            a, b = ids[sa], ids[sb]
+            ok = (a >= 0) & (b >= 0) & (a != b) & (z[sa] > 0) & (z[sb] > 0) & \
+                (np.abs(z[sa] - z[sb]) <= cfg.geometric_contact_jump * np.hypot(dy, dx) * np.minimum(fp[sa], fp[sb]))
+            a, b = a[ok], b[ok]
+            ok = small[a] & small[b] & (np.linalg.norm(chroma[a] - chroma[b], axis=-1) <= cfg.geometric_contact_chroma)
+            ja.append(a[ok])
+            jb.append(b[ok])
+    ja, jb = np.concatenate(ja), np.concatenate(jb)
+    if not ja.size:
+        return ids
+    _, group = connected_components(coo_matrix((np.ones(ja.size), (ja, jb)), shape=(n, n)), directed=False)
+    first = np.full(int(group.max()) + 1, n, np.int64)
+    np.minimum.at(first, group, np.arange(n))
+    return np.where(lab, first[group][ids.clip(min=0)], ids)
+
+
 def _thin_structure_pairs(z: np.ndarray, valid: np.ndarray, footprint: np.ndarray, max_px: int, jump: float
                           ) -> Tuple[np.ndarray, np.ndarray]:
     """Pixel pairs (flat indices a [E], b [E]) that join thin foreground structures of a z-depth map (ours).
@@ -425,9 +486,13 @@ def segment_depth_frame(image: np.ndarray, depth_m: np.ndarray, intrinsics: Tupl
     ``classical_mode`` (or ``mode``) 'hybrid' or 'auto' its large surfaces split by colour
     (``split_surfaces_by_colour``, at ``hybrid_depth_jump``)."""
     if (mode or cfg.classical_mode) not in ("hybrid", "auto"):
-        return segment_geometric(depth_m, intrinsics, cfg)
-    ids = segment_geometric(depth_m, intrinsics, replace(cfg, geometric_depth_jump=cfg.hybrid_depth_jump))
-    return split_surfaces_by_colour(ids, image, cfg)
+        ids = segment_geometric(depth_m, intrinsics, cfg)
+    else:
+        ids = segment_geometric(depth_m, intrinsics, replace(cfg, geometric_depth_jump=cfg.hybrid_depth_jump))
+        ids = split_surfaces_by_colour(ids, image, cfg)
+    if cfg.geometric_contact_chroma > 0:
+        ids = join_contacts(ids, depth_m, intrinsics, image, cfg)
+    return ids
 
 
 def erode_boundaries(ids: np.ndarray, px: int, keep_thin: float = 0.0) -> np.ndarray:
@@ -610,6 +675,9 @@ def compute_masks(
     if not cfg.geometric_thin_px:  # off: the hash of the masks cached before the switch existed (they are the same)
         settings.pop("geometric_thin_px", None)
         settings.pop("geometric_thin_jump", None)
+    if not cfg.geometric_contact_chroma:  # off: the same masks as before the switch existed, the same cache
+        settings.pop("geometric_contact_chroma", None)
+        settings.pop("geometric_contact_jump", None)
     if classical_mode is not None:
         settings["classical_mode"] = classical_mode
     if source == "sam":
