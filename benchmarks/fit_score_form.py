@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's plenoci_ns, not an installed one
 from _report import publish, stamp  # noqa: E402 - the benchmarks folder is not a package
 
 from plenoci_ns.change.gating import Thresholds  # noqa: E402
@@ -56,8 +57,8 @@ class _Table:
     def means(self, i: int, cols: np.ndarray):
         """(mean mIoU over the change pairs, mean FPR % over the no-change pairs) of row ``i`` on ``cols``."""
         m, f = self.M[i, cols], self.F[i, cols]
-        return (float(np.nanmean(m)) if np.isfinite(m).any() else 0.0,
-                float(np.nanmean(f)) if np.isfinite(f).any() else 0.0)
+        return (float(np.nanmean(m)) if np.isfinite(m).any() else None,
+                float(np.nanmean(f)) if np.isfinite(f).any() else None)
 
     def pick(self, max_fpr: float, forms=None) -> int:
         """Row selected on every pair, among the rows of ``forms``."""
@@ -74,6 +75,12 @@ class _Table:
         res = leave_one_out(per_setting, [f"{s}:{n}" for s, n in self.keys], max_fpr, "best",
                             groups=[n for _, n in self.keys])
         return res["miou"], res["fpr_pct"]
+
+
+def _num(v) -> str:
+    """A table cell: three decimals, or why there is no number (no change pair, no no-change pair, or a single
+    scene, which leaves leave-one-scene-out nothing to fit on)."""
+    return "n/a" if v is None else f"{v:.3f}"
 
 
 def main(argv=None) -> int:
@@ -109,7 +116,7 @@ def main(argv=None) -> int:
         name = "union of forms" if form is None else f"k={form[0]:g}, r={form[1]:g}"
         sel = rows[i]
         lines.append(f"| {name} | {sel['tau_inst']} / {sel['tau_anc']} (k={sel['score_prior']:g}, "
-                     f"r={sel['score_relative']:g}) | {m:.3f} | {f:.3f} | {lm:.3f} / {lf:.3f} |")
+                     f"r={sel['score_relative']:g}) | {_num(m)} | {_num(f)} | {_num(lm)} / {_num(lf)} |")
         summary[name] = {"selected": {kk: sel[kk] for kk in ("score_prior", "score_relative", "tau_inst", "tau_anc")},
                          "miou": m, "fpr_pct": f, "loso_miou": lm, "loso_fpr_pct": lf,
                          "per_pair": {f"{args.set[s][0]}:{n}": {kk: v for kk, v in x.items() if kk != "path"}

@@ -80,6 +80,10 @@ def test_leave_one_out_with_groups_holds_a_scene_out_of_every_split_together():
     assert abs(by_scene["miou"] - (0.0 + 0.5 + 0.0 + 0.5) / 4) < 1e-12
     with pytest.raises(ValueError, match="groups"):
         leave_one_out(per_setting, names, 0.05, groups=["a", "b"])
+    # one scene (at two scales): nothing is left to fit on, so no held-out estimate -- not setting 0's score
+    one = leave_one_out(per_setting, names[::2], 0.05, groups=["a", "a"])
+    assert one["miou"] is None and one["fpr_pct"] is None
+    assert all(v == {"miou": None, "fpr_pct": None, "setting": None} for v in one["per_pair"].values())
 
 
 def test_calibrate_refuses_mismatched_split_and_diff_counts_before_any_work(tmp_path):

@@ -347,10 +347,14 @@ def leave_one_out(per_setting: Sequence[tuple], names: Sequence[str], max_fpr_pc
 
     ``groups`` (one label per pair; default each pair its own): the pairs held out together. ns-plenoci-calibrate
     passes the scene name when it fits several splits of the same scenes at once (the same calib split at two model
-    scales): a scene then never helps to pick the setting it is scored with, at any scale (leave-one-scene-out)."""
+    scales): a scene then never helps to pick the setting it is scored with, at any scale (leave-one-scene-out).
+    With a single group there is no held-out estimate: every pair's entry and the means are None."""
     M, F = _score_arrays(per_setting)
     out: Dict[str, Any] = {}
     for j, cols in enumerate(_other_groups(names, groups)):
+        if cols.size == 0:  # one group only: nothing to fit on without it, so no held-out estimate (not setting 0)
+            out[names[j]] = {"miou": None, "fpr_pct": None, "setting": None}
+            continue
         k = _select(M, F, cols, max_fpr_pct, selection, shape)
         out[names[j]] = {"miou": None if np.isnan(M[k, j]) else float(M[k, j]),
                          "fpr_pct": None if np.isnan(F[k, j]) else float(F[k, j]), "setting": k}
