@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -299,7 +300,7 @@ def test_geometric_thin_px_makes_a_thin_pole_one_segment():
             assert np.unique(pairs[0]).size == np.unique(pairs[1]).size == pairs.shape[1], (dj, o)
 
 
-def _raycast_based_pole(W=160, H=120, f=150.0, radius=0.02, base_radius=0.07, base_height=0.015):
+def _raycast_based_pole(W=160, H=120, f=150.0, radius=0.02, base_radius=0.1, base_height=0.02):
     """`_raycast_room` with a pole (4) standing on a disk base of the same material (5): z-depth, ids, intrinsics,
     and an image: floor and walls grey with a mild texture, box red, sphere blue, pole and base one green, the
     base's top lit brighter than the pole's side."""
@@ -335,7 +336,8 @@ def test_geometric_contact_chroma_joins_a_pole_to_its_base_and_nothing_else():
     """A pole meets its disk base at a concave crease, which the convexity test keeps apart as it keeps an object
     from the floor: two segments. geometric_contact_chroma joins them (one material, the same chromaticity under
     different shading); the floor, the box and the sphere keep their segments, and with the switch off the masks
-    are those of before."""
+    are those of before. (A base so low that the geometric stage leaves it in the floor, cut out later by the
+    colour split, is not joined: the join runs before the colour split, where the floor is one large segment.)"""
     from plenoci_ns.splat.masks import segment_depth_frame
 
     z, gt, K, img = _raycast_based_pole()
@@ -363,9 +365,14 @@ def test_geometric_contact_chroma_joins_a_pole_to_its_base_and_nothing_else():
     img2[gt == 5] = (0.6, 0.15, 0.12)
     two = relabel(segment_depth_frame(img2, z, K, on_cfg), 0.001)
     assert best(two, obj)[0] < 0.75
-    # off is the masks before the switch existed, and a geometric segmentation without the image ignores it
-    assert np.array_equal(segment_depth_frame(img, z, K, InstanceMaskConfig()),
-                          segment_depth_frame(img, z, K, InstanceMaskConfig(geometric_contact_chroma=0.0)))
+    # off is the masks before the switch existed: the geometric stage, then the colour split; and the geometric
+    # stage without the image (no chromaticity to compare) ignores the switch
+    from plenoci_ns.splat.masks import segment_geometric, split_surfaces_by_colour
+
+    off_cfg = InstanceMaskConfig(geometric_contact_chroma=0.0)
+    geo = segment_geometric(z, K, replace(off_cfg, geometric_depth_jump=off_cfg.hybrid_depth_jump))
+    assert np.array_equal(segment_depth_frame(img, z, K, off_cfg), split_surfaces_by_colour(geo, img, off_cfg))
+    assert np.array_equal(segment_geometric(z, K, on_cfg), segment_geometric(z, K, replace(on_cfg, geometric_contact_chroma=0.0)))
 
 
 def test_geometric_thin_px_off_keeps_the_mask_cache_of_earlier_versions(tmp_path):
@@ -410,8 +417,6 @@ def test_classical_auto_picks_hybrid_with_depth_maps(tmp_path):
     box = (gt == 2) & (ms.masks[0] >= 0)
     # random texture does not fragment the box: no more segments than the depth alone gives it (its faces; with
     # geometric_keep_thin the narrow ones keep their band pixels)
-    from dataclasses import replace
-
     from plenoci_ns.splat.masks import relabel, segment_geometric
     cfg = InstanceMaskConfig(source="classical")
     geo = relabel(segment_geometric(z, K, replace(cfg, geometric_depth_jump=cfg.hybrid_depth_jump)), cfg.min_mask_fraction)

@@ -108,14 +108,16 @@ class InstanceMaskConfig:
     """geometric_thin_px: neighbours of a thin structure are continuous when their depths differ by at most this many
     pixel footprints (depth / focal length)."""
     geometric_contact_chroma: float = 0.0
-    """geometric, with the image (ours): two segments of at least ``min_mask_fraction`` and at most
-    ``hybrid_piece_max_fraction`` of the image that touch (4-neighbours within ``geometric_contact_jump`` footprints)
-    across a concave crease or a small step -- which stages 1-2 keep apart, as they keep an object from the floor --
-    are joined when their mean chromaticities (rgb / (r+g+b)) differ by at most this: a pole and the disk base it
-    stands on, one material under different shading. 0 = off (the masks before 2026-12-24). Large segments (floors,
-    walls) and fragments below ``min_mask_fraction`` are never joined this way."""
+    """geometric, with the image (ours): two segments of the geometric stage (before the boundary band and the hybrid
+    colour split) of at least ``min_mask_fraction`` and at most ``hybrid_piece_max_fraction`` of the image that touch
+    (neighbours within ``geometric_contact_jump`` footprints) across a concave crease or a small step -- which stages
+    1-2 keep apart, as they keep an object from the floor -- are joined when their mean chromaticities (rgb /
+    (r+g+b)) differ by at most this: a pole and the disk base it stands on, one material under different shading.
+    0 = off (the masks before 2026-12-24). Large segments (floors, walls) and fragments below ``min_mask_fraction``
+    are never joined this way (`join_contacts`)."""
     geometric_contact_jump: float = 5.0
-    """geometric_contact_chroma: the largest depth step (pixel footprints, depth / focal length) of a contact."""
+    """geometric_contact_chroma: the largest depth difference of two touching pixels, in pixel footprints (depth /
+    focal length) per pixel of distance."""
     geometric_crease_deg: float = 15.0
     """geometric: neighbours whose normals differ by more than this are split unless the junction is convex."""
     geometric_convex_tolerance: float = 0.05
@@ -254,7 +256,7 @@ def segment_classical(image: np.ndarray, depth: Optional[np.ndarray], cfg: Insta
 
 
 def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float, float],
-                      cfg: InstanceMaskConfig) -> np.ndarray:
+                      cfg: InstanceMaskConfig, image: Optional[np.ndarray] = None) -> np.ndarray:
     """Geometric segmentation of a z-depth map [H,W] (metres, 0 = no surface) with pinhole ``intrinsics``
     (fx, fy, cx, cy, at the map's resolution): ids [H,W], -1 where unlabelled.
 
@@ -264,6 +266,8 @@ def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float
     patches merge when most depth-continuous pairs on their common boundary are convex ((n_p - n_q) . (P - Q) > 0:
     the surface bends away, as across a box's edge); concave creases (an object's contact with the floor or a
     table) and depth jumps keep them apart (the convexity criterion of LCCP-style segmentation, on a depth map).
+    Stage 3 (``geometric_contact_chroma`` > 0, with the ``image`` [H,W,3]): `join_contacts` on these segments, before
+    the boundary band and before any colour split, so that a floor (one large segment here) can never be joined.
     """
     # deferred: scipy.sparse.csgraph is slow to import, only for this segmenter
     from scipy.sparse import coo_matrix
@@ -344,6 +348,8 @@ def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float
         comp = merged[comp]
     comp = comp.reshape(H, W).astype(np.int64)
     comp[~valid] = UNLABELLED
+    if cfg.geometric_contact_chroma > 0 and image is not None:  # stage 3: one material across a concave contact
+        comp = join_contacts(comp, z, intrinsics, image, replace(cfg, classical_boundary_px=0))
     return erode_boundaries(comp, cfg.classical_boundary_px, cfg.geometric_keep_thin)
 
 
@@ -486,13 +492,9 @@ def segment_depth_frame(image: np.ndarray, depth_m: np.ndarray, intrinsics: Tupl
     ``classical_mode`` (or ``mode``) 'hybrid' or 'auto' its large surfaces split by colour
     (``split_surfaces_by_colour``, at ``hybrid_depth_jump``)."""
     if (mode or cfg.classical_mode) not in ("hybrid", "auto"):
-        ids = segment_geometric(depth_m, intrinsics, cfg)
-    else:
-        ids = segment_geometric(depth_m, intrinsics, replace(cfg, geometric_depth_jump=cfg.hybrid_depth_jump))
-        ids = split_surfaces_by_colour(ids, image, cfg)
-    if cfg.geometric_contact_chroma > 0:
-        ids = join_contacts(ids, depth_m, intrinsics, image, cfg)
-    return ids
+        return segment_geometric(depth_m, intrinsics, cfg, image)
+    ids = segment_geometric(depth_m, intrinsics, replace(cfg, geometric_depth_jump=cfg.hybrid_depth_jump), image)
+    return split_surfaces_by_colour(ids, image, cfg)
 
 
 def erode_boundaries(ids: np.ndarray, px: int, keep_thin: float = 0.0) -> np.ndarray:
