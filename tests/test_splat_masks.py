@@ -86,6 +86,30 @@ def test_cache_is_reused_and_keyed_by_settings(tmp_path):
     assert c.cache != a.cache
 
 
+def test_mask_cache_written_by_other_segmentation_code_is_recomputed(tmp_path):
+    """The cache key is the settings; a cache whose meta.json records other segmenter code (an upgrade, or an
+    algorithm changed under the same settings), or none (caches from before the record), is recomputed, not reused."""
+    import json
+
+    paths = _write_images(tmp_path)
+    cfg = InstanceMaskConfig(source="classical")
+    a = compute_masks(cfg, tmp_path, paths, _loader(paths))
+    meta = Path(a.cache) / "meta.json"
+    code = json.loads(meta.read_text())["code"]
+    assert len(code) == 12
+    for stale in ({"code": "0" * 12}, {}):
+        d = json.loads(meta.read_text())
+        d.pop("code")
+        meta.write_text(json.dumps({**d, **stale}))
+        for f in Path(a.cache).glob("*.png"):  # what other code would have written: all unlabelled
+            cv2.imwrite(str(f), np.zeros(cv2.imread(str(f), cv2.IMREAD_UNCHANGED).shape, np.uint16))
+        logs = []
+        b = compute_masks(cfg, tmp_path, paths, _loader(paths), log=logs.append)
+        assert any("written by other segmentation code" in x for x in logs) and any("0 cached + 3 computed" in x for x in logs)
+        assert all(np.array_equal(x, y) for x, y in zip(a.masks, b.masks))
+        assert json.loads(meta.read_text())["code"] == code
+
+
 def test_folder_masks_and_oracle_flag(tmp_path):
     paths = _write_images(tmp_path)
     (tmp_path / "instances").mkdir()

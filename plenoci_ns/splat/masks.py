@@ -222,6 +222,23 @@ def relabel(ids: np.ndarray, min_fraction: float = 0.0, ignore_value: Optional[i
     return out
 
 
+def _code_fingerprint(source: str, classical_mode: Optional[str]) -> str:
+    """A hash of the source code of the segmenter that writes a cache's masks (the classical segmentation's
+    functions; SAM's wrapper), stored in the cache's meta.json: a cache written by other code -- an upgrade, a
+    switch whose algorithm changed under the same settings -- is recomputed instead of silently reused. Any edit of
+    those functions, comments included, invalidates the caches once."""
+    import inspect
+
+    if source == "sam":
+        fns: list = [SamSegmenter, masks_to_ids, relabel]
+    elif classical_mode in ("geometric", "hybrid"):
+        fns = [segment_depth_frame, segment_geometric, _thin_structure_pairs, join_contacts, split_surfaces_by_colour,
+               erode_boundaries, relabel]
+    else:
+        fns = [segment_classical, erode_boundaries, relabel]
+    return hashlib.sha1("".join(inspect.getsource(f) for f in fns).encode()).hexdigest()[:12]
+
+
 def _hash(d: Dict[str, Any]) -> str:
     return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:10]
 
@@ -693,16 +710,27 @@ def compute_masks(
         raise MaskSourceError(f"{cache}: cannot create the mask cache ({e}); set "
                               "--pipeline.datamanager.masks.cache-dir to a writable folder") from e
     meta_path = cache / "meta.json"
-    if not meta_path.exists() or cfg.recompute:
-        meta_path.write_text(json.dumps({"source": source, "settings": settings, "reason": reason}, indent=2,
-                                        default=str))
+    code = _code_fingerprint(source, classical_mode)
+    recompute = cfg.recompute
+    if meta_path.exists() and not recompute:
+        try:
+            written_by = json.loads(meta_path.read_text()).get("code")
+        except (OSError, ValueError):
+            written_by = None
+        if written_by != code:
+            log(f"plenoci-splat masks: {cache} was written by other segmentation code ({written_by or 'unrecorded'}, "
+                f"now {code}): recomputing its masks")
+            recompute = True
+    if not meta_path.exists() or recompute:
+        meta_path.write_text(json.dumps({"source": source, "settings": settings, "reason": reason, "code": code},
+                                        indent=2, default=str))
     segmenter = None
     masks = []
     n_computed = 0
     for i in range(n):
         out = cache / f"{stems[i]}.png"
         img = None
-        if out.exists() and not cfg.recompute:
+        if out.exists() and not recompute:
             hw = images(i).shape[:2]
             m = _read_png_ids(out) - 1
             if m.shape == tuple(hw):
