@@ -26,6 +26,7 @@ Computed masks are cached once per dataset beside it, in ``<capture>/instance_ma
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import os
 import threading
@@ -227,8 +228,6 @@ def _code_fingerprint(source: str, classical_mode: Optional[str]) -> str:
     functions; SAM's wrapper), stored in the cache's meta.json: a cache written by other code -- an upgrade, a
     switch whose algorithm changed under the same settings -- is recomputed instead of silently reused. Any edit of
     those functions, comments included, invalidates the caches once."""
-    import inspect
-
     if source == "sam":
         fns: list = [SamSegmenter, masks_to_ids, relabel]
     elif classical_mode in ("geometric", "hybrid"):
@@ -380,6 +379,7 @@ def join_contacts(ids: np.ndarray, depth_m: np.ndarray, intrinsics: Tuple[float,
     (depth / focal length) per pixel of distance. Returns the joined ids (each group takes its smallest id; the band
     between them stays unlabelled). Chosen on calib images (BENCHMARKS.md, "Poles joined to their bases"): among such
     contacts one object's two segments pass far more often than an object and a support surface, two objects never."""
+    # deferred: scipy.sparse.csgraph is slow to import, only for this switch
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
