@@ -268,22 +268,40 @@ def test_geometric_segmentation_separates_objects_from_the_floor():
     assert np.array_equal(segment_geometric(z, K, InstanceMaskConfig()), seg)
 
 
+def _vertical_cylinder_t(eye, dirs, c, r, z0, z1, top_cap):
+    """Ray parameter [H, W] where the rays ``dirs`` from ``eye`` first meet a vertical cylinder (centre ``c`` (x, y),
+    radius ``r``, from z0 to z1): its side, and its top disk with ``top_cap``; inf where they miss it."""
+    oc = eye[:2] - c
+    a = (dirs[..., :2] ** 2).sum(-1)
+    b = (dirs[..., :2] * oc).sum(-1)
+    disc = b * b - a * ((oc * oc).sum() - r ** 2)
+    t = (-b - np.sqrt(np.clip(disc, 0, None))) / np.maximum(a, 1e-12)  # the side
+    zc = eye[2] + t * dirs[..., 2]
+    side = (disc > 0) & (t > 0) & (zc >= z0) & (zc <= z1)
+    if not top_cap:
+        return np.where(side, t, np.inf)
+    tc = (z1 - eye[2]) / dirs[..., 2]
+    pc = eye[:2] + tc[..., None] * dirs[..., :2]
+    cap = (tc > 0) & (((pc - c) ** 2).sum(-1) <= r ** 2)
+    return np.where(cap & (~side | (tc < t)), tc, np.where(side, t, np.inf))
+
+
+def _paint(z, ids, t, fwd, dirs, oid):
+    """z-depth and ids with the surface at ray parameter ``t`` (inf: none) drawn as ``oid`` where it is in front."""
+    zdepth = t * (dirs * fwd).sum(-1)
+    hit = np.isfinite(t) & ((z == 0) | (zdepth < z))
+    z, ids = z.copy(), ids.copy()
+    z[hit], ids[hit] = np.round(zdepth[hit] * 1000) / 1000, oid
+    return z, ids
+
+
 def _raycast_pole(W=96, H=72, f=90.0, radius=0.025):
     """The room of `_raycast_room` with a thin vertical pole (id 4, ``radius`` metres, 0.6 m high, 1-3 pixels wide)
     standing on the floor behind the objects."""
     z, ids, K = _raycast_room(W, H, f)
     eye, fwd, dirs = _room_camera(W, H, f)
-    c = np.array([0.15, 0.45])
-    oc = eye[:2] - c
-    a = (dirs[..., :2] ** 2).sum(-1)
-    b = (dirs[..., :2] * oc).sum(-1)
-    disc = b * b - a * ((oc * oc).sum() - radius ** 2)
-    t = (-b - np.sqrt(np.clip(disc, 0, None))) / np.maximum(a, 1e-12)
-    zc = eye[2] + t * dirs[..., 2]
-    zdepth = t * (dirs * fwd).sum(-1)
-    hit = (disc > 0) & (t > 0) & (zc >= 0) & (zc <= 0.6) & ((z == 0) | (zdepth < z))
-    z, ids = z.copy(), ids.copy()
-    z[hit], ids[hit] = np.round(zdepth[hit] * 1000) / 1000, 4
+    t = _vertical_cylinder_t(eye, dirs, np.array([0.15, 0.45]), radius, 0.0, 0.6, top_cap=False)
+    z, ids = _paint(z, ids, t, fwd, dirs, 4)
     return z, ids, K
 
 
@@ -330,23 +348,9 @@ def _raycast_based_pole(W=160, H=120, f=150.0, radius=0.02, base_radius=0.1, bas
     base's top lit brighter than the pole's side."""
     z, ids, _ = _raycast_room(W, H, f)
     eye, fwd, dirs = _room_camera(W, H, f)
-    c = np.array([0.15, 0.45])
-    oc = eye[:2] - c
-    a = (dirs[..., :2] ** 2).sum(-1)
-    b = (dirs[..., :2] * oc).sum(-1)
     for oid, r, z0, z1 in ((5, base_radius, 0.0, base_height), (4, radius, base_height, 0.5)):
-        disc = b * b - a * ((oc * oc).sum() - r ** 2)
-        t = (-b - np.sqrt(np.clip(disc, 0, None))) / np.maximum(a, 1e-12)  # the side
-        zc = eye[2] + t * dirs[..., 2]
-        side = (disc > 0) & (t > 0) & (zc >= z0) & (zc <= z1)
-        tc = (z1 - eye[2]) / dirs[..., 2]  # the top cap
-        pc = eye[:2] + tc[..., None] * dirs[..., :2]
-        cap = (tc > 0) & (((pc - c) ** 2).sum(-1) <= r ** 2)
-        t = np.where(cap & (~side | (tc < t)), tc, np.where(side, t, np.inf))
-        zdepth = t * (dirs * fwd).sum(-1)
-        hit = np.isfinite(t) & ((z == 0) | (zdepth < z))
-        z, ids = z.copy(), ids.copy()
-        z[hit], ids[hit] = np.round(zdepth[hit] * 1000) / 1000, oid
+        t = _vertical_cylinder_t(eye, dirs, np.array([0.15, 0.45]), r, z0, z1, top_cap=True)
+        z, ids = _paint(z, ids, t, fwd, dirs, oid)
     rng = np.random.default_rng(2)
     img = np.full((H, W, 3), 0.55) + rng.normal(0, 0.02, (H, W, 3))
     img[ids == 2] = (0.75, 0.2, 0.15)

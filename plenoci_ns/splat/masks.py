@@ -365,20 +365,20 @@ def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float
     comp = comp.reshape(H, W).astype(np.int64)
     comp[~valid] = UNLABELLED
     if cfg.geometric_contact_chroma > 0 and image is not None:  # stage 3: one material across a concave contact
-        comp = join_contacts(comp, z, intrinsics, image, replace(cfg, classical_boundary_px=0))
+        comp = join_contacts(comp, z, footprint, image, cfg)
     return erode_boundaries(comp, cfg.classical_boundary_px, cfg.geometric_keep_thin)
 
 
-def join_contacts(ids: np.ndarray, depth_m: np.ndarray, intrinsics: Tuple[float, float, float, float],
-                  image: np.ndarray, cfg: InstanceMaskConfig) -> np.ndarray:
-    """``geometric_contact_chroma`` (ours): the segments ``ids`` [H,W] (-1 unlabelled) of one frame, with those joined
-    that are both between ``min_mask_fraction`` and ``hybrid_piece_max_fraction`` of the image, touch, and have mean
-    chromaticities (rgb / (r+g+b) of their mean colour ``image`` [H,W,3]) within ``geometric_contact_chroma``.
-    Two segments touch where a pixel of one and a pixel of the other, at most ``classical_boundary_px + 1`` apart
-    (across the unlabelled band), differ in depth ``depth_m`` [H,W] by at most ``geometric_contact_jump`` footprints
-    (depth / focal length) per pixel of distance. Returns the joined ids (each group takes its smallest id; the band
-    between them stays unlabelled). Chosen on calib images (BENCHMARKS.md, "Poles joined to their bases"): among such
-    contacts one object's two segments pass far more often than an object and a support surface, two objects never."""
+def join_contacts(ids: np.ndarray, z: np.ndarray, footprint: np.ndarray, image: np.ndarray,
+                  cfg: InstanceMaskConfig) -> np.ndarray:
+    """Stage 3 of `segment_geometric` (``geometric_contact_chroma``, ours): its segments ``ids`` [H,W] (-1
+    unlabelled, before the boundary band) with those joined that are both between ``min_mask_fraction`` and
+    ``hybrid_piece_max_fraction`` of the image, touch, and have mean chromaticities (rgb / (r+g+b) of their mean
+    colour ``image`` [H,W,3]) within ``geometric_contact_chroma``. Two segments touch where 8-neighbours of the one
+    and the other differ in z-depth ``z`` [H,W] by at most ``geometric_contact_jump`` pixel ``footprint`` s [H,W]
+    (depth / focal length) per pixel of distance. Returns the joined ids (each group takes its smallest id). Chosen
+    on calib images (BENCHMARKS.md, "Poles joined to their bases"): among such contacts one object's two segments
+    pass far more often than an object and a support surface, two objects never."""
     # deferred: scipy.sparse.csgraph is slow to import, only for this switch
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -396,23 +396,17 @@ def join_contacts(ids: np.ndarray, depth_m: np.ndarray, intrinsics: Tuple[float,
     col = np.stack([np.bincount(flat, weights=img[..., k][lab], minlength=n) for k in range(3)], -1) / size.clip(1)[:, None]
     chroma = col / col.sum(-1, keepdims=True).clip(min=1e-6)
     small = (size >= max(1.0, cfg.min_mask_fraction * H * W)) & (size <= cfg.hybrid_piece_max_fraction * H * W)
-    z = depth_m.astype(np.float64)
-    fp = z / max(float(intrinsics[0]), float(intrinsics[1]))
-    r = int(cfg.classical_boundary_px) + 1
     ja, jb = [], []
-    for dy in range(0, r + 1):
-        for dx in range(-r, r + 1):
-            if dy == 0 and dx <= 0:
-                continue  # each offset once
-            sa = (slice(0, H - dy), slice(max(0, -dx), W - max(0, dx)))
-            sb = (slice(dy, H), slice(max(0, dx), W - max(0, -dx)))
-            a, b = ids[sa], ids[sb]
-            ok = (a >= 0) & (b >= 0) & (a != b) & (z[sa] > 0) & (z[sb] > 0) & \
-                (np.abs(z[sa] - z[sb]) <= cfg.geometric_contact_jump * np.hypot(dy, dx) * np.minimum(fp[sa], fp[sb]))
-            a, b = a[ok], b[ok]
-            ok = small[a] & small[b] & (np.linalg.norm(chroma[a] - chroma[b], axis=-1) <= cfg.geometric_contact_chroma)
-            ja.append(a[ok])
-            jb.append(b[ok])
+    for dy, dx in ((0, 1), (1, -1), (1, 0), (1, 1)):  # each 8-neighbour offset once
+        sa = (slice(0, H - dy), slice(max(0, -dx), W - max(0, dx)))
+        sb = (slice(dy, H), slice(max(0, dx), W - max(0, -dx)))
+        a, b = ids[sa], ids[sb]
+        ok = (a >= 0) & (b >= 0) & (a != b) & (z[sa] > 0) & (z[sb] > 0) & \
+            (np.abs(z[sa] - z[sb]) <= cfg.geometric_contact_jump * np.hypot(dy, dx) * np.minimum(footprint[sa], footprint[sb]))
+        a, b = a[ok], b[ok]
+        ok = small[a] & small[b] & (np.linalg.norm(chroma[a] - chroma[b], axis=-1) <= cfg.geometric_contact_chroma)
+        ja.append(a[ok])
+        jb.append(b[ok])
     ja, jb = np.concatenate(ja), np.concatenate(jb)
     if not ja.size:
         return ids
