@@ -121,6 +121,8 @@ provenance:
 #   ("Candidate P5") say how it was chosen. tau_snr (ours) is off: it failed its rule ("candidate S").
 # - anchor_fraction_ref (gating.py occupancy_scale, ours, 2026-12-24): on a model with fewer anchors per counted
 #   primitive than f_ref, tau_anc and tau_anc_geo scale by f_t / f_ref; 0 is the paper's fixed gate. Off: 0.25 took
-#   GPU models of 50,000 Gaussians from 0.501 to 0.656 on six calib pairs but failed leave-one-scene-out.
+#   GPU models of 50,000 Gaussians from 0.501 to 0.656 on six calib pairs but failed leave-one-scene-out; on eight
+#   other calib scenes (candidate O3, 2026-12-24) GPU cap 50,000 0.787 -> 0.852, CPU cap 30,000 0.868 unchanged,
+#   and its rule asked for a gain on both (BENCHMARKS.md).
 # - PlenoCI rays R_0 u R_1 are a set (one ray per displaced pixel, as edge rays); before 2026-12-15 pixels in both
 #   models' masks were counted twice in the mass and mean w_geo. A bug fix, not a switch.
