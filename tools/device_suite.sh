@@ -23,6 +23,9 @@ source tools/device_env.sh || exit $?
 plenoci_results_dir /tmp/plenoci_suite
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 SUITE=/tmp/suite/${SUITE_DIR:-suite_data}
+# trainings and diffs of this suite only: on a warm machine another suite's runs stay in their own folder, so
+# pack_runs, the instances stage and REUSE=1 see this suite's runs and no other
+export RUNS=/tmp/suite_runs/${SUITE_DIR:-suite_data}
 # config.yml of every run under $1 that has a checkpoint (a training cut short leaves a config.yml alone)
 runs_with_ckpt() { ls "$1"/*/plenoci-splat/*/nerfstudio_models/*.ckpt | sed "s#/nerfstudio_models/.*#/config.yml#" | sort -u; }
 export -f runs_with_ckpt
@@ -38,25 +41,25 @@ if [ -z "${SKIP_RENDER:-}" ]; then
 fi
 for sp in ${SPLITS:-test}; do
   stage suite_$sp "${SUITE_LIMIT:-260}" python3 benchmarks/score_pairs.py --suite "$SUITE" --split $sp --jobs "${JOBS:-6}" \
-    --out /tmp/suite_runs ${REUSE:+--reuse-runs} --report "$OUT/suite_$sp" --steps "${PAIR_STEPS:-2000}" --cap-max "${CAP_MAX:-20000}"
+    --out "$RUNS" ${REUSE:+--reuse-runs} --report "$OUT/suite_$sp" --steps "${PAIR_STEPS:-2000}" --cap-max "${CAP_MAX:-20000}"
   grep -E "^\| (all|move|add|remove|repaint|retexture|multi|none|relit)" "$OUT/suite_$sp.log" | head -14
   grep -E "FAILED" "$OUT/suite_$sp.log" | head -5
 done
 # the trained models, packed to come back (tools/pack_runs.py: no optimiser state, fp16 but the means; 8 runs a file),
 # written beside results.tar.gz so that a re-clustering or rescoring can run here later on the same models
-stage pack_runs "${PACK_LIMIT:-90}" python3 tools/pack_runs.py pack --runs-dir /tmp/suite_runs/runs --out "$FINAL_OUT" --per-file "${PACK_PER_FILE:-8}"
+stage pack_runs "${PACK_LIMIT:-90}" python3 tools/pack_runs.py pack --runs-dir $RUNS/runs --out "$FINAL_OUT" --per-file "${PACK_PER_FILE:-8}"
 tail -4 "$OUT/pack_runs.log"
 if [ -f .gpu_stage/preset.yaml ]; then  # the same models with a preset fitted on the calib split (ns-plenoci-calibrate)
   for sp in ${SPLITS:-test}; do
     stage suite_${sp}_calibrated "${CAL_LIMIT:-120}" python3 benchmarks/score_pairs.py --suite "$SUITE" --split $sp \
-      --jobs "${JOBS:-6}" --out /tmp/suite_runs --reuse-runs --thresholds .gpu_stage/preset.yaml --report "$OUT/suite_${sp}_calibrated"
+      --jobs "${JOBS:-6}" --out "$RUNS" --reuse-runs --thresholds .gpu_stage/preset.yaml --report "$OUT/suite_${sp}_calibrated"
     grep -E "^\| (all|move|add|remove|repaint|retexture|multi|none|relit)" "$OUT/suite_${sp}_calibrated.log" | head -14
   done
 fi
 for sp in ${SPLITS:-test}; do  # clustering candidates on the same models (recluster_runs.py: no retraining)
   for cand in ${CANDIDATES:-}; do
     name=${cand%%:*}; sets=""; IFS=, read -ra kv <<< "${cand#*:}"; for x in "${kv[@]}"; do sets="$sets --set $x"; done
-    stage recluster_${sp}_$name "${RECLUSTER_LIMIT:-120}" python3 benchmarks/recluster_runs.py --src /tmp/suite_runs/runs \
+    stage recluster_${sp}_$name "${RECLUSTER_LIMIT:-120}" python3 benchmarks/recluster_runs.py --src $RUNS/runs \
       --dest /tmp/cand_$name --only "${sp}_*" --jobs "${RECLUSTER_JOBS:-8}" --overwrite $sets
     stage suite_${sp}_$name "${CAND_LIMIT:-120}" python3 benchmarks/score_pairs.py --suite "$SUITE" --split $sp \
       --jobs "${JOBS:-6}" --out /tmp/cand_$name --reuse-runs --report "$OUT/suite_${sp}_$name"
@@ -64,7 +67,7 @@ for sp in ${SPLITS:-test}; do  # clustering candidates on the same models (reclu
   done
 done
 stage instances "${INST_LIMIT:-90}" bash -c 'python3 benchmarks/bench_instances.py --report "$OUT/instances" \
-  --runs $(runs_with_ckpt /tmp/suite_runs/runs)'
+  --runs $(runs_with_ckpt $RUNS/runs)'
 grep -E "^###|largest|objects ok" "$OUT/instances.log" | head -30
 for cand in ${CANDIDATES:-}; do
   name=${cand%%:*}
@@ -76,7 +79,7 @@ done
 # timed like stage() but archived apart: stage() packs $OUT into results.tar.gz, which must stay under 16 MiB
 if [ -n "${DIAGNOSE:-}" ]; then
   D=/tmp/plenoci_diag; mkdir -p "$D"; t=$(date +%s); echo "=== diagnose (limit ${DIAG_LIMIT:-90}s) $(date -u +%H:%M:%S)"
-  timeout "${DIAG_LIMIT:-90}" bash -c 'for d in /tmp/suite_runs/$3/*_plenoci; do n=$(basename "$d" _plenoci)
+  timeout "${DIAG_LIMIT:-90}" bash -c 'for d in $RUNS/$3/*_plenoci; do n=$(basename "$d" _plenoci)
       python3 -m plenoci_ns.scripts.eval --pred "$d" --gt "$1/${n%%_*}/$n/after/change" --out "$2/$n/eval.json" \
         --diagnose > "$2/$n.log" 2>&1 || echo "diagnose $n failed (log $n.log)"; done' _ "$SUITE" "$D" "diff${REUSE:+_reused}"
   echo "=== diagnose rc=$? in $(( $(date +%s) - t )) s"; tar -C "$D" -czf "$FINAL_OUT/diag.tar.gz" . ; ls -la "$FINAL_OUT"
