@@ -132,6 +132,19 @@ def test_an_older_reports_thresholds_read_with_the_later_switches_off():
     assert thresholds_of_report({**old, "tau_phi": 0.7}).tau_phi == 0.7
 
 
+def test_dense_preset_changes_only_anchor_fraction_ref():
+    """configs/change_dense.yaml (for models much denser than the benchmark's) is read by ns-plenoci-diff's strict
+    reader and differs from the global preset in anchor_fraction_ref alone."""
+    from plenoci_ns.change.gating import Thresholds
+    from plenoci_ns.change.run import read_thresholds
+    from plenoci_ns.resources import data_dir
+
+    dense, _ = read_thresholds(data_dir("configs") / "change_dense.yaml")
+    glob = dataclasses.asdict(Thresholds())
+    diff = {k: v for k, v in dataclasses.asdict(dense).items() if v != glob[k]}
+    assert diff == {"anchor_fraction_ref": 0.25}
+
+
 def test_anchor_fraction_ref_scales_the_occupancy_gate_on_models_sparser_in_anchors():
     """anchor_fraction_ref (gating.occupancy_scale): a model with fewer anchors per primitive than f_ref gets
     tau_anc f_t / f_ref; at or above f_ref, or with the switch off, the gate is tau_anc."""
