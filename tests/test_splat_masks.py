@@ -14,6 +14,7 @@ from plenoci_ns.splat.masks import (
     MaskSourceError,
     compute_masks,
     masks_to_ids,
+    _unit_rgb,
     relabel,
     segment_classical,
 )
@@ -59,6 +60,24 @@ def test_classical_uses_depth_when_present():
     no_d = relabel(segment_classical(img, None, cfg))
     with_d = relabel(segment_classical(img, depth, cfg))
     assert np.unique(no_d).size == 1 and with_d[20, 5] != with_d[20, 35]
+
+
+def test_unit_rgb_scales_by_dtype_and_drops_alpha():
+    """The one image conversion of the classical segmenters: uint8 by 255 even when the image is dark (a value test
+    would take an all-dark uint8 image for [0,1] floats), floats in [0,1] unchanged, alpha dropped."""
+    dark = np.zeros((4, 5, 4), np.uint8)
+    dark[..., :3] = 1
+    dark[..., 3] = 255
+    out = _unit_rgb(dark)
+    assert out.shape == (4, 5, 3) and out.dtype == np.float64
+    np.testing.assert_allclose(out, 1 / 255)
+    np.testing.assert_allclose(_unit_rgb(dark[..., :3]), 1 / 255)  # max 1: still uint8, still divided
+    f = np.random.default_rng(0).random((4, 5, 3)).astype(np.float32)
+    np.testing.assert_allclose(_unit_rgb(f), f, rtol=1e-7)
+    np.testing.assert_allclose(_unit_rgb(f * 255), f, rtol=1e-6)
+    img = _image()  # the segmenter gives the same segments for the uint8 image and its [0,1] float copy
+    np.testing.assert_array_equal(segment_classical(img, None, InstanceMaskConfig()),
+                                  segment_classical(img.astype(np.float64) / 255, None, InstanceMaskConfig()))
 
 
 def test_relabel_and_paint_order():

@@ -232,9 +232,9 @@ def _code_fingerprint(source: str, classical_mode: Optional[str]) -> str:
         fns: list = [SamSegmenter, masks_to_ids, relabel]
     elif classical_mode in ("geometric", "hybrid"):
         fns = [segment_depth_frame, segment_geometric, _thin_structure_pairs, join_contacts, split_surfaces_by_colour,
-               erode_boundaries, relabel]
+               erode_boundaries, relabel, _unit_rgb]
     else:
-        fns = [segment_classical, erode_boundaries, relabel]
+        fns = [segment_classical, erode_boundaries, relabel, _unit_rgb]
     return hashlib.sha1("".join(inspect.getsource(f) for f in fns).encode()).hexdigest()[:12]
 
 
@@ -243,19 +243,27 @@ def _hash(d: Dict[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------------------------------- segmenters
+def _unit_rgb(image: np.ndarray) -> np.ndarray:
+    """An image [H,W,C>=3] as float64 RGB [H,W,3] in [0,1]: integer images are divided by their dtype's maximum (255
+    for uint8), float images are taken as [0,1] unless their maximum exceeds 1 (then as 0-255). The one conversion
+    every classical segmenter uses."""
+    if np.issubdtype(image.dtype, np.integer):
+        return image[..., :3].astype(np.float64) / float(np.iinfo(image.dtype).max)
+    img = image[..., :3].astype(np.float64)
+    return img / 255.0 if img.max() > 1.0 else img
+
+
 def segment_classical(image: np.ndarray, depth: Optional[np.ndarray], cfg: InstanceMaskConfig) -> np.ndarray:
     """Felzenszwalb graph-based segmentation of an RGB image [H,W,3] (uint8 or float in [0,1]), optional depth."""
     from skimage.segmentation import felzenszwalb  # deferred: slow import, only for this segmenter
 
-    img = image.astype(np.float64)
-    if img.max() > 1.0:
-        img = img / 255.0
+    img = _unit_rgb(image)
     H, W = img.shape[:2]
     s = min(1.0, cfg.classical_max_side / max(H, W))
     hw = (max(1, round(H * s)), max(1, round(W * s)))
     if s < 1.0:
         img = cv2.resize(img, (hw[1], hw[0]), interpolation=cv2.INTER_AREA)
-    chans = [img[..., :3]]
+    chans = [img]
     if depth is not None:
         d = depth.astype(np.float64)
         d = cv2.resize(d, (hw[1], hw[0]), interpolation=cv2.INTER_NEAREST) if d.shape != hw else d
@@ -388,9 +396,7 @@ def join_contacts(ids: np.ndarray, z: np.ndarray, footprint: np.ndarray, image: 
     if not lab.any():
         return ids
     n = int(ids.max()) + 1
-    img = image[..., :3].astype(np.float64)
-    if img.max() > 1.0:
-        img = img / 255.0
+    img = _unit_rgb(image)
     flat = ids[lab]
     size = np.bincount(flat, minlength=n).astype(np.float64)
     col = np.stack([np.bincount(flat, weights=img[..., k][lab], minlength=n) for k in range(3)], -1) / size.clip(1)[:, None]
@@ -468,11 +474,9 @@ def split_surfaces_by_colour(ids: np.ndarray, image: np.ndarray, cfg: InstanceMa
     uses SAM masks, which separate a book from a table by appearance; a depth map alone cannot)."""
     from skimage.segmentation import felzenszwalb  # deferred: slow import, only for this segmenter
 
-    img = image.astype(np.float64)
-    if img.max() > 1.0:
-        img = img / 255.0
+    img = _unit_rgb(image)
     H, W = ids.shape
-    col = felzenszwalb(img[..., :3], scale=cfg.hybrid_colour_scale, sigma=cfg.classical_sigma,
+    col = felzenszwalb(img, scale=cfg.hybrid_colour_scale, sigma=cfg.classical_sigma,
                        min_size=max(2, int(cfg.min_mask_fraction * H * W)), channel_axis=-1)
     out = ids.copy()
     nxt = int(ids.max()) + 1
@@ -480,13 +484,13 @@ def split_surfaces_by_colour(ids: np.ndarray, image: np.ndarray, cfg: InstanceMa
     labels, counts = np.unique(ids[ids >= 0], return_counts=True)
     for lab in labels[counts > cfg.hybrid_surface_fraction * area]:
         surf = ids == lab
-        ref = np.median(img[surf][:, :3], axis=0)
+        ref = np.median(img[surf], axis=0)
         pieces, pcount = np.unique(col[surf], return_counts=True)
         for pc, n in zip(pieces, pcount):
             if n > cfg.hybrid_piece_max_fraction * area or n < cfg.min_mask_fraction * area:
                 continue
             m = surf & (col == pc)
-            if np.linalg.norm(img[m][:, :3].mean(0) - ref) > cfg.hybrid_colour_delta:
+            if np.linalg.norm(img[m].mean(0) - ref) > cfg.hybrid_colour_delta:
                 out[m] = nxt
                 nxt += 1
     px = int(cfg.classical_boundary_px)
