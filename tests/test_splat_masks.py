@@ -17,6 +17,7 @@ from plenoci_ns.splat.masks import (
     _unit_rgb,
     relabel,
     segment_classical,
+    segment_depth_frame,
 )
 
 
@@ -396,8 +397,10 @@ def test_geometric_contact_chroma_joins_a_pole_to_its_base_and_nothing_else():
         main = vals[cnt.argmax()]
         return cnt.max() / sel.sum(), ((seg == main) & sel).sum() / (seg == main).sum(), main
 
-    off = relabel(segment_depth_frame(img, z, K, InstanceMaskConfig(classical_boundary_px=0)), 0.001)
-    on_cfg = InstanceMaskConfig(classical_boundary_px=0, geometric_contact_chroma=0.05)
+    # at the crease angle the switch was chosen with (15; the default is 10 since candidate K, where the pole's
+    # curved side loses a few more pixels to small pieces: share 0.84 in this scene)
+    off = relabel(segment_depth_frame(img, z, K, InstanceMaskConfig(classical_boundary_px=0, geometric_crease_deg=15.0)), 0.001)
+    on_cfg = InstanceMaskConfig(classical_boundary_px=0, geometric_contact_chroma=0.05, geometric_crease_deg=15.0)
     on = relabel(segment_depth_frame(img, z, K, on_cfg), 0.001)
     share_off, _, _ = best(off, obj)
     share_on, purity_on, main = best(on, obj)
@@ -435,7 +438,8 @@ def test_geometric_thin_px_off_keeps_the_mask_cache_of_earlier_versions(tmp_path
     cv2.imwrite(str(p), img)
     cv2.imwrite(str(d), (z * 1000).astype(np.uint16))
     kw = dict(depth_paths=[d], intrinsics=[K])
-    before = InstanceMaskConfig(source="classical", geometric_thin_px=0, geometric_keep_thin=0.0)  # pre-2026-12-24
+    before = InstanceMaskConfig(source="classical", geometric_thin_px=0, geometric_keep_thin=0.0,
+                                geometric_crease_deg=15.0)  # the defaults before 2026-12-24
     off = compute_masks(before, tmp_path, [p], lambda i: img, **kw)
     on = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, [p], lambda i: img, **kw)
     assert off.cache != on.cache
@@ -519,3 +523,32 @@ def test_mask_cache_writes_from_concurrent_writers_do_not_collide(tmp_path):
     got = _read_png_ids(path) - 1
     assert any(np.array_equal(got, a) for a in arrays)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["frame_0000.png"]  # no temporary file left behind
+
+
+def test_crease_angle_keeps_a_box_out_of_the_floor_on_a_benchmark_frame():
+    """Candidate K (geometric_crease_deg 10): one calib frame of the benchmark suite (tests/data/crease_leak, a box
+    seen at a grazing angle) where the box-smoothed normals turn gradually across its bottom edge. At 15 degrees the
+    box's best segment is mostly floor; at the default 10 it is the box's own."""
+    import json
+
+    import cv2
+
+    d = Path(__file__).parent / "data" / "crease_leak"
+    meta = json.loads((d / "intrinsics.json").read_text())
+    img = cv2.cvtColor(cv2.imread(str(d / "image.png")), cv2.COLOR_BGR2RGB)
+    z = cv2.imread(str(d / "depth.png"), cv2.IMREAD_UNCHANGED).astype(np.float64) / 1000.0
+    gt = cv2.imread(str(d / "instance.png"), cv2.IMREAD_UNCHANGED).astype(np.int64)
+    K = (meta["fl_x"], meta["fl_y"], meta["cx"], meta["cy"])
+    box = gt == meta["object_id"]
+    assert InstanceMaskConfig().geometric_crease_deg == 10.0
+
+    def best(cfg):
+        seg = relabel(segment_depth_frame(img, z, K, cfg), cfg.min_mask_fraction)
+        vals, cnt = np.unique(seg[box & (seg >= 0)], return_counts=True)
+        main = vals[cnt.argmax()]
+        return cnt.max() / box.sum(), (box & (seg == main)).sum() / (seg == main).sum()
+
+    share15, purity15 = best(InstanceMaskConfig(geometric_crease_deg=15.0))
+    share10, purity10 = best(InstanceMaskConfig())
+    assert purity15 < 0.5, purity15
+    assert share10 >= 0.8 and purity10 >= 0.9, (share10, purity10)

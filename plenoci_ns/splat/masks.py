@@ -119,8 +119,12 @@ class InstanceMaskConfig:
     geometric_contact_jump: float = 5.0
     """geometric_contact_chroma: the largest depth difference of two touching pixels, in pixel footprints (depth /
     focal length) per pixel of distance."""
-    geometric_crease_deg: float = 15.0
-    """geometric: neighbours whose normals differ by more than this are split unless the junction is convex."""
+    geometric_crease_deg: float = 10.0
+    """geometric: neighbours whose normals differ by more than this are split unless the junction is convex. Default
+    10 since 2026-12-24 (candidate K; 15 before): the normals are box-smoothed, so across a small step (a flat object,
+    a box's bottom edge) they turn gradually and a chain of pairs each under 15 degrees leaked objects into the floor.
+    Chosen on calib by a rule written first (benchmarks/results_decision_rules_crease_s26_2026-12-24.md; BENCHMARKS.md,
+    "Creases of 10 degrees")."""
     geometric_convex_tolerance: float = 0.05
     """geometric: a junction counts as convex when (n_p - n_q) . (P - Q) / |P - Q| exceeds this."""
     geometric_normal_smoothing_px: int = 1
