@@ -32,6 +32,9 @@
 # geometric_thin_px 3, geometric_keep_thin 0.5; candidate T): every threshold here was kept; with the new masks the
 # preset scores 0.817 on calib_12..23 and 0.870 on calib_04..11 (CPU 800 steps, FPR 0; BENCHMARKS.md "Thin structures
 # in the masks"). anchor_fraction_ref (below) stays off: its fit failed leave-one-scene-out ("candidates O, O2").
+# Since 2026-12-24 (twenty-sixth session) the geometric masks split at creases of 10 degrees (geometric_crease_deg,
+# 15 before; candidate K): every threshold here was kept; with those masks the preset scores 0.807 on calib_12..23
+# and 0.927 on calib_04..11 (CPU 800 steps, FPR 0; BENCHMARKS.md "Creases of 10 degrees").
 thresholds:
   tau_inst: 0.1       # instance score s_m (gating.py; with the forms below: relative, with a prior)
   tau_inst_geo: 0.05  # mean PlenoCI-weighted change of an instance (geometric)
