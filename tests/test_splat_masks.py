@@ -42,6 +42,14 @@ def _loader(paths):
     return lambda i: cv2.cvtColor(cv2.imread(str(paths[i])), cv2.COLOR_BGR2RGB)
 
 
+def _best_segment(seg, sel):
+    """The segment of ``seg`` (-1 unlabelled) that covers most of the pixels ``sel``: (share of ``sel`` it covers,
+    its purity, its id). Raises where ``sel`` has no labelled pixel."""
+    vals, cnt = np.unique(seg[sel & (seg >= 0)], return_counts=True)
+    main = vals[cnt.argmax()]
+    return cnt.max() / sel.sum(), ((seg == main) & sel).sum() / (seg == main).sum(), main
+
+
 def test_classical_separates_objects_and_is_deterministic():
     img = _image()
     cfg = InstanceMaskConfig(source="classical")
@@ -337,11 +345,9 @@ def test_geometric_thin_px_makes_a_thin_pole_one_segment():
 
     def share(cfg):
         seg = relabel(segment_geometric(z, K, cfg), 0.001)
-        vals, cnt = np.unique(seg[pole & (seg >= 0)], return_counts=True)
-        if vals.size == 0:
+        if not (pole & (seg >= 0)).any():  # every fragment erased
             return 0.0, 0.0
-        main = vals[cnt.argmax()]
-        return cnt.max() / pole.sum(), ((seg == main) & pole).sum() / (seg == main).sum()
+        return _best_segment(seg, pole)[:2]
 
     jump = InstanceMaskConfig().hybrid_depth_jump  # the geometric stage of the default (hybrid) masks
     off_share, _ = share(InstanceMaskConfig(classical_boundary_px=0, geometric_depth_jump=jump, geometric_thin_px=0))
@@ -386,35 +392,28 @@ def test_geometric_contact_chroma_joins_a_pole_to_its_base_and_nothing_else():
     different shading); the floor, the box and the sphere keep their segments, and with the switch off the masks
     are those of before. (A base so low that the geometric stage leaves it in the floor, cut out later by the
     colour split, is not joined: the join runs before the colour split, where the floor is one large segment.)"""
-    from plenoci_ns.splat.masks import segment_depth_frame
-
     z, gt, K, img = _raycast_based_pole()
     obj = (gt == 4) | (gt == 5)
     assert (gt == 4).sum() >= 60 and (gt == 5).sum() >= 25  # the scene is what the test is about
-
-    def best(seg, sel):
-        vals, cnt = np.unique(seg[sel & (seg >= 0)], return_counts=True)
-        main = vals[cnt.argmax()]
-        return cnt.max() / sel.sum(), ((seg == main) & sel).sum() / (seg == main).sum(), main
 
     # at the crease angle the switch was chosen with (15; the default is 10 since candidate K, where the pole's
     # curved side loses a few more pixels to small pieces: share 0.84 in this scene)
     off = relabel(segment_depth_frame(img, z, K, InstanceMaskConfig(classical_boundary_px=0, geometric_crease_deg=15.0)), 0.001)
     on_cfg = InstanceMaskConfig(classical_boundary_px=0, geometric_contact_chroma=0.05, geometric_crease_deg=15.0)
     on = relabel(segment_depth_frame(img, z, K, on_cfg), 0.001)
-    share_off, _, _ = best(off, obj)
-    share_on, purity_on, main = best(on, obj)
+    share_off, _, _ = _best_segment(off, obj)
+    share_on, purity_on, main = _best_segment(on, obj)
     assert share_off < 0.75, share_off  # two segments without it
     assert share_on > 0.85 and purity_on > 0.95, (share_on, purity_on)
     for o in (1, 2, 3):  # the others keep their segments, and none joins the pole's
-        s_off, p_off, _ = best(off, gt == o)
-        s_on, p_on, m = best(on, gt == o)
+        s_off, p_off, _ = _best_segment(off, gt == o)
+        s_on, p_on, m = _best_segment(on, gt == o)
         assert m != main and abs(s_on - s_off) < 0.02 and p_on >= p_off - 0.02, (o, s_off, s_on, p_off, p_on)
     # a base of another colour (a red foot under a green pole) stays its own segment
     img2 = img.copy()
     img2[gt == 5] = (0.6, 0.15, 0.12)
     two = relabel(segment_depth_frame(img2, z, K, on_cfg), 0.001)
-    assert best(two, obj)[0] < 0.75
+    assert _best_segment(two, obj)[0] < 0.75
     # off is the masks before the switch existed: the geometric stage, then the colour split; and the geometric
     # stage without the image (no chromaticity to compare) ignores the switch
     from plenoci_ns.splat.masks import segment_geometric, split_surfaces_by_colour
@@ -531,8 +530,6 @@ def test_crease_angle_keeps_a_box_out_of_the_floor_on_a_benchmark_frame():
     box's best segment is mostly floor; at the default 10 it is the box's own."""
     import json
 
-    import cv2
-
     d = Path(__file__).parent / "data" / "crease_leak"
     meta = json.loads((d / "intrinsics.json").read_text())
     img = cv2.cvtColor(cv2.imread(str(d / "image.png")), cv2.COLOR_BGR2RGB)
@@ -543,10 +540,7 @@ def test_crease_angle_keeps_a_box_out_of_the_floor_on_a_benchmark_frame():
     assert InstanceMaskConfig().geometric_crease_deg == 10.0
 
     def best(cfg):
-        seg = relabel(segment_depth_frame(img, z, K, cfg), cfg.min_mask_fraction)
-        vals, cnt = np.unique(seg[box & (seg >= 0)], return_counts=True)
-        main = vals[cnt.argmax()]
-        return cnt.max() / box.sum(), (box & (seg == main)).sum() / (seg == main).sum()
+        return _best_segment(relabel(segment_depth_frame(img, z, K, cfg), cfg.min_mask_fraction), box)[:2]
 
     share15, purity15 = best(InstanceMaskConfig(geometric_crease_deg=15.0))
     share10, purity10 = best(InstanceMaskConfig())
