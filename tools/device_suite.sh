@@ -15,6 +15,7 @@
 #     CANDIDATES="NAME:FIELD=V,FIELD=V ..." (clustering candidates: the split's runs re-clustered with
 #     benchmarks/recluster_runs.py --set FIELD=V into /tmp/cand_NAME, scored with --reuse-runs into
 #     $OUT/suite_<split>_NAME and their instances into $OUT/instances_NAME; same models, no retraining),
+#   MASK_SET="FIELD=V" (a mask candidate: score_pairs.py --mask-set, the trainings' InstanceMaskConfig field changed),
 #   PACK_LIMIT=90 (the trained runs packed into $OUT/runs_<i>.pt after the suite stages, PACK_PER_FILE=8 runs a file:
 #     fewer for large models, each returned file must stay under 16 MiB; tools/pack_runs.py unpack here)
 # Results packed into $OUT/results.tar.gz after every stage, so a call cut short still brings back what finished.
@@ -41,7 +42,8 @@ if [ -z "${SKIP_RENDER:-}" ]; then
 fi
 for sp in ${SPLITS:-test}; do
   stage suite_$sp "${SUITE_LIMIT:-260}" python3 benchmarks/score_pairs.py --suite "$SUITE" --split $sp --jobs "${JOBS:-6}" \
-    --out "$RUNS" ${REUSE:+--reuse-runs} --report "$OUT/suite_$sp" --steps "${PAIR_STEPS:-2000}" --cap-max "${CAP_MAX:-20000}"
+    --out "$RUNS" ${REUSE:+--reuse-runs} --report "$OUT/suite_$sp" --steps "${PAIR_STEPS:-2000}" --cap-max "${CAP_MAX:-20000}" \
+    ${MASK_SET:+--mask-set $MASK_SET}
   grep -E "^\| (all|move|add|remove|repaint|retexture|multi|none|relit)" "$OUT/suite_$sp.log" | head -14
   grep -E "FAILED" "$OUT/suite_$sp.log" | head -5
 done
