@@ -398,7 +398,8 @@ def test_geometric_contact_chroma_joins_a_pole_to_its_base_and_nothing_else():
 
     # at the crease angle the switch was chosen with (15; the default is 10 since candidate K, where the pole's
     # curved side loses a few more pixels to small pieces: share 0.84 in this scene)
-    off = relabel(segment_depth_frame(img, z, K, InstanceMaskConfig(classical_boundary_px=0, geometric_crease_deg=15.0)), 0.001)
+    off = relabel(segment_depth_frame(img, z, K, InstanceMaskConfig(classical_boundary_px=0, geometric_crease_deg=15.0,
+                                                                    geometric_contact_chroma=0.0)), 0.001)
     on_cfg = InstanceMaskConfig(classical_boundary_px=0, geometric_contact_chroma=0.05, geometric_crease_deg=15.0)
     on = relabel(segment_depth_frame(img, z, K, on_cfg), 0.001)
     share_off, _, _ = _best_segment(off, obj)
@@ -438,7 +439,7 @@ def test_geometric_thin_px_off_keeps_the_mask_cache_of_earlier_versions(tmp_path
     cv2.imwrite(str(d), (z * 1000).astype(np.uint16))
     kw = dict(depth_paths=[d], intrinsics=[K])
     before = InstanceMaskConfig(source="classical", geometric_thin_px=0, geometric_keep_thin=0.0,
-                                geometric_crease_deg=15.0)  # the defaults before 2026-12-24
+                                geometric_crease_deg=15.0, geometric_contact_chroma=0.0)  # the defaults before 2026-12-24
     off = compute_masks(before, tmp_path, [p], lambda i: img, **kw)
     on = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, [p], lambda i: img, **kw)
     assert off.cache != on.cache
@@ -546,3 +547,40 @@ def test_crease_angle_keeps_a_box_out_of_the_floor_on_a_benchmark_frame():
     share10, purity10 = best(InstanceMaskConfig())
     assert purity15 < 0.5, purity15
     assert share10 >= 0.8 and purity10 >= 0.9, (share10, purity10)
+
+
+def test_contact_join_makes_each_rod_one_segment_on_a_benchmark_frame():
+    """Candidate KC (geometric_contact_chroma 0.05 on top of creases of 10 degrees): one calib frame of the benchmark
+    suite (tests/data/rod_contact) with three rods, each a pole on a disk base of one material. Without the join each
+    rod's best segment holds about half of it (pole or base); with the default each holds >= 80 % of it, pure, and
+    every other object and the floor keep exactly the best segment they had."""
+    import json
+
+    d = Path(__file__).parent / "data" / "rod_contact"
+    meta = json.loads((d / "intrinsics.json").read_text())
+    img = cv2.cvtColor(cv2.imread(str(d / "image.png")), cv2.COLOR_BGR2RGB)
+    z = cv2.imread(str(d / "depth.png"), cv2.IMREAD_UNCHANGED).astype(np.float64) / 1000.0
+    gt = cv2.imread(str(d / "instance.png"), cv2.IMREAD_UNCHANGED).astype(np.int64)
+    K = (meta["fl_x"], meta["fl_y"], meta["cx"], meta["cy"])
+    assert InstanceMaskConfig().geometric_contact_chroma == 0.05
+
+    def masks(cfg):
+        return relabel(segment_depth_frame(img, z, K, cfg), cfg.min_mask_fraction)
+
+    off, on = masks(InstanceMaskConfig(geometric_contact_chroma=0.0)), masks(InstanceMaskConfig())
+    rods = meta["rod_ids"]
+    rod_segments = set()
+    for r in rods:
+        sel = gt == r
+        assert sel.sum() >= 100, (r, sel.sum())  # the frame is what the test is about
+        assert _best_segment(off, sel)[0] < 0.6, r
+        share, purity, main = _best_segment(on, sel)
+        assert share >= 0.8 and purity >= 0.95, (r, share, purity)
+        rod_segments.add(main)
+    for o in np.unique(gt):
+        sel = gt == o
+        if o in rods or sel.sum() < 30:
+            continue
+        s_off, p_off, _ = _best_segment(off, sel)
+        s_on, p_on, m = _best_segment(on, sel)
+        assert m not in rod_segments and abs(s_on - s_off) < 1e-9 and abs(p_on - p_off) < 1e-9, (o, s_off, s_on, p_off, p_on)

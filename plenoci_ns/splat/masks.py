@@ -108,14 +108,17 @@ class InstanceMaskConfig:
     geometric_thin_jump: float = 3.0
     """geometric_thin_px: neighbours of a thin structure are continuous when their depths differ by at most this many
     pixel footprints (depth / focal length)."""
-    geometric_contact_chroma: float = 0.0
+    geometric_contact_chroma: float = 0.05
     """geometric, with the image (ours): two segments of the geometric stage (before the boundary band and the hybrid
     colour split) of at least ``min_mask_fraction`` and at most ``hybrid_piece_max_fraction`` of the image that touch
     (neighbours within ``geometric_contact_jump`` footprints) across a concave crease or a small step -- which stages
     1-2 keep apart, as they keep an object from the floor -- are joined when their mean chromaticities (rgb /
     (r+g+b)) differ by at most this: a pole and the disk base it stands on, one material under different shading.
     0 = off (the masks before 2026-12-24). Large segments (floors, walls) and fragments below ``min_mask_fraction``
-    are never joined this way (`join_contacts`)."""
+    are never joined this way (`join_contacts`). Default 0.05 since 2026-12-24 (candidate KC, on top of creases of
+    10 degrees; the value from calib contact statistics, twenty-fourth session): chosen on calib by a rule written
+    first (benchmarks/results_decision_rules_contactKC_s27_2026-12-24.md; BENCHMARKS.md, "Poles joined to their
+    bases, on top of K")."""
     geometric_contact_jump: float = 5.0
     """geometric_contact_chroma: the largest depth difference of two touching pixels, in pixel footprints (depth /
     focal length) per pixel of distance."""
