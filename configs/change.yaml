@@ -35,6 +35,10 @@
 # Since 2026-12-24 (twenty-sixth session) the geometric masks split at creases of 10 degrees (geometric_crease_deg,
 # 15 before; candidate K): every threshold here was kept; with those masks the preset scores 0.807 on calib_12..23
 # and 0.927 on calib_04..11 (CPU 800 steps, FPR 0; BENCHMARKS.md "Creases of 10 degrees").
+# Since 2026-12-24 (twenty-seventh session) the geometric masks also join touching small segments of one
+# chromaticity (geometric_contact_chroma 0.05; candidate KC: a pole and its base): every threshold here was kept;
+# with those masks the preset scores 0.881 on calib_12..23 and 0.926 on calib_04..11 (CPU 800 steps, FPR 0;
+# BENCHMARKS.md "Poles joined to their bases, on top of K").
 thresholds:
   tau_inst: 0.1       # instance score s_m (gating.py; with the forms below: relative, with a prior)
   tau_inst_geo: 0.05  # mean PlenoCI-weighted change of an instance (geometric)
