@@ -50,6 +50,19 @@ def _best_segment(seg, sel):
     return cnt.max() / sel.sum(), ((seg == main) & sel).sum() / (seg == main).sum(), main
 
 
+def _benchmark_frame(name):
+    """A benchmark frame kept in tests/data/<name>: (image [H,W,3] uint8 RGB, z-depth [H,W] metres, ground-truth
+    instance ids [H,W], pinhole (fx, fy, cx, cy), the folder's intrinsics.json with what the test is about)."""
+    import json
+
+    d = Path(__file__).parent / "data" / name
+    meta = json.loads((d / "intrinsics.json").read_text())
+    img = cv2.cvtColor(cv2.imread(str(d / "image.png")), cv2.COLOR_BGR2RGB)
+    z = cv2.imread(str(d / "depth.png"), cv2.IMREAD_UNCHANGED).astype(np.float64) / 1000.0
+    gt = cv2.imread(str(d / "instance.png"), cv2.IMREAD_UNCHANGED).astype(np.int64)
+    return img, z, gt, (meta["fl_x"], meta["fl_y"], meta["cx"], meta["cy"]), meta
+
+
 def test_classical_separates_objects_and_is_deterministic():
     img = _image()
     cfg = InstanceMaskConfig(source="classical")
@@ -529,14 +542,7 @@ def test_crease_angle_keeps_a_box_out_of_the_floor_on_a_benchmark_frame():
     """Candidate K (geometric_crease_deg 10): one calib frame of the benchmark suite (tests/data/crease_leak, a box
     seen at a grazing angle) where the box-smoothed normals turn gradually across its bottom edge. At 15 degrees the
     box's best segment is mostly floor; at the default 10 it is the box's own."""
-    import json
-
-    d = Path(__file__).parent / "data" / "crease_leak"
-    meta = json.loads((d / "intrinsics.json").read_text())
-    img = cv2.cvtColor(cv2.imread(str(d / "image.png")), cv2.COLOR_BGR2RGB)
-    z = cv2.imread(str(d / "depth.png"), cv2.IMREAD_UNCHANGED).astype(np.float64) / 1000.0
-    gt = cv2.imread(str(d / "instance.png"), cv2.IMREAD_UNCHANGED).astype(np.int64)
-    K = (meta["fl_x"], meta["fl_y"], meta["cx"], meta["cy"])
+    img, z, gt, K, meta = _benchmark_frame("crease_leak")
     box = gt == meta["object_id"]
     assert InstanceMaskConfig().geometric_crease_deg == 10.0
 
@@ -554,14 +560,7 @@ def test_contact_join_makes_each_rod_one_segment_on_a_benchmark_frame():
     suite (tests/data/rod_contact) with three rods, each a pole on a disk base of one material. Without the join each
     rod's best segment holds about half of it (pole or base); with the default each holds >= 80 % of it, pure, and
     every other object and the floor keep exactly the best segment they had."""
-    import json
-
-    d = Path(__file__).parent / "data" / "rod_contact"
-    meta = json.loads((d / "intrinsics.json").read_text())
-    img = cv2.cvtColor(cv2.imread(str(d / "image.png")), cv2.COLOR_BGR2RGB)
-    z = cv2.imread(str(d / "depth.png"), cv2.IMREAD_UNCHANGED).astype(np.float64) / 1000.0
-    gt = cv2.imread(str(d / "instance.png"), cv2.IMREAD_UNCHANGED).astype(np.int64)
-    K = (meta["fl_x"], meta["fl_y"], meta["cx"], meta["cy"])
+    img, z, gt, K, meta = _benchmark_frame("rod_contact")
     assert InstanceMaskConfig().geometric_contact_chroma == 0.05
 
     def masks(cfg):
