@@ -4,7 +4,8 @@
 # global preset against the 2D and primitive baselines (benchmarks/score_pairs.py --jobs: several pairs share the GPU),
 # and the instance layer of those GPU models against the ground-truth instance maps (benchmarks/bench_instances.py).
 #   carry: [".whl", ".gpu_stage"]    .whl: tools/prepare_device_wheels.sh
-#   .gpu_stage/suite.tgz: tar -czf .gpu_stage/suite.tgz -C <parent of suite> <suite folder name>  (SUITE_DIR names it;
+#   .gpu_stage/suite.tgz: tar -czf .gpu_stage/suite.tgz -C <parent of suite> <suite folder name>, or some pairs of a suite
+#     with tools/suite_archive.py (a suite of its own, under the 64 MiB carry limit)  (SUITE_DIR names the folder;
 #     SUITE_TGZ=<archive> for another one, e.g. a calib archive: carry only the archive the call needs, 64 MiB in all)
 #   .gpu_stage/preset.yaml (optional): a calibrated preset; the split(s) are then also scored with it (--reuse-runs)
 #   .gpu_stage/prepass.patch (optional): kernels not yet on main (git show 0021329 -- kernels plenoci_ns tests), applied
