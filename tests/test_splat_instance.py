@@ -230,3 +230,47 @@ def test_default_apart_threshold_keeps_a_clear_separation():
     assert cfg.merge_by_masks and cfg.mask_apart_threshold == 0.15
     ids = cluster_instances(means, feats, opa, cfg, votes=_votes_from_labels(labels))
     assert not bool((ids[600:] == int(ids[:600].mode().values)).any())
+
+
+def test_refine_groups_by_masks_moves_only_gaussians_the_masks_put_with_a_neighbour():
+    """Candidate R: Gaussians 0-9 are a rug group, 10-21 a rod group; 18-21 are rug Gaussians the clustering put in
+    the rod (their pixels are in the rug's mask in 3 of 4 views). They move to the rug; a rod Gaussian whose mask
+    is the rug's in only 1 of 4 views stays; a Gaussian with no neighbour in the rug group cannot move there."""
+    from plenoci_ns.splat.instance import MaskVotes, refine_groups_by_masks
+
+    group = np.array([0] * 10 + [1] * 12)
+    truth = np.array([0] * 10 + [1] * 8 + [0] * 4)
+    pairs = np.array([[i, j] for i in range(22) for j in range(22) if i != j and abs(i - j) <= 12])
+    votes = []
+    for v in range(4):
+        lab = truth.copy()
+        if v == 0:
+            lab[18:22] = 1  # one view's mask puts them with the rod
+        if v == 1:
+            lab[12] = 0  # a rod Gaussian in the rug's mask in one view only
+        dom = np.repeat(np.arange(22), 2)
+        votes.append(MaskVotes(dom, np.repeat(lab + 5 * v, 2).astype(np.int64)))
+    out = refine_groups_by_masks(group, votes, pairs)
+    assert out[18:22].tolist() == [0, 0, 0, 0]
+    assert out[:18].tolist() == group[:18].tolist()
+    # no k-NN pair from 21 to the rug group: 21 stays in the rod; the masks alone never teleport a Gaussian
+    far = pairs[~(((pairs[:, 0] == 21) & (pairs[:, 1] < 10)) | ((pairs[:, 1] == 21) & (pairs[:, 0] < 10)))]
+    out2 = refine_groups_by_masks(group, votes, far)
+    assert out2[21] == 1 and out2[18:21].tolist() == [0, 0, 0]
+    # no votes, or unassigned Gaussians (-1): nothing moves, -1 stays -1
+    assert np.array_equal(refine_groups_by_masks(group, [], pairs), group)
+    g3 = group.copy()
+    g3[19] = -1
+    out3 = refine_groups_by_masks(g3, votes, pairs)
+    assert out3[19] == -1 and out3[18] == 0
+
+
+def test_mask_refine_switch_changes_nothing_where_groups_already_follow_the_masks():
+    means, feats, labels = _rod_on_floor()
+    opa = torch.full((len(means),), 0.9)
+    votes = _votes_from_labels(labels)
+    base = InstanceClusteringConfig(merge_by_masks=True, mask_apart_threshold=None)
+    ids = cluster_instances(means, feats, opa, base, votes=votes)
+    ids_r = cluster_instances(means, feats, opa, InstanceClusteringConfig(merge_by_masks=True, mask_apart_threshold=None,
+                                                                         mask_refine_gaussians=True), votes=votes)
+    assert torch.equal(ids, ids_r)

@@ -148,6 +148,12 @@ class InstanceClusteringConfig:
     (None: ``mask_affinity_threshold``). Lower keeps apart only what the masks clearly separate: the classical masks
     cut textured objects into colour pieces whose affinity is partial (0.43 for one box), and keeping those apart
     split the objects (calib: tau_mask as the apart threshold gained nothing, 0.15 gained 11 objects)."""
+    mask_refine_gaussians: bool = False
+    """Ours (candidate R, issue 10; off): after the groups are formed, each Gaussian's mask in each view (the mode
+    of the labelled pixels it dominates) is compared with every group's majority mask in that view
+    (`refine_groups_by_masks`); a Gaussian that agrees with its own group in fewer than half of the views where it
+    has a mask, and more often with a group it touches (k-NN), moves there. Meant for floor and rug Gaussians
+    around a small object's base that the superpoints and merges carried into the object."""
     vote_masks: Literal["unbanded", "training"] = "unbanded"
     """Which masks vote: 'unbanded' (classical masks: the training masks' segmentation without the unlabelled
     ``classical_boundary_px`` band, which erases most pixels of a thin object; computed once and cached beside the
@@ -362,6 +368,60 @@ def split_superpoints_by_masks(sp_of: np.ndarray, K: int, votes: Sequence[MaskVo
     return res, int(used.size)
 
 
+def refine_groups_by_masks(group_of: np.ndarray, votes: Sequence[MaskVotes], nbr_pairs: np.ndarray,
+                           min_views: int = 2, max_agreement: float = 0.5) -> np.ndarray:
+    """One pass of per-Gaussian reassignment by the masks (candidate R, `mask_refine_gaussians`).
+
+    Per view: each Gaussian's mode mask (the labelled pixels it dominates) and each group's majority mask (pixel
+    counts of its Gaussians). For Gaussian ``g`` with a mode mask in ``seen_g >= min_views`` views, its agreement
+    with group ``H`` is the share of those views in which its mask is ``H``'s majority mask. ``g`` moves to the
+    group of highest agreement among the groups of its k-NN neighbours (``nbr_pairs`` [P, 2] Gaussian index pairs)
+    when its own group's agreement is below ``max_agreement`` and the other's is higher (ties: stay; among equal
+    candidates the smallest group id). ``group_of`` [N]: group per Gaussian (-1: none, never moved, never a
+    target). Returns the new [N] groups; decisions use the input groups only (one pass, order-free).
+    """
+    N = group_of.shape[0]
+    nbr_pairs = np.asarray(nbr_pairs, dtype=np.int64).reshape(-1, 2)
+    ok_pair = (group_of[nbr_pairs[:, 0]] >= 0) & (group_of[nbr_pairs[:, 1]] >= 0) & \
+              (group_of[nbr_pairs[:, 0]] != group_of[nbr_pairs[:, 1]])
+    cand = np.unique(np.stack([nbr_pairs[ok_pair, 0], group_of[nbr_pairs[ok_pair, 1]]], 1), axis=0)  # (g, H)
+    if cand.size == 0 or not votes:
+        return group_of.copy()
+    G = int(group_of.max()) + 1
+    agree_own = np.zeros(N)
+    agree_cand = np.zeros(cand.shape[0])
+    seen = np.zeros(N)
+    for v in votes:
+        ok = (v.dominant >= 0) & (v.mask >= 0)
+        g = v.dominant[ok]
+        k = v.mask[ok]
+        keep = group_of[g] >= 0
+        g, k = g[keep], k[keep]
+        if g.size == 0:
+            continue
+        _, kinv = np.unique(k, return_inverse=True)
+        g_mode = _mode_per_row(g, kinv, N)
+        h_major = _mode_per_row(group_of[g], kinv, G)
+        has = g_mode >= 0
+        seen[has] += 1.0
+        own = group_of >= 0
+        agree_own[has & own] += g_mode[has & own] == h_major[group_of[has & own]]
+        cg = cand[:, 0]
+        agree_cand += (g_mode[cg] >= 0) & (g_mode[cg] == h_major[cand[:, 1]])
+    s = np.maximum(seen, 1.0)
+    a_own = agree_own / s
+    a_c = agree_cand / s[cand[:, 0]]
+    order = np.lexsort((cand[:, 1], -a_c, cand[:, 0]))  # per Gaussian: highest agreement, then smallest group
+    first = np.ones(order.size, bool)
+    first[1:] = cand[order[1:], 0] != cand[order[:-1], 0]
+    best = order[first]
+    gb, hb, ab = cand[best, 0], cand[best, 1], a_c[best]
+    move = (seen[gb] >= max(min_views, 1)) & (a_own[gb] < max_agreement) & (ab > a_own[gb])
+    out = group_of.copy()
+    out[gb[move]] = hb[move]
+    return out
+
+
 def _affinity_linkage(sim: np.ndarray, conf: np.ndarray, pairs: np.ndarray, K: int, tau: float,
                       min_conf: float) -> np.ndarray:
     """Average linkage on a graph: merge the adjacent pair of groups with the highest affinity ``S_AB / C_AB`` while
@@ -542,6 +602,12 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
             break
 
     core_group = roots[label]
+    if use_masks and cfg.mask_refine_gaussians:  # 4b. (candidate R) Gaussians the masks put with a neighbour group
+        gid = np.full(N, -1, dtype=np.int64)
+        _, gid[core] = np.unique(core_group, return_inverse=True)
+        nb_pairs = np.stack([np.repeat(core, nbr.shape[1]), core[nbr.reshape(-1)]], 1)
+        gid = refine_groups_by_masks(gid, votes, nb_pairs, cfg.mask_min_views)
+        core_group = gid[core]
     # 5. number groups by decreasing size (ties: smallest root), assign every Gaussian to its nearest core point
     g_ids, g_cnt = np.unique(core_group, return_counts=True)
     order = sorted(range(g_ids.size), key=lambda i: (-g_cnt[i], g_ids[i]))
