@@ -263,6 +263,19 @@ def test_refine_groups_by_masks_moves_only_gaussians_the_masks_put_with_a_neighb
     g3[19] = -1
     out3 = refine_groups_by_masks(g3, votes, pairs)
     assert out3[19] == -1 and out3[18] == 0
+    # R2 (only_to_larger): the rug group (10) is smaller than the rod group (12): nothing may move into it
+    assert np.array_equal(refine_groups_by_masks(group, votes, pairs, only_to_larger=True), group)
+    big_rug = np.array([0] * 30 + [1] * 12)  # 30 rug Gaussians; the rod group holds 38-41, rug Gaussians
+    truth_b = np.array([0] * 30 + [1] * 8 + [0] * 4)
+    votes_b = []
+    for v in range(4):
+        lab = truth_b.copy()
+        if v == 0:
+            lab[38:42] = 1
+        votes_b.append(MaskVotes(np.repeat(np.arange(42), 2), np.repeat(lab + 5 * v, 2).astype(np.int64)))
+    pairs_b = np.array([[i, j] for i in range(42) for j in range(42) if i != j and abs(i - j) <= 12])
+    out_b = refine_groups_by_masks(big_rug, votes_b, pairs_b, only_to_larger=True)
+    assert out_b[38:42].tolist() == [0, 0, 0, 0] and out_b[:38].tolist() == big_rug[:38].tolist()
 
 
 def test_mask_refine_switch_changes_nothing_where_groups_already_follow_the_masks():
@@ -272,5 +285,5 @@ def test_mask_refine_switch_changes_nothing_where_groups_already_follow_the_mask
     base = InstanceClusteringConfig(merge_by_masks=True, mask_apart_threshold=None)
     ids = cluster_instances(means, feats, opa, base, votes=votes)
     ids_r = cluster_instances(means, feats, opa, InstanceClusteringConfig(merge_by_masks=True, mask_apart_threshold=None,
-                                                                         mask_refine_gaussians=True), votes=votes)
+                                                                         mask_refine_gaussians="any"), votes=votes)
     assert torch.equal(ids, ids_r)

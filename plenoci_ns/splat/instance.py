@@ -148,12 +148,15 @@ class InstanceClusteringConfig:
     (None: ``mask_affinity_threshold``). Lower keeps apart only what the masks clearly separate: the classical masks
     cut textured objects into colour pieces whose affinity is partial (0.43 for one box), and keeping those apart
     split the objects (calib: tau_mask as the apart threshold gained nothing, 0.15 gained 11 objects)."""
-    mask_refine_gaussians: bool = False
-    """Ours (candidate R, issue 10; off): after the groups are formed, each Gaussian's mask in each view (the mode
-    of the labelled pixels it dominates) is compared with every group's majority mask in that view
+    mask_refine_gaussians: Literal["off", "any", "larger"] = "off"
+    """Ours (candidates R and R2, issue 10; off): after the groups are formed, each Gaussian's mask in each view (the
+    mode of the labelled pixels it dominates) is compared with every group's majority mask in that view
     (`refine_groups_by_masks`); a Gaussian that agrees with its own group in fewer than half of the views where it
-    has a mask, and more often with a group it touches (k-NN), moves there. Meant for floor and rug Gaussians
-    around a small object's base that the superpoints and merges carried into the object."""
+    has a mask, and more often with a group it touches (k-NN), moves there: to any such group ('any', R) or only
+    to a group larger than its own ('larger', R2: an object gives back the floor and rug Gaussians around its base
+    and never takes Gaussians in). R on calib_12..23: objects ok 110 -> 125 of 136, rods 21 -> 35 of 37, but mIoU
+    0.876 -> 0.838, because small objects' instances took in floor Gaussians (BENCHMARKS.md, "Per-Gaussian
+    refinement by the masks")."""
     vote_masks: Literal["unbanded", "training"] = "unbanded"
     """Which masks vote: 'unbanded' (classical masks: the training masks' segmentation without the unlabelled
     ``classical_boundary_px`` band, which erases most pixels of a thin object; computed once and cached beside the
@@ -369,7 +372,7 @@ def split_superpoints_by_masks(sp_of: np.ndarray, K: int, votes: Sequence[MaskVo
 
 
 def refine_groups_by_masks(group_of: np.ndarray, votes: Sequence[MaskVotes], nbr_pairs: np.ndarray,
-                           min_views: int = 2, max_agreement: float = 0.5) -> np.ndarray:
+                           min_views: int = 2, max_agreement: float = 0.5, only_to_larger: bool = False) -> np.ndarray:
     """One pass of per-Gaussian reassignment by the masks (candidate R, `mask_refine_gaussians`).
 
     Per view: each Gaussian's mode mask (the labelled pixels it dominates) and each group's majority mask (pixel
@@ -377,17 +380,21 @@ def refine_groups_by_masks(group_of: np.ndarray, votes: Sequence[MaskVotes], nbr
     with group ``H`` is the share of those views in which its mask is ``H``'s majority mask. ``g`` moves to the
     group of highest agreement among the groups of its k-NN neighbours (``nbr_pairs`` [P, 2] Gaussian index pairs)
     when its own group's agreement is below ``max_agreement`` and the other's is higher (ties: stay; among equal
-    candidates the smallest group id). ``group_of`` [N]: group per Gaussian (-1: none, never moved, never a
-    target). Returns the new [N] groups; decisions use the input groups only (one pass, order-free).
+    candidates the smallest group id). ``only_to_larger``: a group is a candidate only when it holds more Gaussians
+    than ``g``'s own (R2). ``group_of`` [N]: group per Gaussian (-1: none, never moved, never a target). Returns the
+    new [N] groups; decisions use the input groups only (one pass, order-free).
     """
     N = group_of.shape[0]
     nbr_pairs = np.asarray(nbr_pairs, dtype=np.int64).reshape(-1, 2)
     ok_pair = (group_of[nbr_pairs[:, 0]] >= 0) & (group_of[nbr_pairs[:, 1]] >= 0) & \
               (group_of[nbr_pairs[:, 0]] != group_of[nbr_pairs[:, 1]])
     cand = np.unique(np.stack([nbr_pairs[ok_pair, 0], group_of[nbr_pairs[ok_pair, 1]]], 1), axis=0)  # (g, H)
+    G = int(group_of.max()) + 1 if (group_of >= 0).any() else 0
+    if only_to_larger and cand.size:
+        size = np.bincount(group_of[group_of >= 0], minlength=G)
+        cand = cand[size[cand[:, 1]] > size[group_of[cand[:, 0]]]]
     if cand.size == 0 or not votes:
         return group_of.copy()
-    G = int(group_of.max()) + 1
     agree_own = np.zeros(N)
     agree_cand = np.zeros(cand.shape[0])
     seen = np.zeros(N)
@@ -602,11 +609,14 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
             break
 
     core_group = roots[label]
-    if use_masks and cfg.mask_refine_gaussians:  # 4b. (candidate R) Gaussians the masks put with a neighbour group
+    if cfg.mask_refine_gaussians not in ("off", "any", "larger"):
+        raise ValueError(f"clustering.mask_refine_gaussians is {cfg.mask_refine_gaussians!r}: one of off, any, larger")
+    if use_masks and cfg.mask_refine_gaussians != "off":  # 4b. (R, R2) Gaussians the masks put with a neighbour group
         gid = np.full(N, -1, dtype=np.int64)
         _, gid[core] = np.unique(core_group, return_inverse=True)
         nb_pairs = np.stack([np.repeat(core, nbr.shape[1]), core[nbr.reshape(-1)]], 1)
-        gid = refine_groups_by_masks(gid, votes, nb_pairs, cfg.mask_min_views)
+        gid = refine_groups_by_masks(gid, votes, nb_pairs, cfg.mask_min_views,
+                                     only_to_larger=cfg.mask_refine_gaussians == "larger")
         core_group = gid[core]
     # 5. number groups by decreasing size (ties: smallest root), assign every Gaussian to its nearest core point
     g_ids, g_cnt = np.unique(core_group, return_counts=True)
