@@ -338,6 +338,23 @@ def _mode_per_row(rows: np.ndarray, cols: np.ndarray, n_rows: int) -> np.ndarray
     return out
 
 
+def _view_modes(votes: Sequence[MaskVotes], group_of: np.ndarray, n_groups: int):
+    """Per view of ``votes``: (each Gaussian's mode mask [N], each group's majority mask [n_groups]), over the
+    labelled pixels dominated by Gaussians with a group (``group_of`` [N] >= 0); mask ids are the view's compacted
+    ids, -1 where a Gaussian or group has no such pixel. Views without any such pixel are skipped."""
+    N = group_of.shape[0]
+    for v in votes:
+        ok = (v.dominant >= 0) & (v.mask >= 0)
+        g = v.dominant[ok]
+        k = v.mask[ok]
+        keep = group_of[g] >= 0
+        g, k = g[keep], k[keep]
+        if g.size == 0:
+            continue
+        _, kinv = np.unique(k, return_inverse=True)
+        yield _mode_per_row(g, kinv, N), _mode_per_row(group_of[g], kinv, n_groups)
+
+
 def split_superpoints_by_masks(sp_of: np.ndarray, K: int, votes: Sequence[MaskVotes], min_views: int = 2,
                                min_agreement: float = 0.5) -> Tuple[np.ndarray, int]:
     """Superpoints are drawn from features and position, so one can straddle two objects that learnt the same
@@ -348,17 +365,7 @@ def split_superpoints_by_masks(sp_of: np.ndarray, K: int, votes: Sequence[MaskVo
     N = sp_of.shape[0]
     agree = np.zeros(N)
     seen = np.zeros(N)
-    for v in votes:
-        ok = (v.dominant >= 0) & (v.mask >= 0)
-        g = v.dominant[ok]
-        k = v.mask[ok]
-        keep = sp_of[g] >= 0
-        g, k = g[keep], k[keep]
-        if g.size == 0:
-            continue
-        _, kinv = np.unique(k, return_inverse=True)
-        g_mode = _mode_per_row(g, kinv, N)  # each Gaussian's mode mask in this view
-        s_major = _mode_per_row(sp_of[g], kinv, K)  # each superpoint's majority mask (pixel counts)
+    for g_mode, s_major in _view_modes(votes, sp_of, K):
         has = g_mode >= 0
         seen[has] += 1.0
         agree[has] += (g_mode[has] == s_major[sp_of[has]])
@@ -398,17 +405,7 @@ def refine_groups_by_masks(group_of: np.ndarray, votes: Sequence[MaskVotes], nbr
     agree_own = np.zeros(N)
     agree_cand = np.zeros(cand.shape[0])
     seen = np.zeros(N)
-    for v in votes:
-        ok = (v.dominant >= 0) & (v.mask >= 0)
-        g = v.dominant[ok]
-        k = v.mask[ok]
-        keep = group_of[g] >= 0
-        g, k = g[keep], k[keep]
-        if g.size == 0:
-            continue
-        _, kinv = np.unique(k, return_inverse=True)
-        g_mode = _mode_per_row(g, kinv, N)
-        h_major = _mode_per_row(group_of[g], kinv, G)
+    for g_mode, h_major in _view_modes(votes, group_of, G):
         has = g_mode >= 0
         seen[has] += 1.0
         own = group_of >= 0
