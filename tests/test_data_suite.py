@@ -461,3 +461,32 @@ def test_a_split_generated_empty_on_purpose_validates(fake_suite):
     (fake_suite / "suite.json").write_text(json.dumps(man))
     with pytest.raises(SuiteError, match="split 'test' lists no pairs"):
         validate_suite(fake_suite)
+
+
+def test_suite_archive_packs_a_valid_sub_suite_and_refuses_bad_input(fake_suite, tmp_path):
+    """tools/suite_archive.py: some pairs of one split as a suite of its own (the GPU calls' archives)."""
+    import sys
+    import tarfile
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import suite_archive
+
+    out = tmp_path / "a.tgz"
+    assert suite_archive.main([str(fake_suite), "--split", "test", "--only", "test_00_move", "--name", "t0",
+                               "--out", str(out)]) == 0
+    with tarfile.open(out) as tf:
+        tf.extractall(tmp_path / "x")
+    sub = validate_suite(tmp_path / "x" / "t0", "test")
+    assert [p.name for p in sub.pairs("test")] == ["test_00_move"]
+    man = json.loads((tmp_path / "x" / "t0" / "suite.json").read_text())
+    assert man["splits"]["calib"]["pairs"] == [] and man["subset_of"]["pairs"] == ["test_00_move"]
+    with pytest.raises(SystemExit, match="exists; pass --overwrite"):
+        suite_archive.main([str(fake_suite), "--split", "test", "--only", "test_00_move", "--name", "t0", "--out", str(out)])
+    with pytest.raises(SystemExit, match="has no pair test_09_x"):
+        suite_archive.main([str(fake_suite), "--split", "test", "--only", "test_09_x", "--name", "t0", "--out",
+                            str(tmp_path / "b.tgz")])
+    shutil.rmtree(fake_suite / "test" / "test_01_none" / "after" / "change")
+    with pytest.raises(SystemExit, match=r"pair test/test_01_none: no ground truth"):
+        suite_archive.main([str(fake_suite), "--split", "test", "--only", "test_00_move", "--name", "t0", "--out",
+                            str(tmp_path / "c.tgz")])
+    assert not (tmp_path / "b.tgz").exists() and not (tmp_path / "c.tgz").exists()

@@ -7,7 +7,7 @@ it) under the folder name ``--name``.
     python tools/suite_archive.py /work/wt/suite160_test --split test --only test_00 test_01 ... \
         --name test160a --out .gpu_stage/test160a.tgz
 
-The pairs are validated first (``plenoci_ns.data.suite.validate_suite``); an existing archive is kept unless
+The whole split is validated first (``plenoci_ns.data.suite.validate_suite``); an existing archive is kept unless
 ``--overwrite``.
 """
 from __future__ import annotations
