@@ -16,7 +16,9 @@ import os
 import sys
 from pathlib import Path
 
-from _report import publish, stamp
+from _report import pin_cpu_kernels, publish, stamp
+
+pin_cpu_kernels()  # before torch is imported: the same CPU kernels on every machine
 
 
 def main(argv=None) -> int:

@@ -22,6 +22,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from _report import pin_cpu_kernels
+
+pin_cpu_kernels()  # before torch is imported: the same CPU kernels on every machine (the scoring scripts do the same)
+
 
 def parse_value(cur, text: str):
     """``text`` as the type of the field's current value ``cur`` (None: a float, or 'none')."""

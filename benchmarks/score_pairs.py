@@ -31,7 +31,9 @@ import sys
 import time
 from pathlib import Path
 
-from _report import publish, stamp
+from _report import pin_cpu_kernels, publish, stamp
+
+pin_cpu_kernels()  # before torch is imported: the same CPU kernels on every machine
 
 
 def train(capture: Path, out: Path, steps: int, cap_max: int, device: str, reuse: bool = False, name: str | None = None,
