@@ -20,7 +20,7 @@ import sys
 import tarfile
 from pathlib import Path
 
-from plenoci_ns.data.suite import MANIFEST, SuiteError, load_manifest, validate_suite
+from plenoci_ns.data.suite import MANIFEST, SuiteError, validate_suite
 
 
 def main(argv=None) -> int:
@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     if missing:
         raise SystemExit(f"[suite_archive] suite {a.suite}: split '{a.split}' has no pair {missing[0]} "
                          f"(has: {', '.join(sorted(names))})")
-    man = copy.deepcopy(load_manifest(a.suite))
+    man = copy.deepcopy(suite.manifest)  # the manifest validate_suite read
     keep = set(a.only)
     for sp, entry in man["splits"].items():
         entry["pairs"] = [e for e in entry.get("pairs", []) if sp == a.split and e["name"] in keep]

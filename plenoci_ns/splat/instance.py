@@ -405,13 +405,12 @@ def refine_groups_by_masks(group_of: np.ndarray, votes: Sequence[MaskVotes], nbr
     agree_own = np.zeros(N)
     agree_cand = np.zeros(cand.shape[0])
     seen = np.zeros(N)
+    cg, ch = cand[:, 0], cand[:, 1]
     for g_mode, h_major in _view_modes(votes, group_of, G):
-        has = g_mode >= 0
+        has = g_mode >= 0  # only Gaussians with a group have a mode (see _view_modes)
         seen[has] += 1.0
-        own = group_of >= 0
-        agree_own[has & own] += g_mode[has & own] == h_major[group_of[has & own]]
-        cg = cand[:, 0]
-        agree_cand += (g_mode[cg] >= 0) & (g_mode[cg] == h_major[cand[:, 1]])
+        agree_own[has] += g_mode[has] == h_major[group_of[has]]
+        agree_cand += (g_mode[cg] >= 0) & (g_mode[cg] == h_major[ch])
     s = np.maximum(seen, 1.0)
     a_own = agree_own / s
     a_c = agree_cand / s[cand[:, 0]]
@@ -515,6 +514,8 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
     from scipy.spatial import cKDTree  # deferred: scipy.spatial is slow to import (change.* imports this module)
 
     cfg = config or InstanceClusteringConfig()
+    if cfg.mask_refine_gaussians not in ("off", "any", "larger"):  # before any work
+        raise ValueError(f"clustering.mask_refine_gaussians is {cfg.mask_refine_gaussians!r}: one of off, any, larger")
     N = means.shape[0]
     if N == 0:
         return torch.zeros(0, dtype=torch.int64)
@@ -606,8 +607,6 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
             break
 
     core_group = roots[label]
-    if cfg.mask_refine_gaussians not in ("off", "any", "larger"):
-        raise ValueError(f"clustering.mask_refine_gaussians is {cfg.mask_refine_gaussians!r}: one of off, any, larger")
     if use_masks and cfg.mask_refine_gaussians != "off":  # 4b. (R, R2) Gaussians the masks put with a neighbour group
         gid = np.full(N, -1, dtype=np.int64)
         _, gid[core] = np.unique(core_group, return_inverse=True)
