@@ -96,7 +96,24 @@ def test_dense_schedule_changes_most_objects_and_leaves_the_standard_suite_alone
         U.suite_pair(SEED, "calib", 0, schedule="sparse")
 
 
-@pytest.mark.parametrize("schedule", ["standard", "dense"])
+def test_appearance_schedule_changes_one_object_in_appearance_only():
+    specs = U.split_specs(SEED, "calib", 8, schedule="appearance")
+    assert [s.change_type for s in specs] == [ct for ct, _ in U.APPEARANCE_SCHEDULE]
+    assert {n for s in specs for n in s.nuisances} == set(U.NUISANCES)
+    for s in specs:
+        assert s.name.endswith("_" + s.change_type)
+        if s.change_type in ("none", "relit"):
+            assert s.changes == []
+        else:
+            assert len(s.changes) == 1 and s.changes[0].kind == "appearance" and s.changes[0].op == s.change_type
+            # the changed object is in both captures, at the same place
+            b = {o.instance_id: o for o in s.before.objects}
+            a = {o.instance_id: o for o in s.after.objects}
+            iid = s.changes[0].instance_id
+            assert b[iid].position == a[iid].position and b[iid].material != a[iid].material
+
+
+@pytest.mark.parametrize("schedule", ["standard", "dense", "appearance"])
 def test_changes_are_what_the_labels_say(schedule):
     for sp in U.SPLITS:
         for s in U.split_specs(SEED, sp, 12, schedule=schedule):

@@ -20,7 +20,11 @@ Schedules: ``standard`` (:data:`SCHEDULE`, the project's suite) and ``dense`` (:
 change type ``dense``: most of the room's objects change -- as many changes as 60 % of its objects at least,
 geometric and appearance mixed -- so that the changed surfaces are a large share of the scene's, as on a shelf
 restocked between two rounds; a regime the standard schedule lacks and that every statistic taken over the whole
-scene, such as the gating's median anchor change, has to survive). A dense suite is an extra set: render it with its own seed and folder.
+scene, such as the gating's median anchor change, has to survive), and ``appearance``
+(:data:`APPEARANCE_SCHEDULE`: six repaints and retextures of one object per cycle of eight, alone and under
+relighting, exposure and another trajectory, with a relit and an exposure-changed pair without change; the standard
+schedule has one retexture and one repaint in twelve pairs, too few to fit an appearance threshold on). A dense or
+appearance suite is an extra set: render it with its own seed and folder.
 """
 
 from __future__ import annotations
@@ -79,7 +83,19 @@ DENSE_SCHEDULE: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("dense", ("exposure",)),
     ("dense", ("trajectory",)),
 )
-SCHEDULES = {"standard": SCHEDULE, "dense": DENSE_SCHEDULE}
+#: The ``appearance`` schedule (module docstring): repaints and retextures, alone and under each nuisance, beside the
+#: no-change pairs whose lighting or exposure changed (the false alarms an appearance threshold must not raise).
+APPEARANCE_SCHEDULE: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("retexture", ()),
+    ("repaint", ()),
+    ("relit", ("relight",)),
+    ("retexture", ("relight",)),
+    ("repaint", ("exposure",)),
+    ("none", ("exposure",)),
+    ("retexture", ("exposure", "trajectory")),
+    ("repaint", ("relight",)),
+)
+SCHEDULES = {"standard": SCHEDULE, "dense": DENSE_SCHEDULE, "appearance": APPEARANCE_SCHEDULE}
 #: ``dense`` pairs make at least this many changes per object of the room (and at least 3).
 DENSE_MIN_SHARE = 0.6
 MAX_ATTEMPTS = 8

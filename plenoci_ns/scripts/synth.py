@@ -44,11 +44,13 @@ class SynthConfig:
     """--suite: number of pairs of the calib split (the only data thresholds may be fitted on)."""
     n_test: int = 12
     """--suite: number of pairs of the test split (reported, never tuned on)."""
-    schedule: Literal["standard", "dense"] = "standard"
+    schedule: Literal["standard", "dense", "appearance"] = "standard"
     """--suite: which change types the pairs get. 'standard': the project's suite (move, add, remove, repaint,
     retexture, multi, none, relit, with nuisances). 'dense': every pair changes at least 60 % of its room's objects
-    (moves, adds, removes, repaints, retextures mixed), a scene where the changes dominate; render it as an extra
-    set with its own --seed and output folder."""
+    (moves, adds, removes, repaints, retextures mixed), a scene where the changes dominate. 'appearance': repaints
+    and retextures of one object, alone and under relighting, exposure and another trajectory, beside relit and
+    exposure-changed pairs without change. Render 'dense' or 'appearance' as an extra set with its own --seed and
+    output folder."""
     resume: bool = False
     """--suite: finish an interrupted suite in OUTPUT_DIR (keeps its finished pairs, renders the rest)."""
     add_points: int = 0
