@@ -56,6 +56,8 @@ thresholds:
   tau_phi: 0.7        # minimum changed-anchor fraction phi of a changed instance (ours, gating.py; 0 = off)
   phi_sigmas: 3.0     # an anchor counts in phi when its change exceeds r mu_t by min(phi_level, phi_sigmas sigma_t)
   phi_level: 0.1      # ... (ours, gating.py; candidate P5, BENCHMARKS.md)
+  tau_inst_low: 0.0   # second tier: score >= tau_inst_low with phi >= tau_phi_high (ours, gating.py; 0 = off)
+  tau_phi_high: 0.95  # ... (read only when tau_inst_low > 0)
   anchor_fraction_ref: 0.0  # f_ref: on models with fewer anchors per primitive, tau_anc scales down (ours, gating.py; 0 = off)
 instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper's)
   max_largest_share: 0.9  # ids count as collapsed (-> 2D fallback) when one id holds more of the opaque Gaussians

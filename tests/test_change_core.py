@@ -145,6 +145,47 @@ def test_dense_preset_changes_only_anchor_fraction_ref():
     assert diff == {"anchor_fraction_ref": 0.25}
 
 
+def test_second_tier_passes_a_coherent_instance_under_tau_inst_and_nothing_else():
+    """tau_inst_low (gating.py, the second tier): an instance scoring under tau_inst is changed when its score
+    reaches tau_inst_low and nearly every anchor changed (phi >= tau_phi_high); one scoring the same from a minority
+    of strongly changed anchors is not; off (0) is the one-tier gate."""
+    from plenoci_ns.change.evidence import ModelEvidence
+    from plenoci_ns.change.gating import Thresholds, gate_model
+
+    # instance 0: 20 anchors, each changed by 0.09 (score 0.09 - mu, phi 1); instance 1: 20 anchors, 4 changed by
+    # 0.45 and 16 at the scene's level (score ~0.09 - mu, phi 0.2); instance 2: a background of 400 anchors at the
+    # scene's level (mu ~ 0.005), instance 3: 20 anchors changed by 0.2 (phi 1; the first tier passes it)
+    sizes = (20, 20, 400, 20)
+    ids = torch.cat([torch.full((n,), i, dtype=torch.long) for i, n in enumerate(sizes)])
+    N = ids.shape[0]
+    ev = ModelEvidence.zeros(N)
+    ev.count[:] = 1.0
+    d = torch.full((N,), 0.005, dtype=torch.float64) + 0.001 * torch.rand(N, generator=torch.Generator().manual_seed(0),
+                                                                           dtype=torch.float64)
+    d[:20] = 0.095
+    d[20:24] = 0.455
+    d[440:] = 0.2
+    ev.delta_sum[:] = d
+    opacity = torch.full((N,), 0.9)
+    base = Thresholds(tau_inst=0.1, tau_anc=0.2, tau_phi=0.7, phi_sigmas=3.0, phi_level=0.1, tau_snr=0.0,
+                      score_prior=0.0, score_relative=1.0, tau_inst_low=0.0, tau_phi_high=0.95)
+    per = lambda ch: [bool(ch[ids == i].all()) for i in range(4)]  # noqa: E731
+    off, _, d_off = gate_model(ev, ids, opacity, base, 0)
+    assert per(off) == [False, False, False, True]
+    assert next(x for x in d_off if x.instance == 0).failed_gates(base) == ["score < tau_inst"]
+    on_th = dataclasses.replace(base, tau_inst_low=0.07)
+    on, _, d_on = gate_model(ev, ids, opacity, on_th, 0)
+    assert per(on) == [True, False, False, True]
+    dec = {x.instance: x for x in d_on}
+    assert dec[0].failed_gates(on_th) == [] and dec[0].phi == 1.0
+    assert dec[1].phi == pytest.approx(0.2) and set(dec[1].failed_gates(on_th)) == {"score < tau_inst", "phi < tau_phi"}
+    # phi_high is what keeps instance 1 out: at 0.2 it passes too; a tau_inst_low above instance 0's score keeps it out
+    loose, _, _ = gate_model(ev, ids, opacity, dataclasses.replace(on_th, tau_phi_high=0.2), 0)
+    assert per(loose) == [True, True, False, True]
+    strict, _, _ = gate_model(ev, ids, opacity, dataclasses.replace(on_th, tau_inst_low=0.095), 0)
+    assert per(strict) == [False, False, False, True]
+
+
 def test_anchor_fraction_ref_scales_the_occupancy_gate_on_models_sparser_in_anchors():
     """anchor_fraction_ref (gating.occupancy_scale): a model with fewer anchors per primitive than f_ref gets
     tau_anc f_t / f_ref; at or above f_ref, or with the switch off, the gate is tau_anc."""
