@@ -41,6 +41,11 @@ def main(argv=None) -> int:
             if best is None or m > best[0] + 1e-12 or (prefer is not None and abs(m - best[0]) <= 1e-12
                                                        and r[prefer] > rows[best[1]][prefer]):
                 best = (m, i)
+        if best is None:
+            worst = max(((k, r["per_pair"][k]["fpr_pct"]) for r in rows for k in ks
+                         if r["per_pair"][k]["kind"] != "change"), key=lambda x: x[1], default=("-", 0.0))
+            raise SystemExit(f"no setting has FPR <= {args.max_fpr_pct} % on every no-change pair (the highest: "
+                             f"{worst[0]} {worst[1]:.3f} %); --max-fpr-pct raises the budget, outside the rule")
         return best[1]
 
     want = [b.partition("=")[::2] for b in args.base]
