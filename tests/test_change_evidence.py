@@ -163,6 +163,23 @@ def test_photometric_affine_recovers_an_exposure_change_despite_a_changed_object
         EvidenceConfig(photometric="gamma")
 
 
+def test_photometric_gain_recovers_an_exposure_and_leaves_a_recolouring_out():
+    from plenoci_ns.change.evidence import photometric_gain
+
+    g = torch.Generator().manual_seed(0)
+    rgb0 = torch.rand(40, 50, 3, generator=g) * 0.6 + 0.1
+    rgb1 = 1.25 * rgb0
+    rgb1[5:15, 5:20] = torch.tensor([0.9, 0.1, 0.1])  # a repainted object: 7.5 % of the pixels
+    valid = torch.ones(40, 50, dtype=torch.bool)
+    a = photometric_gain(rgb0, rgb1, valid)
+    assert a.shape == () and abs(float(a) - 1.25) < 1e-4
+    # one gain for every channel: a re-coloured light (a different factor per channel) is left mostly in delta_rgb
+    tinted = rgb0 * torch.tensor([1.3, 1.0, 0.7])
+    a = photometric_gain(rgb0, tinted, valid)
+    assert float((a * rgb0 - tinted).abs().mean()) > 0.5 * float((rgb0 - tinted).abs().mean())
+    assert float(photometric_gain(rgb0, rgb1, torch.zeros(40, 50, dtype=torch.bool))) == 1.0
+
+
 def test_views_containing_counts_the_cameras_a_point_projects_into():
     from plenoci_ns.change.evidence import views_containing
     from plenoci_ns.render import Camera

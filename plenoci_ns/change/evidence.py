@@ -54,7 +54,7 @@ _RETIRED_KEYS = ("canny_low", "canny_high")
 """EvidenceConfig fields of older evidence.pt files that no longer exist (the edge rays use PlenoCI's Canny since
 2026-12-15; the files' ray tables are unaffected)."""
 RGB_ERRORS = ("channel_mean", "l1")
-PHOTOMETRIC = ("none", "affine")
+PHOTOMETRIC = ("none", "affine", "gain")
 
 
 def photometric_affine(rgb0: Tensor, rgb1: Tensor, valid: Tensor, keep: float = 0.8) -> Tuple[Tensor, Tensor]:
@@ -81,6 +81,31 @@ def photometric_affine(rgb0: Tensor, rgb1: Tensor, valid: Tensor, keep: float = 
     return gain.to(rgb0.dtype), off.to(rgb0.dtype)
 
 
+def photometric_gain(rgb0: Tensor, rgb1: Tensor, valid: Tensor, keep: float = 0.8) -> Tensor:
+    """One gain ``a`` (a scalar tensor) with ``a * rgb0 ~ rgb1`` on the ``valid`` pixels ([H,W] bool; rgb [H,W,3]),
+    the same for the three channels and with no offset: least squares through the origin, then again on the ``keep``
+    share of the pixels with the smallest residual (two refits, as :func:`photometric_affine`). An exposure change
+    multiplies every channel of every pixel by one factor, in the linear image and -- for a power-law tone curve --
+    in the displayed one too, so this is its model; unlike a per-channel gain and offset it cannot absorb a new
+    colour (a repaint changes the channels' ratios) nor the re-coloured, moved light of a relighting beyond its
+    overall level. Identity when fewer than 16 pixels are valid."""
+    one = torch.ones((), dtype=rgb0.dtype, device=rgb0.device)
+    if int(valid.sum()) < 16:
+        return one
+    x, y = rgb0[valid].double().reshape(-1, 3), rgb1[valid].double().reshape(-1, 3)
+
+    def fit(xs, ys):
+        den = (xs * xs).sum()
+        return (xs * ys).sum() / den if float(den) > 1e-12 else torch.ones((), dtype=xs.dtype)
+
+    gain = fit(x, y)
+    for _ in range(2):  # drop the worst (1 - keep) of the pixels, refit
+        r = (gain * x - y).abs().sum(-1)
+        use = r <= torch.quantile(r, keep)
+        gain = fit(x[use], y[use])
+    return gain.to(rgb0.dtype)
+
+
 @dataclass
 class EvidenceConfig:
     """How change evidence is gathered (sec. 4.1-4.2). Defaults follow the paper where it states a value."""
@@ -99,7 +124,9 @@ class EvidenceConfig:
     use_plenoci: bool = True
     """Also gather PlenoCI-weighted evidence for classification (sec. 4.2)."""
     photometric: str = "none"
-    """Ours (``"none"`` = the paper): ``"affine"`` maps the before render's colours onto the after render's by a
+    """Ours (``"none"`` = the paper): ``"gain"`` multiplies the before render's colours by one per-view gain
+    (:func:`photometric_gain`: the same for the three channels, no offset; an exposure change's model) before
+    delta_rgb is taken; ``"affine"`` maps the before render's colours onto the after render's by a
     per-view, per-channel gain and offset before delta_rgb is taken (:func:`photometric_affine`: least squares over
     the pixels both models cover, refitted on the 80 % best-fitting pixels so that the changed ones do not pull it).
     An exposure change scales every pixel's colour and raises delta_rgb on every edge ray, most on bright uniform
@@ -373,6 +400,9 @@ def collect_rays(g0: Gaussians, g1: Gaussians, cam: Camera, p: Sequence[Dict], f
     if cfg.photometric == "affine":  # ours (EvidenceConfig.photometric): exposure aligned before delta_rgb
         gain, off = photometric_affine(rgb0, p[1]["rgb"], (p[0]["alpha"][..., 0] > 0.5) & (p[1]["alpha"][..., 0] > 0.5))
         rgb0 = (gain * rgb0 + off).clamp(0.0, 1.0)
+    elif cfg.photometric == "gain":  # ours (EvidenceConfig.photometric): exposure as one gain before delta_rgb
+        gain = photometric_gain(rgb0, p[1]["rgb"], (p[0]["alpha"][..., 0] > 0.5) & (p[1]["alpha"][..., 0] > 0.5))
+        rgb0 = (gain * rgb0).clamp(0.0, 1.0)
     d_rgb = (rgb0[y, x] - p[1]["rgb"][y, x]).abs().mean(-1)
     xy = torch.stack([x, y], -1).to(torch.float32) + 0.5
     a = extractor.sample(feats[0], xy, (H, W))
