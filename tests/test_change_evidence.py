@@ -180,6 +180,21 @@ def test_photometric_gain_recovers_an_exposure_and_leaves_a_recolouring_out():
     assert float(photometric_gain(rgb0, rgb1, torch.zeros(40, 50, dtype=torch.bool))) == 1.0
 
 
+def test_exposure_gain_aligns_an_exposure_change_and_leaves_a_relighting_alone():
+    from plenoci_ns.change.evidence import exposure_gain
+
+    g = torch.Generator().manual_seed(1)
+    rgb0 = torch.rand(40, 50, 3, generator=g) * 0.6 + 0.1
+    valid = torch.ones(40, 50, dtype=torch.bool)
+    exposed = 0.82 * rgb0
+    exposed[5:15, 5:20] = torch.tensor([0.9, 0.1, 0.1])  # a repainted object
+    assert abs(float(exposure_gain(rgb0, exposed, valid)) - 0.82) < 1e-4
+    # a re-coloured light (channel gains 0.90 / 0.84 / 0.78) and a dimmer sky (an offset): no alignment
+    relit = rgb0 * torch.tensor([0.90, 0.84, 0.78])
+    assert float(exposure_gain(rgb0, relit, valid)) == 1.0
+    assert float(exposure_gain(rgb0, 0.82 * rgb0 + 0.05, valid)) == 1.0
+
+
 def test_views_containing_counts_the_cameras_a_point_projects_into():
     from plenoci_ns.change.evidence import views_containing
     from plenoci_ns.render import Camera

@@ -54,7 +54,11 @@ _RETIRED_KEYS = ("canny_low", "canny_high")
 """EvidenceConfig fields of older evidence.pt files that no longer exist (the edge rays use PlenoCI's Canny since
 2026-12-15; the files' ray tables are unaffected)."""
 RGB_ERRORS = ("channel_mean", "l1")
-PHOTOMETRIC = ("none", "affine", "gain")
+PHOTOMETRIC = ("none", "affine", "gain", "exposure")
+#: ``photometric="exposure"``: a view's change counts as an exposure change when its per-channel gains agree within
+#: this ratio and every offset is under EXPOSURE_MAX_OFFSET (:func:`exposure_gain`)
+EXPOSURE_MAX_GAIN_RATIO = 1.03
+EXPOSURE_MAX_OFFSET = 0.02
 
 
 def photometric_affine(rgb0: Tensor, rgb1: Tensor, valid: Tensor, keep: float = 0.8) -> Tuple[Tensor, Tensor]:
@@ -106,6 +110,20 @@ def photometric_gain(rgb0: Tensor, rgb1: Tensor, valid: Tensor, keep: float = 0.
     return gain.to(rgb0.dtype)
 
 
+def exposure_gain(rgb0: Tensor, rgb1: Tensor, valid: Tensor) -> Tensor:
+    """The exposure change of one view as one gain (a scalar tensor), or 1 when the view's change is not one: the
+    per-channel gains of :func:`photometric_affine` must agree within ``EXPOSURE_MAX_GAIN_RATIO`` and its offsets
+    stay under ``EXPOSURE_MAX_OFFSET`` (the signature of one factor on every channel), and then the gain is
+    :func:`photometric_gain`'s. A relighting (a moved, re-coloured light) changes the channels by different factors
+    with offsets and is left alone, as is a white-balance change. Measured on calib pairs (twenty-ninth session,
+    BENCHMARKS.md): exposure pairs 0.82-0.84 with the channels within 1 % and offsets under 0.012; relit pairs
+    channel ratios 1.12-1.20, offsets up to 0.14."""
+    a, b = photometric_affine(rgb0, rgb1, valid)
+    if float(a.min()) <= 0 or float(a.max() / a.min()) > EXPOSURE_MAX_GAIN_RATIO or float(b.abs().max()) > EXPOSURE_MAX_OFFSET:
+        return torch.ones((), dtype=rgb0.dtype, device=rgb0.device)
+    return photometric_gain(rgb0, rgb1, valid)
+
+
 @dataclass
 class EvidenceConfig:
     """How change evidence is gathered (sec. 4.1-4.2). Defaults follow the paper where it states a value."""
@@ -126,7 +144,8 @@ class EvidenceConfig:
     photometric: str = "none"
     """Ours (``"none"`` = the paper): ``"gain"`` multiplies the before render's colours by one per-view gain
     (:func:`photometric_gain`: the same for the three channels, no offset; an exposure change's model) before
-    delta_rgb is taken; ``"affine"`` maps the before render's colours onto the after render's by a
+    delta_rgb is taken; ``"exposure"`` does so only in views whose change is an exposure change (:func:`exposure_gain`:
+    the per-channel gains agree and the offsets are small; a relighting is left alone); ``"affine"`` maps the before render's colours onto the after render's by a
     per-view, per-channel gain and offset before delta_rgb is taken (:func:`photometric_affine`: least squares over
     the pixels both models cover, refitted on the 80 % best-fitting pixels so that the changed ones do not pull it).
     An exposure change scales every pixel's colour and raises delta_rgb on every edge ray, most on bright uniform
@@ -400,8 +419,9 @@ def collect_rays(g0: Gaussians, g1: Gaussians, cam: Camera, p: Sequence[Dict], f
     if cfg.photometric == "affine":  # ours (EvidenceConfig.photometric): exposure aligned before delta_rgb
         gain, off = photometric_affine(rgb0, p[1]["rgb"], (p[0]["alpha"][..., 0] > 0.5) & (p[1]["alpha"][..., 0] > 0.5))
         rgb0 = (gain * rgb0 + off).clamp(0.0, 1.0)
-    elif cfg.photometric == "gain":  # ours (EvidenceConfig.photometric): exposure as one gain before delta_rgb
-        gain = photometric_gain(rgb0, p[1]["rgb"], (p[0]["alpha"][..., 0] > 0.5) & (p[1]["alpha"][..., 0] > 0.5))
+    elif cfg.photometric in ("gain", "exposure"):  # ours (EvidenceConfig.photometric): exposure as one gain
+        both = (p[0]["alpha"][..., 0] > 0.5) & (p[1]["alpha"][..., 0] > 0.5)
+        gain = (photometric_gain if cfg.photometric == "gain" else exposure_gain)(rgb0, p[1]["rgb"], both)
         rgb0 = (gain * rgb0).clamp(0.0, 1.0)
     d_rgb = (rgb0[y, x] - p[1]["rgb"][y, x]).abs().mean(-1)
     xy = torch.stack([x, y], -1).to(torch.float32) + 0.5
