@@ -141,8 +141,9 @@ class EvidenceConfig:
     """No displacement where |grad depth| per pixel is below this fraction of the median depth (one surface)."""
     use_plenoci: bool = True
     """Also gather PlenoCI-weighted evidence for classification (sec. 4.2)."""
-    photometric: str = "none"
-    """Ours (``"none"`` = the paper): ``"gain"`` multiplies the before render's colours by one per-view gain
+    photometric: str = "exposure"
+    """Ours (``"none"`` = the paper; the default since 2026-12-24, candidate PX, BENCHMARKS.md "An appearance calib
+    set": ``"exposure"``): ``"gain"`` multiplies the before render's colours by one per-view gain
     (:func:`photometric_gain`: the same for the three channels, no offset; an exposure change's model) before
     delta_rgb is taken; ``"exposure"`` does so only in views whose change is an exposure change (:func:`exposure_gain`:
     the per-channel gains agree and the offsets are small; a relighting is left alone); ``"affine"`` maps the before render's colours onto the after render's by a
