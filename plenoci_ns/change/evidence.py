@@ -39,7 +39,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple
 
 import torch
 from torch import Tensor
@@ -141,12 +141,12 @@ class EvidenceConfig:
     """No displacement where |grad depth| per pixel is below this fraction of the median depth (one surface)."""
     use_plenoci: bool = True
     """Also gather PlenoCI-weighted evidence for classification (sec. 4.2)."""
-    photometric: str = "exposure"
-    """Ours (``"none"`` = the paper; the default since 2026-12-24, candidate PX, BENCHMARKS.md "An appearance calib
-    set": ``"exposure"``): ``"gain"`` multiplies the before render's colours by one per-view gain
-    (:func:`photometric_gain`: the same for the three channels, no offset; an exposure change's model) before
-    delta_rgb is taken; ``"exposure"`` does so only in views whose change is an exposure change (:func:`exposure_gain`:
-    the per-channel gains agree and the offsets are small; a relighting is left alone); ``"affine"`` maps the before render's colours onto the after render's by a
+    photometric: Literal["none", "affine", "gain", "exposure"] = "exposure"
+    """How the two renders' colours are aligned before the colour change is taken. "exposure" (the default since
+    2026-12-24, ours; BENCHMARKS.md "An appearance calib set"): in each sample view whose change is an exposure
+    change -- per-channel gains within 3 %, offsets under 0.02 (:func:`exposure_gain`) -- the before render is
+    scaled by one gain; a relighting is left alone. "none": no alignment (the paper). "gain": always one gain per
+    view (:func:`photometric_gain`). "affine" maps the before render's colours onto the after render's by a
     per-view, per-channel gain and offset before delta_rgb is taken (:func:`photometric_affine`: least squares over
     the pixels both models cover, refitted on the 80 % best-fitting pixels so that the changed ones do not pull it).
     An exposure change scales every pixel's colour and raises delta_rgb on every edge ray, most on bright uniform
