@@ -39,7 +39,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Literal, Optional, Sequence, Tuple, get_args
 
 import torch
 from torch import Tensor
@@ -54,11 +54,23 @@ _RETIRED_KEYS = ("canny_low", "canny_high")
 """EvidenceConfig fields of older evidence.pt files that no longer exist (the edge rays use PlenoCI's Canny since
 2026-12-15; the files' ray tables are unaffected)."""
 RGB_ERRORS = ("channel_mean", "l1")
-PHOTOMETRIC = ("none", "affine", "gain", "exposure")
+Photometric = Literal["none", "affine", "gain", "exposure"]
+PHOTOMETRIC = get_args(Photometric)
 #: ``photometric="exposure"``: a view's change counts as an exposure change when its per-channel gains agree within
 #: this ratio and every offset is under EXPOSURE_MAX_OFFSET (:func:`exposure_gain`)
 EXPOSURE_MAX_GAIN_RATIO = 1.03
 EXPOSURE_MAX_OFFSET = 0.02
+
+
+def _fit_on_best(x: Tensor, y: Tensor, fit: Callable, predict: Callable, keep: float):
+    """``fit(x, y)`` by least squares, then twice again on the ``keep`` share of the rows (pixels) with the smallest
+    L1 residual ``|predict(params, x) - y|``: a changed object's pixels are outliers of a global colour change."""
+    params = fit(x, y)
+    for _ in range(2):  # drop the worst (1 - keep) of the pixels, refit
+        r = (predict(params, x) - y).abs().sum(-1)
+        use = r <= torch.quantile(r, keep)
+        params = fit(x[use], y[use])
+    return params
 
 
 def photometric_affine(rgb0: Tensor, rgb1: Tensor, valid: Tensor, keep: float = 0.8) -> Tuple[Tensor, Tensor]:
@@ -77,11 +89,7 @@ def photometric_affine(rgb0: Tensor, rgb1: Tensor, valid: Tensor, keep: float = 
         gain = torch.where(var > 1e-12, ((xs - xm) * (ys - ym)).mean(0) / var.clamp_min(1e-12), torch.ones_like(var))
         return gain, ym - gain * xm
 
-    gain, off = fit(x, y)
-    for _ in range(2):  # drop the worst (1 - keep) of the pixels, refit
-        r = (gain * x + off - y).abs().sum(-1)
-        use = r <= torch.quantile(r, keep)
-        gain, off = fit(x[use], y[use])
+    gain, off = _fit_on_best(x, y, fit, lambda ab, xs: ab[0] * xs + ab[1], keep)
     return gain.to(rgb0.dtype), off.to(rgb0.dtype)
 
 
@@ -102,12 +110,7 @@ def photometric_gain(rgb0: Tensor, rgb1: Tensor, valid: Tensor, keep: float = 0.
         den = (xs * xs).sum()
         return (xs * ys).sum() / den if float(den) > 1e-12 else torch.ones((), dtype=xs.dtype)
 
-    gain = fit(x, y)
-    for _ in range(2):  # drop the worst (1 - keep) of the pixels, refit
-        r = (gain * x - y).abs().sum(-1)
-        use = r <= torch.quantile(r, keep)
-        gain = fit(x[use], y[use])
-    return gain.to(rgb0.dtype)
+    return _fit_on_best(x, y, fit, lambda a, xs: a * xs, keep).to(rgb0.dtype)
 
 
 def exposure_gain(rgb0: Tensor, rgb1: Tensor, valid: Tensor) -> Tensor:
@@ -115,13 +118,25 @@ def exposure_gain(rgb0: Tensor, rgb1: Tensor, valid: Tensor) -> Tensor:
     per-channel gains of :func:`photometric_affine` must agree within ``EXPOSURE_MAX_GAIN_RATIO`` and its offsets
     stay under ``EXPOSURE_MAX_OFFSET`` (the signature of one factor on every channel), and then the gain is
     :func:`photometric_gain`'s. A relighting (a moved, re-coloured light) changes the channels by different factors
-    with offsets and is left alone, as is a white-balance change. Measured on calib pairs (twenty-ninth session,
-    BENCHMARKS.md): exposure pairs 0.82-0.84 with the channels within 1 % and offsets under 0.012; relit pairs
-    channel ratios 1.12-1.20, offsets up to 0.14."""
+    with offsets and is left alone, as is a white-balance change. Measured per sample view on calib pairs
+    (twenty-ninth session, BENCHMARKS.md "Candidate PX"): darkening exposure pairs channel ratios 1.001-1.017,
+    offsets 0.002-0.022; relit pairs 1.017-1.361 and 0.017-0.23, no view under both limits."""
     a, b = photometric_affine(rgb0, rgb1, valid)
     if float(a.min()) <= 0 or float(a.max() / a.min()) > EXPOSURE_MAX_GAIN_RATIO or float(b.abs().max()) > EXPOSURE_MAX_OFFSET:
         return torch.ones((), dtype=rgb0.dtype, device=rgb0.device)
     return photometric_gain(rgb0, rgb1, valid)
+
+
+def align_colours(rgb0: Tensor, rgb1: Tensor, valid: Tensor, photometric: str) -> Tensor:
+    """The before render ``rgb0`` [H,W,3] aligned onto ``rgb1`` by ``EvidenceConfig.photometric`` (fitted on the
+    ``valid`` pixels), clamped to [0, 1]; ``"none"`` returns it unchanged."""
+    if photometric == "none":
+        return rgb0
+    if photometric == "affine":
+        gain, off = photometric_affine(rgb0, rgb1, valid)
+        return (gain * rgb0 + off).clamp(0.0, 1.0)
+    gain = (photometric_gain if photometric == "gain" else exposure_gain)(rgb0, rgb1, valid)
+    return (gain * rgb0).clamp(0.0, 1.0)
 
 
 @dataclass
@@ -141,7 +156,7 @@ class EvidenceConfig:
     """No displacement where |grad depth| per pixel is below this fraction of the median depth (one surface)."""
     use_plenoci: bool = True
     """Also gather PlenoCI-weighted evidence for classification (sec. 4.2)."""
-    photometric: Literal["none", "affine", "gain", "exposure"] = "exposure"
+    photometric: Photometric = "exposure"
     """How the two renders' colours are aligned before the colour change is taken. "exposure" (the default since
     2026-12-24, ours; BENCHMARKS.md "An appearance calib set"): in each sample view whose change is an exposure
     change -- per-channel gains within 3 %, offsets under 0.02 (:func:`exposure_gain`) -- the before render is
@@ -417,13 +432,9 @@ def collect_rays(g0: Gaussians, g1: Gaussians, cam: Camera, p: Sequence[Dict], f
     else:
         lam2 = torch.full((src.shape[0], 2), float("nan"))
     rgb0 = p[0]["rgb"]
-    if cfg.photometric == "affine":  # ours (EvidenceConfig.photometric): exposure aligned before delta_rgb
-        gain, off = photometric_affine(rgb0, p[1]["rgb"], (p[0]["alpha"][..., 0] > 0.5) & (p[1]["alpha"][..., 0] > 0.5))
-        rgb0 = (gain * rgb0 + off).clamp(0.0, 1.0)
-    elif cfg.photometric in ("gain", "exposure"):  # ours (EvidenceConfig.photometric): exposure as one gain
-        both = (p[0]["alpha"][..., 0] > 0.5) & (p[1]["alpha"][..., 0] > 0.5)
-        gain = (photometric_gain if cfg.photometric == "gain" else exposure_gain)(rgb0, p[1]["rgb"], both)
-        rgb0 = (gain * rgb0).clamp(0.0, 1.0)
+    if cfg.photometric != "none":  # ours (EvidenceConfig.photometric): exposure aligned before delta_rgb
+        rgb0 = align_colours(rgb0, p[1]["rgb"], (p[0]["alpha"][..., 0] > 0.5) & (p[1]["alpha"][..., 0] > 0.5),
+                             cfg.photometric)
     d_rgb = (rgb0[y, x] - p[1]["rgb"][y, x]).abs().mean(-1)
     xy = torch.stack([x, y], -1).to(torch.float32) + 0.5
     a = extractor.sample(feats[0], xy, (H, W))
