@@ -34,8 +34,7 @@ import numpy as np
 import torch
 
 from ..render import Gaussians
-from ..render.sh import C0
-from .gating import models_gap
+from .gating import dc_rgb, models_gap
 
 
 @dataclass
@@ -105,22 +104,24 @@ class _Inst:  # one changed instance of one model
 class ModelGeometry:
     """What the gating and grouping read from each model, computed once per pair (threshold searches group many
     times): world-frame centres, mean SH-DC colour per Gaussian, the instance ids the decisions refer to, and each
-    Gaussian's distance to the other model (``gating.models_gap``, for the vacancy test)."""
+    Gaussian's distance to the other model and its nearest counted Gaussian there's colour (``gating.models_gap``,
+    for the vacancy and the shading tests)."""
 
     world: Tuple[np.ndarray, np.ndarray]
     rgb: Tuple[np.ndarray, np.ndarray]
     ids: Tuple[np.ndarray, np.ndarray]
     gap: Optional[Tuple[np.ndarray, np.ndarray]] = None
+    partner_rgb: Optional[Tuple[np.ndarray, np.ndarray]] = None
 
     @classmethod
     def of(cls, g0: Gaussians, g1: Gaussians, record: Mapping[str, Any]) -> "ModelGeometry":
         models = (g0, g1)
         world = tuple(to_world(g.means.detach().cpu().numpy(), record) for g in models)
-        gap = models_gap(models)  # in the model frame, which both share (check_one_frame), as their scales
+        gap, partner = models_gap(models, partner_rgb=True)  # in the model frame both share (check_one_frame)
         return cls(world,  # type: ignore[arg-type]
-                   tuple(np.clip(g.features_dc.detach().cpu().numpy() * C0 + 0.5, 0, 1) for g in models),  # type: ignore
+                   tuple(dc_rgb(g) for g in models),  # type: ignore[arg-type]
                    tuple(g.instance_ids.detach().cpu().numpy() if g.instance_ids is not None  # type: ignore
-                         else np.full(len(g), -1) for g in models), gap)
+                         else np.full(len(g), -1) for g in models), gap, partner)
 
 
 def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optional[Gaussians],

@@ -50,6 +50,18 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   it scores just under tau_inst (0.074-0.087 against 0.10, phi 0.95-0.97: the test split's retextured sphere, seen
   in a diagnosis); the instances a lower tau_inst lets through beside real changes (shadows, reflections, walls)
   change on a minority of their anchors.
+- A sixth switchable departure, the shading test (ours, 2026-12-24; ``tau_shade = 0`` is off): a changed instance
+  whose colour change one brightness factor explains is a change of light, not of the scene, and is not marked
+  changed. Each of its counted Gaussians' view-independent colour c_i (SH degree 0, :func:`dc_rgb`) is compared with
+  that of its partner p_i, the nearest counted Gaussian of the other model (the vacancy test's neighbour); with the
+  least-squares gain ``g_m = sum c.p / sum p.p`` -- one for the three channels --
+  ``q_m = sum |c_i - g_m p_i|_1 / sum |c_i - p_i|_1`` (:func:`shading_ratio`) is the share of the change that the
+  gain leaves unexplained, and ``q_m < tau_shade`` with vacancy ``v_m < tau_vac`` (the other model has a surface
+  there) unmarks it. A shadow that moved over a patch of floor scales the patch's colours and keeps their
+  chromaticity and pattern (q 0.22-0.41 on the calib split's relit false alarms); a repaint changes the
+  chromaticity, a retexture the pattern, so no single gain maps one onto the other (q 0.80-1.02 on the calib
+  repaints and retextures; 0.57-1.08 on moved, added and removed objects, whose partners are other surfaces). What it
+  cannot see: a repaint that only darkens or lightens an object (grey to dark grey) looks like shade, and is missed.
 - Changed primitives ``Delta G^all_t``: every primitive of a changed instance.
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
@@ -127,7 +139,7 @@ def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
 _PRESET = _read_preset()
 _FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_anc_geo", "tau_geo", "tau_wgeo", "tau_vac", "vacancy_radius",
            "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "phi_sigmas", "phi_level",
-           "anchor_fraction_ref", "tau_inst_low", "tau_phi_high")
+           "anchor_fraction_ref", "tau_inst_low", "tau_phi_high", "tau_shade")
 _missing = [k for k in _FIELDS if k not in _PRESET]
 if _missing:
     raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
@@ -187,12 +199,16 @@ class Thresholds:
     tau_inst_low, psi passes and phi_m >= tau_phi_high."""
     tau_phi_high: float = float(_PRESET["tau_phi_high"])
     """The changed-anchor fraction the second tier asks for (read only when tau_inst_low > 0)."""
+    tau_shade: float = float(_PRESET["tau_shade"])
+    """Shading test (ours, module docstring; 0 = off, the paper): a changed instance whose colour change one
+    brightness factor explains -- q_m < tau_shade (:func:`shading_ratio`) -- and whose vacancy is under tau_vac is a
+    change of light (a shadow), not of the scene, and is not marked changed."""
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
 
 
-SWITCHES_OFF = {"tau_snr": 0.0, "tau_phi": 0.0, "anchor_fraction_ref": 0.0, "tau_inst_low": 0.0}
+SWITCHES_OFF = {"tau_snr": 0.0, "tau_phi": 0.0, "anchor_fraction_ref": 0.0, "tau_inst_low": 0.0, "tau_shade": 0.0}
 """The values that turn the gates added since 2026-12-23 off (the paper's rule). A diff report written before they
 existed lacks their keys and ran without them: :func:`thresholds_of_report` reads it so."""
 
@@ -226,6 +242,9 @@ class InstanceDecision:
     sigma_t) above r mu_t."""
     occupancy: float = 1.0
     """The factor on tau_anc and tau_anc_geo of the instance's model (:func:`occupancy_scale`; 1 = the fixed gates)."""
+    shading: float = 1.0
+    """q_m of the shading test (:func:`shading_ratio`): the share of its colour change that one brightness factor
+    leaves unexplained (1 when not computed)."""
 
     @property
     def cls(self) -> str:
@@ -238,8 +257,10 @@ class InstanceDecision:
         if (low or incoherent) and th.tau_inst_low > 0 and self.score >= th.tau_inst_low and \
                 self.phi >= th.tau_phi_high:
             low = incoherent = False  # the second tier passes (module docstring)
+        shade = th.tau_shade > 0 and self.shading < th.tau_shade and self.vacancy < th.tau_vac
         gates = (("no anchors", self.n_anchors == 0), ("score < tau_inst", low),
-                 ("psi < tau_anc", self.psi < th.tau_anc * self.occupancy), ("phi < tau_phi", incoherent))
+                 ("psi < tau_anc", self.psi < th.tau_anc * self.occupancy), ("phi < tau_phi", incoherent),
+                 ("shading < tau_shade", shade))
         return [name for name, failed in gates if failed]
 
     def failed_geo_gates(self, th: "Thresholds") -> List[str]:
@@ -262,13 +283,15 @@ class InstanceDecision:
 
 
 def counterpart_gap(means: Sequence[np.ndarray], sigmas: Sequence[np.ndarray], opacities: Sequence[np.ndarray],
-                    min_opacity: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray]:
+                    min_opacity: Optional[float] = None, return_index: bool = False):
     """Per Gaussian of each model: the distance to the nearest Gaussian of the other model with opacity >=
     ``min_opacity`` (default the global preset's: one gap per pair, which the diff, the threshold searches over
     min_opacity and the diagnosis all share), in units of the Gaussian's own extent -- its largest standard
     deviation ``sigmas`` [N_t] (``exp`` of its largest log scale). ``means`` [N_t,3] in one frame for both models,
     with ``sigmas`` in the same units (any uniform scale: the ratio does not depend on it), ``opacities`` [N_t].
-    A model without counted Gaussians gives +inf for every Gaussian of the other (all vacant).
+    A model without counted Gaussians gives +inf for every Gaussian of the other (all vacant). With
+    ``return_index`` it returns ``((gap_0, gap_1), (index_0, index_1))``: ``index_t`` [N_t] int64, the nearest counted
+    Gaussian of the other model (its index in that model; -1 where it has none), for the shading test.
 
     Why the Gaussian's own extent (2026-12-17): the unit was first the model's spacing, the median over its
     Gaussians of the mean distance to their 4 nearest neighbours. On the suite's CPU models that spacing is close to the
@@ -288,27 +311,73 @@ def counterpart_gap(means: Sequence[np.ndarray], sigmas: Sequence[np.ndarray], o
             raise ValueError(f"counterpart_gap: model {t} has {len(pts[t])} means, {len(sig[t])} sigmas and "
                              f"{len(keep[t])} opacities")
     trees = [cKDTree(p[k]) if k.any() else None for p, k in zip(pts, keep)]
-    out = []
+    out, index = [], []
     for t in (0, 1):
         other = trees[1 - t]
         if other is None:
             out.append(np.full(len(pts[t]), np.inf))
+            index.append(np.full(len(pts[t]), -1, dtype=np.int64))
             continue
-        d = other.query(pts[t], workers=-1)[0]  # exact queries on every core: same result, 1M Gaussians ~26 s on one
+        d, j = other.query(pts[t], workers=-1)  # exact queries on every core: same result, 1M Gaussians ~26 s on one
+        index.append(np.nonzero(keep[1 - t])[0][j].astype(np.int64))
         with np.errstate(divide="ignore", invalid="ignore"):
             out.append(np.where(sig[t] > 0, d / np.maximum(sig[t], 1e-300), np.where(d > 0, np.inf, 0.0)))
+    if return_index:
+        return (out[0], out[1]), (index[0], index[1])
     return out[0], out[1]
 
 
-def models_gap(models: Sequence) -> Tuple[np.ndarray, np.ndarray]:
+def dc_rgb(g) -> np.ndarray:
+    """[N,3] float64: each Gaussian's view-independent colour, its SH degree-0 term (``0.5 + C0 f_dc``) clipped
+    to [0, 1]."""
+    from ..render.sh import C0  # deferred: the render package is heavy and only callers with models need it
+
+    return np.clip(g.features_dc.detach().cpu().double().numpy().reshape(len(g), -1)[:, :3] * C0 + 0.5, 0.0, 1.0)
+
+
+def models_gap(models: Sequence, partner_rgb: bool = False):
     """:func:`counterpart_gap` of two ``Gaussians`` models (before, after) in their shared model frame: their
     centres, each Gaussian's largest standard deviation (``exp`` of its largest log scale) and their opacities. The
-    one call that the diff's ``ModelGeometry`` and the diagnosis share."""
+    one call that the diff's ``ModelGeometry`` and the diagnosis share. With ``partner_rgb`` it returns ``(gap,
+    partner)``: ``partner[t]`` [N_t,3] the :func:`dc_rgb` colour of each Gaussian's nearest counted Gaussian of the
+    other model (NaN where there is none), which the shading test (``Thresholds.tau_shade``) compares with its own."""
     def np64(t: Tensor) -> np.ndarray:
         return t.detach().cpu().double().numpy()
 
-    return counterpart_gap([np64(g.means) for g in models], [np.exp(np64(g.scales).max(-1)) for g in models],
-                           [np64(g.opacity()).reshape(-1) for g in models])
+    res = counterpart_gap([np64(g.means) for g in models], [np.exp(np64(g.scales).max(-1)) for g in models],
+                          [np64(g.opacity()).reshape(-1) for g in models], return_index=partner_rgb)
+    if not partner_rgb:
+        return res
+    gap, index = res
+    rgb = [dc_rgb(g) for g in models]
+    partner = []
+    for t in (0, 1):
+        j = index[t]
+        p = np.full((len(j), 3), np.nan)
+        p[j >= 0] = rgb[1 - t][j[j >= 0]]
+        partner.append(p)
+    return gap, (partner[0], partner[1])
+
+
+def shading_ratio(rgb: np.ndarray, partner: np.ndarray, idv: Tensor, counted: Tensor, n_inst: int) -> Tensor:
+    """[n_inst] float64: per instance, the share of its colour change that one brightness factor leaves
+    unexplained, ``q_m = sum_i |c_i - g_m p_i|_1 / sum_i |c_i - p_i|_1`` over its counted Gaussians i with a
+    partner, where c_i is the Gaussian's :func:`dc_rgb` colour ([N,3] ``rgb``), p_i its partner's (``partner``: the
+    nearest counted Gaussian of the other model, :func:`models_gap`; NaN rows are skipped) and ``g_m = sum c.p /
+    sum p.p`` the least-squares gain, one for the three channels (module docstring, the shading test). ``idv`` [N]
+    instance of each Gaussian (>= 0), ``counted`` [N] bool. 1 where the instance has no such Gaussian or no change."""
+    c = torch.as_tensor(np.asarray(rgb), dtype=torch.float64).reshape(-1, 3)
+    p = torch.as_tensor(np.asarray(partner), dtype=torch.float64).reshape(-1, 3)
+    use = counted & torch.isfinite(p).all(-1)
+    ii = idv[use]
+    c, p = c[use], p[use]
+    z = lambda: torch.zeros(n_inst, dtype=torch.float64)  # noqa: E731
+    cp = z().index_add_(0, ii, (c * p).sum(-1))
+    pp = z().index_add_(0, ii, (p * p).sum(-1))
+    gain = torch.where(pp > 1e-12, cp / pp.clamp_min(1e-12), torch.ones_like(pp))
+    den = z().index_add_(0, ii, (c - p).abs().sum(-1))
+    num = z().index_add_(0, ii, (c - gain[ii, None] * p).abs().sum(-1))
+    return torch.where(den > 1e-12, num / den.clamp_min(1e-12), torch.ones_like(den))
 
 
 def typical_anchor_change(dbar: Tensor) -> float:
@@ -340,9 +409,12 @@ def occupancy_scale(n_anchors: float, n_counted: float, anchor_fraction_ref: flo
 
 
 def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds, model: int,
-               all_instances: bool = False, gap: Optional[np.ndarray] = None):
+               all_instances: bool = False, gap: Optional[np.ndarray] = None,
+               shade_rgb: Optional[Tuple[np.ndarray, np.ndarray]] = None):
     """Decide changed / geometric per instance of one model. ``gap`` [N]: :func:`counterpart_gap` of this model
-    (None: no vacancy test, the PlenoCI gates alone). Returns (changed[N] bool, geometric[N] bool, decisions for
+    (None: no vacancy test, the PlenoCI gates alone). ``shade_rgb``: (its Gaussians' :func:`dc_rgb` colours [N,3],
+    their partners' [N,3] from :func:`models_gap`) for the shading test of ``tau_shade`` (None: no shading test;
+    the test also needs ``gap``, since a vacant instance is exempt). Returns (changed[N] bool, geometric[N] bool, decisions for
     every instance that has at least one anchor -- or for every instance id present, with ``all_instances``)."""
     ids = instance_ids.cpu().long()
     N = ids.shape[0]
@@ -396,6 +468,11 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
         w = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[counted], op[counted])
         vacancy = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[counted], (op * vac)[counted]) / \
             w.clamp_min(1e-12)
+    shading = torch.ones(n_inst, dtype=torch.float64)
+    if shade_rgb is not None:
+        shading = shading_ratio(shade_rgb[0], shade_rgb[1], idv, counted, n_inst)
+        if th.tau_shade > 0 and gap is not None:  # the shading test (module docstring)
+            changed_inst &= ~((shading < th.tau_shade) & (vacancy < th.tau_vac))
     geo_inst = changed_inst & (geo_plenoci | (vacancy >= th.tau_vac))
     changed = valid & changed_inst[idv]
     geometric = valid & geo_inst[idv]
@@ -403,12 +480,12 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     n_prim = torch.bincount(idv[valid], minlength=n_inst)
     rows = torch.nonzero((n_prim > 0) if all_instances else (n_anc > 0)).reshape(-1).tolist()
     cols = [x[rows].tolist() for x in (n_prim, n_anc, score, psi, changed_inst, geo_score, geo_psi, mass, mean_wgeo,
-                                        n_pl, geo_inst, vacancy, phi)]  # one conversion per column, not per instance
-    for m, npr, na, sc, ps, ch, gs, gp, ms, mw, npl, gi, vc, ph in zip(rows, *cols):
+                                        n_pl, geo_inst, vacancy, phi, shading)]  # one conversion per column
+    for m, npr, na, sc, ps, ch, gs, gp, ms, mw, npl, gi, vc, ph, sh in zip(rows, *cols):
         decisions.append(InstanceDecision(
             model=model, instance=m, n_primitives=int(npr), n_anchors=int(na), score=sc, psi=ps, changed=bool(ch),
             geo_score=gs, geo_psi=gp, geo_mass=ms, mean_wgeo=mw, n_plenoci_rays=int(npl), geometric=bool(gi),
-            vacancy=vc, noise=noise, phi=ph, occupancy=occ))
+            vacancy=vc, noise=noise, phi=ph, occupancy=occ, shading=sh))
     return changed, geometric, decisions
 
 

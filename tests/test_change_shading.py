@@ -1,0 +1,95 @@
+"""The shading test (ours, ``Thresholds.tau_shade``, ``gating.shading_ratio``): a changed instance whose colour change
+one brightness factor explains (a shadow moved over a patch of floor) is not a change of the scene; a repaint (new
+chromaticity), a retexture (a new pattern) and a vacant instance (a moved object) stay changed."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from plenoci_ns.change.evidence import ModelEvidence
+from plenoci_ns.change.gating import Thresholds, counterpart_gap, gate_model, shading_ratio
+
+SIGMA = 0.03
+
+
+def _floor(rng, n_side=20, jitter=0.01):
+    u, v = np.meshgrid(np.linspace(0, 1, n_side), np.linspace(0, 1, n_side))
+    p = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], -1)
+    return p + rng.normal(scale=jitter, size=p.shape)
+
+
+def _scene(after_patch_rgb, seed=0):
+    """Two models of one textured floor; the after model's patch (instance 1: the floor's points with x < 0.3) gets
+    the colours ``after_patch_rgb(before colours of its partners)``. Returns what gate_model reads for the after
+    model: gap, (own colours, partners' colours), ids, and the patch mask."""
+    rng = np.random.default_rng(seed)
+    m0, m1 = _floor(rng), _floor(rng)
+    rgb0 = rng.uniform(0.2, 0.8, size=(len(m0), 3))  # a colourful texture
+    (_, gap1), (_, idx1) = counterpart_gap([m0, m1], [np.full(len(m0), SIGMA), np.full(len(m1), SIGMA)],
+                                           [np.ones(len(m0)), np.ones(len(m1))], 0.05, return_index=True)
+    partner1 = rgb0[idx1]
+    patch = m1[:, 0] < 0.3
+    rgb1 = partner1 + rng.normal(scale=0.005, size=partner1.shape)  # the same floor, a little noise
+    rgb1[patch] = after_patch_rgb(partner1[patch], rng)
+    ids1 = torch.as_tensor(patch.astype(np.int64))
+    return gap1, (np.clip(rgb1, 0, 1), partner1), ids1, patch
+
+
+def _gate(gap1, shade, ids1, patch, th):
+    n = len(gap1)
+    ev = ModelEvidence.zeros(n)
+    rows = torch.nonzero(torch.as_tensor(patch)).reshape(-1)
+    ev.count[rows] = 2.0
+    ev.delta_sum[rows] = 1.0  # dbar 0.5: the patch changed strongly on every anchor
+    _, _, dec = gate_model(ev, ids1, torch.ones(n), th, 1, gap=gap1, shade_rgb=shade)
+    return next(d for d in dec if d.instance == 1)
+
+
+TH = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_phi=0.0, score_prior=0.0, score_relative=0.0, tau_vac=0.3,
+                vacancy_radius=1.0, tau_shade=0.5)
+
+
+def test_a_shadow_is_explained_by_one_gain_and_is_not_a_change():
+    gap1, shade, ids1, patch = _scene(lambda p, rng: 0.45 * p)  # the patch now lies in a shadow
+    d = _gate(gap1, shade, ids1, patch, TH)
+    assert d.shading < 0.1 and not d.changed and d.vacancy < TH.tau_vac
+    assert "shading < tau_shade" in d.failed_gates(TH)
+    off = _gate(gap1, shade, ids1, patch, dataclasses.replace(TH, tau_shade=0.0))  # the paper's rule: changed
+    assert off.changed and off.failed_gates(TH) == ["shading < tau_shade"]
+
+
+@pytest.mark.parametrize("name,new", [
+    ("repaint", lambda p, rng: np.broadcast_to(np.array([0.8, 0.2, 0.1]), p.shape).copy()),
+    ("retexture", lambda p, rng: rng.uniform(0.2, 0.8, size=p.shape)),
+])
+def test_a_repaint_or_a_retexture_is_not_explained_by_one_gain(name, new):
+    gap1, shade, ids1, patch = _scene(new)
+    d = _gate(gap1, shade, ids1, patch, TH)
+    assert d.shading > 0.6 and d.changed, name
+
+
+def test_a_vacant_instance_is_exempt():
+    gap1, shade, ids1, patch = _scene(lambda p, rng: 0.45 * p)
+    gap1 = np.where(patch, 10.0, gap1)  # nothing of the other model near the patch: a moved or added object
+    d = _gate(gap1, shade, ids1, patch, TH)
+    assert d.shading < 0.1 and d.changed and d.vacancy == 1.0 and d.geometric
+
+
+def test_shading_ratio_values():
+    idv = torch.tensor([0, 0, 1, 1])
+    counted = torch.tensor([True, True, True, False])
+    p = np.array([[0.2, 0.4, 0.6], [0.5, 0.5, 0.5], [0.3, 0.3, 0.3], [0.9, 0.9, 0.9]])
+    c = p.copy()
+    c[:2] *= 0.5  # instance 0: one gain, q = 0
+    c[2] = [0.6, 0.1, 0.2]  # instance 1: one Gaussian counted, g = 0.3 / 0.27; q by hand
+    q = shading_ratio(c, p, idv, counted, 3).numpy()
+    g = (c[2] @ p[2]) / (p[2] @ p[2])
+    assert q[0] == pytest.approx(0.0, abs=1e-12)
+    assert q[1] == pytest.approx(np.abs(c[2] - g * p[2]).sum() / np.abs(c[2] - p[2]).sum(), rel=1e-12)
+    assert q[2] == 1.0  # no Gaussians
+    # a Gaussian without a partner (NaN) is left out
+    p2 = p.copy()
+    p2[1] = np.nan
+    assert shading_ratio(c, p2, idv, counted, 3).numpy()[0] == pytest.approx(0.0, abs=1e-12)
