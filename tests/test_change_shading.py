@@ -93,3 +93,35 @@ def test_shading_ratio_values():
     p2 = p.copy()
     p2[1] = np.nan
     assert shading_ratio(c, p2, idv, counted, 3).numpy()[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_report_lists_the_instances_the_shading_test_unmarked():
+    """ns-plenoci-diff's report.json ``light_changes`` and report.md's section name each instance that only the
+    shading test kept from being marked, with where it is; an instance that failed another gate is not listed."""
+    from types import SimpleNamespace
+
+    from plenoci_ns.change.gating import InstanceDecision
+    from plenoci_ns.change.run import _report_md, light_changes
+
+    def dec(instance, score, shading):
+        return InstanceDecision(model=1, instance=instance, n_primitives=4, n_anchors=4, score=score, psi=1.0,
+                                changed=False, geo_score=0.0, geo_psi=0.0, geo_mass=0.0, mean_wgeo=0.0,
+                                n_plenoci_rays=0, geometric=False, vacancy=0.0, phi=1.0, shading=shading)
+
+    means = torch.zeros(8, 3)
+    means[4:] = torch.tensor([1.0, 2.0, 0.0])
+    g = SimpleNamespace(means=means)
+    ids = torch.tensor([0, 0, 0, 0, 1, 1, 1, 1])
+    comp = SimpleNamespace(thresholds=TH, g0=g, g1=g, res=SimpleNamespace(
+        decisions=[dec(0, 0.5, 0.9), dec(1, 0.5, 0.2), dec(2, 0.01, 0.2)], gating_ids=(ids, ids)))
+    frame = {"world_frame": "data"}  # identity: model frame = world frame
+    light = light_changes(comp, frame)
+    assert [x["instance"] for x in light] == [1]  # 0 is kept as a change, 2 fails tau_inst as well
+    assert light[0]["model"] == "after" and light[0]["box"]["center"] == pytest.approx([1.0, 2.0, 0.0])
+    r = {"date": "now", "method": "plenoci", "before": "b", "after": "a", "thresholds_source": "global preset",
+         "thresholds": TH.to_dict(), "feature_backend": {"name": "fallback"}, "mask_source": {"before": {}, "after": {}},
+         "oracle": False, "resolution": [4, 4], "sample_views": [], "evaluation_views": [], "device": "cpu",
+         "gpu": None, "seconds": {}, "grouping": {"min_primitives": 32}, "n_dropped_fragments": 0,
+         "light_changes": light}
+    md = _report_md(r, [])
+    assert "## Not marked: changes of light (1)" in md and "| after | 1 | 4 | 0.500 | 0.20 | 0.00 |" in md

@@ -69,7 +69,8 @@ def to_world(points: np.ndarray, record: Mapping[str, Any]) -> np.ndarray:
     return (np.asarray(points, dtype=np.float64) / s - t) @ R
 
 
-def _box(p: np.ndarray) -> Dict[str, List[float]]:
+def box_of(p: np.ndarray) -> Dict[str, List[float]]:
+    """Axis-aligned box of points [N,3]: min, max, center, size (as changes.json gives each change)."""
     lo, hi = p.min(0), p.max(0)
     return {"min": lo.tolist(), "max": hi.tolist(), "center": ((lo + hi) / 2).tolist(), "size": (hi - lo).tolist()}
 
@@ -156,7 +157,7 @@ def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optiona
         sel = ids[d.model] == d.instance
         if not sel.any():
             continue
-        insts.append(_Inst(d.model, int(d.instance), d.cls, sel, _box(world[d.model][sel]),
+        insts.append(_Inst(d.model, int(d.instance), d.cls, sel, box_of(world[d.model][sel]),
                            rgb[d.model][sel].mean(0), d))
     # 1. fragments
     big = [i for i in insts if i.sel.sum() >= cfg.min_primitives]
@@ -235,7 +236,7 @@ def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optiona
             change_id[inst.model][sel] = k
             d = inst.decision
             e[name] = {"instance": inst.instance, "merged_fragments": [f.instance for f in merged_into[id(inst)]],
-                       "n_primitives": int(sel.sum()), "box": _box(world[inst.model][sel]),
+                       "n_primitives": int(sel.sum()), "box": box_of(world[inst.model][sel]),
                        "mean_colour_rgb": inst.colour.round(4).tolist(), "instance_class": inst.cls,
                        "score": float(d.score), "anchor_fraction": float(d.psi), "geo_score": float(d.geo_score),
                        "mean_w_geo": float(d.mean_wgeo), "geo_mass": float(d.geo_mass),

@@ -45,7 +45,7 @@ from ..render.api import backends_used
 from ..render.gaussians import CheckpointError, load_checkpoint_dict, resolve_checkpoint
 from ..splat.runs import RunConfigError, capture_of, load_run_config
 from .baselines import BaselineConfig, pairwise_2d, primitive_space
-from .changes import GroupingConfig, ModelGeometry
+from .changes import GroupingConfig, ModelGeometry, box_of, to_world
 from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, decide, farthest_point_sampling, \
     load_threshold_preset, preset_plenoci_config, preset_provenance
 from .evidence import EvidenceConfig, save_evidence
@@ -575,6 +575,23 @@ def _write_masks_and_overlays(tmp: Path, comp: Computed, views: Views) -> Dict[s
                     "\\ hatching, #k = change id; legend band below"}
 
 
+def light_changes(comp: Computed, frame: Dict[str, Any]) -> List[Dict[str, Any]]:
+    """The instances that would have been marked changed but for the shading test (``Thresholds.tau_shade``): their
+    colour change is one brightness factor, a shadow or a light that moved. Per instance: model, id, Gaussians, score,
+    its shading ratio q and vacancy, and the world-frame box of its Gaussians' centres as changes.json gives one
+    (report.json ``light_changes``)."""
+    th, out = comp.thresholds, []
+    for d in comp.res.decisions:
+        if d.failed_gates(th) != ["shading < tau_shade"]:
+            continue
+        g, ids = (comp.g0, comp.g1)[d.model], comp.res.gating_ids[d.model]
+        sel = (ids.cpu() == d.instance).numpy() if ids is not None else np.zeros(len(g), dtype=bool)
+        box = box_of(to_world(g.means.detach().cpu().numpy()[sel], frame)) if sel.any() else None
+        out.append({"model": ("before", "after")[d.model], "instance": d.instance, "n_primitives": d.n_primitives,
+                    "score": d.score, "shading": d.shading, "vacancy": d.vacancy, "box": box})
+    return out
+
+
 def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out_dir: Path,
             seconds: Dict[str, float], overlays: Dict[str, Any],
             render_backend: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
@@ -601,6 +618,7 @@ def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out
         "resolution": [first.width, first.height], "overlays": overlays,
         "n_gaussians": [len(comp.g0), len(comp.g1)], "n_changes": len(comp.changes),
         "instance_path": comp.res.instance_paths if cfg.method == "plenoci" else None,
+        "light_changes": light_changes(comp, inp.frame) if cfg.method == "plenoci" else None,
         "grouping": dataclasses.asdict(cfg.grouping), "n_dropped_fragments": len(comp.dropped),
         "n_edge_rays": comp.res.evidence.n_edge_rays if comp.res.evidence else None,
         "n_plenoci_rays": comp.res.evidence.n_plenoci_rays if comp.res.evidence else None,
@@ -721,4 +739,13 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
                      f"{_fmt_vec(b['box']['center']) if b else '-'} | {_fmt_vec(a['box']['center']) if a else '-'} | "
                      f"{_fmt_vec(c['displacement']) if 'displacement' in c else '-'} | "
                      f"{(b or {}).get('n_primitives', 0) + (a or {}).get('n_primitives', 0)} | {ev} |")
+    light = r.get("light_changes") or []
+    if light:
+        lines += ["", f"## Not marked: changes of light ({len(light)})", "",
+                  "Instances whose change passed every detection gate but one brightness factor explains their colour "
+                  "change (a shadow or a light that moved; the shading test, tau_shade in the thresholds above): "
+                  "shading ratio q < tau_shade, and the other model has a surface there (vacancy < tau_vac).", "",
+                  "| model | instance | Gaussians | score | shading q | vacancy | box centre |", "|---|---|---|---|---|---|---|"]
+        lines += [f"| {x['model']} | {x['instance']} | {x['n_primitives']} | {x['score']:.3f} | {x['shading']:.2f} | "
+                  f"{x['vacancy']:.2f} | {_fmt_vec(x['box']['center']) if x['box'] else '-'} |" for x in light]
     return "\n".join(lines) + "\n"
