@@ -39,12 +39,14 @@
 # chromaticity (geometric_contact_chroma 0.05; candidate KC: a pole and its base): every threshold here was kept;
 # with those masks the preset scores 0.881 on calib_12..23 and 0.926 on calib_04..11 (CPU 800 steps, FPR 0;
 # BENCHMARKS.md "Poles joined to their bases, on top of K").
-# Since 2026-12-24 (thirtieth session) the shading test is on (tau_shade 0.5, candidate SH): a changed instance whose
-# Gaussians' colours one brightness factor maps onto the other model's nearest ones (a moved shadow) is not a change.
-# Its value was fixed from a screen of calib diagnoses before it was scored, by a rule written first
+# Since 2026-12-24 (thirtieth session) the shading test is on (candidate SH): a changed instance whose Gaussians'
+# colours one brightness factor maps onto the other model's nearest ones (a moved shadow) is not a change. Its first
+# value, 0.5, was fixed from a screen of calib diagnoses before it was scored, by a rule written first
 # (benchmarks/results_decision_rules_shading_s30_2026-12-24.md): on the five calib sets (52 pairs) mIoU 0.785 ->
-# 0.785, the relit pair calib_10 of the seed-2033 set FPR 3.53 % -> 0, balanced accuracy unchanged; every other
-# threshold was kept (BENCHMARKS.md "The shading test").
+# 0.785, the relit pair calib_10 of the seed-2033 set FPR 3.53 % -> 0, balanced accuracy unchanged. 0.6 (0.797 on
+# those sets) then replaced it by a second rule (..._shading06_s30_...) on a calib set rendered after that rule
+# (seed 2034, 12 pairs): off 0.929, 0.5 0.931, 0.6 0.933, FPR 0 for all; every other threshold was kept
+# (BENCHMARKS.md "The shading test").
 thresholds:
   tau_inst: 0.1       # instance score s_m (gating.py; with the forms below: relative, with a prior)
   tau_inst_geo: 0.05  # mean PlenoCI-weighted change of an instance (geometric)
@@ -64,7 +66,7 @@ thresholds:
   phi_level: 0.1      # ... (ours, gating.py; candidate P5, BENCHMARKS.md)
   tau_inst_low: 0.0   # second tier: score >= tau_inst_low with phi >= tau_phi_high (ours, gating.py; 0 = off)
   tau_phi_high: 0.95  # ... (read only when tau_inst_low > 0)
-  tau_shade: 0.5      # shading test: a changed instance whose colour change one gain explains, q < tau_shade, is light (ours, gating.py; 0 = off)
+  tau_shade: 0.6      # shading test: a changed instance whose colour change one gain explains, q < tau_shade, is light (ours, gating.py; 0 = off)
   anchor_fraction_ref: 0.0  # f_ref: on models with fewer anchors per primitive, tau_anc scales down (ours, gating.py; 0 = off)
 instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper's)
   max_largest_share: 0.9  # ids count as collapsed (-> 2D fallback) when one id holds more of the opaque Gaussians
