@@ -62,6 +62,9 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   chromaticity, a retexture the pattern, so no single gain maps one onto the other (q 0.80-1.02 on the calib
   repaints and retextures; 0.57-1.08 on moved, added and removed objects, whose partners are other surfaces). What it
   cannot see: a repaint that only darkens or lightens an object (grey to dark grey) looks like shade, and is missed.
+  The preset's 0.6 came from two rules written before their data were scored (0.5 on five calib sets, then 0.6 on a
+  calib set rendered after its rule; BENCHMARKS.md "The shading test"). The lowest q of a true change that the
+  vacancy does not exempt was 0.63 there, so the margin is thin.
 - Changed primitives ``Delta G^all_t``: every primitive of a changed instance.
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
