@@ -113,16 +113,27 @@ class ModelGeometry:
     ids: Tuple[np.ndarray, np.ndarray]
     gap: Optional[Tuple[np.ndarray, np.ndarray]] = None
     partner_rgb: Optional[Tuple[np.ndarray, np.ndarray]] = None
+    """Per model [N_t,3]: the ``rgb`` of each Gaussian's nearest counted Gaussian of the other model (the gap's
+    neighbour; NaN where there is none), for the shading test (``gating.shading_ratio``)."""
 
     @classmethod
     def of(cls, g0: Gaussians, g1: Gaussians, record: Mapping[str, Any]) -> "ModelGeometry":
         models = (g0, g1)
         world = tuple(to_world(g.means.detach().cpu().numpy(), record) for g in models)
-        gap, partner = models_gap(models, partner_rgb=True)  # in the model frame both share (check_one_frame)
-        return cls(world,  # type: ignore[arg-type]
-                   tuple(dc_rgb(g) for g in models),  # type: ignore[arg-type]
+        rgb = tuple(dc_rgb(g) for g in models)
+        gap, index = models_gap(models, return_index=True)  # in the model frame both share (check_one_frame)
+        partner = []
+        for t in (0, 1):
+            p = np.full((len(index[t]), 3), np.nan)
+            p[index[t] >= 0] = rgb[1 - t][index[t][index[t] >= 0]]
+            partner.append(p)
+        return cls(world, rgb,  # type: ignore[arg-type]
                    tuple(g.instance_ids.detach().cpu().numpy() if g.instance_ids is not None  # type: ignore
-                         else np.full(len(g), -1) for g in models), gap, partner)
+                         else np.full(len(g), -1) for g in models), gap, (partner[0], partner[1]))
+
+    def shade(self, t: int) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+        """``gating.gate_model``'s ``shade_rgb`` for model t: (its colours, its partners' colours), or None."""
+        return None if self.partner_rgb is None else (self.rgb[t], self.partner_rgb[t])
 
 
 def group_changes(decisions: Sequence[Any], g0: Optional[Gaussians], g1: Optional[Gaussians],

@@ -100,9 +100,8 @@ def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Se
     ns-plenoci-calibrate all score exactly this. ``geometry.ids`` must be the ``ids`` gated on."""
     changed, geometric, dec = [], [], []
     for t in (0, 1):
-        shade = None if geometry.partner_rgb is None else (geometry.rgb[t], geometry.partner_rgb[t])
         c, g, d = gate_model(models[t], ids[t], opacities[t], th, t, gap=None if geometry.gap is None else geometry.gap[t],
-                             shade_rgb=shade)
+                             shade_rgb=geometry.shade(t))
         changed.append(c)
         geometric.append(g)
         dec.extend(d)

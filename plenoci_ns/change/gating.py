@@ -338,35 +338,23 @@ def dc_rgb(g) -> np.ndarray:
     return np.clip(g.features_dc.detach().cpu().double().numpy().reshape(len(g), -1)[:, :3] * C0 + 0.5, 0.0, 1.0)
 
 
-def models_gap(models: Sequence, partner_rgb: bool = False):
+def models_gap(models: Sequence, return_index: bool = False):
     """:func:`counterpart_gap` of two ``Gaussians`` models (before, after) in their shared model frame: their
-    centres, each Gaussian's largest standard deviation (``exp`` of its largest log scale) and their opacities. The
-    one call that the diff's ``ModelGeometry`` and the diagnosis share. With ``partner_rgb`` it returns ``(gap,
-    partner)``: ``partner[t]`` [N_t,3] the :func:`dc_rgb` colour of each Gaussian's nearest counted Gaussian of the
-    other model (NaN where there is none), which the shading test (``Thresholds.tau_shade``) compares with its own."""
+    centres, each Gaussian's largest standard deviation (``exp`` of its largest log scale) and their opacities
+    (``return_index`` as there: also each Gaussian's nearest counted Gaussian of the other model). The one call that
+    the diff's ``ModelGeometry`` (which the diagnosis builds too) makes."""
     def np64(t: Tensor) -> np.ndarray:
         return t.detach().cpu().double().numpy()
 
-    res = counterpart_gap([np64(g.means) for g in models], [np.exp(np64(g.scales).max(-1)) for g in models],
-                          [np64(g.opacity()).reshape(-1) for g in models], return_index=partner_rgb)
-    if not partner_rgb:
-        return res
-    gap, index = res
-    rgb = [dc_rgb(g) for g in models]
-    partner = []
-    for t in (0, 1):
-        j = index[t]
-        p = np.full((len(j), 3), np.nan)
-        p[j >= 0] = rgb[1 - t][j[j >= 0]]
-        partner.append(p)
-    return gap, (partner[0], partner[1])
+    return counterpart_gap([np64(g.means) for g in models], [np.exp(np64(g.scales).max(-1)) for g in models],
+                           [np64(g.opacity()).reshape(-1) for g in models], return_index=return_index)
 
 
 def shading_ratio(rgb: np.ndarray, partner: np.ndarray, idv: Tensor, counted: Tensor, n_inst: int) -> Tensor:
     """[n_inst] float64: per instance, the share of its colour change that one brightness factor leaves
     unexplained, ``q_m = sum_i |c_i - g_m p_i|_1 / sum_i |c_i - p_i|_1`` over its counted Gaussians i with a
     partner, where c_i is the Gaussian's :func:`dc_rgb` colour ([N,3] ``rgb``), p_i its partner's (``partner``: the
-    nearest counted Gaussian of the other model, :func:`models_gap`; NaN rows are skipped) and ``g_m = sum c.p /
+    nearest counted Gaussian of the other model, ``changes.ModelGeometry.partner_rgb``; NaN rows are skipped) and ``g_m = sum c.p /
     sum p.p`` the least-squares gain, one for the three channels (module docstring, the shading test). ``idv`` [N]
     instance of each Gaussian (>= 0), ``counted`` [N] bool. 1 where the instance has no such Gaussian or no change."""
     c = torch.as_tensor(np.asarray(rgb), dtype=torch.float64).reshape(-1, 3)
@@ -416,7 +404,7 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
                shade_rgb: Optional[Tuple[np.ndarray, np.ndarray]] = None):
     """Decide changed / geometric per instance of one model. ``gap`` [N]: :func:`counterpart_gap` of this model
     (None: no vacancy test, the PlenoCI gates alone). ``shade_rgb``: (its Gaussians' :func:`dc_rgb` colours [N,3],
-    their partners' [N,3] from :func:`models_gap`) for the shading test of ``tau_shade`` (None: no shading test;
+    their partners' [N,3]: ``changes.ModelGeometry.shade``) for the shading test of ``tau_shade`` (None: no shading test;
     the test also needs ``gap``, since a vacant instance is exempt). Returns (changed[N] bool, geometric[N] bool, decisions for
     every instance that has at least one anchor -- or for every instance id present, with ``all_instances``)."""
     ids = instance_ids.cpu().long()

@@ -41,9 +41,10 @@ import cv2
 import numpy as np
 import torch
 
+from ..change.changes import ModelGeometry
 from ..change.evidence import collect_rays, load_evidence, render_pair
 from ..change.features import FeatureConfig, FeatureExtractor
-from ..change.gating import dc_rgb, gate_model, models_gap, thresholds_of_report
+from ..change.gating import gate_model, thresholds_of_report
 from ..change.grid import instance_coverage
 from ..change.run import DiffInputError, _run_ref, eval_and_sample_cameras, load_model
 from ..data.scene_pair import AtomicOutputDir, read_change_mask
@@ -184,13 +185,12 @@ def _extractor(report: Dict[str, Any], device: torch.device):
 def _gate(inp: DiagnoseInputs):
     """Per-primitive evidence pooled as the diff pooled it, and every instance's decision."""
     ev = inp.saved.pool()
-    gs = [m.gaussians for m in inp.models]
-    gap, partner = models_gap(gs, partner_rgb=True)  # as the diff's ModelGeometry
+    geometry = ModelGeometry.of(*(m.gaussians for m in inp.models), {})  # the diff's gap and partner colours
     out = []
     for t in (0, 1):
         ids = inp.saved.instance_ids[t]
         c, g, dec = gate_model(ev.models[t], ids, inp.saved.opacity[t], inp.thresholds, t, all_instances=True,
-                               gap=gap[t], shade_rgb=(dc_rgb(gs[t]), partner[t]))
+                               gap=geometry.gap[t], shade_rgb=geometry.shade(t))
         out.append((c, g, {d.instance: d for d in dec}))
     return ev, out
 
