@@ -142,7 +142,7 @@ def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
 _PRESET = _read_preset()
 _FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_anc_geo", "tau_geo", "tau_wgeo", "tau_vac", "vacancy_radius",
            "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "phi_sigmas", "phi_level",
-           "anchor_fraction_ref", "tau_inst_low", "tau_phi_high", "tau_shade")
+           "anchor_fraction_ref", "tau_inst_low", "tau_phi_high", "tau_shade", "tau_colour")
 _missing = [k for k in _FIELDS if k not in _PRESET]
 if _missing:
     raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
@@ -206,12 +206,18 @@ class Thresholds:
     """Shading test (ours, module docstring; 0 = off, the paper): a changed instance whose colour change one
     brightness factor explains -- q_m < tau_shade (:func:`shading_ratio`) -- and whose vacancy is under tau_vac is a
     change of light (a shadow), not of the scene, and is not marked changed."""
+    tau_colour: float = float(_PRESET["tau_colour"])
+    """Colour test (ours, module docstring; 0 = off, the paper): a changed instance whose Gaussians differ from their
+    partners in the other model by less than tau_colour times the pair's typical difference -- c_m < tau_colour
+    (:func:`colour_ratio`) -- and whose vacancy is under tau_vac kept its colour and its place, and is not marked
+    changed."""
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
 
 
-SWITCHES_OFF = {"tau_snr": 0.0, "tau_phi": 0.0, "anchor_fraction_ref": 0.0, "tau_inst_low": 0.0, "tau_shade": 0.0}
+SWITCHES_OFF = {"tau_snr": 0.0, "tau_phi": 0.0, "anchor_fraction_ref": 0.0, "tau_inst_low": 0.0, "tau_shade": 0.0,
+                "tau_colour": 0.0}
 """The values that turn the gates added since 2026-12-23 off (the paper's rule). A diff report written before they
 existed lacks their keys and ran without them: :func:`thresholds_of_report` reads it so."""
 
@@ -248,6 +254,9 @@ class InstanceDecision:
     shading: float = 1.0
     """q_m of the shading test (:func:`shading_ratio`): the share of its colour change that one brightness factor
     leaves unexplained (1 when not computed)."""
+    colour: Optional[float] = None
+    """c_m of the colour test (:func:`colour_ratio`): its Gaussians' mean colour difference to their partners over
+    the model's mean (None when not computed)."""
 
     @property
     def cls(self) -> str:
@@ -261,9 +270,11 @@ class InstanceDecision:
                 self.phi >= th.tau_phi_high:
             low = incoherent = False  # the second tier passes (module docstring)
         shade = th.tau_shade > 0 and self.shading < th.tau_shade and self.vacancy < th.tau_vac
+        same = th.tau_colour > 0 and self.colour is not None and self.colour < th.tau_colour and \
+            self.vacancy < th.tau_vac
         gates = (("no anchors", self.n_anchors == 0), ("score < tau_inst", low),
                  ("psi < tau_anc", self.psi < th.tau_anc * self.occupancy), ("phi < tau_phi", incoherent),
-                 ("shading < tau_shade", shade))
+                 ("shading < tau_shade", shade), ("colour < tau_colour", same))
         return [name for name, failed in gates if failed]
 
     def failed_geo_gates(self, th: "Thresholds") -> List[str]:
@@ -371,6 +382,27 @@ def shading_ratio(rgb: np.ndarray, partner: np.ndarray, idv: Tensor, counted: Te
     return torch.where(den > 1e-12, num / den.clamp_min(1e-12), torch.ones_like(den))
 
 
+def colour_ratio(rgb: np.ndarray, partner: np.ndarray, idv: Tensor, counted: Tensor, n_inst: int) -> Tensor:
+    """[n_inst] float64: per instance, ``c_m = D_m / D_t`` of the colour test (module docstring), where ``D_m`` is the
+    mean over its counted Gaussians i with a partner of ``|c_i - p_i|_1`` (their :func:`dc_rgb` colours ``rgb`` [N,3]
+    and their partners' ``partner`` [N,3], NaN rows skipped, as :func:`shading_ratio`) and ``D_t`` the same mean over
+    every counted Gaussian of the model: the pair's typical colour difference between neighbours of the two models
+    (texture misregistration, noise, exposure), which no single change dominates. ``idv`` [N] instance of each
+    Gaussian (>= 0), ``counted`` [N] bool. NaN where an instance has no such Gaussian or the model has no colour
+    difference at all (a NaN never fails the gate)."""
+    c = torch.as_tensor(np.asarray(rgb), dtype=torch.float64).reshape(-1, 3)
+    p = torch.as_tensor(np.asarray(partner), dtype=torch.float64).reshape(-1, 3)
+    use = counted & torch.isfinite(p).all(-1)
+    d = (c[use] - p[use]).abs().sum(-1)
+    nan = torch.full((n_inst,), float("nan"), dtype=torch.float64)
+    if d.numel() == 0 or float(d.mean()) <= 1e-12:
+        return nan
+    ii = idv[use]
+    s = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, ii, d)
+    n = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, ii, torch.ones_like(d))
+    return torch.where(n > 0, s / n.clamp_min(1) / d.mean(), nan)
+
+
 def typical_anchor_change(dbar: Tensor) -> float:
     """mu_t of the score's prior and relative form (module docstring): the median of the per-anchor mean change
     dbar [A] over all anchors of a model (0 without anchors)."""
@@ -460,10 +492,14 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
         vacancy = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[counted], (op * vac)[counted]) / \
             w.clamp_min(1e-12)
     shading = torch.ones(n_inst, dtype=torch.float64)
+    colour = torch.full((n_inst,), float("nan"), dtype=torch.float64)
     if shade_rgb is not None:
         shading = shading_ratio(shade_rgb[0], shade_rgb[1], idv, counted, n_inst)
+        colour = colour_ratio(shade_rgb[0], shade_rgb[1], idv, counted, n_inst)
         if th.tau_shade > 0 and gap is not None:  # the shading test (module docstring)
             changed_inst &= ~((shading < th.tau_shade) & (vacancy < th.tau_vac))
+        if th.tau_colour > 0 and gap is not None:  # the colour test (module docstring); NaN compares False
+            changed_inst &= ~((colour < th.tau_colour) & (vacancy < th.tau_vac))
     geo_inst = changed_inst & (geo_plenoci | (vacancy >= th.tau_vac))
     changed = valid & changed_inst[idv]
     geometric = valid & geo_inst[idv]
@@ -471,12 +507,12 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     n_prim = torch.bincount(idv[valid], minlength=n_inst)
     rows = torch.nonzero((n_prim > 0) if all_instances else (n_anc > 0)).reshape(-1).tolist()
     cols = [x[rows].tolist() for x in (n_prim, n_anc, score, psi, changed_inst, geo_score, geo_psi, mass, mean_wgeo,
-                                        n_pl, geo_inst, vacancy, phi, shading)]  # one conversion per column
-    for m, npr, na, sc, ps, ch, gs, gp, ms, mw, npl, gi, vc, ph, sh in zip(rows, *cols):
+                                        n_pl, geo_inst, vacancy, phi, shading, colour)]  # one conversion per column
+    for m, npr, na, sc, ps, ch, gs, gp, ms, mw, npl, gi, vc, ph, sh, co in zip(rows, *cols):
         decisions.append(InstanceDecision(
             model=model, instance=m, n_primitives=int(npr), n_anchors=int(na), score=sc, psi=ps, changed=bool(ch),
             geo_score=gs, geo_psi=gp, geo_mass=ms, mean_wgeo=mw, n_plenoci_rays=int(npl), geometric=bool(gi),
-            vacancy=vc, noise=noise, phi=ph, occupancy=occ, shading=sh))
+            vacancy=vc, noise=noise, phi=ph, occupancy=occ, shading=sh, colour=None if co != co else co))
     return changed, geometric, decisions
 
 

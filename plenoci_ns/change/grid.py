@@ -153,6 +153,7 @@ CALIB_GRID = {
     "tau_snr": [0.0],
     "tau_phi": [0.0, 0.7],
     "tau_shade": [0.6],
+    "tau_colour": [0.0],
     "tau2": [0.25, 0.5, 1.0, 2.0],
     "temperature": [0.05, 0.1, 0.2],
     "tau_inst_geo": [0.05, 0.1, 0.2, 0.3],
@@ -406,7 +407,7 @@ def calibrate_offline(pairs: Sequence[PairData], base: Thresholds, tau2: float, 
         raise ValueError(f"selection {selection!r}: one of {SELECTIONS}")
     # tau_mask last: the settings that differ only in it share one decision and its soft masks (PairData cache)
     det_keys = ("tau_inst", "tau_anc", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "tau_shade",
-                "tau_mask")
+                "tau_colour", "tau_mask")
     shares = list(grid.get("max_largest_share", [None]))
     splits = list(grid.get("split_large_share", [1.0]))
     rows_a = []

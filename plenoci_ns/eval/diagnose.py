@@ -65,6 +65,7 @@ MISS_COLOURS = {  # BGR for OpenCV
     "score < tau_inst, psi < tau_anc": (180, 105, 255),
     "phi < tau_phi": (0, 80, 160),
     "shading < tau_shade": (160, 160, 0),
+    "colour < tau_colour": (120, 200, 200),
     "dropped as a fragment (grouping)": (255, 255, 255),
 }
 MIN_COVER = 0.05
@@ -695,19 +696,20 @@ def markdown(r: Dict[str, Any]) -> str:
               f"{o['plenoci_rays_pooled']} | {_f(o['w_geo_mass'], 2)} |" for o in r["evidence_by_object"]]
     L += ["", "## Instances: evidence, gates and truth", "",
           f"Instance verdicts (changed vs >= 50 % of its dominant evaluation pixels GT-changed): {r['instance_verdicts']}",
-          "", "| model:id | primitives | anchors | score | psi | phi | shading q | changed | failed gates | geo score | "
+          "", "| model:id | primitives | anchors | score | psi | phi | shading q | colour c | changed | failed gates | geo score | "
           "mass | mean w_geo | geometric | eval px | GT changed share | verdict |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     rows = sorted(r["instances"], key=lambda x: (-(x["eval_px"] or 0)))
     L += [f"| {x['model']}:{x['instance']} | {x['n_primitives']} | {x['n_anchors']} | {_f(x['score'])} | {_f(x['psi'])} | "
-          f"{_f(x['phi'])} | {_f(x.get('shading', 1.0))} | {x['changed']} | {', '.join(x['failed_gates']) or '-'} | "
+          f"{_f(x['phi'])} | {_f(x.get('shading', 1.0))} | {_f(x.get('colour'), 2)} | {x['changed']} | {', '.join(x['failed_gates']) or '-'} | "
           f"{_f(x['geo_score'])} | "
           f"{_f(x['geo_mass'], 2)} | {_f(x['mean_wgeo'])} | {x['geometric']} | {x['eval_px']} | {_f(x['gt_changed_share'])} | {x['verdict'] or '-'} |"
           for x in rows if x["eval_px"] or x["n_anchors"]]
     L += ["", "Pictures: `views/<stem>.png` (outcome colours: green hit, magenta false alarm; misses: grey nothing "
           "rendered, yellow changed instance below tau_mask, red no anchors, orange score < tau_inst, blue psi < tau_anc, "
-          "pink both, brown phi < tau_phi, teal shading < tau_shade (a change of light); a miss failing several gates "
-          "with phi or shading among them: white), "
+          "pink both, brown phi < tau_phi, teal shading < tau_shade (a change of light), "
+          "pale yellow colour < tau_colour (its colours did not change); a miss failing several gates "
+          "with phi, shading or colour among them: white), "
           "`sample_views/<name>.png` (the diff's saved rays)."]
     if r["warnings"]:
         L += ["", "## Warnings", ""] + [f"- {w}" for w in r["warnings"]]

@@ -1,0 +1,90 @@
+"""The colour test (ours, ``Thresholds.tau_colour``, ``gating.colour_ratio``): a changed instance whose Gaussians
+differ from their partners in the other model no more than the pair's Gaussians typically do kept its colour and its
+place -- the evidence that reached it came from something else -- and is not marked; a repaint, a retexture and a
+vacant instance (a moved object) stay changed."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from plenoci_ns.change.evidence import ModelEvidence
+from plenoci_ns.change.gating import Thresholds, colour_ratio, counterpart_gap, gate_model
+
+SIGMA = 0.03
+
+
+def _scene(after_patch_rgb, seed=0, noise=0.03):
+    """Two models of one textured floor whose colours differ by ``noise`` everywhere (independent optimisations);
+    the after model's patch (instance 1: x < 0.3) gets ``after_patch_rgb(partners' colours)``. Returns what
+    gate_model reads for the after model."""
+    rng = np.random.default_rng(seed)
+    u, v = np.meshgrid(np.linspace(0, 1, 20), np.linspace(0, 1, 20))
+    base = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], -1)
+    m0, m1 = (base + rng.normal(scale=0.01, size=base.shape) for _ in range(2))
+    rgb0 = rng.uniform(0.2, 0.8, size=(len(m0), 3))
+    (_, gap1), (_, idx1) = counterpart_gap([m0, m1], [np.full(len(m0), SIGMA), np.full(len(m1), SIGMA)],
+                                           [np.ones(len(m0)), np.ones(len(m1))], 0.05, return_index=True)
+    partner1 = rgb0[idx1]
+    rgb1 = np.clip(partner1 + rng.normal(scale=noise, size=partner1.shape), 0, 1)
+    patch = m1[:, 0] < 0.3
+    rgb1[patch] = np.clip(after_patch_rgb(rgb1[patch], rng), 0, 1)
+    return gap1, (rgb1, partner1), torch.as_tensor(patch.astype(np.int64)), patch
+
+
+def _gate(gap1, shade, ids1, patch, th):
+    n = len(gap1)
+    ev = ModelEvidence.zeros(n)
+    rows = torch.nonzero(torch.as_tensor(patch)).reshape(-1)
+    ev.count[rows] = 2.0
+    ev.delta_sum[rows] = 1.0  # dbar 0.5 on every anchor: the rays say the patch changed
+    _, _, dec = gate_model(ev, ids1, torch.ones(n), th, 1, gap=gap1, shade_rgb=shade)
+    return next(d for d in dec if d.instance == 1)
+
+
+TH = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_phi=0.0, score_prior=0.0, score_relative=0.0, tau_vac=0.3,
+                vacancy_radius=1.0, tau_shade=0.0, tau_colour=1.2)
+
+
+def test_an_instance_that_kept_its_colours_is_not_a_change():
+    gap1, shade, ids1, patch = _scene(lambda c, rng: c)  # the rays changed, the patch's colours did not
+    d = _gate(gap1, shade, ids1, patch, TH)
+    assert d.colour == pytest.approx(1.0, abs=0.25) and not d.changed and d.vacancy < TH.tau_vac
+    assert d.failed_gates(TH) == ["colour < tau_colour"]
+    off = _gate(gap1, shade, ids1, patch, dataclasses.replace(TH, tau_colour=0.0))  # the paper's rule: changed
+    assert off.changed and off.colour == pytest.approx(d.colour)
+
+
+@pytest.mark.parametrize("name,new", [
+    ("repaint", lambda c, rng: np.broadcast_to(np.array([0.8, 0.2, 0.1]), c.shape).copy()),
+    ("retexture", lambda c, rng: rng.uniform(0.2, 0.8, size=c.shape)),
+])
+def test_a_repaint_or_a_retexture_changes_the_colours(name, new):
+    gap1, shade, ids1, patch = _scene(new)
+    d = _gate(gap1, shade, ids1, patch, TH)
+    assert d.colour > 2.0 and d.changed, name
+
+
+def test_a_vacant_instance_is_exempt():
+    gap1, shade, ids1, patch = _scene(lambda c, rng: c)
+    gap1 = np.where(patch, 10.0, gap1)  # nothing of the other model near the patch: a moved or added object
+    d = _gate(gap1, shade, ids1, patch, TH)
+    assert d.changed and d.vacancy == 1.0 and d.geometric
+
+
+def test_colour_ratio_values():
+    idv = torch.tensor([0, 0, 1, 1, 2])
+    counted = torch.tensor([True, True, True, False, True])
+    p = np.zeros((5, 3))
+    c = p.copy()
+    c[0, 0], c[1, 1], c[2] = 0.3, 0.1, [0.1, 0.1, 0.1]  # |c - p|_1: 0.3, 0.1, 0.3, (not counted), 0
+    r = colour_ratio(c, p, idv, counted, 4).numpy()
+    mean = (0.3 + 0.1 + 0.3 + 0.0) / 4
+    assert r[0] == pytest.approx(0.2 / mean) and r[1] == pytest.approx(0.3 / mean) and r[2] == 0.0
+    assert np.isnan(r[3])  # no Gaussians
+    p2 = p.copy()
+    p2[0] = np.nan  # a Gaussian without a partner is left out of both means
+    r2 = colour_ratio(c, p2, idv, counted, 4).numpy()
+    assert r2[0] == pytest.approx(0.1 / ((0.1 + 0.3) / 3))
+    assert np.isnan(colour_ratio(p, p, idv, counted, 4).numpy()).all()  # no difference anywhere: no test
