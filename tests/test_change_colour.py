@@ -88,3 +88,38 @@ def test_colour_ratio_values():
     r2 = colour_ratio(c, p2, idv, counted, 4).numpy()
     assert r2[0] == pytest.approx(0.1 / ((0.1 + 0.3) / 3))
     assert np.isnan(colour_ratio(p, p, idv, counted, 4).numpy()).all()  # no difference anywhere: no test
+
+
+def test_the_report_lists_the_instances_the_colour_test_unmarked():
+    """report.json ``same_colour`` and report.md's section name each instance that only the colour test kept from
+    being marked; one the shading test also unmarked is listed with the changes of light instead."""
+    from types import SimpleNamespace
+
+    from plenoci_ns.change.gating import InstanceDecision
+    from plenoci_ns.change.run import _report_md, light_changes, same_colour
+
+    def dec(instance, shading, colour):
+        return InstanceDecision(model=0, instance=instance, n_primitives=4, n_anchors=4, score=0.5, psi=1.0,
+                                changed=False, geo_score=0.0, geo_psi=0.0, geo_mass=0.0, mean_wgeo=0.0,
+                                n_plenoci_rays=0, geometric=False, vacancy=0.0, phi=1.0, shading=shading,
+                                colour=colour)
+
+    th = dataclasses.replace(TH, tau_shade=0.6)
+    means = torch.zeros(12, 3)
+    means[4:8] = torch.tensor([1.0, 2.0, 0.0])
+    g = SimpleNamespace(means=means)
+    ids = torch.tensor([0] * 4 + [1] * 4 + [2] * 4)
+    comp = SimpleNamespace(thresholds=th, g0=g, g1=g, res=SimpleNamespace(
+        decisions=[dec(0, 0.9, 3.0), dec(1, 0.9, 0.8), dec(2, 0.3, 0.8)], gating_ids=(ids, ids)))
+    frame = {"world_frame": "data"}
+    same, light = same_colour(comp, frame), light_changes(comp, frame)
+    assert [x["instance"] for x in same] == [1] and [x["instance"] for x in light] == [2]
+    assert same[0]["model"] == "before" and same[0]["box"]["center"] == pytest.approx([1.0, 2.0, 0.0])
+    r = {"date": "now", "method": "plenoci", "before": "b", "after": "a", "thresholds_source": "global preset",
+         "thresholds": th.to_dict(), "feature_backend": {"name": "fallback"}, "mask_source": {"before": {}, "after": {}},
+         "oracle": False, "resolution": [4, 4], "sample_views": [], "evaluation_views": [], "device": "cpu",
+         "gpu": None, "seconds": {}, "grouping": {"min_primitives": 32}, "n_dropped_fragments": 0,
+         "light_changes": light, "same_colour": same}
+    md = _report_md(r, [])
+    assert "## Not marked: colours unchanged (1)" in md and "| before | 1 | 4 | 0.500 | 0.80 | 0.00 |" in md
+    assert "## Not marked: changes of light (1)" in md

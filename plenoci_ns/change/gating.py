@@ -65,6 +65,20 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   The preset's 0.6 came from two rules written before their data were scored (0.5 on five calib sets, then 0.6 on a
   calib set rendered after its rule; BENCHMARKS.md "The shading test"). The lowest q of a true change that the
   vacancy does not exempt was 0.63 there, so the margin is thin.
+- A seventh switchable departure, the colour test (ours, 2026-12-24; ``tau_colour = 0`` is off): a changed instance
+  whose Gaussians kept their colours is not a change. With the shading test's partners p_i,
+  ``c_m = D_m / D_t`` (:func:`colour_ratio`), where ``D_m`` is the mean of ``|c_i - p_i|_1`` over the instance's
+  counted Gaussians and ``D_t`` the same mean over every counted Gaussian of its model: two independent
+  optimisations never agree exactly (texture misregistration, noise, exposure), so a Gaussian's difference is
+  measured against the pair's own typical difference. ``c_m < tau_colour`` with vacancy ``v_m < tau_vac`` unmarks the
+  instance. The rays that reached such an instance changed while its own colours and place did not: a fragment of a
+  wall or floor beside a moved object, or one that the two models reconstruct differently along its edges (on the
+  calib sets, the flagged instances the truth calls unchanged had c_m 0.82-2.36, seven of fifteen under 1.2;
+  flagged true changes without the vacancy exemption c_m >= 1.29, since a repaint or retexture changes its
+  Gaussians' colours and a moved object's neighbours are other surfaces). What it cannot see: a change that the
+  models do not resolve in colour -- a retexture whose new pattern averages to the old colours at the model's
+  resolution -- looks unchanged. The preset's 1.2 was fixed from the fit data before its confirmation data were scored
+  (BENCHMARKS.md "The colour test").
 - Changed primitives ``Delta G^all_t``: every primitive of a changed instance.
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its

@@ -575,21 +575,39 @@ def _write_masks_and_overlays(tmp: Path, comp: Computed, views: Views) -> Dict[s
                     "\\ hatching, #k = change id; legend band below"}
 
 
-def light_changes(comp: Computed, frame: Dict[str, Any]) -> List[Dict[str, Any]]:
-    """The instances that would have been marked changed but for the shading test (``Thresholds.tau_shade``): their
-    colour change is one brightness factor, a shadow or a light that moved. Per instance: model, id, Gaussians, score,
-    its shading ratio q and vacancy, and the world-frame box of its Gaussians' centres as changes.json gives one
-    (report.json ``light_changes``)."""
+COLOUR_GATES = ("shading < tau_shade", "colour < tau_colour")
+"""The detection gates that read the Gaussians' colours against the other model's (the shading and colour tests)."""
+
+
+def _unmarked_by(comp: Computed, frame: Dict[str, Any], first: str) -> List[Dict[str, Any]]:
+    """The instances that would have been marked changed but for the colour-reading gates, ``first`` among the gates
+    they fail (and no gate outside :data:`COLOUR_GATES`). Per instance: model, id, Gaussians, score, shading ratio q,
+    colour ratio c, vacancy, and the world-frame box of its Gaussians' centres as changes.json gives one."""
     th, out = comp.thresholds, []
     for d in comp.res.decisions:
-        if d.failed_gates(th) != ["shading < tau_shade"]:
+        g_failed = d.failed_gates(th)
+        if first not in g_failed or any(x not in COLOUR_GATES for x in g_failed):
             continue
         g, ids = (comp.g0, comp.g1)[d.model], comp.res.gating_ids[d.model]
         sel = (ids.cpu() == d.instance).numpy() if ids is not None else np.zeros(len(g), dtype=bool)
         box = box_of(to_world(g.means.detach().cpu().numpy()[sel], frame)) if sel.any() else None
         out.append({"model": ("before", "after")[d.model], "instance": d.instance, "n_primitives": d.n_primitives,
-                    "score": d.score, "shading": d.shading, "vacancy": d.vacancy, "box": box})
+                    "score": d.score, "shading": d.shading, "colour": d.colour, "vacancy": d.vacancy, "box": box})
     return out
+
+
+def light_changes(comp: Computed, frame: Dict[str, Any]) -> List[Dict[str, Any]]:
+    """The instances that would have been marked changed but for the shading test (``Thresholds.tau_shade``; the
+    colour test may have failed them too): their colour change is one brightness factor, a shadow or a light that
+    moved (report.json ``light_changes``)."""
+    return _unmarked_by(comp, frame, "shading < tau_shade")
+
+
+def same_colour(comp: Computed, frame: Dict[str, Any]) -> List[Dict[str, Any]]:
+    """The instances that would have been marked changed but for the colour test alone (``Thresholds.tau_colour``):
+    rays through them changed, their own colours did not (report.json ``same_colour``)."""
+    return [x for x in _unmarked_by(comp, frame, "colour < tau_colour")
+            if not (comp.thresholds.tau_shade > 0 and x["shading"] < comp.thresholds.tau_shade)]
 
 
 def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out_dir: Path,
@@ -619,6 +637,7 @@ def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out
         "n_gaussians": [len(comp.g0), len(comp.g1)], "n_changes": len(comp.changes),
         "instance_path": comp.res.instance_paths if cfg.method == "plenoci" else None,
         "light_changes": light_changes(comp, inp.frame) if cfg.method == "plenoci" else None,
+        "same_colour": same_colour(comp, inp.frame) if cfg.method == "plenoci" else None,
         "grouping": dataclasses.asdict(cfg.grouping), "n_dropped_fragments": len(comp.dropped),
         "n_edge_rays": comp.res.evidence.n_edge_rays if comp.res.evidence else None,
         "n_plenoci_rays": comp.res.evidence.n_plenoci_rays if comp.res.evidence else None,
@@ -748,4 +767,15 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
                   "| model | instance | Gaussians | score | shading q | vacancy | box centre |", "|---|---|---|---|---|---|---|"]
         lines += [f"| {x['model']} | {x['instance']} | {x['n_primitives']} | {x['score']:.3f} | {x['shading']:.2f} | "
                   f"{x['vacancy']:.2f} | {_fmt_vec(x['box']['center']) if x['box'] else '-'} |" for x in light]
+    same = r.get("same_colour") or []
+    if same:
+        lines += ["", f"## Not marked: colours unchanged ({len(same)})", "",
+                  "Instances whose change passed every detection gate but whose Gaussians differ from the other model's "
+                  "nearest ones by less than tau_colour times the pair's typical difference (the colour test, "
+                  "tau_colour in the thresholds above): the rays through them changed, their colours and place did not "
+                  "(a fragment beside a change, an edge the two models reconstruct differently).", "",
+                  "| model | instance | Gaussians | score | colour c | vacancy | box centre |", "|---|---|---|---|---|---|---|"]
+        lines += [f"| {x['model']} | {x['instance']} | {x['n_primitives']} | {x['score']:.3f} | "
+                  f"{x['colour']:.2f} | {x['vacancy']:.2f} | {_fmt_vec(x['box']['center']) if x['box'] else '-'} |"
+                  for x in same]
     return "\n".join(lines) + "\n"
