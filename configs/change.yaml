@@ -47,6 +47,12 @@
 # those sets) then replaced it by a second rule (..._shading06_s30_...) on a calib set rendered after that rule
 # (seed 2034, 12 pairs): off 0.929, 0.5 0.931, 0.6 0.933, FPR 0 for all; every other threshold was kept
 # (BENCHMARKS.md "The shading test").
+# Since 2026-12-24 (thirty-first session) the colour test is on (candidate CO): a changed instance whose Gaussians
+# differ from the other model's nearest ones by less than tau_colour x the pair's mean difference kept its colours
+# and is not a change. 1.2 was fixed from a screen and fit on seven calib sets (70 pairs; mIoU 0.816 -> 0.832, FPR 0,
+# no set falling up to 1.5) by a rule written before its confirmation data were scored
+# (benchmarks/results_decision_rules_colour_s31_2026-12-24.md): seed-2035 calib CPU 0.916 -> 0.927, seed-2033
+# calib_08..15 GPU 0.567 -> 0.666, FPR 0; every other threshold was kept (BENCHMARKS.md "The colour test").
 thresholds:
   tau_inst: 0.1       # instance score s_m (gating.py; with the forms below: relative, with a prior)
   tau_inst_geo: 0.05  # mean PlenoCI-weighted change of an instance (geometric)
