@@ -77,7 +77,8 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   flagged true changes without the vacancy exemption c_m >= 1.29, since a repaint or retexture changes its
   Gaussians' colours and a moved object's neighbours are other surfaces). What it cannot see: a change that the
   models do not resolve in colour -- a retexture whose new pattern averages to the old colours at the model's
-  resolution -- looks unchanged. The preset's 1.2 was fixed from the fit data before its confirmation data were scored
+  resolution -- looks unchanged, and so does an object moved by less than its Gaussians' own size (vacancy_radius
+  sigmas), whose partners are then its own old Gaussians. The preset's 1.2 was fixed from the fit data before its confirmation data were scored
   (BENCHMARKS.md "The colour test").
 - Changed primitives ``Delta G^all_t``: every primitive of a changed instance.
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
