@@ -9,38 +9,14 @@ import numpy as np
 import pytest
 import torch
 
-from plenoci_ns.change.evidence import ModelEvidence
-from plenoci_ns.change.gating import Thresholds, colour_ratio, counterpart_gap, gate_model
-
-SIGMA = 0.03
+from colour_gate_scenes import floor_pair, gate_patch as _gate, report_stub, unmarked_decision
+from plenoci_ns.change.gating import Thresholds, colour_ratio
 
 
-def _scene(after_patch_rgb, seed=0, noise=0.03):
-    """Two models of one textured floor whose colours differ by ``noise`` everywhere (independent optimisations);
-    the after model's patch (instance 1: x < 0.3) gets ``after_patch_rgb(partners' colours)``. Returns what
-    gate_model reads for the after model."""
-    rng = np.random.default_rng(seed)
-    u, v = np.meshgrid(np.linspace(0, 1, 20), np.linspace(0, 1, 20))
-    base = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], -1)
-    m0, m1 = (base + rng.normal(scale=0.01, size=base.shape) for _ in range(2))
-    rgb0 = rng.uniform(0.2, 0.8, size=(len(m0), 3))
-    (_, gap1), (_, idx1) = counterpart_gap([m0, m1], [np.full(len(m0), SIGMA), np.full(len(m1), SIGMA)],
-                                           [np.ones(len(m0)), np.ones(len(m1))], 0.05, return_index=True)
-    partner1 = rgb0[idx1]
-    rgb1 = np.clip(partner1 + rng.normal(scale=noise, size=partner1.shape), 0, 1)
-    patch = m1[:, 0] < 0.3
-    rgb1[patch] = np.clip(after_patch_rgb(rgb1[patch], rng), 0, 1)
-    return gap1, (rgb1, partner1), torch.as_tensor(patch.astype(np.int64)), patch
-
-
-def _gate(gap1, shade, ids1, patch, th):
-    n = len(gap1)
-    ev = ModelEvidence.zeros(n)
-    rows = torch.nonzero(torch.as_tensor(patch)).reshape(-1)
-    ev.count[rows] = 2.0
-    ev.delta_sum[rows] = 1.0  # dbar 0.5 on every anchor: the rays say the patch changed
-    _, _, dec = gate_model(ev, ids1, torch.ones(n), th, 1, gap=gap1, shade_rgb=shade)
-    return next(d for d in dec if d.instance == 1)
+def _scene(after_patch_rgb, seed=0):
+    """Two models of one textured floor whose colours differ by 0.03 everywhere (independent optimisations); the
+    after patch's new colours come from its own."""
+    return floor_pair(after_patch_rgb, seed, noise=0.03, from_after=True)
 
 
 TH = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_phi=0.0, score_prior=0.0, score_relative=0.0, tau_vac=0.3,
@@ -95,14 +71,10 @@ def test_the_report_lists_the_instances_the_colour_test_unmarked():
     being marked; one the shading test also unmarked is listed with the changes of light instead."""
     from types import SimpleNamespace
 
-    from plenoci_ns.change.gating import InstanceDecision
     from plenoci_ns.change.run import _report_md, light_changes, same_colour
 
     def dec(instance, shading, colour):
-        return InstanceDecision(model=0, instance=instance, n_primitives=4, n_anchors=4, score=0.5, psi=1.0,
-                                changed=False, geo_score=0.0, geo_psi=0.0, geo_mass=0.0, mean_wgeo=0.0,
-                                n_plenoci_rays=0, geometric=False, vacancy=0.0, phi=1.0, shading=shading,
-                                colour=colour)
+        return unmarked_decision(0, instance, 0.5, shading, colour)
 
     th = dataclasses.replace(TH, tau_shade=0.6)
     means = torch.zeros(12, 3)
@@ -115,11 +87,7 @@ def test_the_report_lists_the_instances_the_colour_test_unmarked():
     same, light = same_colour(comp, frame), light_changes(comp, frame)
     assert [x["instance"] for x in same] == [1] and [x["instance"] for x in light] == [2]
     assert same[0]["model"] == "before" and same[0]["box"]["center"] == pytest.approx([1.0, 2.0, 0.0])
-    r = {"date": "now", "method": "plenoci", "before": "b", "after": "a", "thresholds_source": "global preset",
-         "thresholds": th.to_dict(), "feature_backend": {"name": "fallback"}, "mask_source": {"before": {}, "after": {}},
-         "oracle": False, "resolution": [4, 4], "sample_views": [], "evaluation_views": [], "device": "cpu",
-         "gpu": None, "seconds": {}, "grouping": {"min_primitives": 32}, "n_dropped_fragments": 0,
-         "light_changes": light, "same_colour": same}
+    r = report_stub(th, light_changes=light, same_colour=same)
     md = _report_md(r, [])
     assert "## Not marked: colours unchanged (1)" in md and "| before | 1 | 4 | 0.500 | 0.80 | 0.00 |" in md
     assert "## Not marked: changes of light (1)" in md

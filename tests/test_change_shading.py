@@ -8,43 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from plenoci_ns.change.evidence import ModelEvidence
-from plenoci_ns.change.gating import Thresholds, counterpart_gap, gate_model, shading_ratio
-
-SIGMA = 0.03
-
-
-def _floor(rng, n_side=20, jitter=0.01):
-    u, v = np.meshgrid(np.linspace(0, 1, n_side), np.linspace(0, 1, n_side))
-    p = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], -1)
-    return p + rng.normal(scale=jitter, size=p.shape)
-
-
-def _scene(after_patch_rgb, seed=0):
-    """Two models of one textured floor; the after model's patch (instance 1: the floor's points with x < 0.3) gets
-    the colours ``after_patch_rgb(before colours of its partners)``. Returns what gate_model reads for the after
-    model: gap, (own colours, partners' colours), ids, and the patch mask."""
-    rng = np.random.default_rng(seed)
-    m0, m1 = _floor(rng), _floor(rng)
-    rgb0 = rng.uniform(0.2, 0.8, size=(len(m0), 3))  # a colourful texture
-    (_, gap1), (_, idx1) = counterpart_gap([m0, m1], [np.full(len(m0), SIGMA), np.full(len(m1), SIGMA)],
-                                           [np.ones(len(m0)), np.ones(len(m1))], 0.05, return_index=True)
-    partner1 = rgb0[idx1]
-    patch = m1[:, 0] < 0.3
-    rgb1 = partner1 + rng.normal(scale=0.005, size=partner1.shape)  # the same floor, a little noise
-    rgb1[patch] = after_patch_rgb(partner1[patch], rng)
-    ids1 = torch.as_tensor(patch.astype(np.int64))
-    return gap1, (np.clip(rgb1, 0, 1), partner1), ids1, patch
-
-
-def _gate(gap1, shade, ids1, patch, th):
-    n = len(gap1)
-    ev = ModelEvidence.zeros(n)
-    rows = torch.nonzero(torch.as_tensor(patch)).reshape(-1)
-    ev.count[rows] = 2.0
-    ev.delta_sum[rows] = 1.0  # dbar 0.5: the patch changed strongly on every anchor
-    _, _, dec = gate_model(ev, ids1, torch.ones(n), th, 1, gap=gap1, shade_rgb=shade)
-    return next(d for d in dec if d.instance == 1)
+from colour_gate_scenes import floor_pair as _scene, gate_patch as _gate, report_stub, unmarked_decision
+from plenoci_ns.change.gating import Thresholds, shading_ratio
 
 
 TH = Thresholds(tau_inst=0.25, tau_anc=0.02, tau_phi=0.0, score_prior=0.0, score_relative=0.0, tau_vac=0.3,
@@ -100,13 +65,10 @@ def test_the_report_lists_the_instances_the_shading_test_unmarked():
     shading test kept from being marked, with where it is; an instance that failed another gate is not listed."""
     from types import SimpleNamespace
 
-    from plenoci_ns.change.gating import InstanceDecision
     from plenoci_ns.change.run import _report_md, light_changes
 
     def dec(instance, score, shading):
-        return InstanceDecision(model=1, instance=instance, n_primitives=4, n_anchors=4, score=score, psi=1.0,
-                                changed=False, geo_score=0.0, geo_psi=0.0, geo_mass=0.0, mean_wgeo=0.0,
-                                n_plenoci_rays=0, geometric=False, vacancy=0.0, phi=1.0, shading=shading)
+        return unmarked_decision(1, instance, score, shading)
 
     means = torch.zeros(8, 3)
     means[4:] = torch.tensor([1.0, 2.0, 0.0])
@@ -118,10 +80,6 @@ def test_the_report_lists_the_instances_the_shading_test_unmarked():
     light = light_changes(comp, frame)
     assert [x["instance"] for x in light] == [1]  # 0 is kept as a change, 2 fails tau_inst as well
     assert light[0]["model"] == "after" and light[0]["box"]["center"] == pytest.approx([1.0, 2.0, 0.0])
-    r = {"date": "now", "method": "plenoci", "before": "b", "after": "a", "thresholds_source": "global preset",
-         "thresholds": TH.to_dict(), "feature_backend": {"name": "fallback"}, "mask_source": {"before": {}, "after": {}},
-         "oracle": False, "resolution": [4, 4], "sample_views": [], "evaluation_views": [], "device": "cpu",
-         "gpu": None, "seconds": {}, "grouping": {"min_primitives": 32}, "n_dropped_fragments": 0,
-         "light_changes": light}
+    r = report_stub(TH, light_changes=light)
     md = _report_md(r, [])
     assert "## Not marked: changes of light (1)" in md and "| after | 1 | 4 | 0.500 | 0.20 | 0.00 |" in md

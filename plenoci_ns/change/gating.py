@@ -73,7 +73,7 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   measured against the pair's own typical difference. ``c_m < tau_colour`` with vacancy ``v_m < tau_vac`` unmarks the
   instance. The rays that reached such an instance changed while its own colours and place did not: a fragment of a
   wall or floor beside a moved object, or one that the two models reconstruct differently along its edges (on the
-  calib sets, the flagged instances the truth calls unchanged had c_m 0.82-2.36, seven of fifteen under 1.2;
+  calib sets, the flagged instances the truth calls unchanged had c_m 0.82-2.36, six of fifteen under 1.2;
   flagged true changes without the vacancy exemption c_m >= 1.29, since a repaint or retexture changes its
   Gaussians' colours and a moved object's neighbours are other surfaces). What it cannot see: a change that the
   models do not resolve in colour -- a retexture whose new pattern averages to the old colours at the model's
@@ -376,6 +376,14 @@ def models_gap(models: Sequence, return_index: bool = False):
                            [np64(g.opacity()).reshape(-1) for g in models], return_index=return_index)
 
 
+def _with_partner(rgb: np.ndarray, partner: np.ndarray, counted: Tensor) -> Tuple[Tensor, Tensor, Tensor]:
+    """(colours [N,3], partners' colours [N,3], use [N] bool) as float64 tensors for the colour-reading gates:
+    ``use`` marks the counted Gaussians that have a partner (a finite row of ``partner``)."""
+    c = torch.as_tensor(np.asarray(rgb), dtype=torch.float64).reshape(-1, 3)
+    p = torch.as_tensor(np.asarray(partner), dtype=torch.float64).reshape(-1, 3)
+    return c, p, counted & torch.isfinite(p).all(-1)
+
+
 def shading_ratio(rgb: np.ndarray, partner: np.ndarray, idv: Tensor, counted: Tensor, n_inst: int) -> Tensor:
     """[n_inst] float64: per instance, the share of its colour change that one brightness factor leaves
     unexplained, ``q_m = sum_i |c_i - g_m p_i|_1 / sum_i |c_i - p_i|_1`` over its counted Gaussians i with a
@@ -383,9 +391,7 @@ def shading_ratio(rgb: np.ndarray, partner: np.ndarray, idv: Tensor, counted: Te
     nearest counted Gaussian of the other model, ``changes.ModelGeometry.partner_rgb``; NaN rows are skipped) and ``g_m = sum c.p /
     sum p.p`` the least-squares gain, one for the three channels (module docstring, the shading test). ``idv`` [N]
     instance of each Gaussian (>= 0), ``counted`` [N] bool. 1 where the instance has no such Gaussian or no change."""
-    c = torch.as_tensor(np.asarray(rgb), dtype=torch.float64).reshape(-1, 3)
-    p = torch.as_tensor(np.asarray(partner), dtype=torch.float64).reshape(-1, 3)
-    use = counted & torch.isfinite(p).all(-1)
+    c, p, use = _with_partner(rgb, partner, counted)
     ii = idv[use]
     c, p = c[use], p[use]
     z = lambda: torch.zeros(n_inst, dtype=torch.float64)  # noqa: E731
@@ -405,9 +411,7 @@ def colour_ratio(rgb: np.ndarray, partner: np.ndarray, idv: Tensor, counted: Ten
     (texture misregistration, noise, exposure), which no single change dominates. ``idv`` [N] instance of each
     Gaussian (>= 0), ``counted`` [N] bool. NaN where an instance has no such Gaussian or the model has no colour
     difference at all (a NaN never fails the gate)."""
-    c = torch.as_tensor(np.asarray(rgb), dtype=torch.float64).reshape(-1, 3)
-    p = torch.as_tensor(np.asarray(partner), dtype=torch.float64).reshape(-1, 3)
-    use = counted & torch.isfinite(p).all(-1)
+    c, p, use = _with_partner(rgb, partner, counted)
     d = (c[use] - p[use]).abs().sum(-1)
     nan = torch.full((n_inst,), float("nan"), dtype=torch.float64)
     if d.numel() == 0 or float(d.mean()) <= 1e-12:

@@ -579,14 +579,14 @@ COLOUR_GATES = ("shading < tau_shade", "colour < tau_colour")
 """The detection gates that read the Gaussians' colours against the other model's (the shading and colour tests)."""
 
 
-def _unmarked_by(comp: Computed, frame: Dict[str, Any], first: str) -> List[Dict[str, Any]]:
-    """The instances that would have been marked changed but for the colour-reading gates, ``first`` among the gates
-    they fail (and no gate outside :data:`COLOUR_GATES`). Per instance: model, id, Gaussians, score, shading ratio q,
-    colour ratio c, vacancy, and the world-frame box of its Gaussians' centres as changes.json gives one."""
+def _unmarked_by(comp: Computed, frame: Dict[str, Any], keep) -> List[Dict[str, Any]]:
+    """The instances that would have been marked changed but for the colour-reading gates: every gate they fail is one
+    of :data:`COLOUR_GATES`, and ``keep(failed gates)`` holds. Per instance: model, id, Gaussians, score, shading
+    ratio q, colour ratio c, vacancy, and the world-frame box of its Gaussians' centres as changes.json gives one."""
     th, out = comp.thresholds, []
     for d in comp.res.decisions:
-        g_failed = d.failed_gates(th)
-        if first not in g_failed or any(x not in COLOUR_GATES for x in g_failed):
+        failed = d.failed_gates(th)
+        if not failed or any(x not in COLOUR_GATES for x in failed) or not keep(failed):
             continue
         g, ids = (comp.g0, comp.g1)[d.model], comp.res.gating_ids[d.model]
         sel = (ids.cpu() == d.instance).numpy() if ids is not None else np.zeros(len(g), dtype=bool)
@@ -600,14 +600,13 @@ def light_changes(comp: Computed, frame: Dict[str, Any]) -> List[Dict[str, Any]]
     """The instances that would have been marked changed but for the shading test (``Thresholds.tau_shade``; the
     colour test may have failed them too): their colour change is one brightness factor, a shadow or a light that
     moved (report.json ``light_changes``)."""
-    return _unmarked_by(comp, frame, "shading < tau_shade")
+    return _unmarked_by(comp, frame, lambda failed: "shading < tau_shade" in failed)
 
 
 def same_colour(comp: Computed, frame: Dict[str, Any]) -> List[Dict[str, Any]]:
     """The instances that would have been marked changed but for the colour test alone (``Thresholds.tau_colour``):
     rays through them changed, their own colours did not (report.json ``same_colour``)."""
-    return [x for x in _unmarked_by(comp, frame, "colour < tau_colour")
-            if not (comp.thresholds.tau_shade > 0 and x["shading"] < comp.thresholds.tau_shade)]
+    return _unmarked_by(comp, frame, lambda failed: failed == ["colour < tau_colour"])
 
 
 def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out_dir: Path,
