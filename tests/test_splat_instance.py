@@ -276,6 +276,9 @@ def test_refine_groups_by_masks_moves_only_gaussians_the_masks_put_with_a_neighb
     pairs_b = np.array([[i, j] for i in range(42) for j in range(42) if i != j and abs(i - j) <= 12])
     out_b = refine_groups_by_masks(big_rug, votes_b, pairs_b, only_to_larger=True)
     assert out_b[38:42].tolist() == [0, 0, 0, 0] and out_b[:38].tolist() == big_rug[:38].tolist()
+    # R3 (apart): the same Gaussians leave the rod, but as a group of their own (2, the next id); the rug keeps its 30
+    out_c = refine_groups_by_masks(big_rug, votes_b, pairs_b, only_to_larger=True, apart=True)
+    assert out_c[38:42].tolist() == [2, 2, 2, 2] and out_c[:38].tolist() == big_rug[:38].tolist()
 
 
 def test_mask_refine_switch_changes_nothing_where_groups_already_follow_the_masks():

@@ -148,7 +148,7 @@ class InstanceClusteringConfig:
     (None: ``mask_affinity_threshold``). Lower keeps apart only what the masks clearly separate: the classical masks
     cut textured objects into colour pieces whose affinity is partial (0.43 for one box), and keeping those apart
     split the objects (calib: tau_mask as the apart threshold gained nothing, 0.15 gained 11 objects)."""
-    mask_refine_gaussians: Literal["off", "any", "larger"] = "off"
+    mask_refine_gaussians: Literal["off", "any", "larger", "apart"] = "off"
     """Ours (candidates R and R2, issue 10; off): after the groups are formed, each Gaussian's mask in each view (the
     mode of the labelled pixels it dominates) is compared with every group's majority mask in that view
     (`refine_groups_by_masks`); a Gaussian that agrees with its own group in fewer than half of the views where it
@@ -156,7 +156,9 @@ class InstanceClusteringConfig:
     to a group larger than its own ('larger', R2: an object gives back the floor and rug Gaussians around its base
     and never takes Gaussians in). R on calib_12..23: objects ok 110 -> 125 of 136, rods 21 -> 35 of 37, but mIoU
     0.876 -> 0.838, because small objects' instances took in floor Gaussians (BENCHMARKS.md, "Per-Gaussian
-    refinement by the masks")."""
+    refinement by the masks"). 'apart' (R3): the Gaussians R2 would move leave their group as R2's do, but form a
+    group of their own per (group left, group joined) instead of joining the larger group, so that group keeps its
+    Gaussians and its evidence as without the refinement."""
     vote_masks: Literal["unbanded", "training"] = "unbanded"
     """Which masks vote: 'unbanded' (classical masks: the training masks' segmentation without the unlabelled
     ``classical_boundary_px`` band, which erases most pixels of a thin object; computed once and cached beside the
@@ -379,7 +381,8 @@ def split_superpoints_by_masks(sp_of: np.ndarray, K: int, votes: Sequence[MaskVo
 
 
 def refine_groups_by_masks(group_of: np.ndarray, votes: Sequence[MaskVotes], nbr_pairs: np.ndarray,
-                           min_views: int = 2, max_agreement: float = 0.5, only_to_larger: bool = False) -> np.ndarray:
+                           min_views: int = 2, max_agreement: float = 0.5, only_to_larger: bool = False,
+                           apart: bool = False) -> np.ndarray:
     """One pass of per-Gaussian reassignment by the masks (candidate R, `mask_refine_gaussians`).
 
     Per view: each Gaussian's mode mask (the labelled pixels it dominates) and each group's majority mask (pixel
@@ -388,8 +391,10 @@ def refine_groups_by_masks(group_of: np.ndarray, votes: Sequence[MaskVotes], nbr
     group of highest agreement among the groups of its k-NN neighbours (``nbr_pairs`` [P, 2] Gaussian index pairs)
     when its own group's agreement is below ``max_agreement`` and the other's is higher (ties: stay; among equal
     candidates the smallest group id). ``only_to_larger``: a group is a candidate only when it holds more Gaussians
-    than ``g``'s own (R2). ``group_of`` [N]: group per Gaussian (-1: none, never moved, never a target). Returns the
-    new [N] groups; decisions use the input groups only (one pass, order-free).
+    than ``g``'s own (R2). ``apart`` (R3): the Gaussians that move form a new group per (group left, group chosen),
+    numbered from ``group_of.max() + 1`` in order of those pairs, instead of joining the chosen group. ``group_of``
+    [N]: group per Gaussian (-1: none, never moved, never a target). Returns the new [N] groups; decisions use the
+    input groups only (one pass, order-free).
     """
     N = group_of.shape[0]
     nbr_pairs = np.asarray(nbr_pairs, dtype=np.int64).reshape(-1, 2)
@@ -421,7 +426,11 @@ def refine_groups_by_masks(group_of: np.ndarray, votes: Sequence[MaskVotes], nbr
     gb, hb, ab = cand[best, 0], cand[best, 1], a_c[best]
     move = (seen[gb] >= max(min_views, 1)) & (a_own[gb] < max_agreement) & (ab > a_own[gb])
     out = group_of.copy()
-    out[gb[move]] = hb[move]
+    if apart and move.any():
+        _, new = np.unique(np.stack([group_of[gb[move]], hb[move]], 1), axis=0, return_inverse=True)
+        out[gb[move]] = G + new.reshape(-1)
+    else:
+        out[gb[move]] = hb[move]
     return out
 
 
@@ -514,8 +523,9 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
     from scipy.spatial import cKDTree  # deferred: scipy.spatial is slow to import (change.* imports this module)
 
     cfg = config or InstanceClusteringConfig()
-    if cfg.mask_refine_gaussians not in ("off", "any", "larger"):  # before any work
-        raise ValueError(f"clustering.mask_refine_gaussians is {cfg.mask_refine_gaussians!r}: one of off, any, larger")
+    if cfg.mask_refine_gaussians not in ("off", "any", "larger", "apart"):  # before any work
+        raise ValueError(f"clustering.mask_refine_gaussians is {cfg.mask_refine_gaussians!r}: one of off, any, larger, "
+                         "apart")
     N = means.shape[0]
     if N == 0:
         return torch.zeros(0, dtype=torch.int64)
@@ -612,7 +622,8 @@ def cluster_instances(means: Tensor, features: Tensor, opacities: Tensor,
         _, gid[core] = np.unique(core_group, return_inverse=True)
         nb_pairs = np.stack([np.repeat(core, nbr.shape[1]), core[nbr.reshape(-1)]], 1)
         gid = refine_groups_by_masks(gid, votes, nb_pairs, cfg.mask_min_views,
-                                     only_to_larger=cfg.mask_refine_gaussians == "larger")
+                                     only_to_larger=cfg.mask_refine_gaussians in ("larger", "apart"),
+                                     apart=cfg.mask_refine_gaussians == "apart")
         core_group = gid[core]
     # 5. number groups by decreasing size (ties: smallest root), assign every Gaussian to its nearest core point
     g_ids, g_cnt = np.unique(core_group, return_counts=True)
