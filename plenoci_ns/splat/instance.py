@@ -149,7 +149,7 @@ class InstanceClusteringConfig:
     cut textured objects into colour pieces whose affinity is partial (0.43 for one box), and keeping those apart
     split the objects (calib: tau_mask as the apart threshold gained nothing, 0.15 gained 11 objects)."""
     mask_refine_gaussians: Literal["off", "any", "larger", "apart"] = "off"
-    """Ours (candidates R and R2, issue 10; off): after the groups are formed, each Gaussian's mask in each view (the
+    """Ours (candidates R, R2 and R3, issue 10; off): after the groups are formed, each Gaussian's mask in each view (the
     mode of the labelled pixels it dominates) is compared with every group's majority mask in that view
     (`refine_groups_by_masks`); a Gaussian that agrees with its own group in fewer than half of the views where it
     has a mask, and more often with a group it touches (k-NN), moves there: to any such group ('any', R) or only
@@ -158,7 +158,10 @@ class InstanceClusteringConfig:
     0.876 -> 0.838, because small objects' instances took in floor Gaussians (BENCHMARKS.md, "Per-Gaussian
     refinement by the masks"). 'apart' (R3): the Gaussians R2 would move leave their group as R2's do, but form a
     group of their own per (group left, group joined) instead of joining the larger group, so that group keeps its
-    Gaussians and its evidence as without the refinement."""
+    Gaussians and its evidence as without the refinement. R3 failed its rule
+    (benchmarks/results_decision_rules_refineR3_s32_2026-12-25.md): objects ok +29 over four calib sets, but
+    seed-2032 calib_01_add 0.985 -> 0.694, where a new small group of rug Gaussians under the added panel crossed
+    every gate (BENCHMARKS.md "Candidate R3")."""
     vote_masks: Literal["unbanded", "training"] = "unbanded"
     """Which masks vote: 'unbanded' (classical masks: the training masks' segmentation without the unlabelled
     ``classical_boundary_px`` band, which erases most pixels of a thin object; computed once and cached beside the
