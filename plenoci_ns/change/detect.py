@@ -22,7 +22,7 @@ from ..resources import data_dir
 from ..sampling import farthest_point_sampling as _fps
 from .changes import GroupingConfig, ModelGeometry, appearance_ids, geometric_ids, group_changes
 from .evidence import Evidence, EvidenceConfig, ModelEvidence, gather_evidence, views_containing
-from .gating import PRESET_PATH, InstanceDecision, Thresholds, gate_model, indicators, read_preset_yaml
+from .gating import PRESET_PATH, InstanceDecision, Thresholds, gate_model, indicators, kept_gaussians, read_preset_yaml
 from .instance_check import InstanceCheckConfig, gating_ids
 from .masks import render_change_masks
 
@@ -107,6 +107,7 @@ def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Se
         dec.extend(d)
     changes, cid, dropped = group_changes(dec, None, None, None, grouping, tau_wgeo=th.tau_wgeo, geometry=geometry,
                                           tau_vac=th.tau_vac)
+    cid = list(cid)
     regeo, reapp = geometric_ids(changes), appearance_ids(changes)
     out_c, out_g = [], []
     for c, g, i in zip(changed, geometric, cid):
@@ -115,6 +116,19 @@ def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Se
                                                                                           device=g.device)
         out_c.append(kept)
         out_g.append(g & kept)
+    if th.trim_colour > 0 and geometry.gap is not None and geometry.partner_rgb is not None:  # per-Gaussian trim
+        for t in (0, 1):
+            counted = (ids[t].cpu() >= 0) & (opacities[t].detach().cpu().reshape(-1) >= th.min_opacity)
+            same = kept_gaussians(geometry.rgb[t], geometry.partner_rgb[t], geometry.gap[t], counted,
+                                  th.vacancy_radius, th.trim_colour).to(out_c[t].device)
+            trimmed = out_c[t].cpu() & same.cpu()
+            for e in changes:  # what the trim took from each change, so changes.json says it
+                side = ("before", "after")[t]
+                if side in e:
+                    e[side]["n_trimmed"] = int((trimmed.numpy() & (cid[t] == e["id"])).sum())
+            cid[t] = np.where(trimmed.numpy(), -1, cid[t])
+            out_c[t] = out_c[t] & ~same
+            out_g[t] = out_g[t] & ~same
     return Decided((out_c[0], out_c[1]), (out_g[0], out_g[1]), dec, changes, (cid[0], cid[1]), dropped)
 
 

@@ -157,7 +157,7 @@ def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
 _PRESET = _read_preset()
 _FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_anc_geo", "tau_geo", "tau_wgeo", "tau_vac", "vacancy_radius",
            "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "phi_sigmas", "phi_level",
-           "anchor_fraction_ref", "tau_inst_low", "tau_phi_high", "tau_shade", "tau_colour")
+           "anchor_fraction_ref", "tau_inst_low", "tau_phi_high", "tau_shade", "tau_colour", "trim_colour")
 _missing = [k for k in _FIELDS if k not in _PRESET]
 if _missing:
     raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
@@ -226,13 +226,17 @@ class Thresholds:
     partners in the other model by less than tau_colour times the pair's typical difference -- c_m < tau_colour
     (:func:`colour_ratio`) -- and whose vacancy is under tau_vac kept its colour and its place, and is not marked
     changed."""
+    trim_colour: float = float(_PRESET["trim_colour"])
+    """Per-Gaussian trim (ours; 0 = off, the paper marks every Gaussian of a changed instance): a Gaussian of a
+    changed instance that has a partner within vacancy_radius of its sigmas and differs from it by less than
+    trim_colour times the pair's typical difference (:func:`kept_gaussians`) is not marked."""
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
 
 
 SWITCHES_OFF = {"tau_snr": 0.0, "tau_phi": 0.0, "anchor_fraction_ref": 0.0, "tau_inst_low": 0.0, "tau_shade": 0.0,
-                "tau_colour": 0.0}
+                "tau_colour": 0.0, "trim_colour": 0.0}
 """The values that turn the gates added since 2026-12-23 off (the paper's rule). A diff report written before they
 existed lacks their keys and ran without them: :func:`thresholds_of_report` reads it so."""
 
@@ -420,6 +424,22 @@ def colour_ratio(rgb: np.ndarray, partner: np.ndarray, idv: Tensor, counted: Ten
     s = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, ii, d)
     n = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, ii, torch.ones_like(d))
     return torch.where(n > 0, s / n.clamp_min(1) / d.mean(), nan)
+
+
+def kept_gaussians(rgb: np.ndarray, partner: np.ndarray, gap: np.ndarray, counted: Tensor, vacancy_radius: float,
+                   ratio: float) -> Tensor:
+    """[N] bool: the Gaussians that kept their place and colour -- counted, with a partner within
+    ``vacancy_radius`` of their own sigmas (``gap``, :func:`counterpart_gap`) whose :func:`dc_rgb` colour differs
+    from theirs (|c_i - p_i|_1) by less than ``ratio`` times the model's mean difference D_t (as in
+    :func:`colour_ratio`). ``rgb``, ``partner`` [N,3] (NaN rows: no partner), ``counted`` [N] bool."""
+    c, p, use = _with_partner(rgb, partner, counted)
+    d = (c - p).abs().sum(-1)
+    out = torch.zeros(len(d), dtype=torch.bool)
+    if not bool(use.any()):
+        return out
+    dt = float(d[use].mean())
+    near = torch.as_tensor(np.asarray(gap).reshape(-1) <= vacancy_radius)
+    return use & near & (d < ratio * dt)
 
 
 def typical_anchor_change(dbar: Tensor) -> float:

@@ -1,0 +1,24 @@
+"""The per-Gaussian trim (ours, ``Thresholds.trim_colour``, ``gating.kept_gaussians``): in a changed instance, a
+Gaussian whose partner in the other model is within its own extent and has its colour kept its place and colour,
+and is not marked; vacant Gaussians and recoloured ones stay marked."""
+
+import numpy as np
+import pytest
+import torch
+
+from plenoci_ns.change.gating import kept_gaussians
+
+
+def test_kept_gaussians_marks_only_those_that_kept_place_and_colour():
+    rgb = np.array([[0.5, 0.5, 0.5]] * 5)
+    partner = rgb.copy()
+    partner[1] = [0.9, 0.1, 0.1]  # recoloured
+    partner[4] = np.nan  # no partner
+    gap = np.array([0.2, 0.2, 3.0, 0.2, 0.2])  # Gaussian 2: vacant (its partner 3 sigmas away)
+    rgb[3] += 0.02  # a small difference, the pair's noise
+    counted = torch.tensor([True, True, True, False, True])
+    # D_t over counted Gaussians with a partner (0, 1, 2): (0 + 1.2 + 0) / 3 = 0.4
+    same = kept_gaussians(rgb, partner, gap, counted, vacancy_radius=1.0, ratio=0.5).tolist()
+    assert same == [True, False, False, False, False]  # 3 is not counted, 4 has no partner
+    assert not kept_gaussians(rgb, partner, gap, counted, 1.0, 0.0).any()  # ratio 0: nothing is "kept"
+    assert kept_gaussians(rgb, partner, np.full(5, 0.2), counted, 1.0, 0.5).tolist()[2]  # not vacant: kept
