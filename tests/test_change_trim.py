@@ -22,3 +22,14 @@ def test_kept_gaussians_marks_only_those_that_kept_place_and_colour():
     assert same == [True, False, False, False, False]  # 3 is not counted, 4 has no partner
     assert not kept_gaussians(rgb, partner, gap, counted, 1.0, 0.0).any()  # ratio 0: nothing is "kept"
     assert kept_gaussians(rgb, partner, np.full(5, 0.2), counted, 1.0, 0.5).tolist()[2]  # not vacant: kept
+
+
+def test_offline_scoring_refuses_the_trim():
+    """The off-line scores render per-instance coverage, exact only for whole instances: they must refuse the trim
+    instead of giving a wrong number."""
+    from plenoci_ns.change.gating import Thresholds
+    from plenoci_ns.change.grid import check_instance_uniform
+
+    check_instance_uniform(Thresholds(trim_colour=0.0))
+    with pytest.raises(ValueError, match="per-Gaussian trim"):
+        check_instance_uniform(Thresholds(trim_colour=0.4))

@@ -80,15 +80,16 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   resolution -- looks unchanged, and so does an object moved by less than its Gaussians' own size (vacancy_radius
   sigmas), whose partners are then its own old Gaussians. The preset's 1.2 was fixed from the fit data before its confirmation data were scored
   (BENCHMARKS.md "The colour test").
-- Changed primitives ``Delta G^all_t``: every primitive of a changed instance -- but for an eighth switchable
-  departure, the per-Gaussian trim (ours, 2026-12-25; ``trim_colour = 0`` is off; applied by ``detect.decide``
-  after the grouping): a counted Gaussian of a changed instance whose partner lies within ``vacancy_radius`` of its
-  own sigmas and whose colour differs from the partner's by less than ``trim_colour`` x D_t (the colour test's mean,
-  :func:`kept_gaussians`) kept its place and colour, and is not marked. An instance is a group of Gaussians, and a
-  support surface only partly under a moved, added or removed object is changed in part: the part beside the object
-  kept its colours. Vacant Gaussians (the object itself, the surface it uncovered) and recoloured ones (a repaint, a
-  retexture) stay marked. On the calib sets 0.3-0.5 changed two pairs, both gains (a move beside its support 0.859 ->
-  0.993); from 0.6 it cut holes in real changes (a multi-change pair 0.995 -> 0.590).
+- Changed primitives ``Delta G^all_t``: every primitive of a changed instance. An eighth switchable departure, the
+  per-Gaussian trim (ours, 2026-12-25; ``trim_colour = 0``, the preset's, is off; applied by ``detect.decide`` after
+  the grouping), marks instances in part. A counted Gaussian of a changed instance whose partner lies within
+  ``vacancy_radius`` of its own sigmas, and whose colour differs from the partner's by less than ``trim_colour`` x
+  D_t (the colour test's mean, :func:`kept_gaussians`), kept its place and colour, and is not marked. The aim is a
+  support surface only partly under a moved, added or removed object, whose part beside the object kept its
+  colours. Vacant Gaussians (the object itself, the surface it uncovered) and recoloured ones (a repaint, a
+  retexture) stay marked. It is off: the off-line scores that chose 0.4 render per-instance coverage
+  (``grid.check_instance_uniform`` now refuses it there), and on the pair it gained most, the diff's own masks
+  gave 0.946 where the off-line score said 0.993 (0.859 off).
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
   geometric anchors >= ``tau_inst_geo``, their occupancy >= ``tau_anc_geo`` and its mass ``sum w_geo >= tau_geo``

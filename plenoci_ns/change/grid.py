@@ -105,6 +105,7 @@ def grid_search(g0: Gaussians, g1: Gaussians, evidence: Evidence, eval_cams: Dic
                 grouping: GroupingConfig | None = None):
     """Returns (best thresholds, table of every evaluated setting). ``g0``/``g1`` carry the ids gated on; every
     setting is scored on the final decision (``detect.decide``: gating and grouping, as the diff writes it)."""
+    check_instance_uniform(base)
     stems = [s for s in eval_cams if (Path(gt_dir) / f"{s}.png").exists()]
     if not stems:
         raise FileNotFoundError(f"{gt_dir}: no ground-truth masks for the evaluation views ({list(eval_cams)[:3]}...)")
@@ -154,7 +155,7 @@ CALIB_GRID = {
     "tau_phi": [0.0, 0.7],
     "tau_shade": [0.6],
     "tau_colour": [1.2],
-    "trim_colour": [0.4],
+    "trim_colour": [0.0],
     "tau2": [0.25, 0.5, 1.0, 2.0],
     "temperature": [0.05, 0.1, 0.2],
     "tau_inst_geo": [0.05, 0.1, 0.2, 0.3],
@@ -168,8 +169,8 @@ CALIB_GRID = {
 }
 """Values ns-plenoci-calibrate searches (tau_inst..tau_shade -- tau_snr only at 0, i.e. off; tau_phi off and at the
 preset's 0.7, its phi_sigmas / phi_level held at the preset, `--grid tau_phi 0 0.6 0.7` searches more; tau_shade held
-at the preset's 0.6, `--grid tau_shade 0 0.5 0.6` searches it too, tau_colour at the preset's 1.2 and trim_colour
-at its 0.4 likewise -- and
+at the preset's 0.6, `--grid tau_shade 0 0.5 0.6` searches it too, tau_colour at the preset's 1.2 likewise,
+trim_colour at 0 (off: :func:`check_instance_uniform` refuses it here) -- and
 instance_check's max_largest_share, 1.0 = never fall back to the 2D baseline, and split_large_share, 1.0 = never
 split: detection; tau2..tau_wgeo: classification; then tau_anc_geo x tau_inst_geo x tau_vac x vacancy_radius,
 tau_vac 1.01 = no vacancy test). Every value of the global preset is on it, so the fit cannot score below the preset
@@ -190,6 +191,18 @@ leave-one-pair-out estimate (BENCHMARKS.md, sixth session): best 0.679, smoothed
 SOFT_CACHE = 16
 """Soft masks kept per pair (least recently used first out). The detection grid varies tau_mask just before the
 split share (``calibrate_offline``), so the settings that share one decision come within a few rows of each other."""
+
+
+def check_instance_uniform(th: Thresholds) -> None:
+    """Refuse thresholds whose marks are not uniform per instance. Every off-line score here renders per-instance
+    coverage (:func:`soft_masks_from_coverage`), which is exact only when an instance is marked whole. The
+    per-Gaussian trim (``trim_colour > 0``) marks instances in part; scoring it here gave 0.993 on a pair where the
+    diff's own masks score 0.946 (BENCHMARKS.md "The per-Gaussian trim")."""
+    if th.trim_colour > 0:
+        raise ValueError(f"trim_colour={th.trim_colour}: the per-Gaussian trim marks instances in part, and the "
+                         "off-line scoring (grid search, ns-plenoci-calibrate, fit_gate.py) renders per-instance "
+                         "coverage, which is then not exact; set trim_colour 0 here, or score the trim with "
+                         "ns-plenoci-diff's own masks")
 
 
 class PairData:
@@ -251,6 +264,7 @@ class PairData:
         """Scores of one setting: per-image mean IoU / F1 (change pairs), balanced accuracy, or FPR % (no-change),
         of what the diff would write: the 2D baseline's masks when :meth:`uses_2d`, else the final decision
         (``detect.decide``: gating and grouping) rendered through the coverage."""
+        check_instance_uniform(th)
         if self.uses_2d(max_largest_share):
             if self._scores_2d is None:
                 self._scores_2d = {**self._score(self.masks_2d), "path": "pairwise2d"}  # type: ignore[arg-type]
