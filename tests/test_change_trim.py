@@ -33,3 +33,19 @@ def test_offline_scoring_refuses_the_trim():
     check_instance_uniform(Thresholds(trim_colour=0.0))
     with pytest.raises(ValueError, match="per-Gaussian trim"):
         check_instance_uniform(Thresholds(trim_colour=0.4))
+
+
+def test_diff_grid_search_refuses_the_trim_before_any_work(tmp_path):
+    from plenoci_ns.change.gating import PRESET_PATH
+    from plenoci_ns.change.run import DiffCommandConfig, DiffInputError, validate
+
+    preset = tmp_path / "trim.yaml"
+    preset.write_text(PRESET_PATH.read_text().replace("  trim_colour: 0.0 ", "  trim_colour: 0.4 "))
+    assert "trim_colour: 0.4" in preset.read_text()
+    gt = tmp_path / "change"
+    gt.mkdir()
+    cfg = DiffCommandConfig(before=tmp_path / "b" / "config.yml", after=tmp_path / "a" / "config.yml",
+                            output=tmp_path / "out", thresholds=preset, grid_search=True, gt=gt)
+    with pytest.raises(DiffInputError, match="--grid-search with trim_colour 0.4"):
+        validate(cfg)
+    assert not (tmp_path / "out").exists()

@@ -318,6 +318,10 @@ def main(cfg: CalibrateConfig, log=print) -> Path:
     if unknown or any(len(v) == 0 for v in cfg.grid.values()):
         raise CalibrateError(f"--grid: unknown key(s) {unknown} or empty value lists; keys: {sorted(CALIB_GRID)}")
     grid = {**CALIB_GRID, **{k: [float(x) for x in v] for k, v in cfg.grid.items()}}
+    if any(v > 0 for v in grid.get("trim_colour", [])):
+        raise CalibrateError("--grid trim_colour: only 0 (off). The per-Gaussian trim marks instances in part, and "
+                             "the off-line scores render per-instance coverage, which is then not exact "
+                             "(plenoci_ns/change/grid.py check_instance_uniform); nothing was done")
     sets = calib_sets(cfg)
     set_names = [_pair_names(Path(cs.pairs)) for cs in sets]  # every split checked before any work
     set_diffs = [prepare(cfg, cs, nm, log) for cs, nm in zip(sets, set_names)]
