@@ -67,16 +67,6 @@ def test_calibrate_refuses_an_unknown_grid_key_before_any_work(tmp_path):
     assert not (tmp_path / "p.yaml").exists()
 
 
-def test_calibrate_refuses_the_trim_before_any_work(tmp_path):
-    import pytest
-
-    from plenoci_ns.scripts.calibrate import CalibrateConfig, CalibrateError, main
-
-    with pytest.raises(CalibrateError, match="--grid trim_colour: only 0"):
-        main(CalibrateConfig(pairs=tmp_path / "nowhere", output=tmp_path / "p.yaml", grid={"trim_colour": (0.0, 0.4)}))
-    assert not (tmp_path / "p.yaml").exists()
-
-
 def test_leave_one_out_with_groups_holds_a_scene_out_of_every_split_together():
     # the same scenes "a" and "b" at two model scales (4 columns); setting 0 is far better on a (both scales),
     # setting 1 a little better on b. Held out pair by pair, a@96 is scored with the setting a@128 helped to pick.

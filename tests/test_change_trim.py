@@ -24,9 +24,9 @@ def test_kept_gaussians_marks_only_those_that_kept_place_and_colour():
     assert kept_gaussians(rgb, partner, np.full(5, 0.2), counted, 1.0, 0.5).tolist()[2]  # not vacant: kept
 
 
-def test_offline_scoring_refuses_the_trim():
-    """The off-line scores render per-instance coverage, exact only for whole instances: they must refuse the trim
-    instead of giving a wrong number."""
+def test_the_per_scene_grid_search_refuses_the_trim():
+    """The diff's per-scene grid search renders per-instance coverage, exact only for whole instances: it must
+    refuse the trim instead of giving a wrong number."""
     from plenoci_ns.change.gating import Thresholds
     from plenoci_ns.change.grid import check_instance_uniform
 
@@ -49,3 +49,32 @@ def test_diff_grid_search_refuses_the_trim_before_any_work(tmp_path):
     with pytest.raises(DiffInputError, match="--grid-search with trim_colour 0.4"):
         validate(cfg)
     assert not (tmp_path / "out").exists()
+
+
+def test_coverage_without_the_trimmed_gaussians_renders_what_the_partial_marks_render():
+    """PairData scores a decision as per-instance coverage x a per-instance indicator. With the trim an instance is
+    marked in part; rendered without an instance channel for its unmarked (trimmed) Gaussians, the coverage gives
+    exactly the masks of the per-Gaussian marks, and with them it does not."""
+    import dataclasses
+
+    from scenes import orbit_camera, random_scene
+
+    from plenoci_ns.change.grid import instance_coverage, soft_masks_from_coverage
+    from plenoci_ns.render import render
+
+    g = random_scene(120, seed=3)
+    ids = torch.arange(120) // 30  # four instances of 30
+    g = dataclasses.replace(g, instance_ids=ids)
+    marked = (ids == 1) | (ids == 2)
+    trimmed = (ids == 1) & (torch.arange(120) % 3 == 0)  # a third of instance 1 kept place and colour
+    marked &= ~trimmed
+    cam = orbit_camera()
+    truth = render(g, cam, features=marked.double()[:, None], backend="torch", culling="gsplat")["features"][..., 0]
+    none = torch.zeros(120, dtype=torch.bool)
+    g_cut = dataclasses.replace(g, instance_ids=torch.where(trimmed, torch.full_like(ids, -1), ids))
+    cov = instance_coverage(g_cut, {"v": cam}, backend="torch")
+    soft = soft_masks_from_coverage(cov, cov, g_cut, g_cut, (marked, none), (none, none))["v"][0]
+    assert np.abs(soft - truth.numpy()).max() < 1e-5  # soft_masks_from_coverage works in float32
+    cov_all = instance_coverage(g, {"v": cam}, backend="torch")
+    naive = soft_masks_from_coverage(cov_all, cov_all, g, g, (marked, none), (none, none))["v"][0]
+    assert np.abs(naive - truth.numpy()).max() > 1e-3

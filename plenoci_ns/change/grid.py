@@ -25,7 +25,7 @@ from ..render import Camera, Gaussians, render
 from .changes import GroupingConfig, ModelGeometry
 from .detect import decide
 from .evidence import Evidence
-from .gating import Thresholds
+from .gating import Thresholds, kept_gaussians
 from .instance_check import split_large
 
 GRID = {
@@ -170,7 +170,7 @@ CALIB_GRID = {
 """Values ns-plenoci-calibrate searches (tau_inst..tau_shade -- tau_snr only at 0, i.e. off; tau_phi off and at the
 preset's 0.7, its phi_sigmas / phi_level held at the preset, `--grid tau_phi 0 0.6 0.7` searches more; tau_shade held
 at the preset's 0.6, `--grid tau_shade 0 0.5 0.6` searches it too, tau_colour at the preset's 1.2 likewise,
-trim_colour at 0 (off: :func:`check_instance_uniform` refuses it here) -- and
+trim_colour at the preset's 0 (off) -- and
 instance_check's max_largest_share, 1.0 = never fall back to the 2D baseline, and split_large_share, 1.0 = never
 split: detection; tau2..tau_wgeo: classification; then tau_anc_geo x tau_inst_geo x tau_vac x vacancy_radius,
 tau_vac 1.01 = no vacancy test). Every value of the global preset is on it, so the fit cannot score below the preset
@@ -194,15 +194,15 @@ split share (``calibrate_offline``), so the settings that share one decision com
 
 
 def check_instance_uniform(th: Thresholds) -> None:
-    """Refuse thresholds whose marks are not uniform per instance. Every off-line score here renders per-instance
-    coverage (:func:`soft_masks_from_coverage`), which is exact only when an instance is marked whole. The
-    per-Gaussian trim (``trim_colour > 0``) marks instances in part; scoring it here gave 0.993 on a pair where the
-    diff's own masks score 0.946 (BENCHMARKS.md "The per-Gaussian trim")."""
+    """Refuse thresholds whose marks are not uniform per instance in :func:`grid_search` (the diff's
+    ``--grid-search``): it renders per-instance coverage with the gating ids (:func:`masks_from_coverage`), which is
+    exact only when an instance is marked whole. The per-Gaussian trim (``trim_colour > 0``) marks instances in part
+    (``PairData``, which ns-plenoci-calibrate and benchmarks/fit_gate.py use, renders the trimmed Gaussians without
+    an instance channel instead, :meth:`PairData.trimmed_variant`, and is exact)."""
     if th.trim_colour > 0:
         raise ValueError(f"trim_colour={th.trim_colour}: the per-Gaussian trim marks instances in part, and the "
-                         "off-line scoring (grid search, ns-plenoci-calibrate, fit_gate.py) renders per-instance "
-                         "coverage, which is then not exact; set trim_colour 0 here, or score the trim with "
-                         "ns-plenoci-diff's own masks")
+                         "per-scene grid search renders per-instance coverage, which is then not exact; set "
+                         "trim_colour 0 for it, or score with ns-plenoci-calibrate / the diff's own masks")
 
 
 class PairData:
@@ -248,6 +248,25 @@ class PairData:
             self._variants[key] = (ids, g0, g1, cov, ModelGeometry.of(g0, g1, self._record))
         return self._variants[key]
 
+    def trimmed_variant(self, split_large_share: float, th: Thresholds):
+        """(g0, g1, coverage) for scoring a decision with the per-Gaussian trim on (``th.trim_colour > 0``): the
+        Gaussians the trim would unmark (``gating.kept_gaussians``; they are never marked with it on) get no
+        instance channel, so every instance's coverage holds only Gaussians whose mark is its instance's, and
+        :func:`soft_masks_from_coverage` is exact again. Built once per (split, trim_colour, min_opacity,
+        vacancy_radius)."""
+        key = ("trim", float(split_large_share), th.trim_colour, th.min_opacity, th.vacancy_radius)
+        if key not in self._variants:
+            ids, g0, g1, _, geometry = self.variant(split_large_share)
+            gs = []
+            for t, g in enumerate((g0, g1)):
+                counted = (ids[t].cpu() >= 0) & (self.saved.opacity[t].reshape(-1).cpu() >= th.min_opacity)
+                same = kept_gaussians(geometry.rgb[t], geometry.partner_rgb[t], geometry.gap[t], counted,
+                                      th.vacancy_radius, th.trim_colour).to(ids[t].device)
+                gs.append(dataclasses.replace(g, instance_ids=torch.where(same, torch.full_like(ids[t], -1), ids[t])))
+            cov = (instance_coverage(gs[0], self._cams, self._backend), instance_coverage(gs[1], self._cams, self._backend))
+            self._variants[key] = (gs[0], gs[1], cov)
+        return self._variants[key]
+
     def uses_2d(self, max_largest_share: float | None) -> bool:
         """Would the diff (``instance_check`` auto, fallback pairwise2d) take the 2D path on this pair?"""
         return self.masks_2d is not None and max_largest_share is not None and self.largest_share > max_largest_share
@@ -264,7 +283,6 @@ class PairData:
         """Scores of one setting: per-image mean IoU / F1 (change pairs), balanced accuracy, or FPR % (no-change),
         of what the diff would write: the 2D baseline's masks when :meth:`uses_2d`, else the final decision
         (``detect.decide``: gating and grouping) rendered through the coverage."""
-        check_instance_uniform(th)
         if self.uses_2d(max_largest_share):
             if self._scores_2d is None:
                 self._scores_2d = {**self._score(self.masks_2d), "path": "pairwise2d"}  # type: ignore[arg-type]
@@ -280,6 +298,8 @@ class PairData:
                 ev = self.evidence(tau2, temperature, rgb_error)
                 ids, g0, g1, cov, geometry = self.variant(split_large_share)
                 d = decide(ev.models, ids, self.saved.opacity, th, geometry, self.grouping)
+                if th.trim_colour > 0 and geometry.partner_rgb is not None:  # partial marks: coverage without them
+                    g0, g1, cov = self.trimmed_variant(split_large_share, th)
                 self._soft[skey] = soft_masks_from_coverage(cov[0], cov[1], g0, g1, d.changed, d.geometric)
                 if len(self._soft) > SOFT_CACHE:  # bounded: one entry per setting held 16 GB on a 12-pair grid
                     self._soft.popitem(last=False)
