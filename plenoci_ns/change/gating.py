@@ -87,9 +87,10 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   D_t (the colour test's mean, :func:`kept_gaussians`), kept its place and colour, and is not marked. The aim is a
   support surface only partly under a moved, added or removed object, whose part beside the object kept its
   colours. Vacant Gaussians (the object itself, the surface it uncovered) and recoloured ones (a repaint, a
-  retexture) stay marked. It is off: the off-line scores that chose 0.4 render per-instance coverage
-  (``grid.check_instance_uniform`` now refuses it there), and on the pair it gained most, the diff's own masks
-  gave 0.946 where the off-line score said 0.993 (0.859 off).
+  retexture) stay marked. It is off. The first off-line fit, which chose 0.4, rendered per-instance coverage, and
+  that is not exact for a partial mark: on the pair it gained most, the diff's own masks gave 0.946 where that fit
+  said 0.993 (0.859 off). ``grid.PairData`` now renders the trimmed Gaussians without an instance channel and is
+  exact; the diff's per-scene ``--grid-search`` refuses the trim (``grid.check_instance_uniform``).
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
   geometric anchors >= ``tau_inst_geo``, their occupancy >= ``tau_anc_geo`` and its mass ``sum w_geo >= tau_geo``
