@@ -91,6 +91,21 @@ class Decided:
     dropped: List[Dict[str, Any]]
 
 
+def trim_sets(geometry: ModelGeometry, ids: Sequence[Tensor], opacities: Sequence[Tensor],
+              th: Thresholds) -> Optional[Tuple[Tensor, Tensor]]:
+    """Per model [N_t] bool on the CPU: the Gaussians the per-Gaussian trim never marks (``gating.kept_gaussians``
+    over the Gaussians with an id and opacity >= min_opacity), or None when the trim is off (``trim_colour`` 0) or
+    ``geometry`` has no partners. The one place :func:`decide` and ``grid.PairData`` take them from."""
+    if th.trim_colour <= 0 or geometry.gap is None or geometry.partner_rgb is None:
+        return None
+    out = []
+    for t in (0, 1):
+        counted = (ids[t].cpu() >= 0) & (opacities[t].detach().cpu().reshape(-1) >= th.min_opacity)
+        out.append(kept_gaussians(geometry.rgb[t], geometry.partner_rgb[t], geometry.gap[t], counted,
+                                  th.vacancy_radius, th.trim_colour))
+    return out[0], out[1]
+
+
 def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Sequence[Tensor], th: Thresholds,
            geometry: ModelGeometry, grouping: Optional[GroupingConfig] = None) -> Decided:
     """Gate every instance of both models (``gating.gate_model``: eq. 11-12 with the anchor rules) and group the
@@ -116,19 +131,17 @@ def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Se
                                                                                           device=g.device)
         out_c.append(kept)
         out_g.append(g & kept)
-    if th.trim_colour > 0 and geometry.gap is not None and geometry.partner_rgb is not None:  # per-Gaussian trim
-        for t in (0, 1):
-            counted = (ids[t].cpu() >= 0) & (opacities[t].detach().cpu().reshape(-1) >= th.min_opacity)
-            same = kept_gaussians(geometry.rgb[t], geometry.partner_rgb[t], geometry.gap[t], counted,
-                                  th.vacancy_radius, th.trim_colour).to(out_c[t].device)
-            trimmed = out_c[t].cpu() & same.cpu()
+    same = trim_sets(geometry, ids, opacities, th)
+    if same is not None:  # the per-Gaussian trim (gating module docstring)
+        for t, side in enumerate(("before", "after")):
+            s = same[t].to(out_c[t].device)
+            trimmed = (out_c[t] & s).cpu().numpy()
             for e in changes:  # what the trim took from each change, so changes.json says it
-                side = ("before", "after")[t]
                 if side in e:
-                    e[side]["n_trimmed"] = int((trimmed.numpy() & (cid[t] == e["id"])).sum())
-            cid[t] = np.where(trimmed.numpy(), -1, cid[t])
-            out_c[t] = out_c[t] & ~same
-            out_g[t] = out_g[t] & ~same
+                    e[side]["n_trimmed"] = int((trimmed & (cid[t] == e["id"])).sum())
+            cid[t] = np.where(trimmed, -1, cid[t])
+            out_c[t] = out_c[t] & ~s
+            out_g[t] = out_g[t] & ~s
     return Decided((out_c[0], out_c[1]), (out_g[0], out_g[1]), dec, changes, (cid[0], cid[1]), dropped)
 
 

@@ -23,9 +23,9 @@ from .scoring import binary_counts, classification_confusion, classification_met
     mean_metrics, resize_nearest
 from ..render import Camera, Gaussians, render
 from .changes import GroupingConfig, ModelGeometry
-from .detect import decide
+from .detect import decide, trim_sets
 from .evidence import Evidence
-from .gating import Thresholds, kept_gaussians
+from .gating import Thresholds
 from .instance_check import split_large
 
 GRID = {
@@ -222,6 +222,7 @@ class PairData:
         self._cams = {s: eval_cams[s] for s in self.stems}
         self._backend, self._record = backend, record or {}
         self._variants: Dict[float, tuple] = {}
+        self._trimmed: Dict[tuple, tuple | None] = {}  # trimmed_variant's, per key
         self.grouping = grouping
         self.masks_2d = masks_2d
         self.largest_share = float(max(largest_share))
@@ -249,23 +250,22 @@ class PairData:
         return self._variants[key]
 
     def trimmed_variant(self, split_large_share: float, th: Thresholds):
-        """(g0, g1, coverage) for scoring a decision with the per-Gaussian trim on (``th.trim_colour > 0``): the
-        Gaussians the trim would unmark (``gating.kept_gaussians``; they are never marked with it on) get no
-        instance channel, so every instance's coverage holds only Gaussians whose mark is its instance's, and
-        :func:`soft_masks_from_coverage` is exact again. Built once per (split, trim_colour, min_opacity,
-        vacancy_radius)."""
-        key = ("trim", float(split_large_share), th.trim_colour, th.min_opacity, th.vacancy_radius)
-        if key not in self._variants:
+        """(g0, g1, coverage) for scoring a decision with the per-Gaussian trim on, or None when it is off
+        (``detect.trim_sets``): the Gaussians the trim never marks get no instance channel, so every instance's
+        coverage holds only Gaussians whose mark is its instance's, and :func:`soft_masks_from_coverage` is exact
+        again. Built once per (split, trim_colour, min_opacity, vacancy_radius)."""
+        key = (float(split_large_share), th.trim_colour, th.min_opacity, th.vacancy_radius)
+        if key not in self._trimmed:
             ids, g0, g1, _, geometry = self.variant(split_large_share)
-            gs = []
-            for t, g in enumerate((g0, g1)):
-                counted = (ids[t].cpu() >= 0) & (self.saved.opacity[t].reshape(-1).cpu() >= th.min_opacity)
-                same = kept_gaussians(geometry.rgb[t], geometry.partner_rgb[t], geometry.gap[t], counted,
-                                      th.vacancy_radius, th.trim_colour).to(ids[t].device)
-                gs.append(dataclasses.replace(g, instance_ids=torch.where(same, torch.full_like(ids[t], -1), ids[t])))
-            cov = (instance_coverage(gs[0], self._cams, self._backend), instance_coverage(gs[1], self._cams, self._backend))
-            self._variants[key] = (gs[0], gs[1], cov)
-        return self._variants[key]
+            same = trim_sets(geometry, ids, self.saved.opacity, th)
+            if same is None:
+                self._trimmed[key] = None
+            else:
+                gs = [dataclasses.replace(g, instance_ids=torch.where(s.to(i.device), torch.full_like(i, -1), i))
+                      for g, i, s in zip((g0, g1), ids, same)]
+                self._trimmed[key] = (gs[0], gs[1], (instance_coverage(gs[0], self._cams, self._backend),
+                                                     instance_coverage(gs[1], self._cams, self._backend)))
+        return self._trimmed[key]
 
     def uses_2d(self, max_largest_share: float | None) -> bool:
         """Would the diff (``instance_check`` auto, fallback pairwise2d) take the 2D path on this pair?"""
@@ -298,8 +298,9 @@ class PairData:
                 ev = self.evidence(tau2, temperature, rgb_error)
                 ids, g0, g1, cov, geometry = self.variant(split_large_share)
                 d = decide(ev.models, ids, self.saved.opacity, th, geometry, self.grouping)
-                if th.trim_colour > 0 and geometry.partner_rgb is not None:  # partial marks: coverage without them
-                    g0, g1, cov = self.trimmed_variant(split_large_share, th)
+                trimmed = self.trimmed_variant(split_large_share, th) if th.trim_colour > 0 else None
+                if trimmed is not None:  # partial marks: coverage without the trimmed Gaussians
+                    g0, g1, cov = trimmed
                 self._soft[skey] = soft_masks_from_coverage(cov[0], cov[1], g0, g1, d.changed, d.geometric)
                 if len(self._soft) > SOFT_CACHE:  # bounded: one entry per setting held 16 GB on a 12-pair grid
                     self._soft.popitem(last=False)
