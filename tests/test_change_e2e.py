@@ -199,6 +199,31 @@ def test_grid_search_is_reported_as_tuned_and_not_worse(pair):
     assert b >= a - 1e-6  # the preset's values are on the grid
 
 
+def test_grid_search_scores_the_masks_it_writes_with_the_trim(pair, tmp_path):
+    """With the per-Gaussian trim an instance is marked in part. The per-scene grid search must score exactly the
+    masks the diff then writes (grid.scoring_models), not the whole instances' coverage. A large trim_colour makes
+    the trim take Gaussians out of the changed boxes here."""
+    from plenoci_ns.change.gating import PRESET_PATH
+    from plenoci_ns.eval.metrics import evaluate_scene
+
+    root, runs = pair
+    gt = root / "pair" / "after" / "change"
+    preset = tmp_path / "trim.yaml"
+    preset.write_text(re.sub(r"\n  trim_colour: [0-9.]+ ", "\n  trim_colour: 3.0 ", PRESET_PATH.read_text()))
+    assert "trim_colour: 3.0 " in preset.read_text()
+    out = _diff(runs["before"], runs["after"], root / "grid_trim", grid_search=True, gt=gt, thresholds=preset)
+    report = json.loads((out / "report.json").read_text())
+    th = report["thresholds"]
+    assert th["trim_colour"] == 3.0
+    changes = json.loads((out / "changes.json").read_text())["changes"]
+    assert sum(e[s].get("n_trimmed", 0) for e in changes for s in ("before", "after") if s in e) > 0
+    row = next(r for r in report["grid_search"] if "miou" in r and r["tau_inst"] == th["tau_inst"]
+               and r["tau_anc"] == th["tau_anc"])
+    written = evaluate_scene(out, gt)["binary"]["headline"]["mIoU"]
+    print(f"\ngrid search with the trim: scored {row['miou']:.4f}, written masks {written:.4f}")
+    assert abs(row["miou"] - written) < 2e-3
+
+
 def test_baselines_run_in_the_same_harness(pair):
     from plenoci_ns.eval.metrics import evaluate_scene
 

@@ -3,7 +3,6 @@ Gaussian whose partner in the other model is within its own extent and has its c
 and is not marked; vacant Gaussians and recoloured ones stay marked."""
 
 import numpy as np
-import pytest
 import torch
 
 from plenoci_ns.change.gating import kept_gaussians
@@ -22,33 +21,6 @@ def test_kept_gaussians_marks_only_those_that_kept_place_and_colour():
     assert same == [True, False, False, False, False]  # 3 is not counted, 4 has no partner
     assert not kept_gaussians(rgb, partner, gap, counted, 1.0, 0.0).any()  # ratio 0: nothing is "kept"
     assert kept_gaussians(rgb, partner, np.full(5, 0.2), counted, 1.0, 0.5).tolist()[2]  # not vacant: kept
-
-
-def test_the_per_scene_grid_search_refuses_the_trim():
-    """The diff's per-scene grid search renders per-instance coverage, exact only for whole instances: it must
-    refuse the trim instead of giving a wrong number."""
-    from plenoci_ns.change.gating import Thresholds
-    from plenoci_ns.change.grid import check_instance_uniform
-
-    check_instance_uniform(Thresholds(trim_colour=0.0))
-    with pytest.raises(ValueError, match="per-Gaussian trim"):
-        check_instance_uniform(Thresholds(trim_colour=0.4))
-
-
-def test_diff_grid_search_refuses_the_trim_before_any_work(tmp_path):
-    from plenoci_ns.change.gating import PRESET_PATH
-    from plenoci_ns.change.run import DiffCommandConfig, DiffInputError, validate
-
-    preset = tmp_path / "trim.yaml"
-    preset.write_text(PRESET_PATH.read_text().replace("  trim_colour: 0.0 ", "  trim_colour: 0.4 "))
-    assert "trim_colour: 0.4" in preset.read_text()
-    gt = tmp_path / "change"
-    gt.mkdir()
-    cfg = DiffCommandConfig(before=tmp_path / "b" / "config.yml", after=tmp_path / "a" / "config.yml",
-                            output=tmp_path / "out", thresholds=preset, grid_search=True, gt=gt)
-    with pytest.raises(DiffInputError, match="--grid-search with trim_colour 0.4"):
-        validate(cfg)
-    assert not (tmp_path / "out").exists()
 
 
 def test_coverage_without_the_trimmed_gaussians_renders_what_the_partial_marks_render():

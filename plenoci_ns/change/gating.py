@@ -89,8 +89,8 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   colours. Vacant Gaussians (the object itself, the surface it uncovered) and recoloured ones (a repaint, a
   retexture) stay marked. It is off. The first off-line fit, which chose 0.4, rendered per-instance coverage, and
   that is not exact for a partial mark: on the pair it gained most, the diff's own masks gave 0.946 where that fit
-  said 0.993 (0.859 off). ``grid.PairData`` now renders the trimmed Gaussians without an instance channel and is
-  exact; the diff's per-scene ``--grid-search`` refuses the trim (``grid.check_instance_uniform``).
+  said 0.993 (0.859 off). ``grid.PairData`` and the diff's per-scene ``--grid-search`` now render the trimmed
+  Gaussians without an instance channel (``grid.scoring_models``) and are exact.
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
   geometric anchors >= ``tau_inst_geo``, their occupancy >= ``tau_anc_geo`` and its mass ``sum w_geo >= tau_geo``

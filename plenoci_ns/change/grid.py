@@ -13,7 +13,7 @@ import dataclasses
 import itertools
 from collections import OrderedDict
 from pathlib import Path
-from typing import Any, Dict, List, Sequence
+from typing import Any, Dict, List, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -105,18 +105,19 @@ def grid_search(g0: Gaussians, g1: Gaussians, evidence: Evidence, eval_cams: Dic
                 grouping: GroupingConfig | None = None):
     """Returns (best thresholds, table of every evaluated setting). ``g0``/``g1`` carry the ids gated on; every
     setting is scored on the final decision (``detect.decide``: gating and grouping, as the diff writes it)."""
-    check_instance_uniform(base)
     stems = [s for s in eval_cams if (Path(gt_dir) / f"{s}.png").exists()]
     if not stems:
         raise FileNotFoundError(f"{gt_dir}: no ground-truth masks for the evaluation views ({list(eval_cams)[:3]}...)")
     geometry = geometry or ModelGeometry.of(g0, g1, {})
     ids, opac = (g0.instance_ids, g1.instance_ids), (g0.opacity(), g1.opacity())
-    cov0, cov1 = instance_coverage(g0, eval_cams), instance_coverage(g1, eval_cams)
+    # the grid varies tau_inst, tau_anc and tau_inst_geo only: the trim's Gaussians are the same for every setting
+    s0, s1, _ = scoring_models(g0, g1, ids, opac, geometry, base)
+    cov0, cov1 = instance_coverage(s0, eval_cams), instance_coverage(s1, eval_cams)
     gt = {s: read_change_mask(Path(gt_dir) / f"{s}.png") for s in stems}  # read once, scored for every setting
 
     def run(th):
         d = decide(evidence.models, ids, opac, th, geometry, grouping)
-        m, cm, _ = score_views(masks_from_coverage(cov0, cov1, g0, g1, d.changed, d.geometric, th.tau_mask), gt)
+        m, cm, _ = score_views(masks_from_coverage(cov0, cov1, s0, s1, d.changed, d.geometric, th.tau_mask), gt)
         return m, cm
 
     rows = []
@@ -193,16 +194,20 @@ SOFT_CACHE = 16
 split share (``calibrate_offline``), so the settings that share one decision come within a few rows of each other."""
 
 
-def check_instance_uniform(th: Thresholds) -> None:
-    """Refuse thresholds whose marks are not uniform per instance in :func:`grid_search` (the diff's
-    ``--grid-search``): it renders per-instance coverage with the gating ids (:func:`masks_from_coverage`), which is
-    exact only when an instance is marked whole. The per-Gaussian trim (``trim_colour > 0``) marks instances in part
-    (``PairData``, which ns-plenoci-calibrate and benchmarks/fit_gate.py use, renders the trimmed Gaussians without
-    an instance channel instead, :meth:`PairData.trimmed_variant`, and is exact)."""
-    if th.trim_colour > 0:
-        raise ValueError(f"trim_colour={th.trim_colour}: the per-Gaussian trim marks instances in part, and the "
-                         "per-scene grid search renders per-instance coverage, which is then not exact; set "
-                         "trim_colour 0 for it, or score with ns-plenoci-calibrate / the diff's own masks")
+def scoring_models(g0: Gaussians, g1: Gaussians, ids, opacities, geometry: ModelGeometry,
+                   th: Thresholds) -> Tuple[Gaussians, Gaussians, bool]:
+    """The two models whose per-instance coverage (:func:`instance_coverage`) renders a decision of ``th`` exactly
+    (:func:`soft_masks_from_coverage`): ``g0`` / ``g1`` with the gating ``ids`` when every instance is marked whole,
+    and with the per-Gaussian trim on (``trim_colour > 0``, ``detect.trim_sets``) the Gaussians the trim never marks
+    without an instance channel (id -1), so that each instance's coverage holds only Gaussians whose mark is its
+    instance's; the third item says whether the trim took any Gaussian out. Used by :func:`grid_search` (the
+    diff's ``--grid-search``) and :meth:`PairData.trimmed_variant`."""
+    same = trim_sets(geometry, ids, opacities, th)
+    if same is None:
+        return dataclasses.replace(g0, instance_ids=ids[0]), dataclasses.replace(g1, instance_ids=ids[1]), False
+    out = [dataclasses.replace(g, instance_ids=torch.where(s.to(i.device), torch.full_like(i, -1), i))
+           for g, i, s in zip((g0, g1), ids, same)]
+    return out[0], out[1], True
 
 
 class PairData:
@@ -257,14 +262,9 @@ class PairData:
         key = (float(split_large_share), th.trim_colour, th.min_opacity, th.vacancy_radius)
         if key not in self._trimmed:
             ids, g0, g1, _, geometry = self.variant(split_large_share)
-            same = trim_sets(geometry, ids, self.saved.opacity, th)
-            if same is None:
-                self._trimmed[key] = None
-            else:
-                gs = [dataclasses.replace(g, instance_ids=torch.where(s.to(i.device), torch.full_like(i, -1), i))
-                      for g, i, s in zip((g0, g1), ids, same)]
-                self._trimmed[key] = (gs[0], gs[1], (instance_coverage(gs[0], self._cams, self._backend),
-                                                     instance_coverage(gs[1], self._cams, self._backend)))
+            s0, s1, trimmed = scoring_models(g0, g1, ids, self.saved.opacity, geometry, th)
+            self._trimmed[key] = (s0, s1, (instance_coverage(s0, self._cams, self._backend),
+                                           instance_coverage(s1, self._cams, self._backend))) if trimmed else None
         return self._trimmed[key]
 
     def uses_2d(self, max_largest_share: float | None) -> bool:

@@ -259,10 +259,6 @@ def validate(cfg: DiffCommandConfig) -> Plan:
     if cfg.n_sample_views < 1:
         raise DiffInputError(f"--n-sample-views must be at least 1, got {cfg.n_sample_views}")
     th, th_source = read_thresholds(Path(cfg.thresholds))
-    if cfg.grid_search and th.trim_colour > 0:
-        raise DiffInputError(f"--grid-search with trim_colour {th.trim_colour} in {cfg.thresholds}: the grid search "
-                             "scores per-instance coverage, which the per-Gaussian trim makes inexact; set "
-                             "trim_colour: 0 in the preset for --grid-search (nothing was done).")
     dev = _device(cfg.device)
     b, a = _run_ref(cfg.before, "before"), _run_ref(cfg.after, "after")
     check_distinct(b, a)
