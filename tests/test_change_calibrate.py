@@ -139,6 +139,7 @@ def test_pair_data_memo_follows_a_changed_grouping(monkeypatch):
     pd._memo, pd._soft, pd._pooled = {}, grid.OrderedDict(), {}
     pd.evidence = lambda *a: types.SimpleNamespace(models=None)
     pd.variant = lambda s: (None, None, None, (None, None), None)
+    pd.trimmed_variant = lambda s, th: None  # the preset's trim: nothing trimmed in this stub
     monkeypatch.setattr(grid, "decide", lambda *a: types.SimpleNamespace(changed=a[-1].min_primitives, geometric=None))
     monkeypatch.setattr(grid, "soft_masks_from_coverage", lambda c0, c1, g0, g1, changed, geo: changed)
     monkeypatch.setattr(grid, "classes_from_soft", lambda soft, tau_mask: soft)
