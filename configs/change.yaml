@@ -53,9 +53,15 @@
 # no set falling up to 1.5) by a rule written before its confirmation data were scored
 # (benchmarks/results_decision_rules_colour_s31_2026-12-24.md): seed-2035 calib CPU 0.916 -> 0.927, seed-2033
 # calib_08..15 GPU 0.567 -> 0.666, FPR 0; every other threshold was kept (BENCHMARKS.md "The colour test").
-# The per-Gaussian trim (trim_colour, thirty-second session) is off: it was adopted from an off-line fit that
-# scored per-instance coverage, which is not exact once an instance is marked in part, and reverted the same
-# session when an end-to-end diff disagreed (BENCHMARKS.md "The per-Gaussian trim").
+# Since 2026-12-25 (thirty-third session) the per-Gaussian trim is on (candidate PG): in a changed instance, a
+# Gaussian whose partner in the other model lies within its own extent and has its colour (less than trim_colour x
+# the pair's mean difference) is not marked. (A first adoption in the thirty-second session rested on an off-line fit
+# that was not exact for a partial mark, and was reverted.) 0.4 was fixed from an exact off-line fit on the twelve
+# calib diff sets (85 change pairs; mIoU 0.8404 -> 0.8468, no set losing more than 0.0001, FPR 0; from 0.5 real
+# changes lose) by a rule written before its confirmation data were looked at
+# (benchmarks/results_decision_rules_trimexact_s33_2026-12-25.md): seed-2038 calib GPU 0.7879 -> 0.7877, FPR 0, and
+# one end-to-end diff equal to the off-line figure; every other threshold was kept. On the test split, scored after
+# the decision, it lost: CPU 0.886 -> 0.881, GPU 0.871 -> 0.860 (BENCHMARKS.md "The per-Gaussian trim scored exactly").
 thresholds:
   tau_inst: 0.1       # instance score s_m (gating.py; with the forms below: relative, with a prior)
   tau_inst_geo: 0.05  # mean PlenoCI-weighted change of an instance (geometric)
@@ -77,7 +83,7 @@ thresholds:
   tau_phi_high: 0.95  # ... (read only when tau_inst_low > 0)
   tau_shade: 0.6      # shading test: a changed instance whose colour change one gain explains, q < tau_shade, is light (ours, gating.py; 0 = off)
   tau_colour: 1.2     # colour test: a changed instance whose colours differ from the other model's less than tau_colour x the pair's typical difference kept its colour (ours, gating.py; 0 = off)
-  trim_colour: 0.0    # per-Gaussian trim of changed instances: Gaussians that kept place and colour are not marked (ours, gating.py; 0 = off)
+  trim_colour: 0.4    # per-Gaussian trim of changed instances: Gaussians that kept place and colour are not marked (ours, gating.py; 0 = off)
   anchor_fraction_ref: 0.0  # f_ref: on models with fewer anchors per primitive, tau_anc scales down (ours, gating.py; 0 = off)
 instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper's)
   max_largest_share: 0.9  # ids count as collapsed (-> 2D fallback) when one id holds more of the opaque Gaussians

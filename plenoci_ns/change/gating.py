@@ -81,16 +81,18 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   sigmas), whose partners are then its own old Gaussians. The preset's 1.2 was fixed from the fit data before its confirmation data were scored
   (BENCHMARKS.md "The colour test").
 - Changed primitives ``Delta G^all_t``: every primitive of a changed instance. An eighth switchable departure, the
-  per-Gaussian trim (ours, 2026-12-25; ``trim_colour = 0``, the preset's, is off; applied by ``detect.decide`` after
+  per-Gaussian trim (ours, 2026-12-25; ``trim_colour = 0`` is off, the preset's 0.4 on; applied by ``detect.decide`` after
   the grouping), marks instances in part. A counted Gaussian of a changed instance whose partner lies within
   ``vacancy_radius`` of its own sigmas, and whose colour differs from the partner's by less than ``trim_colour`` x
   D_t (the colour test's mean, :func:`kept_gaussians`), kept its place and colour, and is not marked. The aim is a
   support surface only partly under a moved, added or removed object, whose part beside the object kept its
   colours. Vacant Gaussians (the object itself, the surface it uncovered) and recoloured ones (a repaint, a
-  retexture) stay marked. It is off. The first off-line fit, which chose 0.4, rendered per-instance coverage, and
-  that is not exact for a partial mark: on the pair it gained most, the diff's own masks gave 0.946 where that fit
-  said 0.993 (0.859 off). ``grid.PairData`` and the diff's per-scene ``--grid-search`` now render the trimmed
-  Gaussians without an instance channel (``grid.scoring_models``) and are exact.
+  retexture) stay marked. ``grid.PairData`` and the diff's per-scene ``--grid-search`` render the trimmed
+  Gaussians without an instance channel (``grid.scoring_models``), which makes their scores exact for partial marks
+  (a first fit without that was wrong by up to 0.05 on a pair, and its adoption was reverted). The preset's 0.4 was
+  fixed from an exact calib fit (85 change pairs, 0.8404 -> 0.8468, no set losing) before its confirmation data
+  were looked at; on the test split, scored after the decision, it lost 0.005 (CPU) and 0.011 (GPU) (BENCHMARKS.md
+  "The per-Gaussian trim scored exactly").
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
   geometric anchors >= ``tau_inst_geo``, their occupancy >= ``tau_anc_geo`` and its mass ``sum w_geo >= tau_geo``

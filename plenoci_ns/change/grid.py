@@ -156,7 +156,7 @@ CALIB_GRID = {
     "tau_phi": [0.0, 0.7],
     "tau_shade": [0.6],
     "tau_colour": [1.2],
-    "trim_colour": [0.0],
+    "trim_colour": [0.4],
     "tau2": [0.25, 0.5, 1.0, 2.0],
     "temperature": [0.05, 0.1, 0.2],
     "tau_inst_geo": [0.05, 0.1, 0.2, 0.3],
@@ -171,7 +171,7 @@ CALIB_GRID = {
 """Values ns-plenoci-calibrate searches (tau_inst..tau_shade -- tau_snr only at 0, i.e. off; tau_phi off and at the
 preset's 0.7, its phi_sigmas / phi_level held at the preset, `--grid tau_phi 0 0.6 0.7` searches more; tau_shade held
 at the preset's 0.6, `--grid tau_shade 0 0.5 0.6` searches it too, tau_colour at the preset's 1.2 likewise,
-trim_colour at the preset's 0 (off) -- and
+trim_colour at the preset's 0.4 likewise -- and
 instance_check's max_largest_share, 1.0 = never fall back to the 2D baseline, and split_large_share, 1.0 = never
 split: detection; tau2..tau_wgeo: classification; then tau_anc_geo x tau_inst_geo x tau_vac x vacancy_radius,
 tau_vac 1.01 = no vacancy test). Every value of the global preset is on it, so the fit cannot score below the preset

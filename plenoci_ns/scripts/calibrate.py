@@ -45,7 +45,7 @@ class CalibrateConfig:
     Each pair's evidence is gathered once (one ns-plenoci-diff per pair, which saves its ray tables as evidence.pt)
     and re-gated off-line for every setting (plenoci_ns/change/grid.py: calibrate_offline): first tau_inst, tau_anc,
     min_opacity, the score's form (score_prior, score_relative), tau_mask -- and the switches tau_snr (held off),
-    tau_phi (off or 0.7), tau_shade (held at the preset's 0.6), tau_colour (held at 1.2) and trim_colour (held off) unless --grid gives them values -- for the mean binary mIoU over change pairs under a false-positive budget
+    tau_phi (off or 0.7), tau_shade (held at the preset's 0.6), tau_colour (held at 1.2) and trim_colour (held at 0.4) unless --grid gives them values -- for the mean binary mIoU over change pairs under a false-positive budget
     on no-change pairs, then tau2, T, tau_inst_geo, tau_geo, tau_wgeo for the mean geometric/appearance balanced
     accuracy. The switches' own constants (phi_sigmas, phi_level) are held at the preset (benchmarks/fit_gate.py
     searches any key off-line).
