@@ -131,7 +131,6 @@ def test_an_older_reports_thresholds_read_with_the_later_switches_off():
     assert Thresholds().tau_shade > 0 and th.tau_shade == SWITCHES_OFF["tau_shade"] == 0.0
     assert Thresholds().tau_colour > 0 and th.tau_colour == SWITCHES_OFF["tau_colour"] == 0.0
     assert Thresholds().trim_colour > 0 and th.trim_colour == SWITCHES_OFF["trim_colour"] == 0.0
-    assert th.trim_colour == SWITCHES_OFF["trim_colour"] == 0.0
     assert th.tau_inst == old["tau_inst"]
     # a report that records the switches keeps them
     assert thresholds_of_report({**old, "tau_phi": 0.7}).tau_phi == 0.7

@@ -400,6 +400,15 @@ def _with_partner(rgb: np.ndarray, partner: np.ndarray, counted: Tensor) -> Tupl
     return c, p, counted & torch.isfinite(p).all(-1)
 
 
+def _colour_difference(rgb: np.ndarray, partner: np.ndarray, counted: Tensor) -> Tuple[Tensor, Tensor, float]:
+    """(d [N] = |c_i - p_i|_1, use [N] bool, D_t) for the colour test and the per-Gaussian trim: ``use`` as in
+    :func:`_with_partner`; D_t the mean of d over ``use``, the pair's typical colour difference between neighbours
+    of the two models (0 when no Gaussian has a partner). d is NaN where a Gaussian has no partner."""
+    c, p, use = _with_partner(rgb, partner, counted)
+    d = (c - p).abs().sum(-1)
+    return d, use, float(d[use].mean()) if bool(use.any()) else 0.0
+
+
 def shading_ratio(rgb: np.ndarray, partner: np.ndarray, idv: Tensor, counted: Tensor, n_inst: int) -> Tensor:
     """[n_inst] float64: per instance, the share of its colour change that one brightness factor leaves
     unexplained, ``q_m = sum_i |c_i - g_m p_i|_1 / sum_i |c_i - p_i|_1`` over its counted Gaussians i with a
@@ -427,15 +436,14 @@ def colour_ratio(rgb: np.ndarray, partner: np.ndarray, idv: Tensor, counted: Ten
     (texture misregistration, noise, exposure), which no single change dominates. ``idv`` [N] instance of each
     Gaussian (>= 0), ``counted`` [N] bool. NaN where an instance has no such Gaussian or the model has no colour
     difference at all (a NaN never fails the gate)."""
-    c, p, use = _with_partner(rgb, partner, counted)
-    d = (c[use] - p[use]).abs().sum(-1)
+    d, use, dt = _colour_difference(rgb, partner, counted)
     nan = torch.full((n_inst,), float("nan"), dtype=torch.float64)
-    if d.numel() == 0 or float(d.mean()) <= 1e-12:
+    if dt <= 1e-12:
         return nan
-    ii = idv[use]
+    d, ii = d[use], idv[use]
     s = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, ii, d)
     n = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, ii, torch.ones_like(d))
-    return torch.where(n > 0, s / n.clamp_min(1) / d.mean(), nan)
+    return torch.where(n > 0, s / n.clamp_min(1) / dt, nan)
 
 
 def kept_gaussians(rgb: np.ndarray, partner: np.ndarray, gap: np.ndarray, counted: Tensor, vacancy_radius: float,
@@ -444,12 +452,9 @@ def kept_gaussians(rgb: np.ndarray, partner: np.ndarray, gap: np.ndarray, counte
     ``vacancy_radius`` of their own sigmas (``gap``, :func:`counterpart_gap`) whose :func:`dc_rgb` colour differs
     from theirs (|c_i - p_i|_1) by less than ``ratio`` times the model's mean difference D_t (as in
     :func:`colour_ratio`). ``rgb``, ``partner`` [N,3] (NaN rows: no partner), ``counted`` [N] bool."""
-    c, p, use = _with_partner(rgb, partner, counted)
-    d = (c - p).abs().sum(-1)
-    out = torch.zeros(len(d), dtype=torch.bool)
+    d, use, dt = _colour_difference(rgb, partner, counted)
     if not bool(use.any()):
-        return out
-    dt = float(d[use].mean())
+        return torch.zeros(len(d), dtype=torch.bool)
     near = torch.as_tensor(np.asarray(gap).reshape(-1) <= vacancy_radius)
     return use & near & (d < ratio * dt)
 

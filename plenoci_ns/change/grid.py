@@ -298,7 +298,7 @@ class PairData:
                 ev = self.evidence(tau2, temperature, rgb_error)
                 ids, g0, g1, cov, geometry = self.variant(split_large_share)
                 d = decide(ev.models, ids, self.saved.opacity, th, geometry, self.grouping)
-                trimmed = self.trimmed_variant(split_large_share, th) if th.trim_colour > 0 else None
+                trimmed = self.trimmed_variant(split_large_share, th)
                 if trimmed is not None:  # partial marks: coverage without the trimmed Gaussians
                     g0, g1, cov = trimmed
                 self._soft[skey] = soft_masks_from_coverage(cov[0], cov[1], g0, g1, d.changed, d.geometric)
