@@ -36,6 +36,68 @@ def test_specs_are_deterministic_for_a_seed():
     assert U.spec_json(U.suite_pair(SEED, "calib", 0, attempt=1)) != a[0]
 
 
+def test_the_fixed_splits_of_the_project_suite_do_not_move():
+    """The seed-2026 calib and test splits are the benchmark every figure of BENCHMARKS.md is measured on: a change
+    of the generator that redraws any of their 48 pairs must be seen (and the splits re-rendered and re-scored), so
+    their specs are pinned by one digest. Also checked against the rendered manifests on 2026-12-25: the 12 test and
+    24 calib pairs on disk carry exactly these spec digests."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for sp in U.SPLITS:
+        for s in U.split_specs(SEED, sp, 24):
+            h.update(U.spec_digest(s).encode())
+    assert h.hexdigest()[:16] == "d6feeb8dae032ca7"
+
+
+def test_a_metal_repaint_never_swaps_look_alike_metals():
+    """Aluminium and silver render within 0.047 of each other (``LOOKALIKE_METALS``): a repaint between them is a
+    change that no method can see, so the generator never draws one. The other metals choose from the same list as
+    before, so their repaints (and every other pair) draw as they always did."""
+    assert U.repaint_metals("Cu") == ["Au", "Al", "Ag", "Cr"] and U.repaint_metals("Cr") == ["Cu", "Au", "Al", "Ag"]
+    assert U.repaint_metals("Al") == ["Cu", "Au", "Cr"] and U.repaint_metals("Ag") == ["Cu", "Au", "Cr"]
+    swaps = []
+    for seed in range(2026, 2041):
+        for sp in U.SPLITS:
+            for s in U.split_specs(seed, sp, 16):
+                swaps += [(c.detail["before"]["metal"], c.detail["after"]["metal"]) for c in s.changes
+                          if c.op == "repaint" and c.detail["before"]["kind"] == "roughconductor"]
+    assert len(swaps) >= 10 and any(a in ("Al", "Ag") for a, _ in swaps)  # the draw reaches both rules
+    assert not [w for w in swaps if frozenset(w) in U.LOOKALIKE_METALS]
+    # the two calib pairs rendered before the rule (seed 2032 calib_03, seed 2037 calib_05) are redrawn
+    for seed, i in ((2032, 3), (2037, 5)):
+        metals = [(c.detail["before"]["metal"], c.detail["after"]["metal"]) for c in U.suite_pair(seed, "calib", i).changes
+                  if c.op == "repaint" and c.detail["before"]["kind"] == "roughconductor"]
+        assert metals and not [w for w in metals if frozenset(w) in U.LOOKALIKE_METALS]
+
+
+def test_look_alike_metals_are_what_mitsuba_renders():
+    """``LOOKALIKE_METALS`` against the renderer: a GGX sphere (alpha 0.1) of each metal under a uniform white sky, in
+    the suite's Mitsuba variant. The look-alike pairs differ by under 0.1 in every linear RGB channel of the sphere's
+    mean colour, every other pair by more (measured 2026-12-25: Al / Ag 0.047, the next closest Cu / Au 0.18)."""
+    mi = pytest.importorskip("mitsuba")
+    from plenoci_ns.data.synth import VARIANT
+
+    mi.set_variant(VARIANT)
+    colour = {}
+    for metal in U.METALS:
+        scene = mi.load_dict({
+            "type": "scene", "integrator": {"type": "path", "max_depth": 3},
+            "sensor": {"type": "perspective", "fov": 30,
+                       "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 4], target=[0, 0, 0], up=[0, 1, 0]),
+                       "film": {"type": "hdrfilm", "width": 16, "height": 16, "rfilter": {"type": "box"}},
+                       "sampler": {"type": "independent", "sample_count": 16}},
+            "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [1.0, 1.0, 1.0]}},
+            "ball": {"type": "sphere", "radius": 0.8,
+                     "bsdf": {"type": "roughconductor", "material": metal, "distribution": "ggx", "alpha": 0.1}}})
+        img = np.array(mi.render(scene, seed=0))[..., :3]
+        colour[metal] = img[5:11, 5:11].reshape(-1, 3).mean(0)  # the sphere's centre
+    for i, a in enumerate(U.METALS):
+        for b in U.METALS[i + 1:]:
+            d = float(np.abs(colour[a] - colour[b]).max())
+            assert (d < 0.1) == (frozenset({a, b}) in U.LOOKALIKE_METALS), (a, b, d)
+
+
 def _layout_key(state: S.SceneState) -> tuple:
     return tuple(sorted((o.shape, o.position, o.size) for o in state.objects))
 

@@ -9,8 +9,8 @@ Seed streams. Pair ``index`` of ``split`` draws every random number from
 depends on how many pairs the suite has. ``attempt`` is raised only when the ray-cast pre-check rejects a sampled
 scene (a changed object no test view sees, or the light in view); the attempt used is recorded in the manifest.
 
-Change types (``PairSpec.change_type``): ``move``, ``add``, ``remove``, ``repaint`` (new colour or metal, or a
-texture painted over), ``retexture`` (new texture), ``multi`` (2-3 changes of at least one geometric and one
+Change types (``PairSpec.change_type``): ``move``, ``add``, ``remove``, ``repaint`` (new colour or metal -- never one that
+looks the same, :data:`LOOKALIKE_METALS` -- or a texture painted over), ``retexture`` (new texture), ``multi`` (2-3 changes of at least one geometric and one
 appearance kind), ``none`` (no change) and ``relit`` (no change, new lighting). Nuisances (never labelled as
 change): ``relight`` (light moved and re-coloured, sky rotated and dimmed), ``exposure`` (the after capture's
 exposure scaled by 0.55-0.75 or 1.3-1.6) and ``trajectory`` (a strongly different after path). Every pair has two
@@ -103,6 +103,13 @@ MAX_ATTEMPTS = 8
 PLACE_RADIUS = 0.6  # object centres lie within this radius of the room centre
 TEXTURES = ("patches", "stripes", "dots", "cover", "checker")
 METALS = ("Cu", "Au", "Al", "Ag", "Cr")
+#: Metals a repaint never swaps for one another: their rendered colours are all but the same, so the "change" would
+#: be invisible to any method. Measured (2026-12-25) with Mitsuba's own conductor data in the suite's variant: a GGX
+#: sphere (alpha 0.1) under a uniform white environment gives linear RGB Cu (0.935, 0.609, 0.503), Au (0.950, 0.788,
+#: 0.321), Al (0.911, 0.901, 0.902), Ag (0.958, 0.941, 0.890), Cr (0.673, 0.636, 0.673): Al and Ag differ by at most
+#: 0.047 in a channel, every other two by 0.18 or more (tests/test_data_suite.py renders this again). Before this
+#: rule the generator drew Al <-> Ag repaints: seed-2032 calib_03 and seed-2037 calib_05 hold one (BENCHMARKS.md).
+LOOKALIKE_METALS = (frozenset({"Al", "Ag"}),)
 SHAPES = ("box", "sphere", "cylinder", "rod", "flat", "panel")
 SHAPE_P = (0.20, 0.17, 0.19, 0.14, 0.15, 0.15)
 MATERIALS = ("diffuse textured", "diffuse", "glossy", "specular", "metal", "transparent")
@@ -147,6 +154,12 @@ def _colour(rng: np.random.Generator) -> tuple[float, float, float]:
     mid = lo + (hi - lo) * (f if i % 2 == 0 else 1 - f)
     c = [(hi, mid, lo), (mid, hi, lo), (lo, hi, mid), (lo, mid, hi), (mid, lo, hi), (hi, lo, mid)][i]
     return tuple(round(x, 4) for x in c)  # type: ignore[return-value]
+
+
+def repaint_metals(metal: str) -> list[str]:
+    """The metals a repaint of ``metal`` may choose: every other one but its look-alikes (:data:`LOOKALIKE_METALS`).
+    For Cu, Au and Cr the list is the one the generator always used, so their repaints draw as before."""
+    return [x for x in METALS if x != metal and frozenset({x, metal}) not in LOOKALIKE_METALS]
 
 
 def _far_colour(rng: np.random.Generator, old: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -371,7 +384,7 @@ def suite_pair(seed: int, split: str, index: int, attempt: int = 0, schedule: st
             m = o.material
             if op == "repaint":
                 if m.kind == "roughconductor":
-                    new_m = replace(m, metal=str(rng.choice([x for x in METALS if x != m.metal])))
+                    new_m = replace(m, metal=str(rng.choice(repaint_metals(m.metal))))
                 elif m.kind == "dielectric":
                     new_m = replace(m, color=tuple(round(0.25 + 0.7 * x, 4) for x in _colour(rng)))  # type: ignore[arg-type]
                 else:
