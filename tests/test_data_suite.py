@@ -50,6 +50,12 @@ def test_the_fixed_splits_of_the_project_suite_do_not_move():
     assert h.hexdigest()[:16] == "d6feeb8dae032ca7"
 
 
+def _metal_repaints(spec) -> list:
+    """(old metal, new metal) of every metal repaint of a pair spec."""
+    return [(c.detail["before"]["metal"], c.detail["after"]["metal"]) for c in spec.changes
+            if c.op == "repaint" and c.detail["before"]["kind"] == "roughconductor"]
+
+
 def test_a_metal_repaint_never_swaps_look_alike_metals():
     """Aluminium and silver render within 0.047 of each other (``LOOKALIKE_METALS``): a repaint between them is a
     change that no method can see, so the generator never draws one. The other metals choose from the same list as
@@ -60,14 +66,12 @@ def test_a_metal_repaint_never_swaps_look_alike_metals():
     for seed in range(2026, 2041):
         for sp in U.SPLITS:
             for s in U.split_specs(seed, sp, 16):
-                swaps += [(c.detail["before"]["metal"], c.detail["after"]["metal"]) for c in s.changes
-                          if c.op == "repaint" and c.detail["before"]["kind"] == "roughconductor"]
+                swaps += _metal_repaints(s)
     assert len(swaps) >= 10 and any(a in ("Al", "Ag") for a, _ in swaps)  # the draw reaches both rules
     assert not [w for w in swaps if frozenset(w) in U.LOOKALIKE_METALS]
     # the two calib pairs rendered before the rule (seed 2032 calib_03, seed 2037 calib_05) are redrawn
     for seed, i in ((2032, 3), (2037, 5)):
-        metals = [(c.detail["before"]["metal"], c.detail["after"]["metal"]) for c in U.suite_pair(seed, "calib", i).changes
-                  if c.op == "repaint" and c.detail["before"]["kind"] == "roughconductor"]
+        metals = _metal_repaints(U.suite_pair(seed, "calib", i))
         assert metals and not [w for w in metals if frozenset(w) in U.LOOKALIKE_METALS]
 
 

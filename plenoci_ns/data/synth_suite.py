@@ -9,9 +9,9 @@ Seed streams. Pair ``index`` of ``split`` draws every random number from
 depends on how many pairs the suite has. ``attempt`` is raised only when the ray-cast pre-check rejects a sampled
 scene (a changed object no test view sees, or the light in view); the attempt used is recorded in the manifest.
 
-Change types (``PairSpec.change_type``): ``move``, ``add``, ``remove``, ``repaint`` (new colour or metal -- never one that
-looks the same, :data:`LOOKALIKE_METALS` -- or a texture painted over), ``retexture`` (new texture), ``multi`` (2-3 changes of at least one geometric and one
-appearance kind), ``none`` (no change) and ``relit`` (no change, new lighting). Nuisances (never labelled as
+Change types (``PairSpec.change_type``): ``move``, ``add``, ``remove``, ``repaint`` (new colour or metal -- never
+one that looks the same, :data:`LOOKALIKE_METALS` -- or a texture painted over), ``retexture`` (new texture),
+``multi`` (2-3 changes of at least one geometric and one appearance kind), ``none`` (no change) and ``relit`` (no change, new lighting). Nuisances (never labelled as
 change): ``relight`` (light moved and re-coloured, sky rotated and dimmed), ``exposure`` (the after capture's
 exposure scaled by 0.55-0.75 or 1.3-1.6) and ``trajectory`` (a strongly different after path). Every pair has two
 independently sampled trajectories; ``trajectory`` makes the difference large.
