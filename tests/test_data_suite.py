@@ -50,6 +50,25 @@ def test_the_fixed_splits_of_the_project_suite_do_not_move():
     assert h.hexdigest()[:16] == "d6feeb8dae032ca7"
 
 
+def test_a_room_that_cannot_hold_its_change_is_resampled(tmp_path, monkeypatch):
+    """Seed 2041's calib/9 (``multi``) samples, at attempt 0, a room where its changes come out of one kind only. That
+    is a rejection like the ray-cast pre-check's: the generator samples the next attempt instead of stopping the whole
+    suite (as it did until 2026-12-25)."""
+    with pytest.raises(U.SampleRejected, match="multi"):
+        U.suite_pair(2041, "calib", 9)
+    attempt, spec = U.first_pair(2041, "calib", 9)
+    assert attempt >= 1 and {c.kind for c in spec.changes} == {"geometric", "appearance"}
+    assert U.spec_json(U.split_specs(2041, "calib", 10)[9]) == U.spec_json(spec)
+    # generate_suite takes that attempt too (rendering and the manifest entry replaced: its attempt loop is tested)
+    monkeypatch.setattr(U, "require_mitsuba", lambda: None)
+    monkeypatch.setattr(U, "generate_pair", lambda spec, st, out, progress=None: {"fake": True})
+    monkeypatch.setattr(U, "_entry", lambda spec, sp, i, att, info: {"name": spec.name, "attempt": att})
+    logs = []
+    man = U.generate_suite(tmp_path / "s", 2041, {"calib": 10}, log=logs.append)
+    assert man["splits"]["calib"]["pairs"][9]["attempt"] == attempt
+    assert any("calib_09" in m and "rejected when sampled" in m for m in logs)
+
+
 def _metal_repaints(spec) -> list:
     """(old metal, new metal) of every metal repaint of a pair spec."""
     return [(c.detail["before"]["metal"], c.detail["after"]["metal"]) for c in spec.changes

@@ -7,7 +7,9 @@ Seed streams. Pair ``index`` of ``split`` draws every random number from
 ``numpy.random.SeedSequence(entropy=seed, spawn_key=(SPLIT_KEYS[split], index, attempt))``: the ``calib`` and
 ``test`` streams are disjoint by construction (different spawn keys give independent streams), and a pair never
 depends on how many pairs the suite has. ``attempt`` is raised only when the ray-cast pre-check rejects a sampled
-scene (a changed object no test view sees, or the light in view); the attempt used is recorded in the manifest.
+scene (a changed object no test view sees, or the light in view), or when the sampled room cannot hold its change
+type (:class:`SampleRejected`: no spot to move an object to, a ``multi`` pair left with changes of one kind); the
+attempt used is recorded in the manifest.
 
 Change types (``PairSpec.change_type``): ``move``, ``add``, ``remove``, ``repaint`` (new colour or metal -- never
 one that looks the same, :data:`LOOKALIKE_METALS` -- or a texture painted over), ``retexture`` (new texture),
@@ -99,6 +101,13 @@ SCHEDULES = {"standard": SCHEDULE, "dense": DENSE_SCHEDULE, "appearance": APPEAR
 #: ``dense`` pairs make at least this many changes per object of the room (and at least 3).
 DENSE_MIN_SHARE = 0.6
 MAX_ATTEMPTS = 8
+
+
+class SampleRejected(SceneRejected):
+    """The sampled room cannot hold its pair's change type (raised by :func:`suite_pair`, before anything is rendered):
+    no free spot to move or add an object, nothing of the material a repaint or retexture needs, a ``multi`` pair
+    left with changes of one kind only. The next ``attempt`` samples another room, as for a scene the ray-cast
+    pre-check rejects."""
 
 PLACE_RADIUS = 0.6  # object centres lie within this radius of the room centre
 TEXTURES = ("patches", "stripes", "dots", "cover", "checker")
@@ -339,7 +348,7 @@ def suite_pair(seed: int, split: str, index: int, attempt: int = 0, schedule: st
             before.objects.append(o)
             next_id += 1
     if len(before.objects) < 3:
-        raise RuntimeError(f"internal: could not place 3 objects for {split}/{index} (seed {seed})")
+        raise SampleRejected(f"could not place 3 objects for {split}/{index} (seed {seed}, attempt {attempt})")
     after = copy.deepcopy(before)
     changes: list[S.Change] = []
 
@@ -405,7 +414,7 @@ def suite_pair(seed: int, split: str, index: int, attempt: int = 0, schedule: st
     used: set[str] = set()
     if change_type in ("move", "add", "remove", "repaint", "retexture"):
         if not do(change_type, used):
-            raise RuntimeError(f"internal: {split}/{index}: could not apply '{change_type}'")
+            raise SampleRejected(f"{split}/{index}: could not apply '{change_type}' (seed {seed}, attempt {attempt})")
     elif change_type == "multi":
         n = int(rng.integers(2, 4))
         ops = [str(rng.choice(["move", "add", "remove"])), str(rng.choice(["repaint", "retexture"]))]
@@ -413,7 +422,7 @@ def suite_pair(seed: int, split: str, index: int, attempt: int = 0, schedule: st
         for op in ops:
             do(op, used)
         if len({c.kind for c in changes}) < 2:
-            raise RuntimeError(f"internal: {split}/{index}: 'multi' needs a geometric and an appearance change")
+            raise SampleRejected(f"{split}/{index}: 'multi' needs a geometric and an appearance change (seed {seed}, attempt {attempt})")
     elif change_type == "dense":  # most objects change (module docstring); an add counts as one more changed object
         n_before = len(after.objects)
         want = max(3, math.ceil(DENSE_MIN_SHARE * n_before))
@@ -426,7 +435,7 @@ def suite_pair(seed: int, split: str, index: int, attempt: int = 0, schedule: st
                 break
             do(str(rng.choice(["move", "repaint", "retexture"])), used)
         if len({c.kind for c in changes}) < 2 or len(changes) < want:
-            raise RuntimeError(f"internal: {split}/{index}: 'dense' made {len(changes)} of {want} changes")
+            raise SampleRejected(f"{split}/{index}: 'dense' made {len(changes)} of {want} changes (seed {seed}, attempt {attempt})")
     if "relight" in nuisances:
         after.lighting = _relight(rng, before.lighting)
     if "exposure" in nuisances:
@@ -456,9 +465,22 @@ def spec_digest(spec: S.PairSpec) -> str:
     return hashlib.sha256(spec_json(spec).encode()).hexdigest()[:16]
 
 
+def first_pair(seed: int, split: str, index: int, schedule: str = "standard", start: int = 0) -> tuple[int, S.PairSpec]:
+    """``(attempt, spec)`` of pair ``index``: the first attempt from ``start`` whose room holds its change type
+    (:func:`suite_pair` raises :class:`SampleRejected` for the others; nothing is rendered). Raises RuntimeError after
+    MAX_ATTEMPTS."""
+    for attempt in range(start, MAX_ATTEMPTS):
+        try:
+            return attempt, suite_pair(seed, split, index, attempt, schedule)
+        except SampleRejected:
+            continue
+    raise RuntimeError(f"{split}/{pair_name(split, index, schedule)}: {MAX_ATTEMPTS} sampled scenes rejected; try another --seed")
+
+
 def split_specs(seed: int, split: str, n: int, schedule: str = "standard") -> list[S.PairSpec]:
-    """The first ``n`` pairs of a split at attempt 0 (what the generator renders unless the pre-check rejects one)."""
-    return [suite_pair(seed, split, i, schedule=schedule) for i in range(n)]
+    """The first ``n`` pairs of a split, each at its first attempt that samples (:func:`first_pair`; what the
+    generator renders unless the ray-cast pre-check rejects one)."""
+    return [first_pair(seed, split, i, schedule)[1] for i in range(n)]
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -549,7 +571,11 @@ def generate_suite(out, seed: int = DEFAULT_SUITE_SEED, counts: dict[str, int] |
                     continue
                 raise FileExistsError(f"{pdir}: was rendered with another spec or settings; remove it or use --overwrite")
             for attempt in range(MAX_ATTEMPTS):
-                spec = suite_pair(seed, sp, i, attempt, schedule)
+                try:
+                    spec = suite_pair(seed, sp, i, attempt, schedule)
+                except SampleRejected as e:
+                    log(f"  {sp}/{pair_name(sp, i, schedule)}: attempt {attempt} rejected when sampled ({e}); resampling")
+                    continue
                 t = time.time()
                 try:
                     with AtomicOutputDir(pdir, overwrite=False) as tmp:

@@ -128,7 +128,7 @@ def main_suite(cfg: SynthConfig) -> Path:
     except ValueError as e:
         raise SystemExit(f"bad render settings: {e}") from e
     counts = {"calib": cfg.n_calib, "test": cfg.n_test}
-    total = sum(count_renders(U.suite_pair(seed, sp, i, schedule=cfg.schedule), st) for sp, n in counts.items()
+    total = sum(count_renders(U.first_pair(seed, sp, i, cfg.schedule)[1], st) for sp, n in counts.items()
                 for i in range(n))
     print(f"Rendering suite seed {seed} ({cfg.schedule} schedule): {cfg.n_calib} calib + {cfg.n_test} test pairs at "
           f"{st.width}x{st.height}, {st.spp} spp, "
