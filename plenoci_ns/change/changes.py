@@ -115,6 +115,9 @@ class ModelGeometry:
     partner_rgb: Optional[Tuple[np.ndarray, np.ndarray]] = None
     """Per model [N_t,3]: the ``rgb`` of each Gaussian's nearest counted Gaussian of the other model (the gap's
     neighbour; NaN where there is none), for the shading test (``gating.shading_ratio``)."""
+    partner_index: Optional[Tuple[np.ndarray, np.ndarray]] = None
+    """Per model [N_t]: the index of that nearest counted Gaussian in the other model (-1 where there is none), for
+    the mutual test (``detect.decide``)."""
 
     @classmethod
     def of(cls, g0: Gaussians, g1: Gaussians, record: Mapping[str, Any]) -> "ModelGeometry":
@@ -129,7 +132,8 @@ class ModelGeometry:
             partner.append(p)
         return cls(world, rgb,  # type: ignore[arg-type]
                    tuple(g.instance_ids.detach().cpu().numpy() if g.instance_ids is not None  # type: ignore
-                         else np.full(len(g), -1) for g in models), gap, (partner[0], partner[1]))
+                         else np.full(len(g), -1) for g in models), gap, (partner[0], partner[1]),
+                   (np.asarray(index[0]), np.asarray(index[1])))
 
     def shade(self, t: int) -> Optional[Tuple[np.ndarray, np.ndarray]]:
         """``gating.gate_model``'s ``shade_rgb`` for model t: (its colours, its partners' colours), or None."""

@@ -106,6 +106,32 @@ def trim_sets(geometry: ModelGeometry, ids: Sequence[Tensor], opacities: Sequenc
     return out[0], out[1]
 
 
+def mutual_test(dec: List, changed: List[Tensor], geometric: List[Tensor], ids: Sequence[Tensor],
+                opacities: Sequence[Tensor], th: Thresholds, partner_index: Tuple[np.ndarray, np.ndarray]):
+    """The mutual test (``gating`` module docstring): set each changed decision's ``mutual`` share -- of its counted
+    Gaussians, those whose partner (``partner_index[t]``, -1: none) the other model's gates marked -- and unmark the
+    instances it fails (``InstanceDecision.unmarked_by_mutual``). Both shares are read from the gates' marks before
+    any instance is unmarked. Returns the (changed, geometric) per-Gaussian masks of both models."""
+    marked = [c.detach().cpu().numpy().astype(bool) for c in changed]
+    idn = [i.detach().cpu().numpy().reshape(-1) for i in ids]
+    counted = [o.detach().cpu().numpy().reshape(-1) >= th.min_opacity for o in opacities]
+    out_c, out_g = [c.clone() for c in changed], [g.clone() for g in geometric]
+    for d in dec:
+        if not d.changed:
+            continue
+        t = d.model
+        sel = (idn[t] == d.instance) & counted[t]
+        p = partner_index[t][sel]
+        p = p[p >= 0]
+        d.mutual = float(marked[1 - t][p].mean()) if p.size else 0.0
+        if d.unmarked_by_mutual(th):
+            d.changed = d.geometric = False
+            drop = torch.as_tensor(idn[t] == d.instance, device=out_c[t].device)
+            out_c[t] = out_c[t] & ~drop
+            out_g[t] = out_g[t] & ~drop
+    return out_c, out_g
+
+
 def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Sequence[Tensor], th: Thresholds,
            geometry: ModelGeometry, grouping: Optional[GroupingConfig] = None) -> Decided:
     """Gate every instance of both models (``gating.gate_model``: eq. 11-12 with the anchor rules) and group the
@@ -120,6 +146,8 @@ def decide(models: Sequence[ModelEvidence], ids: Sequence[Tensor], opacities: Se
         changed.append(c)
         geometric.append(g)
         dec.extend(d)
+    if th.tau_mutual > 0 and geometry.partner_index is not None:
+        changed, geometric = mutual_test(dec, changed, geometric, ids, opacities, th, geometry.partner_index)
     changes, cid, dropped = group_changes(dec, None, None, None, grouping, tau_wgeo=th.tau_wgeo, geometry=geometry,
                                           tau_vac=th.tau_vac)
     cid = list(cid)

@@ -93,6 +93,17 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   fixed from an exact calib fit (85 change pairs, 0.8404 -> 0.8468, no set losing) before its confirmation data
   were looked at; on the test split, scored after the decision, it lost 0.005 (CPU) and 0.011 (GPU) (BENCHMARKS.md
   "The per-Gaussian trim scored exactly").
+- A ninth switchable departure, the mutual test (ours, 2026-12-25; ``tau_mutual = 0`` is off, and the preset has it
+  off until its rule has run): a repaint or a retexture changes what both captures see, so both models mark it.
+  After both models are gated, a changed instance that is not vacant (``v_m < tau_vac``: the other model has a
+  surface where it is) and scores under ``mutual_score`` is unmarked when fewer than ``tau_mutual`` of its counted
+  Gaussians have a partner (their nearest counted Gaussian of the other model, the vacancy test's neighbour) that
+  the other model marks (``detect.decide``; the share is ``InstanceDecision.mutual``, computed from the gates above
+  and before this test, so the order of the two models does not matter). A stage diagnosis of 198 calib pairs
+  (BENCHMARKS.md "Screen MU") found the largest false alarms on change pairs, unchanged transparent objects under
+  relighting or another trajectory, marked in one model only: the marked non-vacant instances that the truth calls
+  unchanged had a median share of 0.14, the true changes 0.92. What it cannot see: a real change that one model
+  fails to mark (a small object, an instance split differently) is lost unless it scores at least mutual_score.
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
   geometric anchors >= ``tau_inst_geo``, their occupancy >= ``tau_anc_geo`` and its mass ``sum w_geo >= tau_geo``
@@ -169,7 +180,8 @@ def _read_preset(path: Path = PRESET_PATH) -> Dict[str, float]:
 _PRESET = _read_preset()
 _FIELDS = ("tau_inst", "tau_inst_geo", "tau_anc", "tau_anc_geo", "tau_geo", "tau_wgeo", "tau_vac", "vacancy_radius",
            "tau_mask", "min_opacity", "score_prior", "score_relative", "tau_snr", "tau_phi", "phi_sigmas", "phi_level",
-           "anchor_fraction_ref", "tau_inst_low", "tau_phi_high", "tau_shade", "tau_colour", "trim_colour")
+           "anchor_fraction_ref", "tau_inst_low", "tau_phi_high", "tau_shade", "tau_colour", "trim_colour",
+           "tau_mutual", "mutual_score")
 _missing = [k for k in _FIELDS if k not in _PRESET]
 if _missing:
     raise ValueError(f"{PRESET_PATH}: thresholds {_missing} missing; every one of {list(_FIELDS)} must be given")
@@ -243,12 +255,19 @@ class Thresholds:
     changed instance that has a partner within vacancy_radius of its sigmas and differs from it by less than
     trim_colour times the pair's typical difference (:func:`kept_gaussians`) is not marked."""
 
+    tau_mutual: float = float(_PRESET["tau_mutual"])
+    """Mutual test (ours, module docstring; 0 = off, the paper): a changed instance that is not vacant and scores
+    under mutual_score is unmarked when fewer than tau_mutual of its counted Gaussians have a partner in the other
+    model that is marked changed (``detect.decide``)."""
+    mutual_score: float = float(_PRESET["mutual_score"])
+    """The score from which the mutual test no longer applies (read only when tau_mutual > 0)."""
+
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
 
 
 SWITCHES_OFF = {"tau_snr": 0.0, "tau_phi": 0.0, "anchor_fraction_ref": 0.0, "tau_inst_low": 0.0, "tau_shade": 0.0,
-                "tau_colour": 0.0, "trim_colour": 0.0}
+                "tau_colour": 0.0, "trim_colour": 0.0, "tau_mutual": 0.0}
 """The values that turn the gates added since 2026-12-23 off (the paper's rule). A diff report written before they
 existed lacks their keys and ran without them: :func:`thresholds_of_report` reads it so."""
 
@@ -288,6 +307,14 @@ class InstanceDecision:
     colour: Optional[float] = None
     """c_m of the colour test (:func:`colour_ratio`): its Gaussians' mean colour difference to their partners over
     the model's mean (None when not computed)."""
+    mutual: Optional[float] = None
+    """The mutual test's share (module docstring): of its counted Gaussians, those whose partner the other model marks
+    changed (None when not computed: the test off, or the instance not marked by the gates)."""
+
+    def unmarked_by_mutual(self, th: "Thresholds") -> bool:
+        """Does the mutual test (module docstring) unmark this instance?"""
+        return th.tau_mutual > 0 and self.mutual is not None and self.mutual < th.tau_mutual and \
+            self.score < th.mutual_score and self.vacancy < th.tau_vac
 
     @property
     def cls(self) -> str:
@@ -305,7 +332,8 @@ class InstanceDecision:
             self.vacancy < th.tau_vac
         gates = (("no anchors", self.n_anchors == 0), ("score < tau_inst", low),
                  ("psi < tau_anc", self.psi < th.tau_anc * self.occupancy), ("phi < tau_phi", incoherent),
-                 ("shading < tau_shade", shade), ("colour < tau_colour", same))
+                 ("shading < tau_shade", shade), ("colour < tau_colour", same),
+                 ("mutual < tau_mutual", self.unmarked_by_mutual(th)))
         return [name for name, failed in gates if failed]
 
     def failed_geo_gates(self, th: "Thresholds") -> List[str]:

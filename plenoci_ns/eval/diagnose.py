@@ -42,6 +42,7 @@ import numpy as np
 import torch
 
 from ..change.changes import ModelGeometry
+from ..change.detect import mutual_test
 from ..change.evidence import collect_rays, load_evidence, render_pair
 from ..change.features import FeatureConfig, FeatureExtractor
 from ..change.gating import gate_model, thresholds_of_report
@@ -187,13 +188,16 @@ def _gate(inp: DiagnoseInputs):
     """Per-primitive evidence pooled as the diff pooled it, and every instance's decision."""
     ev = inp.saved.pool()
     geometry = ModelGeometry.of(*(m.gaussians for m in inp.models), {})  # the diff's gap and partner colours
-    out = []
+    gated = []
     for t in (0, 1):
         ids = inp.saved.instance_ids[t]
-        c, g, dec = gate_model(ev.models[t], ids, inp.saved.opacity[t], inp.thresholds, t, all_instances=True,
-                               gap=geometry.gap[t], shade_rgb=geometry.shade(t))
-        out.append((c, g, {d.instance: d for d in dec}))
-    return ev, out
+        gated.append(gate_model(ev.models[t], ids, inp.saved.opacity[t], inp.thresholds, t, all_instances=True,
+                                gap=geometry.gap[t], shade_rgb=geometry.shade(t)))
+    marks = [[c for c, _, _ in gated], [g for _, g, _ in gated]]
+    if inp.thresholds.tau_mutual > 0:  # the mutual test reads both models' marks (detect.decide)
+        marks = mutual_test([d for _, _, dec in gated for d in dec], marks[0], marks[1], inp.saved.instance_ids,
+                            inp.saved.opacity, inp.thresholds, geometry.partner_index)
+    return ev, [(marks[0][t], marks[1][t], {d.instance: d for d in gated[t][2]}) for t in (0, 1)]
 
 
 def _decision_row(d, th) -> Dict[str, Any]:
