@@ -84,7 +84,7 @@ thresholds:
   tau_shade: 0.6      # shading test: a changed instance whose colour change one gain explains, q < tau_shade, is light (ours, gating.py; 0 = off)
   tau_colour: 1.2     # colour test: a changed instance whose colours differ from the other model's less than tau_colour x the pair's typical difference kept its colour (ours, gating.py; 0 = off)
   trim_colour: 0.4    # per-Gaussian trim of changed instances: Gaussians that kept place and colour are not marked (ours, gating.py; 0 = off)
-  tau_mutual: 0.0     # mutual test: a weak, non-vacant changed instance whose partners the other model does not mark is unmarked (ours, gating.py; 0 = off)
+  tau_mutual: 0.0     # mutual test: a weak, non-vacant changed instance whose partners the other model does not mark is unmarked (ours, gating.py; 0 = off: it failed its calib fit, BENCHMARKS.md "Candidate MU")
   mutual_score: 0.15  # the mutual test applies only under this score (read only when tau_mutual > 0)
   anchor_fraction_ref: 0.0  # f_ref: on models with fewer anchors per primitive, tau_anc scales down (ours, gating.py; 0 = off)
 instance_check:       # plenoci_ns/change/instance_check.py (ours, not the paper's)

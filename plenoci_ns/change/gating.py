@@ -93,8 +93,8 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   fixed from an exact calib fit (85 change pairs, 0.8404 -> 0.8468, no set losing) before its confirmation data
   were looked at; on the test split, scored after the decision, it lost 0.005 (CPU) and 0.011 (GPU) (BENCHMARKS.md
   "The per-Gaussian trim scored exactly").
-- A ninth switchable departure, the mutual test (ours, 2026-12-25; ``tau_mutual = 0`` is off, and the preset has it
-  off until its rule has run): a repaint or a retexture changes what both captures see, so both models mark it.
+- A ninth switchable departure, the mutual test (ours, 2026-12-25; ``tau_mutual = 0`` is off, as in the preset: it
+  failed its rule): a repaint or a retexture changes what both captures see, so both models mark it.
   After both models are gated, a changed instance that is not vacant (``v_m < tau_vac``: the other model has a
   surface where it is) and scores under ``mutual_score`` is unmarked when fewer than ``tau_mutual`` of its counted
   Gaussians have a partner (their nearest counted Gaussian of the other model, the vacancy test's neighbour) that
@@ -103,7 +103,10 @@ The paper leaves the anchor and occupancy definitions open; here they are, exact
   (BENCHMARKS.md "Screen MU") found the largest false alarms on change pairs, unchanged transparent objects under
   relighting or another trajectory, marked in one model only: the marked non-vacant instances that the truth calls
   unchanged had a median share of 0.14, the true changes 0.92. What it cannot see: a real change that one model
-  fails to mark (a small object, an instance split differently) is lost unless it scores at least mutual_score.
+  fails to mark (a small object, an instance split differently) is lost unless it scores at least mutual_score. The
+  exact calib fit (22 sets, 139 change pairs) lost: 0.8542 off, 0.8519 at its best (0.05, 0.15), because a small
+  retexture that one model alone marks (seed-2026 calib_16) was lost (0.994 -> 0), while the transparent sphere's
+  false alarm went (seed-2026 GPU calib_14_remove 0.108 -> 0.667; BENCHMARKS.md "Candidate MU").
 - Geometric (sec. 4.2): over PlenoCI rays, ``dgeo_i = sum w_geo delta / sum w_geo``; geometric anchors are the
   primitives with ``sum w_geo > 0``; an instance is geometric when it is already changed, the mean of dgeo over its
   geometric anchors >= ``tau_inst_geo``, their occupancy >= ``tau_anc_geo`` and its mass ``sum w_geo >= tau_geo``
