@@ -26,9 +26,9 @@ Beside the tables above, the summary gives (``instance_layer_by_shape``, ``false
 - the instance layer against the ground-truth instance maps, per object shape: objects not ok, and why (purity,
   recall, merged into the background), and the models with every object ok;
 - false-alarm pixels by the ground-truth object they fall on, by its material (or ground, wall, ...);
-- the near misses: instances that the truth calls changed or unchanged, that pass psi, phi and the colour and
-  shading tests of the global preset (``configs/change.yaml``) but score in ``[--near-score, tau_inst)``, tabulated
-  by anchor count -- the margin a lower score threshold has.
+- the near misses: instances that the truth calls changed or unchanged, whose one failed gate at the global preset
+  (``configs/change.yaml``; psi, phi, the colour and shading tests pass) is the score, in ``[--near-score,
+  tau_inst)``, tabulated by anchor count -- the margin a lower score threshold has.
 
 An instance's statistics do not depend on the thresholds; whether it was marked comes from each diff's own preset
 (``report.json``), so diffs written under an older preset are diagnosed at that preset.
@@ -51,7 +51,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish, stamp  # noqa: E402 - the benchmarks folder is not a package
 
-from plenoci_ns.change.gating import Thresholds  # noqa: E402
+from plenoci_ns.change.gating import InstanceDecision, Thresholds  # noqa: E402
 from plenoci_ns.data.suite import SuiteError, pair_summary, validate_suite  # noqa: E402
 from plenoci_ns.eval.diagnose import diagnose  # noqa: E402
 
@@ -140,18 +140,21 @@ def false_alarms_by_object(diagnoses: list) -> dict:
 ANCHOR_BINS = (0, 20, 50, 100)
 
 
-def near_misses(rows: list, near_score: float, th: dict) -> dict:
-    """Instances with anchors that pass psi (tau_anc), phi (tau_phi) and are not unmarked by the colour or shading
-    tests (tau_colour, tau_shade, exempt from vacancy tau_vac) but score in [near_score, tau_inst). ``rows``: the
-    diagnoses' instance rows (with ``tag`` and ``pair`` added); ``th``: those thresholds. Returns the rows and, per
-    anchor-count bin (``ANCHOR_BINS``), how many the truth calls changed (and their changed pixels) or unchanged
-    (and their pixels)."""
-    def unmarked(r):
-        fixed = r["vacancy"] < th["tau_vac"]
-        return fixed and ((r["colour"] is not None and th["tau_colour"] > 0 and r["colour"] < th["tau_colour"])
-                          or (th["tau_shade"] > 0 and r["shading"] < th["tau_shade"]))
-    near = [r for r in rows if r["n_anchors"] > 0 and r["truth_changed"] is not None and r["psi"] >= th["tau_anc"]
-            and near_score <= r["score"] < th["tau_inst"] and r["phi"] >= th["tau_phi"] and not unmarked(r)]
+_DECISION_FIELDS = tuple(f.name for f in dataclasses.fields(InstanceDecision))
+NEAR_RULE_KEYS = ("tau_inst", "tau_anc", "tau_phi", "tau_colour", "tau_shade", "tau_vac")
+
+
+def near_misses(rows: list, near_score: float, th: Thresholds) -> dict:
+    """Instances with anchors whose one failed gate at ``th`` is the score (``InstanceDecision.failed_gates``, the
+    gates the diff applies: psi, phi, the colour and shading tests with their vacancy exemption, ...) and that score
+    at least ``near_score``. ``rows``: the diagnoses' instance rows (with ``tag`` and ``pair`` added). Returns the
+    rows and, per anchor-count bin (``ANCHOR_BINS``), how many the truth calls changed (and their changed pixels) or
+    unchanged (and their pixels)."""
+    def score_only(r):
+        d = InstanceDecision(**{k: r[k] for k in _DECISION_FIELDS if k in r})
+        return d.failed_gates(th) == ["score < tau_inst"]
+    near = [r for r in rows if r["n_anchors"] > 0 and r["truth_changed"] is not None and r["score"] >= near_score
+            and score_only(r)]
     bins = []
     for lo, hi in zip(ANCHOR_BINS, ANCHOR_BINS[1:] + (None,)):
         b = [r for r in near if r["n_anchors"] >= lo and (hi is None or r["n_anchors"] < hi)]
@@ -162,7 +165,7 @@ def near_misses(rows: list, near_score: float, th: dict) -> dict:
                      "unchanged_px": sum(r["eval_px"] for r in un)})
     keep = ("tag", "pair", "model", "instance", "n_primitives", "n_anchors", "score", "psi", "phi", "colour",
             "shading", "vacancy", "eval_px", "eval_gt_changed_px", "truth_changed")
-    return {"rule": {"near_score": near_score, **th}, "bins": bins,
+    return {"rule": {"near_score": near_score, **{k: getattr(th, k) for k in NEAR_RULE_KEYS}}, "bins": bins,
             "instances": [{k: r.get(k) for k in keep} for r in near]}
 
 
@@ -305,9 +308,8 @@ def main(argv=None) -> int:
     L += [f"- {k}: {v}" for k, v in fa.items()] or ["- none"]
     near = None
     if diagnoses:
-        preset = dataclasses.asdict(Thresholds())  # the global preset now: the statistics do not depend on it
-        keys = ("tau_inst", "tau_anc", "tau_phi", "tau_colour", "tau_shade", "tau_vac")
-        near = near_misses(inst_rows, args.near_score, {k: float(preset[k]) for k in keys})
+        # the global preset now: the statistics do not depend on it
+        near = near_misses(inst_rows, args.near_score, Thresholds())
         L += ["", f"### Near misses: psi, phi, colour and shading passed, score in [{args.near_score}, tau_inst) "
               f"(the global preset's thresholds: {near['rule']})", "",
               "| anchors | changed (GT changed px) | unchanged (px) |", "|---|---|---|"]

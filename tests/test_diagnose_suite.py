@@ -9,6 +9,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import diagnose_suite as DS  # noqa: E402
+from plenoci_ns.change.gating import Thresholds  # noqa: E402
 
 
 def _obj(name, purity, recall, merged=False, scored=True):
@@ -46,11 +47,14 @@ def test_false_alarms_are_summed_by_material():
 def _inst(score, phi=0.9, psi=0.4, colour=2.0, shading=1.0, vacancy=0.1, anchors=30, truth=False, px=100, gt_px=0):
     return {"tag": "t", "pair": "p", "model": "before", "instance": 1, "n_primitives": 100, "n_anchors": anchors,
             "score": score, "psi": psi, "phi": phi, "colour": colour, "shading": shading, "vacancy": vacancy,
+            "changed": False, "geo_score": 0.0, "geo_psi": 0.0, "geo_mass": 0.0, "mean_wgeo": 0.0,
+            "n_plenoci_rays": 0, "geometric": False,  # the rest of a diagnosis's instance row
             "eval_px": px, "eval_gt_changed_px": gt_px, "truth_changed": truth}
 
 
 def test_near_misses_are_the_instances_just_under_tau_inst_that_every_other_gate_passes():
-    th = {"tau_inst": 0.1, "tau_anc": 0.2, "tau_phi": 0.7, "tau_colour": 1.2, "tau_shade": 0.6, "tau_vac": 0.3}
+    th = Thresholds(tau_inst=0.1, tau_anc=0.2, tau_phi=0.7, tau_colour=1.2, tau_shade=0.6, tau_vac=0.3, tau_snr=0.0,
+                    tau_inst_low=0.0, tau_mutual=0.0)
     rows = [
         _inst(0.09, anchors=150, truth=True, px=500, gt_px=480),  # in: a missed change with many anchors
         _inst(0.07, anchors=10, px=40),                           # in: unchanged, few anchors

@@ -115,18 +115,18 @@ def mutual_test(dec: List, changed: List[Tensor], geometric: List[Tensor], ids: 
     marked = [c.detach().cpu().numpy().astype(bool) for c in changed]
     idn = [i.detach().cpu().numpy().reshape(-1) for i in ids]
     counted = [o.detach().cpu().numpy().reshape(-1) >= th.min_opacity for o in opacities]
-    out_c, out_g = [c.clone() for c in changed], [g.clone() for g in geometric]
+    out_c, out_g = list(changed), list(geometric)  # replaced, never written in place
     for d in dec:
         if not d.changed:
             continue
         t = d.model
-        sel = (idn[t] == d.instance) & counted[t]
-        p = partner_index[t][sel]
+        inst = idn[t] == d.instance
+        p = partner_index[t][inst & counted[t]]
         p = p[p >= 0]
         d.mutual = float(marked[1 - t][p].mean()) if p.size else 0.0
         if d.unmarked_by_mutual(th):
             d.changed = d.geometric = False
-            drop = torch.as_tensor(idn[t] == d.instance, device=out_c[t].device)
+            drop = torch.as_tensor(inst, device=out_c[t].device)
             out_c[t] = out_c[t] & ~drop
             out_g[t] = out_g[t] & ~drop
     return out_c, out_g

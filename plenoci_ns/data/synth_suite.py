@@ -465,11 +465,10 @@ def spec_digest(spec: S.PairSpec) -> str:
     return hashlib.sha256(spec_json(spec).encode()).hexdigest()[:16]
 
 
-def first_pair(seed: int, split: str, index: int, schedule: str = "standard", start: int = 0) -> tuple[int, S.PairSpec]:
-    """``(attempt, spec)`` of pair ``index``: the first attempt from ``start`` whose room holds its change type
-    (:func:`suite_pair` raises :class:`SampleRejected` for the others; nothing is rendered). Raises RuntimeError after
-    MAX_ATTEMPTS."""
-    for attempt in range(start, MAX_ATTEMPTS):
+def first_pair(seed: int, split: str, index: int, schedule: str = "standard") -> tuple[int, S.PairSpec]:
+    """``(attempt, spec)`` of pair ``index``: the first attempt whose room holds its change type (:func:`suite_pair`
+    raises :class:`SampleRejected` for the others; nothing is rendered). Raises RuntimeError after MAX_ATTEMPTS."""
+    for attempt in range(MAX_ATTEMPTS):
         try:
             return attempt, suite_pair(seed, split, index, attempt, schedule)
         except SampleRejected:
