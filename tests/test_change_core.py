@@ -194,7 +194,7 @@ def test_anchor_fraction_ref_scales_the_occupancy_gate_on_models_sparser_in_anch
     """anchor_fraction_ref (gating.occupancy_scale): a model with fewer anchors per primitive than f_ref gets
     tau_anc f_t / f_ref; at or above f_ref, or with the switch off, the gate is tau_anc."""
     from plenoci_ns.change.evidence import ModelEvidence
-    from plenoci_ns.change.gating import Thresholds, gate_model, occupancy_scale
+    from plenoci_ns.change.gating import Thresholds, gate_model, model_occupancy, occupancy_scale
 
     assert occupancy_scale(10, 100, 0.0) == 1.0 and occupancy_scale(30, 100, 0.2) == 1.0
     assert abs(occupancy_scale(10, 100, 0.2) - 0.5) < 1e-12 and occupancy_scale(5, 0, 0.2) == 1.0
@@ -219,3 +219,14 @@ def test_anchor_fraction_ref_scales_the_occupancy_gate_on_models_sparser_in_anch
     # a reference at or below the model's own anchor fraction changes nothing
     same, _, _ = gate_model(ev, ids, opacity, dataclasses.replace(base, anchor_fraction_ref=0.09), 0)
     assert torch.equal(same, off)
+    # model_occupancy (report.json occupancy_gates) states the gates gate_model applied; Gaussians without an id
+    # or under min_opacity are not counted
+    occ = model_occupancy(ev, ids, opacity, on_th)
+    assert occ["counted_primitives"] == 1000 and occ["anchors"] == 90 and abs(occ["anchor_fraction"] - 0.09) < 1e-12
+    assert abs(occ["gate_scale"] - 0.9) < 1e-12 and abs(occ["tau_anc"] - 0.18) < 1e-12
+    assert abs(occ["tau_anc_geo"] - on_th.tau_anc_geo * 0.9) < 1e-12
+    ids2, op2 = ids.clone(), opacity.clone()
+    ids2[:10], op2[10:20] = -1, 0.01  # ten anchors without an id; ten under min_opacity, eight of them anchors
+    occ2 = model_occupancy(ev, ids2, op2, base)
+    assert occ2["counted_primitives"] == 980 and occ2["anchors"] == 72 and occ2["gate_scale"] == 1.0
+    assert occ2["tau_anc"] == base.tau_anc

@@ -86,6 +86,13 @@ def test_diff_detects_and_classifies(pair):
     # the renderer that ran is recorded, not only the "auto" that was asked for (on CPU: the compiled backend)
     assert report["render_backend"]["requested"] == "auto"
     assert set(report["render_backend"]["used"]) == {"cpu"} and report["render_backend"]["build_failures"] == {}
+    # each model's occupancy gates, as gating applied them (anchor fraction, scale, tau_anc), also in report.md
+    occ = report["occupancy_gates"]
+    assert [o["model"] for o in occ] == ["before", "after"]
+    for o, n in zip(occ, report["n_gaussians"]):
+        assert 0 < o["anchors"] <= o["counted_primitives"] <= n and 0 < o["anchor_fraction"] <= 1
+        assert abs(o["tau_anc"] - report["thresholds"]["tau_anc"] * o["gate_scale"]) < 1e-12
+    assert "occupancy gates: before f_t" in (out / "report.md").read_text()
     ev = evaluate_scene(out, root / "pair" / "after" / "change")
     miou = ev["binary"]["headline"]["mIoU"]
     cls = ev["classification"]

@@ -22,7 +22,8 @@ from ..resources import data_dir
 from ..sampling import farthest_point_sampling as _fps
 from .changes import GroupingConfig, ModelGeometry, appearance_ids, geometric_ids, group_changes
 from .evidence import Evidence, EvidenceConfig, ModelEvidence, gather_evidence, views_containing
-from .gating import PRESET_PATH, InstanceDecision, Thresholds, gate_model, indicators, kept_gaussians, read_preset_yaml
+from .gating import (PRESET_PATH, InstanceDecision, Thresholds, gate_model, indicators, kept_gaussians, model_occupancy,
+                     read_preset_yaml)
 from .instance_check import InstanceCheckConfig, gating_ids
 from .masks import render_change_masks
 
@@ -77,6 +78,7 @@ class DiffResult:
     changes: List[Dict[str, Any]] = field(default_factory=list)  # physical changes (changes.json entries)
     change_ids: Tuple[Optional[np.ndarray], Optional[np.ndarray]] = (None, None)  # per Gaussian: its change id or -1
     dropped: List[Dict[str, Any]] = field(default_factory=list)  # fragments dropped by the grouping
+    occupancy: List[Dict[str, Any]] = field(default_factory=list)  # per model: gating.model_occupancy, and its name
 
 
 @dataclass
@@ -223,4 +225,6 @@ def diff_models(g0: Gaussians, g1: Gaussians, sample_cams: Sequence[Camera], eva
     seconds.update({"evidence_total": t1 - t0, "gating": t2 - t1, "masks": t3 - t2})
     return DiffResult(ev, th, changed, geometric, d.decisions, masks, seconds,
                       instance_paths=[dict(p[1], model=name) for p, name in zip(picked, ("before", "after"))],
-                      gating_ids=ids, changes=d.changes, change_ids=d.change_ids, dropped=d.dropped)
+                      gating_ids=ids, changes=d.changes, change_ids=d.change_ids, dropped=d.dropped,
+                      occupancy=[dict(model_occupancy(m, i, g.opacity(), th), model=name)
+                                 for m, i, g, name in zip(ev.models, ids, (g0, g1), ("before", "after"))])

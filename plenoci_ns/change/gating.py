@@ -518,6 +518,20 @@ def occupancy_scale(n_anchors: float, n_counted: float, anchor_fraction_ref: flo
     return min(1.0, (n_anchors / n_counted) / anchor_fraction_ref)
 
 
+def model_occupancy(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds) -> Dict[str, float]:
+    """One model's occupancy gates, as :func:`gate_model` applies them: its anchor fraction f_t (anchors among the
+    primitives with an instance id and opacity >= min_opacity, over those primitives), the factor
+    :func:`occupancy_scale` puts on both gates, and the gates tau_anc and tau_anc_geo after it. report.json
+    ``occupancy_gates`` writes it per model, so a user sees whether the gates were scaled on their models."""
+    ids = instance_ids.cpu().long()
+    counted = (ids >= 0) & (opacity.detach().cpu().reshape(-1) >= th.min_opacity)
+    n_counted, n_anc = float(counted.sum()), float((counted & (ev.count > 0)).sum())
+    occ = occupancy_scale(n_anc, n_counted, th.anchor_fraction_ref)
+    return {"anchor_fraction": n_anc / n_counted if n_counted > 0 else 0.0, "counted_primitives": int(n_counted),
+            "anchors": int(n_anc), "anchor_fraction_ref": th.anchor_fraction_ref, "gate_scale": occ,
+            "tau_anc": th.tau_anc * occ, "tau_anc_geo": th.tau_anc_geo * occ}
+
+
 def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds, model: int,
                all_instances: bool = False, gap: Optional[np.ndarray] = None,
                shade_rgb: Optional[Tuple[np.ndarray, np.ndarray]] = None):
@@ -546,8 +560,8 @@ def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thr
     score = (s_sum + th.score_prior * mu) / (n_anc + th.score_prior).clamp_min(1e-12) - th.score_relative * mu
     score = torch.where(n_anc > 0, score, torch.zeros_like(score))  # module docstring (paper: k = r = 0)
     psi = n_anc / size.clamp_min(1)
-    occ = occupancy_scale(float((anchor & counted).sum()), float(counted.sum()), th.anchor_fraction_ref)
-    tau_anc, tau_anc_geo = th.tau_anc * occ, th.tau_anc_geo * occ  # the occupancy gates on this model
+    gates = model_occupancy(ev, ids, opacity, th)
+    occ, tau_anc, tau_anc_geo = gates["gate_scale"], gates["tau_anc"], gates["tau_anc_geo"]  # this model's gates
     # phi_m's changed anchors (module docstring), measured from the score's own reference r mu_t
     hot = anchor & (dbar - th.score_relative * mu > min(th.phi_level, th.phi_sigmas * noise))
     phi = torch.zeros(n_inst, dtype=torch.float64).index_add_(0, idv[hot], torch.ones(int(hot.sum()),

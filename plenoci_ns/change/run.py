@@ -638,6 +638,8 @@ def _report(cfg: DiffCommandConfig, plan: Plan, inp: Inputs, comp: Computed, out
         "light_changes": light_changes(comp, inp.frame) if cfg.method == "plenoci" else None,
         "same_colour": same_colour(comp, inp.frame) if cfg.method == "plenoci" else None,
         "grouping": dataclasses.asdict(cfg.grouping), "n_dropped_fragments": len(comp.dropped),
+        # per model: anchor fraction f_t and the occupancy gates after anchor_fraction_ref's scaling (gating.py)
+        "occupancy_gates": comp.res.occupancy if cfg.method == "plenoci" else None,
         "n_edge_rays": comp.res.evidence.n_edge_rays if comp.res.evidence else None,
         "n_plenoci_rays": comp.res.evidence.n_plenoci_rays if comp.res.evidence else None,
         "n_edge_rays_unseen_by_other": (sum(v.get("edge_rays_unseen_by_other", 0) for v in comp.res.evidence.per_view)
@@ -729,6 +731,11 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
              f"{((r['mask_source']['after'] or {}).get('source'))}" + (" -- ORACLE instance masks" if r["oracle"] else ""),
              *([f"- gating on: " + "; ".join(f"{p['model']} {p['path']} ({p['reason']})" for p in r["instance_path"])]
                if r.get("instance_path") else []),
+             *([f"- occupancy gates: " + "; ".join(
+                 f"{o['model']} f_t {o['anchor_fraction']:.3f}, tau_anc {o['tau_anc']:.3f}, tau_anc_geo "
+                 f"{o['tau_anc_geo']:.3f}" + (f" (scaled by {o['gate_scale']:.2f}: f_t < anchor_fraction_ref "
+                                              f"{o['anchor_fraction_ref']})" if o["gate_scale"] < 1 else "")
+                 for o in r["occupancy_gates"])] if r.get("occupancy_gates") else []),
              f"- resolution {r['resolution'][0]}x{r['resolution'][1]}, {len(r['sample_views'])} sample views, "
              f"{len(r['evaluation_views'])} evaluation views, device {r['device']}" + (f" ({r['gpu']})" if r["gpu"] else ""),
              *([f"- renderer: {', '.join(f'{k} ({v} renders)' for k, v in rb['used'].items()) or 'none'}"
