@@ -9,7 +9,10 @@
 #   GPU calib_04..11 at cap 50,000: 0.787 -> 0.852, no pair down, FPR 0
 #   GPU calib_12..17 at cap 50,000: 0.501 -> 0.656 (calib_12 1.000 -> 0.708)
 #   CPU calib_04..11 at cap 30,000: 0.868 -> 0.868, unchanged
-# Not the default: its rule asked for a gain on the CPU set as well, and that set did not move.
+#   GPU seed-2042 calib_00..05 at cap 50,000 (H100, 2026-12-25, candidate O4): 0.786 -> 0.742 (calib_04_retexture
+#   0.830 -> 0.565, the rest unchanged)
+# Not the default: O3's rule asked for a gain on the CPU set as well, and that set did not move; O4 (the same value
+# as the default) lost on a third dense set (benchmarks/results_decision_rules_occupancy_o4_s36_2026-12-25.md).
 thresholds:
   anchor_fraction_ref: 0.25
 provenance:

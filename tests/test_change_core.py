@@ -230,3 +230,8 @@ def test_anchor_fraction_ref_scales_the_occupancy_gate_on_models_sparser_in_anch
     occ2 = model_occupancy(ev, ids2, op2, base)
     assert occ2["counted_primitives"] == 980 and occ2["anchors"] == 72 and occ2["gate_scale"] == 1.0
     assert occ2["tau_anc"] == base.tau_anc
+    # f_t 0.09 / 0.073 are under the sparsest fit model's 0.159: flagged; a model at the fit data's median is not
+    assert occ["below_fit_range"] and occ2["below_fit_range"]
+    ev3 = ModelEvidence.zeros(N)
+    ev3.count[:311] = 1.0
+    assert not model_occupancy(ev3, ids, opacity, base)["below_fit_range"]

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import torch
 
+from plenoci_ns.change.gating import FIT_MIN_ANCHOR_FRACTION
 from plenoci_ns.splat.synthetic import BOXES_AFTER, BOXES_BEFORE, write_ground_truth
 
 pytestmark = pytest.mark.slow
@@ -92,6 +93,7 @@ def test_diff_detects_and_classifies(pair):
     for o, n in zip(occ, report["n_gaussians"]):
         assert 0 < o["anchors"] <= o["counted_primitives"] <= n and 0 < o["anchor_fraction"] <= 1
         assert abs(o["tau_anc"] - report["thresholds"]["tau_anc"] * o["gate_scale"]) < 1e-12
+        assert o["below_fit_range"] == (o["anchor_fraction"] < FIT_MIN_ANCHOR_FRACTION)
     assert "occupancy gates: before f_t" in (out / "report.md").read_text()
     ev = evaluate_scene(out, root / "pair" / "after" / "change")
     miou = ev["binary"]["headline"]["mIoU"]

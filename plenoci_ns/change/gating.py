@@ -509,6 +509,13 @@ def effective_tau_inst(th: "Thresholds", noise: float) -> float:
     return min(th.tau_inst, th.tau_snr * noise) if th.tau_snr > 0 else th.tau_inst
 
 
+FIT_MIN_ANCHOR_FRACTION = 0.159
+"""The smallest anchor fraction f_t among the models the preset's occupancy gate tau_anc was fitted on (f_t
+0.159-0.467, median 0.311; ``benchmarks/results_anchor_fraction_calib_fitdata_s23_2026-12-24.json``). A model under
+it is denser than any of them (e.g. GPU models of 50,000 Gaussians at 160x120: f_t 0.13-0.19): ns-plenoci-diff says
+so in its log and in report.json ``occupancy_gates`` (``below_fit_range``)."""
+
+
 def occupancy_scale(n_anchors: float, n_counted: float, anchor_fraction_ref: float) -> float:
     """The factor on tau_anc and tau_anc_geo for a model with ``n_anchors`` anchors among ``n_counted`` primitives of
     opacity >= min_opacity: ``min(1, f_t / f_ref)`` with f_t = n_anchors / n_counted (module docstring); 1 when
@@ -521,15 +528,18 @@ def occupancy_scale(n_anchors: float, n_counted: float, anchor_fraction_ref: flo
 def model_occupancy(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds) -> Dict[str, float]:
     """One model's occupancy gates, as :func:`gate_model` applies them: its anchor fraction f_t (anchors among the
     primitives with an instance id and opacity >= min_opacity, over those primitives), the factor
-    :func:`occupancy_scale` puts on both gates, and the gates tau_anc and tau_anc_geo after it. report.json
-    ``occupancy_gates`` writes it per model, so a user sees whether the gates were scaled on their models."""
+    :func:`occupancy_scale` puts on both gates, the gates tau_anc and tau_anc_geo after it, and whether f_t is under
+    :data:`FIT_MIN_ANCHOR_FRACTION`. report.json ``occupancy_gates`` writes it per model, so a user sees whether the
+    gates were scaled on their models and whether those models are denser than the preset's fit data."""
     ids = instance_ids.cpu().long()
     counted = (ids >= 0) & (opacity.detach().cpu().reshape(-1) >= th.min_opacity)
     n_counted, n_anc = float(counted.sum()), float((counted & (ev.count > 0)).sum())
     occ = occupancy_scale(n_anc, n_counted, th.anchor_fraction_ref)
-    return {"anchor_fraction": n_anc / n_counted if n_counted > 0 else 0.0, "counted_primitives": int(n_counted),
-            "anchors": int(n_anc), "anchor_fraction_ref": th.anchor_fraction_ref, "gate_scale": occ,
-            "tau_anc": th.tau_anc * occ, "tau_anc_geo": th.tau_anc_geo * occ}
+    f_t = n_anc / n_counted if n_counted > 0 else 0.0
+    return {"anchor_fraction": f_t, "counted_primitives": int(n_counted), "anchors": int(n_anc),
+            "anchor_fraction_ref": th.anchor_fraction_ref, "gate_scale": occ,
+            "tau_anc": th.tau_anc * occ, "tau_anc_geo": th.tau_anc_geo * occ,
+            "below_fit_range": bool(n_counted > 0 and f_t < FIT_MIN_ANCHOR_FRACTION)}
 
 
 def gate_model(ev: ModelEvidence, instance_ids: Tensor, opacity: Tensor, th: Thresholds, model: int,

@@ -50,7 +50,7 @@ from .detect import DEFAULT_THRESHOLDS_PATH, DiffResult, diff_models, decide, fa
     load_threshold_preset, preset_plenoci_config, preset_provenance
 from .evidence import EvidenceConfig, save_evidence
 from .features import FeatureConfig, FeatureExtractor
-from .gating import Thresholds, indicators
+from .gating import FIT_MIN_ANCHOR_FRACTION, Thresholds, indicators
 from .grid import grid_search
 from .instance_check import InstanceCheckConfig, gating_ids, preset_instance_check, use_pairwise2d
 from .instance_check import resolved as resolved_check
@@ -710,6 +710,12 @@ def run_diff(cfg: DiffCommandConfig, log: Callable[[str], None] = print) -> Path
     used = {k: v - renders_before.get(k, 0) for k, v in backends_used().items() if v > renders_before.get(k, 0)}
     rb = {"requested": comp.pcfg.backend, "used": used, "build_failures": build_failures()}
     out = write(cfg, plan, inp, comp, t_start, rb)
+    for o in comp.res.occupancy if cfg.method == "plenoci" else []:
+        if o["below_fit_range"]:
+            log(f"ns-plenoci-diff: WARNING: the {o['model']} model's anchor fraction f_t {o['anchor_fraction']:.3f} "
+                f"is under {FIT_MIN_ANCHOR_FRACTION}, the sparsest model the preset's occupancy gate was fitted on: "
+                "it is denser than the benchmark's models, where the preset is least reliable (README, 'Models much "
+                "denser'; report.json occupancy_gates)")
     log(f"ns-plenoci-diff: {len(comp.changes)} changes -> {out}/ ({time.time() - t_start:.1f} s)")
     return out
 
@@ -735,6 +741,7 @@ def _report_md(r: Dict[str, Any], changes: List[Dict[str, Any]]) -> str:
                  f"{o['model']} f_t {o['anchor_fraction']:.3f}, tau_anc {o['tau_anc']:.3f}, tau_anc_geo "
                  f"{o['tau_anc_geo']:.3f}" + (f" (scaled by {o['gate_scale']:.2f}: f_t < anchor_fraction_ref "
                                               f"{o['anchor_fraction_ref']})" if o["gate_scale"] < 1 else "")
+                 + (" -- denser than every model the preset was fitted on" if o.get("below_fit_range") else "")
                  for o in r["occupancy_gates"])] if r.get("occupancy_gates") else []),
              f"- resolution {r['resolution'][0]}x{r['resolution'][1]}, {len(r['sample_views'])} sample views, "
              f"{len(r['evaluation_views'])} evaluation views, device {r['device']}" + (f" ({r['gpu']})" if r["gpu"] else ""),
