@@ -309,6 +309,49 @@ def test_geometric_segmentation_separates_objects_from_the_floor():
     assert np.array_equal(segment_geometric(z, K, InstanceMaskConfig()), seg)
 
 
+def test_training_masks_label_the_floor_at_an_objects_edge():
+    """geometric_boundary_px 0 (candidate B0H, a switch): the floor's pixels next to an object are labelled floor,
+    so the contrastive loss pulls a floor Gaussian that renders into the object's edge back towards the floor. With
+    the 1 px band (the default) those pixels are unlabelled and such Gaussians take the object's
+    feature (the rods' floor ring, BENCHMARKS.md "Where the rods' floor ring comes from")."""
+    from plenoci_ns.splat.masks import segment_geometric
+
+    z, gt, K = _raycast_room()
+    seg = segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=0))
+    floor_id = np.unique(seg[(gt == 1) & (seg >= 0)], return_counts=True)
+    floor_id = floor_id[0][floor_id[1].argmax()]
+    for o in (2, 3):
+        obj = (gt == o).astype(np.uint8)
+        ring = cv2.dilate(obj, np.ones((3, 3), np.uint8)).astype(bool) & (gt == 1)
+        assert ring.sum() > 20, o
+        main = np.bincount(seg[(gt == o) & (seg >= 0)]).argmax()
+        assert (seg[ring] >= 0).mean() > 0.95 and (seg[ring] == main).mean() < 0.05, o  # labelled, not the object
+        assert (seg[ring] == floor_id).mean() > 0.6, (o, (seg[ring] == floor_id).mean())
+        banded = segment_geometric(z, K, InstanceMaskConfig())
+        banded_floor = np.bincount(banded[(gt == 1) & (banded >= 0)]).argmax()
+        # with the band most of the ring is unlabelled, and almost none of it is the floor's
+        assert (banded[ring] >= 0).mean() < 0.5 and (banded[ring] == banded_floor).mean() < 0.2, o
+
+
+def test_colour_masks_keep_their_band_and_the_default_depth_masks_stay_as_before(tmp_path):
+    """Masks from the colour image alone keep the 1 px band (without it a colour-only box scene's held-out instance ARI
+    fell to 0.48, candidate B0); geometric_boundary_px None (the default) gives the depth masks of before the switch
+    (classical_boundary_px's band), and 0 takes that band away."""
+    from plenoci_ns.splat.masks import depth_band_px, segment_classical, segment_geometric, unbanded
+
+    img = np.zeros((40, 60, 3), np.uint8)
+    img[:, 30:] = 200  # two flat colour halves
+    seg = segment_classical(img, None, InstanceMaskConfig())
+    assert (seg[:, 29:31] == -1).all() and (seg[:, :20] >= 0).all()  # the band at the colour edge
+    assert (segment_classical(img, None, unbanded(InstanceMaskConfig()))[:, 29:31] >= 0).all()
+    assert depth_band_px(InstanceMaskConfig()) == 1 and depth_band_px(InstanceMaskConfig(geometric_boundary_px=0)) == 0
+    z, gt, K = _raycast_room()
+    legacy = segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=None))
+    assert np.array_equal(legacy, segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=1)))
+    assert np.array_equal(legacy, segment_geometric(z, K, InstanceMaskConfig()))  # the default is the legacy
+    assert (legacy == -1).sum() > (segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=0)) == -1).sum()
+
+
 def _vertical_cylinder_t(eye, dirs, c, r, z0, z1, top_cap):
     """Ray parameter [H, W] where the rays ``dirs`` from ``eye`` first meet a vertical cylinder (centre ``c`` (x, y),
     radius ``r``, from z0 to z1): its side, and its top disk with ``top_cap``; inf where they miss it."""
@@ -363,12 +406,13 @@ def test_geometric_thin_px_makes_a_thin_pole_one_segment():
         return _best_segment(seg, pole)[:2]
 
     jump = InstanceMaskConfig().hybrid_depth_jump  # the geometric stage of the default (hybrid) masks
-    off_share, _ = share(InstanceMaskConfig(classical_boundary_px=0, geometric_depth_jump=jump, geometric_thin_px=0))
-    on_share, on_purity = share(InstanceMaskConfig(classical_boundary_px=0, geometric_depth_jump=jump, geometric_thin_px=3))
+    off_share, _ = share(InstanceMaskConfig(geometric_boundary_px=0, geometric_depth_jump=jump, geometric_thin_px=0))
+    on_share, on_purity = share(InstanceMaskConfig(geometric_boundary_px=0, geometric_depth_jump=jump, geometric_thin_px=3))
     assert off_share < 0.5, off_share  # fragmented without it
     assert on_share > 0.8 and on_purity > 0.9, (on_share, on_purity)
-    # with the training masks' 1 px band, geometric_keep_thin keeps the pole's segment whole
-    band_share, _ = share(InstanceMaskConfig(geometric_depth_jump=jump, geometric_thin_px=3, geometric_keep_thin=0.5))
+    # with a 1 px band (the training masks' until 2026-12-25), geometric_keep_thin keeps the pole's segment whole
+    band_share, _ = share(InstanceMaskConfig(geometric_boundary_px=1, geometric_depth_jump=jump, geometric_thin_px=3,
+                                             geometric_keep_thin=0.5))
     assert band_share > 0.8, band_share
     # the other objects' segments are those without it
     for dj in (1.0, jump):
@@ -452,7 +496,8 @@ def test_geometric_thin_px_off_keeps_the_mask_cache_of_earlier_versions(tmp_path
     cv2.imwrite(str(d), (z * 1000).astype(np.uint16))
     kw = dict(depth_paths=[d], intrinsics=[K])
     before = InstanceMaskConfig(source="classical", geometric_thin_px=0, geometric_keep_thin=0.0,
-                                geometric_crease_deg=15.0, geometric_contact_chroma=0.0)  # the defaults before 2026-12-24
+                                geometric_crease_deg=15.0, geometric_contact_chroma=0.0,
+                                geometric_boundary_px=None)  # the defaults before 2026-12-24
     off = compute_masks(before, tmp_path, [p], lambda i: img, **kw)
     on = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, [p], lambda i: img, **kw)
     assert off.cache != on.cache
@@ -475,23 +520,30 @@ def test_classical_auto_picks_hybrid_with_depth_maps(tmp_path):
         paths.append(p)
         dpaths.append(d)
     logs = []
-    ms = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, paths, lambda i: img, depth_paths=dpaths,
-                       intrinsics=[K, K], log=logs.append)
+    # the 1 px band (the default until 2026-12-25): without it, random texture leaves colour slivers inside the
+    # box's segment (13 pieces here), which the clustering's mask affinity then joins (BENCHMARKS.md "Candidate B0")
+    ms = compute_masks(InstanceMaskConfig(source="classical", geometric_boundary_px=1), tmp_path, paths, lambda i: img,
+                       depth_paths=dpaths, intrinsics=[K, K], log=logs.append)
     assert ms.details["classical_mode"] == "hybrid" and "hybrid" in ms.reason
     box = (gt == 2) & (ms.masks[0] >= 0)
     # random texture does not fragment the box: no more segments than the depth alone gives it (its faces; with
     # geometric_keep_thin the narrow ones keep their band pixels)
     from plenoci_ns.splat.masks import relabel, segment_geometric
-    cfg = InstanceMaskConfig(source="classical")
+    cfg = InstanceMaskConfig(source="classical", geometric_boundary_px=1)
     geo = relabel(segment_geometric(z, K, replace(cfg, geometric_depth_jump=cfg.hybrid_depth_jump)), cfg.min_mask_fraction)
     assert np.unique(ms.masks[0][box]).size <= max(3, np.unique(geo[(gt == 2) & (geo >= 0)]).size)
-    ms2 = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, paths, lambda i: img, log=logs.append)
+    ms2 = compute_masks(InstanceMaskConfig(source="classical", geometric_boundary_px=1), tmp_path, paths, lambda i: img,
+                        log=logs.append)
     assert ms2.details["classical_mode"] == "colour" and ms2.cache != ms.cache
+    ms3 = compute_masks(InstanceMaskConfig(source="classical"), tmp_path, paths, lambda i: img, depth_paths=dpaths,
+                        intrinsics=[K, K], log=logs.append)
+    assert ms3.details["classical_mode"] == "hybrid" and ms3.cache != ms.cache  # the default: no band, its own cache
 
 
 def test_hybrid_splits_a_flat_coloured_object_off_the_floor_and_keeps_the_floor_whole():
     """classical_mode='hybrid': a 'book' painted on the floor (no depth step) is in the floor's geometric segment;
-    the colour split gives it its own segment, while the floor's mild texture stays one segment."""
+    the colour split gives it its own segment, while the floor's mild texture stays one segment. With the 1 px band
+    (the default until 2026-12-25); without it the book's colour edge leaves slivers beside its segment."""
     from plenoci_ns.splat.masks import segment_depth_frame, segment_geometric
 
     z, gt, K = _raycast_room()
@@ -505,7 +557,7 @@ def test_hybrid_splits_a_flat_coloured_object_off_the_floor_and_keeps_the_floor_
     book &= gt == 1
     img[book] = (0.8, 0.2, 0.15)
     geo = segment_geometric(z, K, InstanceMaskConfig())
-    hyb = segment_depth_frame(img, z, K, InstanceMaskConfig(classical_mode="hybrid"))
+    hyb = segment_depth_frame(img, z, K, InstanceMaskConfig(classical_mode="hybrid", geometric_boundary_px=1))
     inner = book & (geo >= 0) & (hyb >= 0)
     floor_seg = np.bincount(geo[(gt == 1) & (geo >= 0)]).argmax()
     assert (geo[inner] == floor_seg).all()  # geometric: the book is floor

@@ -32,7 +32,7 @@ from torch import Tensor
 from ..change.run import open_run, run_dataparser_outputs
 from ..render import Camera, Gaussians, render
 from ..splat.instance import cluster_instances, mask_votes
-from ..splat.masks import compute_masks
+from ..splat.masks import compute_masks, unbanded
 from ..splat.runs import load_run_config
 
 
@@ -246,7 +246,7 @@ def run_mask_views(trainer_config, log=lambda msg: None, vote_masks: Optional[st
 
     intr = [(float(cams.fx[i]), float(cams.fy[i]), float(cams.cx[i]), float(cams.cy[i])) for i in range(len(files))]
     which = vote_masks or getattr(trainer_config.pipeline.model.clustering, "vote_masks", "unbanded")
-    mcfg = replace(dm_cfg.masks, classical_boundary_px=0) if which == "unbanded" else dm_cfg.masks
+    mcfg = unbanded(dm_cfg.masks) if which == "unbanded" else dm_cfg.masks
     ms = compute_masks(mcfg, capture, files, image, instance_paths=meta.get("instance_filenames"),
                        depth_paths=meta.get("depth_filenames"), intrinsics=intr, log=log)
     return [(Camera.from_nerfstudio(cams, i), ms.masks[i]) for i in range(len(files))]

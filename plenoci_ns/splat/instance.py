@@ -164,8 +164,9 @@ class InstanceClusteringConfig:
     every gate (BENCHMARKS.md "Candidate R3")."""
     vote_masks: Literal["unbanded", "training"] = "unbanded"
     """Which masks vote: 'unbanded' (classical masks: the training masks' segmentation without the unlabelled
-    ``classical_boundary_px`` band, which erases most pixels of a thin object; computed once and cached beside the
-    training masks; SAM and folder masks are used as they are) or 'training' (the masks the loss used)."""
+    ``classical_boundary_px`` / ``geometric_boundary_px`` band, which erases most pixels of a thin object; computed
+    once and cached beside the training masks; SAM and folder masks are used as they are) or 'training' (the masks
+    the loss used; since 2026-12-25 the same as 'unbanded' for frames with a depth map)."""
     min_opacity: float = 0.05
     """Gaussians below this opacity do not seed or shape clusters; they take the id of the nearest cluster."""
     max_points: int = 200_000

@@ -148,8 +148,18 @@ class InstanceMaskConfig:
     classical_max_side: int = 512
     """classical: images are segmented at most this large (ids are resized back with nearest neighbour)."""
     classical_boundary_px: int = 1
-    """classical: pixels within this distance of a segment boundary are left unlabelled (blurred edges form thin
-    spurious segments; those vanish entirely)."""
+    """classical, colour masks (no depth): pixels within this distance of a segment boundary are left unlabelled
+    (blurred colour edges form thin spurious segments; those vanish entirely). Masks of frames with a depth map use
+    ``geometric_boundary_px`` instead."""
+    geometric_boundary_px: Optional[int] = None
+    """geometric and hybrid masks (frames with a depth map; ours, candidate B0H, a switch, off): the band for the depth
+    segmentation and its colour split; None (default) = ``classical_boundary_px``, the masks and cache as before. 0:
+    with the 1 px band the floor's pixels next to an object's edge are unlabelled, so the loss pulls the floor
+    Gaussians rendering into that edge towards the object's feature alone, and they join its instance (the rods'
+    floor ring; BENCHMARKS.md "Where the rods' floor ring comes from"). At 0, on three calib sets, objects ok
+    106 -> 118, 114 -> 120 and 97 -> 110, at mIoU +0.022, -0.008, -0.001; it failed its rule on one object merged
+    into the background (BENCHMARKS.md "Candidates B0 and B0H"). Colour-only masks keep ``classical_boundary_px``:
+    without a band there, a colour-only box scene's held-out instance ARI fell from >= 0.8 to 0.48 (candidate B0)."""
     min_mask_fraction: float = 0.001
     """Masks smaller than this fraction of the image are set to unlabelled (all sources)."""
     cache_dir: Optional[Path] = None
@@ -238,7 +248,7 @@ def _code_fingerprint(source: str, classical_mode: Optional[str]) -> str:
     if source == "sam":
         fns: list = [SamSegmenter, masks_to_ids, relabel]
     elif classical_mode in ("geometric", "hybrid"):
-        fns = [segment_depth_frame, segment_geometric, _thin_structure_pairs, join_contacts, split_surfaces_by_colour,
+        fns = [segment_depth_frame, depth_band_px, segment_geometric, _thin_structure_pairs, join_contacts, split_surfaces_by_colour,
                erode_boundaries, relabel, _unit_rgb]
     else:
         fns = [segment_classical, erode_boundaries, relabel, _unit_rgb]
@@ -381,7 +391,7 @@ def segment_geometric(depth_m: np.ndarray, intrinsics: Tuple[float, float, float
     comp[~valid] = UNLABELLED
     if cfg.geometric_contact_chroma > 0 and image is not None:  # stage 3: one material across a concave contact
         comp = join_contacts(comp, z, footprint, image, cfg)
-    return erode_boundaries(comp, cfg.classical_boundary_px, cfg.geometric_keep_thin)
+    return erode_boundaries(comp, depth_band_px(cfg), cfg.geometric_keep_thin)
 
 
 def join_contacts(ids: np.ndarray, z: np.ndarray, footprint: np.ndarray, image: np.ndarray,
@@ -500,12 +510,23 @@ def split_surfaces_by_colour(ids: np.ndarray, image: np.ndarray, cfg: InstanceMa
             if np.linalg.norm(img[m].mean(0) - ref) > cfg.hybrid_colour_delta:
                 out[m] = nxt
                 nxt += 1
-    px = int(cfg.classical_boundary_px)
+    px = depth_band_px(cfg)
     if px <= 0 or nxt == int(ids.max()) + 1:
         return out
     # unlabelled bands at the new pieces' boundaries only (the geometric ones are already there)
     near = cv2.dilate((out != ids).astype(np.uint8), np.ones((2 * px + 1, 2 * px + 1), np.uint8)) > 0
     return np.where(near, erode_boundaries(out, px), out)
+
+
+def depth_band_px(cfg: InstanceMaskConfig) -> int:
+    """The unlabelled band of masks from a depth map: ``geometric_boundary_px``, or ``classical_boundary_px`` where
+    that is None."""
+    return int(cfg.classical_boundary_px if cfg.geometric_boundary_px is None else cfg.geometric_boundary_px)
+
+
+def unbanded(cfg: InstanceMaskConfig) -> InstanceMaskConfig:
+    """The same masks without any boundary band (the clustering's vote masks, ``vote_masks unbanded``)."""
+    return replace(cfg, classical_boundary_px=0, geometric_boundary_px=0)
 
 
 def segment_depth_frame(image: np.ndarray, depth_m: np.ndarray, intrinsics: Tuple[float, float, float, float],
@@ -699,6 +720,8 @@ def compute_masks(
     if not cfg.geometric_thin_px:  # off: the hash of the masks cached before the switch existed (they are the same)
         settings.pop("geometric_thin_px", None)
         settings.pop("geometric_thin_jump", None)
+    if cfg.geometric_boundary_px is None:  # the band of classical_boundary_px: the masks and cache of before 2026-12-25
+        settings.pop("geometric_boundary_px", None)
     if not cfg.geometric_contact_chroma:  # off: the same masks as before the switch existed, the same cache
         settings.pop("geometric_contact_chroma", None)
         settings.pop("geometric_contact_jump", None)

@@ -13,7 +13,7 @@ Differences from nerfstudio 1.1.5's `Trainer`:
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Type
 
@@ -24,6 +24,7 @@ from nerfstudio.utils.rich_utils import CONSOLE
 
 from plenoci_ns.render import Camera
 from plenoci_ns.render import cpu as cpu_backend
+from plenoci_ns.splat.masks import unbanded
 
 
 @dataclass
@@ -72,7 +73,7 @@ class PlenociTrainer(Trainer):
         cams = dm.train_dataset.cameras
         if model.config.clustering.vote_masks == "unbanded":
             if getattr(self, "_vote_masks", None) is None:  # computed (or read from the cache) once per training
-                self._vote_masks = dm.compute_train_masks(replace(dm.config.masks, classical_boundary_px=0)).masks
+                self._vote_masks = dm.compute_train_masks(unbanded(dm.config.masks)).masks
             masks = self._vote_masks
         else:
             masks = [cached[i]["instance_mask"] for i in range(len(cached))]
