@@ -320,6 +320,8 @@ def test_training_masks_label_the_floor_at_an_objects_edge():
     seg = segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=0))
     floor_id = np.unique(seg[(gt == 1) & (seg >= 0)], return_counts=True)
     floor_id = floor_id[0][floor_id[1].argmax()]
+    banded = segment_geometric(z, K, InstanceMaskConfig())
+    banded_floor = np.bincount(banded[(gt == 1) & (banded >= 0)]).argmax()
     for o in (2, 3):
         obj = (gt == o).astype(np.uint8)
         ring = cv2.dilate(obj, np.ones((3, 3), np.uint8)).astype(bool) & (gt == 1)
@@ -327,8 +329,6 @@ def test_training_masks_label_the_floor_at_an_objects_edge():
         main = np.bincount(seg[(gt == o) & (seg >= 0)]).argmax()
         assert (seg[ring] >= 0).mean() > 0.95 and (seg[ring] == main).mean() < 0.05, o  # labelled, not the object
         assert (seg[ring] == floor_id).mean() > 0.6, (o, (seg[ring] == floor_id).mean())
-        banded = segment_geometric(z, K, InstanceMaskConfig())
-        banded_floor = np.bincount(banded[(gt == 1) & (banded >= 0)]).argmax()
         # with the band most of the ring is unlabelled, and almost none of it is the floor's
         assert (banded[ring] >= 0).mean() < 0.5 and (banded[ring] == banded_floor).mean() < 0.2, o
 

@@ -20,7 +20,7 @@ into them (issue 10's goal: purity >= 0.8 and recall >= 0.8 per object, none mer
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 

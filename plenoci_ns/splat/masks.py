@@ -248,8 +248,8 @@ def _code_fingerprint(source: str, classical_mode: Optional[str]) -> str:
     if source == "sam":
         fns: list = [SamSegmenter, masks_to_ids, relabel]
     elif classical_mode in ("geometric", "hybrid"):
-        fns = [segment_depth_frame, depth_band_px, segment_geometric, _thin_structure_pairs, join_contacts, split_surfaces_by_colour,
-               erode_boundaries, relabel, _unit_rgb]
+        fns = [segment_depth_frame, depth_band_px, segment_geometric, _thin_structure_pairs, join_contacts,
+               split_surfaces_by_colour, erode_boundaries, relabel, _unit_rgb]
     else:
         fns = [segment_classical, erode_boundaries, relabel, _unit_rgb]
     return hashlib.sha1("".join(inspect.getsource(f) for f in fns).encode()).hexdigest()[:12]
