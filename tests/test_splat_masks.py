@@ -310,9 +310,9 @@ def test_geometric_segmentation_separates_objects_from_the_floor():
 
 
 def test_training_masks_label_the_floor_at_an_objects_edge():
-    """geometric_boundary_px 0 (candidate B0H, a switch): the floor's pixels next to an object are labelled floor,
+    """geometric_boundary_px 0 (candidate B0H, the default): the floor's pixels next to an object are labelled floor,
     so the contrastive loss pulls a floor Gaussian that renders into the object's edge back towards the floor. With
-    the 1 px band (the default) those pixels are unlabelled and such Gaussians take the object's
+    the 1 px band (geometric_boundary_px 1, the default before 2026-12-25) those pixels are unlabelled and such Gaussians take the object's
     feature (the rods' floor ring, BENCHMARKS.md "Where the rods' floor ring comes from")."""
     from plenoci_ns.splat.masks import segment_geometric
 
@@ -320,7 +320,7 @@ def test_training_masks_label_the_floor_at_an_objects_edge():
     seg = segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=0))
     floor_id = np.unique(seg[(gt == 1) & (seg >= 0)], return_counts=True)
     floor_id = floor_id[0][floor_id[1].argmax()]
-    banded = segment_geometric(z, K, InstanceMaskConfig())
+    banded = segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=1))
     banded_floor = np.bincount(banded[(gt == 1) & (banded >= 0)]).argmax()
     for o in (2, 3):
         obj = (gt == o).astype(np.uint8)
@@ -333,10 +333,10 @@ def test_training_masks_label_the_floor_at_an_objects_edge():
         assert (banded[ring] >= 0).mean() < 0.5 and (banded[ring] == banded_floor).mean() < 0.2, o
 
 
-def test_colour_masks_keep_their_band_and_the_default_depth_masks_stay_as_before(tmp_path):
+def test_colour_masks_keep_their_band_and_the_depth_masks_have_none_by_default(tmp_path):
     """Masks from the colour image alone keep the 1 px band (without it a colour-only box scene's held-out instance ARI
-    fell to 0.48, candidate B0); geometric_boundary_px None (the default) gives the depth masks of before the switch
-    (classical_boundary_px's band), and 0 takes that band away."""
+    fell to 0.48, candidate B0); geometric_boundary_px 0 (the default since 2026-12-25) takes that band away from the
+    depth masks, and None gives the depth masks of before (classical_boundary_px's band)."""
     from plenoci_ns.splat.masks import depth_band_px, segment_classical, segment_geometric, unbanded
 
     img = np.zeros((40, 60, 3), np.uint8)
@@ -344,11 +344,12 @@ def test_colour_masks_keep_their_band_and_the_default_depth_masks_stay_as_before
     seg = segment_classical(img, None, InstanceMaskConfig())
     assert (seg[:, 29:31] == -1).all() and (seg[:, :20] >= 0).all()  # the band at the colour edge
     assert (segment_classical(img, None, unbanded(InstanceMaskConfig()))[:, 29:31] >= 0).all()
-    assert depth_band_px(InstanceMaskConfig()) == 1 and depth_band_px(InstanceMaskConfig(geometric_boundary_px=0)) == 0
+    assert depth_band_px(InstanceMaskConfig()) == 0 and depth_band_px(InstanceMaskConfig(geometric_boundary_px=None)) == 1
     z, gt, K = _raycast_room()
     legacy = segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=None))
     assert np.array_equal(legacy, segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=1)))
-    assert np.array_equal(legacy, segment_geometric(z, K, InstanceMaskConfig()))  # the default is the legacy
+    assert np.array_equal(segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=0)),
+                          segment_geometric(z, K, InstanceMaskConfig()))  # the default: no band
     assert (legacy == -1).sum() > (segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=0)) == -1).sum()
 
 

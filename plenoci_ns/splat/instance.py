@@ -166,7 +166,7 @@ class InstanceClusteringConfig:
     """Which masks vote: 'unbanded' (classical masks: the training masks' segmentation without the unlabelled
     ``classical_boundary_px`` / ``geometric_boundary_px`` band, which erases most pixels of a thin object; computed
     once and cached beside the training masks; SAM and folder masks are used as they are) or 'training' (the masks
-    the loss used; the same as 'unbanded' for frames with a depth map when ``geometric_boundary_px`` is 0)."""
+    the loss used; for frames with a depth map the same as 'unbanded' at the default ``geometric_boundary_px`` 0)."""
     min_opacity: float = 0.05
     """Gaussians below this opacity do not seed or shape clusters; they take the id of the nearest cluster."""
     max_points: int = 200_000

@@ -151,15 +151,16 @@ class InstanceMaskConfig:
     """classical, colour masks (no depth): pixels within this distance of a segment boundary are left unlabelled
     (blurred colour edges form thin spurious segments; those vanish entirely). Masks of frames with a depth map use
     ``geometric_boundary_px`` instead."""
-    geometric_boundary_px: Optional[int] = None
-    """geometric and hybrid masks (frames with a depth map; ours, candidate B0H, a switch, off): the band for the depth
-    segmentation and its colour split; None (default) = ``classical_boundary_px``, the masks and cache as before. 0:
-    with the 1 px band the floor's pixels next to an object's edge are unlabelled, so the loss pulls the floor
-    Gaussians rendering into that edge towards the object's feature alone, and they join its instance (the rods'
-    floor ring; BENCHMARKS.md "Where the rods' floor ring comes from"). At 0, on three calib sets, objects ok
-    106 -> 118, 114 -> 120 and 97 -> 110, at mIoU +0.022, -0.008, -0.001; it failed its rule on one object merged
-    into the background (BENCHMARKS.md "Candidates B0 and B0H"). Colour-only masks keep ``classical_boundary_px``:
-    without a band there, a colour-only box scene's held-out instance ARI fell from >= 0.8 to 0.48 (candidate B0)."""
+    geometric_boundary_px: Optional[int] = 0
+    """geometric and hybrid masks (frames with a depth map; ours, candidate B0H, the default since 2026-12-25): the
+    band for the depth segmentation and its colour split; None = ``classical_boundary_px`` (1), the masks and cache of
+    before. 0 (default): with the 1 px band the floor's pixels next to an object's edge are unlabelled, so the loss
+    pulls the floor Gaussians rendering into that edge towards the object's feature alone, and they join its instance
+    (the rods' floor ring; BENCHMARKS.md "Where the rods' floor ring comes from"). At 0, on four calib sets, objects
+    ok 106 -> 118, 114 -> 120, 97 -> 110 and 106 -> 119, at mIoU +0.022, -0.008, -0.001 and +0.011; adopted by its
+    second rule (benchmarks/results_decision_rules_band0h_second_s37_2026-12-25.md; BENCHMARKS.md "B0H adopted").
+    Colour-only masks keep ``classical_boundary_px``: without a band there, a colour-only box scene's held-out
+    instance ARI fell from >= 0.8 to 0.48 (candidate B0)."""
     min_mask_fraction: float = 0.001
     """Masks smaller than this fraction of the image are set to unlabelled (all sources)."""
     cache_dir: Optional[Path] = None
