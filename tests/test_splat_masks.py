@@ -312,8 +312,9 @@ def test_geometric_segmentation_separates_objects_from_the_floor():
 def test_training_masks_label_the_floor_at_an_objects_edge():
     """geometric_boundary_px 0 (candidate B0H, the default): the floor's pixels next to an object are labelled floor,
     so the contrastive loss pulls a floor Gaussian that renders into the object's edge back towards the floor. With
-    the 1 px band (geometric_boundary_px 1, the default before 2026-12-25) those pixels are unlabelled and such Gaussians take the object's
-    feature (the rods' floor ring, BENCHMARKS.md "Where the rods' floor ring comes from")."""
+    the 1 px band (geometric_boundary_px 1, the default before 2026-12-25) those pixels are unlabelled and such
+    Gaussians take the object's feature (the rods' floor ring, BENCHMARKS.md "Where the rods' floor ring comes
+    from")."""
     from plenoci_ns.splat.masks import segment_geometric
 
     z, gt, K = _raycast_room()
@@ -344,13 +345,14 @@ def test_colour_masks_keep_their_band_and_the_depth_masks_have_none_by_default(t
     seg = segment_classical(img, None, InstanceMaskConfig())
     assert (seg[:, 29:31] == -1).all() and (seg[:, :20] >= 0).all()  # the band at the colour edge
     assert (segment_classical(img, None, unbanded(InstanceMaskConfig()))[:, 29:31] >= 0).all()
-    assert depth_band_px(InstanceMaskConfig()) == 0 and depth_band_px(InstanceMaskConfig(geometric_boundary_px=None)) == 1
+    assert depth_band_px(InstanceMaskConfig()) == 0
+    assert depth_band_px(InstanceMaskConfig(geometric_boundary_px=None)) == 1
     z, gt, K = _raycast_room()
     legacy = segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=None))
+    no_band = segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=0))
     assert np.array_equal(legacy, segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=1)))
-    assert np.array_equal(segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=0)),
-                          segment_geometric(z, K, InstanceMaskConfig()))  # the default: no band
-    assert (legacy == -1).sum() > (segment_geometric(z, K, InstanceMaskConfig(geometric_boundary_px=0)) == -1).sum()
+    assert np.array_equal(no_band, segment_geometric(z, K, InstanceMaskConfig()))  # the default: no band
+    assert (legacy == -1).sum() > (no_band == -1).sum()
 
 
 def _vertical_cylinder_t(eye, dirs, c, r, z0, z1, top_cap):
